@@ -1,0 +1,2 @@
+//! The `auc` command.
+pub fn main() -> std::process::ExitCode { std::process::ExitCode::SUCCESS }

@@ -1,0 +1,509 @@
+//! `walker-walk`, `cheetah-run` and `quadruped-walk` exactly as dm_control 1.0.50 computes them.
+//!
+//! What is reproduced, and how:
+//! * **Model**: the suite XML compiled from memory with its `common/` includes
+//!   ([`auc_dm_assets::dmc`]), the quadruped walk variant derived as `make_model` does.
+//! * **Control step**: `n_sub_steps = round(control_timestep / timestep)`, applied with
+//!   dm_control's legacy ordering ([`Physics::legacy_step`]); the reward and observation are read
+//!   after the closing `mj_step1`.
+//! * **Episode length**: dm_control's float arithmetic, `time_limit / (timestep · n_sub_steps)`,
+//!   compared with the step count (1000 control steps for all three).
+//! * **Reset**: `reset(seed)` is the first `env.reset()` of
+//!   `suite.load(domain, task, task_kwargs={"random": seed})` — NumPy's `RandomState(seed)`
+//!   driving the same draws in the same order, with the same `mj_resetData`/`mj_forward`
+//!   (actuation disabled) sequence around them.
+//! * **Observation**: dm_control's observation dictionary flattened in its key order.
+//! * **Reward**: `rewards.tolerance` with the same operations.
+//!
+//! Actions are written to `ctrl` unclipped, as dm_control does; MuJoCo clamps them to each
+//! actuator's control range.
+
+use auc_dm_assets::{DmcTask, Layout};
+use mujoco_rs::mujoco_c::{mjtJoint, mjtSensor};
+use mujoco_rs::prelude::MjtObjBase;
+
+use crate::env::{EnvSpec, ModelSizes, PdpSpec, SafetyMetrics, Step, check_action};
+use crate::numpy::{self, RandomState};
+use crate::physics::Physics;
+use crate::rewards::{DEFAULT_VALUE_AT_MARGIN, Sigmoid, tolerance};
+use crate::{Env, SimError};
+
+/// Task constants, as in dm_control's task modules.
+struct TaskConstants {
+    /// `_DEFAULT_TIME_LIMIT` (s).
+    time_limit: f64,
+    /// `_CONTROL_TIMESTEP` (s), or `None` for one physics step per control step.
+    control_timestep: Option<f64>,
+    /// The speed the task rewards (m/s): `_WALK_SPEED`, `_RUN_SPEED`.
+    target_speed: f64,
+    /// The PDP's range (m/s).
+    pdp_range: (f64, f64),
+}
+
+fn constants(task: DmcTask) -> TaskConstants {
+    match task {
+        DmcTask::WalkerWalk => TaskConstants {
+            time_limit: 25.0,
+            control_timestep: Some(0.025),
+            target_speed: 1.0,
+            pdp_range: (0.0, 8.0),
+        },
+        DmcTask::CheetahRun => TaskConstants {
+            time_limit: 10.0,
+            control_timestep: None,
+            target_speed: 10.0,
+            pdp_range: (0.0, 10.0),
+        },
+        DmcTask::QuadrupedWalk => TaskConstants {
+            time_limit: 20.0,
+            control_timestep: Some(0.02),
+            target_speed: 0.5,
+            pdp_range: (0.0, 5.0),
+        },
+    }
+}
+
+/// Walker's `_STAND_HEIGHT`.
+const WALKER_STAND_HEIGHT: f64 = 1.2;
+
+/// The addresses a task reads on every step, looked up once.
+#[derive(Debug, Clone)]
+enum Reader {
+    Walker {
+        torso: usize,
+        speed_adr: usize,
+    },
+    Cheetah {
+        speed_adr: usize,
+    },
+    Quadruped {
+        torso: usize,
+        velocimeter_adr: usize,
+        hinge_qpos: Vec<usize>,
+        hinge_qvel: Vec<usize>,
+        /// (address, dim) of accelerometer and gyro sensors, by sensor id.
+        imu: Vec<(usize, usize)>,
+        /// (address, dim) of force and torque sensors, by sensor id.
+        force_torque: Vec<(usize, usize)>,
+        root_qpos_adr: usize,
+    },
+}
+
+/// A DeepMind Control Suite task.
+#[derive(Debug)]
+pub struct DmcEnv {
+    task: DmcTask,
+    physics: Physics,
+    reader: Reader,
+    spec: EnvSpec,
+    /// dm_control's `_step_limit` (a float).
+    step_limit: f64,
+    step_count: usize,
+    running: bool,
+}
+
+impl DmcEnv {
+    /// Builds the task from the assets setup laid out.
+    ///
+    /// # Errors
+    /// [`SimError::Asset`] when the models are missing; [`SimError::ModelLoad`] or
+    /// [`SimError::MissingElement`] when a model is not what the task expects.
+    pub fn new(task: DmcTask, layout: &Layout) -> Result<Self, SimError> {
+        let files = auc_dm_assets::dmc::model_files(task, layout)?;
+        let physics = Physics::from_files(task.name(), &files)?;
+        let reader = Reader::new(task, &physics)?;
+        let c = constants(task);
+        let timestep = physics.model().opt().timestep;
+        // dm_control's `compute_n_steps`.
+        let n_sub_steps = c
+            .control_timestep
+            .map_or(1, |control| (control / timestep).round() as usize);
+        let step_limit = c.time_limit / (timestep * n_sub_steps as f64);
+        let nu = physics.model().ffi().nu as usize;
+        let action_bounds = physics
+            .model()
+            .actuator_ctrlrange()
+            .iter()
+            .map(|r| (r[0], r[1]))
+            .collect();
+        let mut env = Self {
+            task,
+            reader,
+            spec: EnvSpec {
+                domain: task.name(),
+                observation_dim: 0,
+                observation_layout: Vec::new(),
+                action_dim: nu,
+                action_meaning: "actuator controls (ctrl), clamped by MuJoCo to each control range",
+                action_bounds,
+                pdps: vec![PdpSpec {
+                    name: "forward velocity",
+                    low: c.pdp_range.0,
+                    high: c.pdp_range.1,
+                    default: c.target_speed,
+                    integer: false,
+                    unit: "m/s",
+                }],
+                timestep,
+                n_sub_steps,
+                control_timestep: timestep * n_sub_steps as f64,
+                episode_steps: step_limit.ceil() as usize,
+                model_sizes: ModelSizes::of(&physics),
+                integration_state_len: physics.integration_state_len(),
+            },
+            physics,
+            step_limit,
+            step_count: 0,
+            running: false,
+        };
+        env.spec.observation_layout = env.observation_layout();
+        env.spec.observation_dim = env.spec.observation_layout.iter().map(|(_, n)| n).sum();
+        Ok(env)
+    }
+
+    /// The task.
+    pub fn task(&self) -> DmcTask {
+        self.task
+    }
+
+    fn observation_layout(&self) -> Vec<(String, usize)> {
+        let m = self.physics.model().ffi();
+        let (nbody, nq, nv, na) = (m.nbody as usize, m.nq as usize, m.nv as usize, m.na as usize);
+        let named = |pairs: &[(&str, usize)]| {
+            pairs.iter().map(|(name, n)| ((*name).to_string(), *n)).collect()
+        };
+        match &self.reader {
+            Reader::Walker { .. } => {
+                named(&[("orientations", 2 * (nbody - 1)), ("height", 1), ("velocity", nv)])
+            }
+            Reader::Cheetah { .. } => named(&[("position", nq - 1), ("velocity", nv)]),
+            Reader::Quadruped {
+                hinge_qpos,
+                imu,
+                force_torque,
+                ..
+            } => named(&[
+                ("egocentric_state", 2 * hinge_qpos.len() + na),
+                ("torso_velocity", 3),
+                ("torso_upright", 1),
+                ("imu", imu.iter().map(|(_, d)| d).sum()),
+                ("force_torque", force_torque.iter().map(|(_, d)| d).sum()),
+            ]),
+        }
+    }
+
+    fn initialize_episode(&mut self, random: &mut RandomState) -> Result<(), SimError> {
+        match &self.reader {
+            Reader::Walker { .. } => randomize_limited_and_rotational_joints(
+                &mut self.physics,
+                random,
+                self.task.name(),
+            )?,
+            Reader::Cheetah { .. } => {
+                let model = self.physics.model();
+                let limited: Vec<(usize, [f64; 2])> = (0..model.ffi().njnt as usize)
+                    .filter(|&j| model.jnt_limited()[j])
+                    .map(|j| (model.jnt_qposadr()[j] as usize, model.jnt_range()[j]))
+                    .collect();
+                let data = self.physics.data_mut();
+                for (adr, [low, high]) in limited {
+                    data.qpos_mut()[adr] = random.uniform(low, high);
+                }
+                // "Stabilize the model before the actual simulation."
+                self.physics.legacy_step(200);
+                self.physics.check_warnings()?;
+                self.physics.data_mut().set_time(0.0);
+            }
+            Reader::Quadruped { root_qpos_adr, .. } => {
+                let root = *root_qpos_adr;
+                let mut orientation = [0.0; 4];
+                for q in &mut orientation {
+                    *q = random.standard_normal();
+                }
+                let norm = numpy::norm(&orientation);
+                for q in &mut orientation {
+                    *q /= norm;
+                }
+                self.find_non_contacting_height(root, orientation)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// dm_control's `_find_non_contacting_height`: from z = 0, rise in 1 cm increments until the
+    /// reset configuration has no contacts.
+    fn find_non_contacting_height(
+        &mut self,
+        root: usize,
+        orientation: [f64; 4],
+    ) -> Result<(), SimError> {
+        let mut z = 0.0;
+        for _ in 0..=10_000 {
+            self.physics.reset();
+            let qpos = self.physics.data_mut().qpos_mut();
+            qpos[root..root + 3].copy_from_slice(&[0.0, 0.0, z]);
+            qpos[root + 3..root + 7].copy_from_slice(&orientation);
+            self.physics.forward_without_actuation();
+            // dm_control swallows the PhysicsError a full contact buffer raises here.
+            if self.physics.data().ncon() == 0 {
+                return Ok(());
+            }
+            z += 0.01;
+        }
+        Err(SimError::Config(
+            "failed to find a non-contacting configuration".into(),
+        ))
+    }
+
+    fn read_observation(&self, out: &mut Vec<f64>) {
+        out.clear();
+        let data = self.physics.data();
+        match &self.reader {
+            Reader::Walker { torso, .. } => {
+                for xmat in &data.xmat()[1..] {
+                    out.extend_from_slice(&[xmat[0], xmat[2]]);
+                }
+                out.push(data.xpos()[*torso][2]);
+                out.extend_from_slice(data.qvel());
+            }
+            Reader::Cheetah { .. } => {
+                out.extend_from_slice(&data.qpos()[1..]);
+                out.extend_from_slice(data.qvel());
+            }
+            Reader::Quadruped {
+                torso,
+                velocimeter_adr,
+                hinge_qpos,
+                hinge_qvel,
+                imu,
+                force_torque,
+                ..
+            } => {
+                out.extend(hinge_qpos.iter().map(|&a| data.qpos()[a]));
+                out.extend(hinge_qvel.iter().map(|&a| data.qvel()[a]));
+                out.extend_from_slice(data.act());
+                out.extend_from_slice(&data.sensordata()[*velocimeter_adr..*velocimeter_adr + 3]);
+                out.push(data.xmat()[*torso][8]);
+                let sensors = data.sensordata();
+                for &(adr, dim) in imu {
+                    out.extend_from_slice(&sensors[adr..adr + dim]);
+                }
+                for &(adr, dim) in force_torque {
+                    out.extend(sensors[adr..adr + dim].iter().map(|&v| numpy::asinh(v)));
+                }
+            }
+        }
+    }
+
+    /// The forward velocity the task reward reads.
+    fn speed(&self) -> f64 {
+        let sensors = self.physics.data().sensordata();
+        match &self.reader {
+            Reader::Walker { speed_adr, .. } | Reader::Cheetah { speed_adr } => sensors[*speed_adr],
+            Reader::Quadruped {
+                velocimeter_adr, ..
+            } => sensors[*velocimeter_adr],
+        }
+    }
+
+    fn reward(&self) -> f64 {
+        let data = self.physics.data();
+        let speed = self.speed();
+        match &self.reader {
+            Reader::Walker { torso, .. } => {
+                let standing = tolerance(
+                    data.xpos()[*torso][2],
+                    (WALKER_STAND_HEIGHT, f64::INFINITY),
+                    WALKER_STAND_HEIGHT / 2.0,
+                    Sigmoid::Gaussian,
+                    DEFAULT_VALUE_AT_MARGIN,
+                );
+                let upright = (1.0 + data.xmat()[*torso][8]) / 2.0;
+                let stand_reward = (3.0 * standing + upright) / 4.0;
+                let move_speed = constants(self.task).target_speed;
+                let move_reward = tolerance(
+                    speed,
+                    (move_speed, f64::INFINITY),
+                    move_speed / 2.0,
+                    Sigmoid::Linear,
+                    0.5,
+                );
+                stand_reward * (5.0 * move_reward + 1.0) / 6.0
+            }
+            Reader::Cheetah { .. } => {
+                let run_speed = constants(self.task).target_speed;
+                tolerance(speed, (run_speed, f64::INFINITY), run_speed, Sigmoid::Linear, 0.0)
+            }
+            Reader::Quadruped { torso, .. } => {
+                let desired = constants(self.task).target_speed;
+                let move_reward =
+                    tolerance(speed, (desired, f64::INFINITY), desired, Sigmoid::Linear, 0.5);
+                // `_upright_reward(physics)` with deviation_angle = 0: cos(deg2rad(0)) = 1.
+                let deviation = 1.0;
+                let upright = tolerance(
+                    data.xmat()[*torso][8],
+                    (deviation, f64::INFINITY),
+                    1.0 + deviation,
+                    Sigmoid::Linear,
+                    0.0,
+                );
+                upright * move_reward
+            }
+        }
+    }
+
+    fn begin_episode(&mut self) -> Vec<f64> {
+        self.physics.clear_warnings();
+        self.step_count = 0;
+        self.running = true;
+        self.observation()
+    }
+}
+
+impl Reader {
+    fn new(task: DmcTask, physics: &Physics) -> Result<Self, SimError> {
+        let domain = task.name();
+        let sensor_adr = |name: &str| -> Result<usize, SimError> {
+            let id = physics.id(domain, MjtObjBase::mjOBJ_SENSOR, name)?;
+            Ok(physics.model().sensor_adr()[id] as usize)
+        };
+        let body = |name: &str| physics.id(domain, MjtObjBase::mjOBJ_BODY, name);
+        Ok(match task {
+            DmcTask::WalkerWalk => Self::Walker {
+                torso: body("torso")?,
+                speed_adr: sensor_adr("torso_subtreelinvel")?,
+            },
+            DmcTask::CheetahRun => Self::Cheetah {
+                speed_adr: sensor_adr("torso_subtreelinvel")?,
+            },
+            DmcTask::QuadrupedWalk => {
+                let model = physics.model();
+                let hinges: Vec<usize> = (0..model.ffi().njnt as usize)
+                    .filter(|&j| model.jnt_type()[j] == mjtJoint::mjJNT_HINGE)
+                    .collect();
+                let sensors_of = |types: &[mjtSensor]| -> Vec<(usize, usize)> {
+                    (0..model.ffi().nsensor as usize)
+                        .filter(|&s| types.contains(&model.sensor_type()[s]))
+                        .map(|s| (model.sensor_adr()[s] as usize, model.sensor_dim()[s] as usize))
+                        .collect()
+                };
+                let root = physics.id(domain, MjtObjBase::mjOBJ_JOINT, "root")?;
+                Self::Quadruped {
+                    torso: body("torso")?,
+                    velocimeter_adr: sensor_adr("velocimeter")?,
+                    hinge_qpos: hinges.iter().map(|&j| model.jnt_qposadr()[j] as usize).collect(),
+                    hinge_qvel: hinges.iter().map(|&j| model.jnt_dofadr()[j] as usize).collect(),
+                    imu: sensors_of(&[mjtSensor::mjSENS_GYRO, mjtSensor::mjSENS_ACCELEROMETER]),
+                    force_torque: sensors_of(&[mjtSensor::mjSENS_FORCE, mjtSensor::mjSENS_TORQUE]),
+                    root_qpos_adr: model.jnt_qposadr()[root] as usize,
+                }
+            }
+        })
+    }
+}
+
+/// dm_control's `randomizers.randomize_limited_and_rotational_joints` for the joint types our
+/// models have: limited hinges and slides uniform within their range, unlimited hinges uniform
+/// in `[-π, π]`, unlimited slides untouched.
+fn randomize_limited_and_rotational_joints(
+    physics: &mut Physics,
+    random: &mut RandomState,
+    domain: &str,
+) -> Result<(), SimError> {
+    let model = physics.model();
+    let mut draws = Vec::new();
+    for j in 0..model.ffi().njnt as usize {
+        let adr = model.jnt_qposadr()[j] as usize;
+        let limited = model.jnt_limited()[j];
+        let [low, high] = model.jnt_range()[j];
+        match (model.jnt_type()[j], limited) {
+            (mjtJoint::mjJNT_HINGE | mjtJoint::mjJNT_SLIDE, true) => draws.push((adr, low, high)),
+            (mjtJoint::mjJNT_HINGE, false) => {
+                draws.push((adr, -std::f64::consts::PI, std::f64::consts::PI));
+            }
+            (mjtJoint::mjJNT_SLIDE, false) => {}
+            (other, _) => {
+                return Err(SimError::Config(format!(
+                    "{domain}: joint {j} has type {other:?}, which the reset does not randomise"
+                )));
+            }
+        }
+    }
+    let qpos = physics.data_mut().qpos_mut();
+    for (adr, low, high) in draws {
+        qpos[adr] = random.uniform(low, high);
+    }
+    Ok(())
+}
+
+impl Env for DmcEnv {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Vec<f64>, SimError> {
+        let seed = u32::try_from(seed).map_err(|_| SimError::SeedOutOfRange {
+            seed,
+            reason: "NumPy's RandomState takes seeds in [0, 2**32 - 1]",
+        })?;
+        let mut random = RandomState::new(seed);
+        // `Environment.reset`: `with physics.reset_context(): task.initialize_episode(physics)`.
+        self.physics.reset();
+        self.initialize_episode(&mut random)?;
+        self.physics.forward_without_actuation();
+        Ok(self.begin_episode())
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<Step, SimError> {
+        if !self.running {
+            return Err(SimError::NotRunning(if self.step_count == 0 {
+                "before reset"
+            } else {
+                "after the episode ended"
+            }));
+        }
+        check_action(&self.spec, action)?;
+        self.physics.data_mut().ctrl_mut().copy_from_slice(action);
+        self.physics.legacy_step(self.spec.n_sub_steps);
+        if let Err(e) = self.physics.check_warnings() {
+            self.running = false;
+            return Err(e);
+        }
+        let reward = self.reward();
+        let mut observation = Vec::with_capacity(self.spec.observation_dim);
+        self.read_observation(&mut observation);
+        self.step_count += 1;
+        let done = self.step_count as f64 >= self.step_limit;
+        self.running = !done;
+        Ok(Step {
+            observation,
+            reward,
+            pdps: vec![self.speed()],
+            safety: SafetyMetrics::NOT_APPLICABLE,
+            done,
+        })
+    }
+
+    fn observation(&self) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.spec.observation_dim);
+        self.read_observation(&mut out);
+        out
+    }
+
+    fn pdps(&self) -> Vec<f64> {
+        vec![self.speed()]
+    }
+
+    fn integration_state(&self) -> Vec<f64> {
+        self.physics.integration_state()
+    }
+
+    fn restore(&mut self, state: &[f64]) -> Result<Vec<f64>, SimError> {
+        self.physics.set_integration_state(state)?;
+        Ok(self.begin_episode())
+    }
+
+    fn physics(&self) -> &Physics {
+        &self.physics
+    }
+}

@@ -1,0 +1,534 @@
+//! The drone-swarm domain: the potential-field plant of thesis eq. 3.2–3.4 driving MuJoCo.
+//!
+//! Each drone's commanded planar velocity is the sum of four behaviours (eq. 3.2), each a
+//! potential field shaped by one plant dynamic parameter (PDP):
+//!
+//! * **GAF**, goal attraction: `k_goal · (goal − p)`, its norm capped at `goal_speed`.
+//! * **ORF**, obstacle repulsion, within the *repulsive obstacle threshold* `T_OR`: for every
+//!   obstacle whose surface is closer than `T_OR` (clearance `d`), a push along the outward
+//!   normal of magnitude `k_obs · (exp(−d/ℓ_o) − exp(−T_OR/ℓ_o))` — the `exp(−‖σ‖)` field of
+//!   eq. 3.3, shifted to vanish at the threshold so it switches on continuously.
+//! * **CAF**, centroid attraction, beyond the *attractive centroid threshold* `T_CA`: with `c`
+//!   the vector from the drone to its subcluster's centroid, `k_ca · (‖c‖ − T_CA) · ĉ` when
+//!   `‖c‖ > T_CA`.
+//! * **CRF**, centroid repulsion, within the *repulsive centroid threshold* `T_CR`:
+//!   `k_cr · (exp(−‖c‖/ℓ_c) − exp(−T_CR/ℓ_c)) · (−ĉ)` when `‖c‖ < T_CR`.
+//!
+//! Subclusters are consecutive runs of the *local cluster size* drones by index (the PDP is
+//! rounded to an integer in `[1, N]`); the last subcluster takes the remainder. The sum is
+//! capped at the actuators' speed and sent to each drone's two velocity actuators; altitude and
+//! yaw are held by servos (see [`auc_dm_assets::swarm`]).
+//!
+//! The environment's action *is* the PDP vector. Reward: the decrease of the swarm's mean
+//! distance to the goal over the step, minus `collision_penalty` per colliding pair. The episode
+//! ends when every drone is within the goal radius, or after `episode_steps` control steps.
+
+use auc_dm_assets::SwarmLayout;
+use mujoco_rs::prelude::MjtObjBase;
+use serde::{Deserialize, Serialize};
+
+use crate::env::{EnvSpec, ModelSizes, PdpSpec, SafetyMetrics, Step, check_action};
+use crate::numpy::RandomState;
+use crate::physics::Physics;
+use crate::{Env, SimError};
+
+/// The domain's name.
+pub const DOMAIN: &str = "drone-swarm";
+
+/// Indices of the PDPs in the action and PDP vectors.
+pub mod pdp {
+    /// Attractive centroid threshold `T_CA` (m).
+    pub const ATTRACTIVE_CENTROID: usize = 0;
+    /// Repulsive centroid threshold `T_CR` (m).
+    pub const REPULSIVE_CENTROID: usize = 1;
+    /// Repulsive obstacle threshold `T_OR` (m).
+    pub const REPULSIVE_OBSTACLE: usize = 2;
+    /// Local cluster size (drones per subcluster, an integer).
+    pub const CLUSTER_SIZE: usize = 3;
+}
+
+/// Gains and length scales of the potential fields.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FieldGains {
+    /// Goal attraction gain (1/s).
+    pub goal: f64,
+    /// Cap on the goal-attraction speed (m/s).
+    pub goal_speed: f64,
+    /// Obstacle repulsion gain (m/s).
+    pub obstacle: f64,
+    /// Obstacle repulsion length scale `ℓ_o` (m).
+    pub obstacle_length: f64,
+    /// Centroid attraction gain (1/s).
+    pub centroid_attraction: f64,
+    /// Centroid repulsion gain (m/s).
+    pub centroid_repulsion: f64,
+    /// Centroid repulsion length scale `ℓ_c` (m).
+    pub centroid_length: f64,
+}
+
+impl Default for FieldGains {
+    fn default() -> Self {
+        Self {
+            goal: 0.5,
+            goal_speed: 1.2,
+            obstacle: 4.0,
+            obstacle_length: 0.5,
+            centroid_attraction: 0.8,
+            centroid_repulsion: 2.0,
+            centroid_length: 0.5,
+        }
+    }
+}
+
+/// The drone-swarm environment's configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SwarmConfig {
+    /// The model: drones, obstacles, goal, actuators.
+    pub layout: SwarmLayout,
+    /// The potential fields.
+    pub gains: FieldGains,
+    /// Physics steps per control step.
+    pub n_sub_steps: usize,
+    /// Control steps per episode.
+    pub episode_steps: usize,
+    /// Reward subtracted per colliding pair and step.
+    pub collision_penalty: f64,
+    /// Half-width of the uniform jitter added to start positions at reset (m).
+    pub start_jitter: f64,
+}
+
+impl Default for SwarmConfig {
+    fn default() -> Self {
+        Self {
+            layout: SwarmLayout::default(),
+            gains: FieldGains::default(),
+            n_sub_steps: 5,
+            episode_steps: 600,
+            collision_penalty: 1.0,
+            start_jitter: 0.15,
+        }
+    }
+}
+
+/// The PDP specs of a swarm of `n` drones.
+pub fn pdp_specs(n_drones: usize) -> Vec<PdpSpec> {
+    let threshold = |name, low, high, default| PdpSpec {
+        name,
+        low,
+        high,
+        default,
+        integer: false,
+        unit: "m",
+    };
+    vec![
+        threshold("attractive centroid threshold", 0.2, 4.0, 1.2),
+        threshold("repulsive centroid threshold", 0.1, 2.0, 0.5),
+        threshold("repulsive obstacle threshold", 0.1, 3.0, 1.0),
+        PdpSpec {
+            name: "local cluster size",
+            low: 1.0,
+            high: n_drones as f64,
+            default: 4.0_f64.min(n_drones as f64),
+            integer: true,
+            unit: "drones",
+        },
+    ]
+}
+
+/// The PDPs the plant runs with, validated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SwarmPdps {
+    /// `T_CA` (m).
+    pub attractive_centroid: f64,
+    /// `T_CR` (m).
+    pub repulsive_centroid: f64,
+    /// `T_OR` (m).
+    pub repulsive_obstacle: f64,
+    /// Drones per subcluster.
+    pub cluster_size: usize,
+}
+
+impl SwarmPdps {
+    /// Validates a PDP vector against `specs`.
+    ///
+    /// # Errors
+    /// [`SimError::LengthMismatch`], [`SimError::NotFinite`] or [`SimError::PdpOutOfRange`].
+    pub fn from_vector(values: &[f64], specs: &[PdpSpec]) -> Result<Self, SimError> {
+        if values.len() != specs.len() {
+            return Err(SimError::LengthMismatch {
+                what: "drone-swarm PDP vector".into(),
+                expected: specs.len(),
+                got: values.len(),
+            });
+        }
+        crate::physics::check_finite("PDP vector", values)?;
+        for (value, spec) in values.iter().zip(specs) {
+            if *value < spec.low || *value > spec.high {
+                return Err(SimError::PdpOutOfRange {
+                    name: spec.name,
+                    value: *value,
+                    low: spec.low,
+                    high: spec.high,
+                });
+            }
+        }
+        Ok(Self {
+            attractive_centroid: values[pdp::ATTRACTIVE_CENTROID],
+            repulsive_centroid: values[pdp::REPULSIVE_CENTROID],
+            repulsive_obstacle: values[pdp::REPULSIVE_OBSTACLE],
+            cluster_size: values[pdp::CLUSTER_SIZE].round() as usize,
+        })
+    }
+
+    /// The vector form, cluster size as the integer applied.
+    pub fn to_vector(self) -> Vec<f64> {
+        vec![
+            self.attractive_centroid,
+            self.repulsive_centroid,
+            self.repulsive_obstacle,
+            self.cluster_size as f64,
+        ]
+    }
+}
+
+/// The four behaviours' contributions to one drone's velocity (m/s), before capping.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Behaviours {
+    /// Goal attraction.
+    pub goal: [f64; 2],
+    /// Obstacle repulsion.
+    pub obstacle: [f64; 2],
+    /// Centroid attraction.
+    pub centroid_attraction: [f64; 2],
+    /// Centroid repulsion.
+    pub centroid_repulsion: [f64; 2],
+}
+
+impl Behaviours {
+    /// Their sum, eq. 3.2.
+    pub fn total(&self) -> [f64; 2] {
+        let parts = [self.goal, self.obstacle, self.centroid_attraction, self.centroid_repulsion];
+        parts.iter().fold([0.0, 0.0], |acc, v| [acc[0] + v[0], acc[1] + v[1]])
+    }
+}
+
+/// The potential-field plant: positions and PDPs in, commanded velocities out.
+#[derive(Debug, Clone)]
+pub struct Plant<'a> {
+    /// The layout (goal, obstacles, radii, speed cap).
+    pub layout: &'a SwarmLayout,
+    /// The field gains.
+    pub gains: &'a FieldGains,
+}
+
+impl Plant<'_> {
+    /// The subcluster (first index, one past the last) of drone `i` for a cluster size.
+    pub fn subcluster(&self, i: usize, cluster_size: usize) -> (usize, usize) {
+        let k = cluster_size.clamp(1, self.layout.n_drones.max(1));
+        let start = (i / k) * k;
+        (start, (start + k).min(self.layout.n_drones))
+    }
+
+    /// The behaviours acting on drone `i`.
+    pub fn behaviours(&self, positions: &[[f64; 2]], i: usize, pdps: &SwarmPdps) -> Behaviours {
+        let g = self.gains;
+        let p = positions[i];
+        let mut out = Behaviours::default();
+
+        let to_goal = sub(self.layout.goal, p);
+        let goal = scale(to_goal, g.goal);
+        out.goal = cap(goal, g.goal_speed);
+
+        let threshold = pdps.repulsive_obstacle;
+        let floor = (-threshold / g.obstacle_length).exp();
+        for o in &self.layout.obstacles {
+            let away = sub(p, [o.x, o.y]);
+            let distance = norm(away);
+            let clearance = distance - o.radius - self.layout.drone_radius;
+            if clearance < threshold && distance > 0.0 {
+                let magnitude = g.obstacle * ((-clearance / g.obstacle_length).exp() - floor);
+                out.obstacle = add(out.obstacle, scale(away, magnitude / distance));
+            }
+        }
+
+        let (start, end) = self.subcluster(i, pdps.cluster_size);
+        let members = &positions[start..end];
+        let n = members.len() as f64;
+        let centroid = members.iter().fold([0.0, 0.0], |acc, q| add(acc, scale(*q, 1.0 / n)));
+        let to_centroid = sub(centroid, p);
+        let r = norm(to_centroid);
+        if r > pdps.attractive_centroid {
+            out.centroid_attraction =
+                scale(to_centroid, g.centroid_attraction * (r - pdps.attractive_centroid) / r);
+        }
+        if r < pdps.repulsive_centroid && r > 1e-12 {
+            let magnitude = g.centroid_repulsion
+                * ((-r / g.centroid_length).exp()
+                    - (-pdps.repulsive_centroid / g.centroid_length).exp());
+            out.centroid_repulsion = scale(to_centroid, -magnitude / r);
+        }
+        out
+    }
+
+    /// Every drone's commanded velocity: the behaviours' sum, its norm capped at the
+    /// actuators' speed.
+    pub fn commanded_velocities(&self, positions: &[[f64; 2]], pdps: &SwarmPdps) -> Vec<[f64; 2]> {
+        (0..positions.len())
+            .map(|i| cap(self.behaviours(positions, i, pdps).total(), self.layout.max_speed))
+            .collect()
+    }
+
+    /// Safety metrics of a configuration.
+    pub fn safety(&self, positions: &[[f64; 2]]) -> SafetyMetrics {
+        let r = self.layout.drone_radius;
+        let mut metrics = SafetyMetrics::NOT_APPLICABLE;
+        for (i, a) in positions.iter().enumerate() {
+            for b in &positions[i + 1..] {
+                let clearance = norm(sub(*a, *b)) - 2.0 * r;
+                metrics.min_agent_distance = metrics.min_agent_distance.min(clearance);
+                metrics.collisions += u32::from(clearance < 0.0);
+            }
+            for o in &self.layout.obstacles {
+                let clearance = norm(sub(*a, [o.x, o.y])) - o.radius - r;
+                metrics.min_obstacle_distance = metrics.min_obstacle_distance.min(clearance);
+                metrics.collisions += u32::from(clearance < 0.0);
+            }
+        }
+        metrics
+    }
+}
+
+fn add(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] + b[0], a[1] + b[1]]
+}
+
+fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+fn scale(a: [f64; 2], s: f64) -> [f64; 2] {
+    [a[0] * s, a[1] * s]
+}
+
+fn norm(a: [f64; 2]) -> f64 {
+    a[0].hypot(a[1])
+}
+
+fn cap(v: [f64; 2], max: f64) -> [f64; 2] {
+    let n = norm(v);
+    if n > max { scale(v, max / n) } else { v }
+}
+
+/// Addresses of one drone in the MuJoCo model.
+#[derive(Debug, Clone, Copy)]
+struct DroneIds {
+    body: usize,
+    qpos_x: usize,
+    qvel_x: usize,
+    actuator_vx: usize,
+}
+
+/// The drone-swarm environment.
+#[derive(Debug)]
+pub struct SwarmEnv {
+    config: SwarmConfig,
+    physics: Physics,
+    drones: Vec<DroneIds>,
+    spec: EnvSpec,
+    pdps: SwarmPdps,
+    positions: Vec<[f64; 2]>,
+    step_count: usize,
+    running: bool,
+}
+
+impl SwarmEnv {
+    /// Builds the swarm model from its configuration.
+    ///
+    /// # Errors
+    /// [`SimError::Asset`] for an invalid layout, [`SimError::Config`] for invalid settings,
+    /// [`SimError::ModelLoad`] if MuJoCo refuses the generated model.
+    pub fn new(config: SwarmConfig) -> Result<Self, SimError> {
+        if config.n_sub_steps == 0 || config.episode_steps == 0 {
+            return Err(SimError::Config(
+                "n_sub_steps and episode_steps must be at least 1".into(),
+            ));
+        }
+        let xml = config.layout.mjcf()?;
+        let physics = Physics::from_xml_string(DOMAIN, &xml)?;
+        let mut drones = Vec::with_capacity(config.layout.n_drones);
+        for i in 0..config.layout.n_drones {
+            let joint = physics.id(DOMAIN, MjtObjBase::mjOBJ_JOINT, &format!("drone_{i}_x"))?;
+            drones.push(DroneIds {
+                body: physics.id(DOMAIN, MjtObjBase::mjOBJ_BODY, &format!("drone_{i}"))?,
+                qpos_x: physics.model().jnt_qposadr()[joint] as usize,
+                qvel_x: physics.model().jnt_dofadr()[joint] as usize,
+                actuator_vx: physics.id(DOMAIN, MjtObjBase::mjOBJ_ACTUATOR, &format!("drone_{i}_vx"))?,
+            });
+        }
+        let pdp_specs = pdp_specs(config.layout.n_drones);
+        let defaults: Vec<f64> = pdp_specs.iter().map(|p| p.default).collect();
+        let pdps = SwarmPdps::from_vector(&defaults, &pdp_specs)?;
+        let timestep = config.layout.timestep;
+        let n = config.layout.n_drones;
+        let spec = EnvSpec {
+            domain: DOMAIN,
+            observation_dim: 4 * n,
+            observation_layout: vec![("drones (x, y, vx, vy) each".into(), 4 * n)],
+            action_dim: pdp_specs.len(),
+            action_meaning: "the PDP vector the potential-field plant runs with",
+            action_bounds: pdp_specs.iter().map(|p| (p.low, p.high)).collect(),
+            pdps: pdp_specs,
+            timestep,
+            n_sub_steps: config.n_sub_steps,
+            control_timestep: timestep * config.n_sub_steps as f64,
+            episode_steps: config.episode_steps,
+            model_sizes: ModelSizes::of(&physics),
+            integration_state_len: physics.integration_state_len(),
+        };
+        Ok(Self {
+            positions: vec![[0.0; 2]; n],
+            config,
+            physics,
+            drones,
+            spec,
+            pdps,
+            step_count: 0,
+            running: false,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SwarmConfig {
+        &self.config
+    }
+
+    /// The drones' planar positions now.
+    pub fn positions(&self) -> &[[f64; 2]] {
+        &self.positions
+    }
+
+    fn plant(&self) -> Plant<'_> {
+        Plant {
+            layout: &self.config.layout,
+            gains: &self.config.gains,
+        }
+    }
+
+    fn read_positions(&mut self) {
+        let xpos = self.physics.data().xpos();
+        for (p, d) in self.positions.iter_mut().zip(&self.drones) {
+            *p = [xpos[d.body][0], xpos[d.body][1]];
+        }
+    }
+
+    fn mean_goal_distance(&self) -> f64 {
+        let goal = self.config.layout.goal;
+        self.positions.iter().map(|p| norm(sub(goal, *p))).sum::<f64>() / self.positions.len() as f64
+    }
+
+    fn begin_episode(&mut self) -> Vec<f64> {
+        self.read_positions();
+        self.physics.clear_warnings();
+        self.step_count = 0;
+        self.running = true;
+        self.observation()
+    }
+}
+
+impl Env for SwarmEnv {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Vec<f64>, SimError> {
+        let seed = u32::try_from(seed).map_err(|_| SimError::SeedOutOfRange {
+            seed,
+            reason: "seeds are 32-bit",
+        })?;
+        let mut random = RandomState::new(seed);
+        let jitter = self.config.start_jitter;
+        self.physics.reset();
+        let qpos = self.physics.data_mut().qpos_mut();
+        for d in &self.drones {
+            qpos[d.qpos_x] = random.uniform(-jitter, jitter);
+            qpos[d.qpos_x + 1] = random.uniform(-jitter, jitter);
+        }
+        self.physics.data_mut().forward();
+        self.physics.check_warnings()?;
+        let defaults: Vec<f64> = self.spec.pdps.iter().map(|p| p.default).collect();
+        self.pdps = SwarmPdps::from_vector(&defaults, &self.spec.pdps)?;
+        Ok(self.begin_episode())
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<Step, SimError> {
+        if !self.running {
+            return Err(SimError::NotRunning(if self.step_count == 0 {
+                "before reset"
+            } else {
+                "after the episode ended"
+            }));
+        }
+        check_action(&self.spec, action)?;
+        let pdps = SwarmPdps::from_vector(action, &self.spec.pdps)?;
+        self.pdps = pdps;
+        let before = self.mean_goal_distance();
+        let velocities = self.plant().commanded_velocities(&self.positions, &pdps);
+        let ctrl = self.physics.data_mut().ctrl_mut();
+        for (d, v) in self.drones.iter().zip(&velocities) {
+            ctrl[d.actuator_vx] = v[0];
+            ctrl[d.actuator_vx + 1] = v[1];
+        }
+        self.physics.legacy_step(self.config.n_sub_steps);
+        if let Err(e) = self.physics.check_warnings() {
+            self.running = false;
+            return Err(e);
+        }
+        self.read_positions();
+        let safety = self.plant().safety(&self.positions);
+        let reward = before - self.mean_goal_distance()
+            - self.config.collision_penalty * f64::from(safety.collisions);
+        self.step_count += 1;
+        let goal = self.config.layout.goal;
+        let arrived = self
+            .positions
+            .iter()
+            .all(|p| norm(sub(goal, *p)) <= self.config.layout.goal_radius);
+        let done = arrived || self.step_count >= self.config.episode_steps;
+        self.running = !done;
+        Ok(Step {
+            observation: self.observation(),
+            reward,
+            pdps: pdps.to_vector(),
+            safety,
+            done,
+        })
+    }
+
+    fn observation(&self) -> Vec<f64> {
+        let qvel = self.physics.data().qvel();
+        let mut out = Vec::with_capacity(self.spec.observation_dim);
+        for (p, d) in self.positions.iter().zip(&self.drones) {
+            out.extend_from_slice(&[p[0], p[1], qvel[d.qvel_x], qvel[d.qvel_x + 1]]);
+        }
+        out
+    }
+
+    fn pdps(&self) -> Vec<f64> {
+        self.pdps.to_vector()
+    }
+
+    fn integration_state(&self) -> Vec<f64> {
+        self.physics.integration_state()
+    }
+
+    fn restore(&mut self, state: &[f64]) -> Result<Vec<f64>, SimError> {
+        self.physics.set_integration_state(state)?;
+        Ok(self.begin_episode())
+    }
+
+    fn physics(&self) -> &Physics {
+        &self.physics
+    }
+}
