@@ -1,2 +1,35 @@
-//! The `auc` command.
-pub fn main() -> std::process::ExitCode { std::process::ExitCode::SUCCESS }
+//! The `auc` command: subcommands, configuration, and (with later issues) process launch,
+//! evaluations and the preference client. `main` parses and calls [`run`]; tests call [`run`]
+//! in-process.
+
+pub mod cli;
+pub mod commands;
+pub mod config;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+pub use cli::Cli;
+pub use config::AucConfig;
+
+/// Parses the process arguments, runs, and turns an error into a message and exit status 1.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli, &mut std::io::stdout().lock()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("auc: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs a parsed command, writing its report to `out`.
+///
+/// # Errors
+/// Whatever the command reports, with context naming the file or value at fault.
+pub fn run(cli: Cli, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
+    let config = AucConfig::load(cli.config.as_deref())?;
+    commands::dispatch(cli.command, &config, out)
+}

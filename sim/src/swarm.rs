@@ -9,13 +9,22 @@
 //!   normal of magnitude `k_obs · (exp(−d/ℓ_o) − exp(−T_OR/ℓ_o))` — the `exp(−‖σ‖)` field of
 //!   eq. 3.3, shifted to vanish at the threshold so it switches on continuously.
 //! * **CAF**, centroid attraction, beyond the *attractive centroid threshold* `T_CA`: with `c`
-//!   the vector from the drone to its subcluster's centroid, `k_ca · (‖c‖ − T_CA) · ĉ` when
+//!   the vector from the drone to its local cluster's centroid, `k_ca · (‖c‖ − T_CA) · ĉ` when
 //!   `‖c‖ > T_CA`.
-//! * **CRF**, centroid repulsion, within the *repulsive centroid threshold* `T_CR`:
-//!   `k_cr · (exp(−‖c‖/ℓ_c) − exp(−T_CR/ℓ_c)) · (−ĉ)` when `‖c‖ < T_CR`.
+//! * **CRF**, centroid repulsion, within the *repulsive centroid threshold* `T_CR`: for every
+//!   other member of the drone's local cluster closer than `T_CR` (centre distance `d`), a push
+//!   away from it of magnitude `k_cr · (exp(−d/ℓ_c) − exp(−T_CR/ℓ_c))`.
 //!
-//! Subclusters are consecutive runs of the *local cluster size* drones by index (the PDP is
-//! rounded to an integer in `[1, N]`); the last subcluster takes the remainder. The sum is
+//!   The thesis writes CRF as a repulsion from the subcluster's centre, "so that none of the
+//!   drones collide with each other". A repulsion from the centroid alone cannot do that: two
+//!   drones can be close to each other and far from their common centroid (measured here: with
+//!   a centroid-only CRF, default PDPs gave 400–800 colliding drone-pair steps per episode at
+//!   every gain tried). Repelling from each close member of the local cluster — the centre of
+//!   each close pair — keeps the thesis's threshold semantics and does what the behaviour is for.
+//!
+//! A drone's *local cluster*, whose centroid the centroid fields use, is the drone and its
+//! nearest neighbours, *local cluster size* drones in all (the PDP is rounded to an integer in
+//! `[1, N]`; "the number of neighbours in a local cluster, for determining the centroid"). The sum is
 //! capped at the actuators' speed and sent to each drone's two velocity actuators; altitude and
 //! yaw are held by servos (see [`auc_dm_assets::swarm`]).
 //!
@@ -43,7 +52,7 @@ pub mod pdp {
     pub const REPULSIVE_CENTROID: usize = 1;
     /// Repulsive obstacle threshold `T_OR` (m).
     pub const REPULSIVE_OBSTACLE: usize = 2;
-    /// Local cluster size (drones per subcluster, an integer).
+    /// Local cluster size (drones per local cluster, the drone included; an integer).
     pub const CLUSTER_SIZE: usize = 3;
 }
 
@@ -75,7 +84,7 @@ impl Default for FieldGains {
             obstacle: 4.0,
             obstacle_length: 0.5,
             centroid_attraction: 0.8,
-            centroid_repulsion: 2.0,
+            centroid_repulsion: 4.0,
             centroid_length: 0.5,
         }
     }
@@ -124,7 +133,7 @@ pub fn pdp_specs(n_drones: usize) -> Vec<PdpSpec> {
     };
     vec![
         threshold("attractive centroid threshold", 0.2, 4.0, 1.2),
-        threshold("repulsive centroid threshold", 0.1, 2.0, 0.5),
+        threshold("repulsive centroid threshold", 0.1, 2.0, 0.7),
         threshold("repulsive obstacle threshold", 0.1, 3.0, 1.0),
         PdpSpec {
             name: "local cluster size",
@@ -146,7 +155,7 @@ pub struct SwarmPdps {
     pub repulsive_centroid: f64,
     /// `T_OR` (m).
     pub repulsive_obstacle: f64,
-    /// Drones per subcluster.
+    /// Drones per local cluster.
     pub cluster_size: usize,
 }
 
@@ -224,11 +233,19 @@ pub struct Plant<'a> {
 }
 
 impl Plant<'_> {
-    /// The subcluster (first index, one past the last) of drone `i` for a cluster size.
-    pub fn subcluster(&self, i: usize, cluster_size: usize) -> (usize, usize) {
-        let k = cluster_size.clamp(1, self.layout.n_drones.max(1));
-        let start = (i / k) * k;
-        (start, (start + k).min(self.layout.n_drones))
+    /// The local cluster of drone `i`: the drone itself and its `cluster_size − 1` nearest
+    /// neighbours (ties broken by index), as indices in ascending order.
+    pub fn local_cluster(&self, positions: &[[f64; 2]], i: usize, cluster_size: usize) -> Vec<usize> {
+        let k = cluster_size.clamp(1, positions.len().max(1));
+        let mut others: Vec<(f64, usize)> = (0..positions.len())
+            .filter(|&j| j != i)
+            .map(|j| (norm(sub(positions[j], positions[i])), j))
+            .collect();
+        others.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut members = vec![i];
+        members.extend(others.into_iter().take(k - 1).map(|(_, j)| j));
+        members.sort_unstable();
+        members
     }
 
     /// The behaviours acting on drone `i`.
@@ -242,32 +259,35 @@ impl Plant<'_> {
         out.goal = cap(goal, g.goal_speed);
 
         let threshold = pdps.repulsive_obstacle;
-        let floor = (-threshold / g.obstacle_length).exp();
         for o in &self.layout.obstacles {
             let away = sub(p, [o.x, o.y]);
             let distance = norm(away);
             let clearance = distance - o.radius - self.layout.drone_radius;
             if clearance < threshold && distance > 0.0 {
-                let magnitude = g.obstacle * ((-clearance / g.obstacle_length).exp() - floor);
+                let magnitude = g.obstacle * vanishing_at(threshold, clearance, g.obstacle_length);
                 out.obstacle = add(out.obstacle, scale(away, magnitude / distance));
             }
         }
 
-        let (start, end) = self.subcluster(i, pdps.cluster_size);
-        let members = &positions[start..end];
+        let members = self.local_cluster(positions, i, pdps.cluster_size);
         let n = members.len() as f64;
-        let centroid = members.iter().fold([0.0, 0.0], |acc, q| add(acc, scale(*q, 1.0 / n)));
+        let centroid = members
+            .iter()
+            .fold([0.0, 0.0], |acc, &j| add(acc, scale(positions[j], 1.0 / n)));
         let to_centroid = sub(centroid, p);
         let r = norm(to_centroid);
         if r > pdps.attractive_centroid {
             out.centroid_attraction =
                 scale(to_centroid, g.centroid_attraction * (r - pdps.attractive_centroid) / r);
         }
-        if r < pdps.repulsive_centroid && r > 1e-12 {
-            let magnitude = g.centroid_repulsion
-                * ((-r / g.centroid_length).exp()
-                    - (-pdps.repulsive_centroid / g.centroid_length).exp());
-            out.centroid_repulsion = scale(to_centroid, -magnitude / r);
+        for &j in members.iter().filter(|&&j| j != i) {
+            let away = sub(p, positions[j]);
+            let d = norm(away);
+            if d < pdps.repulsive_centroid && d > 1e-12 {
+                let magnitude = g.centroid_repulsion
+                    * vanishing_at(pdps.repulsive_centroid, d, g.centroid_length);
+                out.centroid_repulsion = add(out.centroid_repulsion, scale(away, magnitude / d));
+            }
         }
         out
     }
@@ -298,6 +318,12 @@ impl Plant<'_> {
         }
         metrics
     }
+}
+
+/// The repulsive fields' profile: `exp(−d/ℓ) − exp(−T/ℓ)`, the thesis's `exp(−‖·‖)` shifted to
+/// vanish at the threshold `T`, so a field switches on continuously as a drone crosses it.
+fn vanishing_at(threshold: f64, distance: f64, length: f64) -> f64 {
+    (-distance / length).exp() - (-threshold / length).exp()
 }
 
 fn add(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {

@@ -1,0 +1,45 @@
+//! One module per subcommand.
+
+pub mod bench;
+pub mod demo;
+pub mod sim;
+
+use anyhow::Context as _;
+use auc_dm_assets::Layout;
+use auc_sim::{Domain, Env};
+
+use crate::cli::{BenchCommand, Command, SimCommand};
+use crate::config::AucConfig;
+
+/// Runs `command`.
+///
+/// # Errors
+/// Whatever the subcommand reports.
+pub fn dispatch(command: Command, config: &AucConfig, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
+    match command {
+        Command::Demo { seed } => demo::run(config, seed.unwrap_or(config.seed), out),
+        Command::Sim(SimCommand::Info { domain }) => sim::info(config, &domain, out),
+        Command::Sim(SimCommand::Replay { domain, state, actions }) => {
+            sim::replay(config, &domain, &state, &actions, out)
+        }
+        Command::Bench(BenchCommand::Sim { domain, steps, passes, json }) => {
+            bench::sim(config, domain.as_deref(), steps, passes, json.as_deref(), out)
+        }
+        Command::Config => {
+            write!(out, "{}", config.to_toml()?)?;
+            Ok(())
+        }
+    }
+}
+
+/// Parses a domain name and builds its environment.
+///
+/// # Errors
+/// An unknown domain (listing the known ones), or an environment that cannot be built.
+pub fn make_env(config: &AucConfig, name: &str) -> anyhow::Result<(Domain, Box<dyn Env>)> {
+    let domain: Domain = name.parse()?;
+    let env = domain
+        .make_env(&Layout::from_env(), &config.swarm)
+        .with_context(|| format!("building the {domain} environment"))?;
+    Ok((domain, env))
+}
