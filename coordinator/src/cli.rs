@@ -71,8 +71,8 @@ pub enum BenchCommand {
         /// Control steps per timed pass.
         #[arg(long, default_value_t = 3000)]
         steps: usize,
-        /// Timed passes per side; the best is kept.
-        #[arg(long, default_value_t = 5)]
+        /// Timed passes per side, alternating; the best is kept.
+        #[arg(long, default_value_t = 9)]
         passes: usize,
         /// Also write the results as JSON to this file.
         #[arg(long)]

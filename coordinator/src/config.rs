@@ -8,22 +8,13 @@ use serde::{Deserialize, Serialize};
 
 /// Everything `auc` can be configured with; every field has a default, unknown fields are
 /// refused.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AucConfig {
     /// The run seed: every random draw of a run derives from it.
     pub seed: u64,
     /// The drone-swarm domain.
     pub swarm: SwarmConfig,
-}
-
-impl Default for AucConfig {
-    fn default() -> Self {
-        Self {
-            seed: 0,
-            swarm: SwarmConfig::default(),
-        }
-    }
 }
 
 impl AucConfig {
@@ -40,7 +31,11 @@ impl AucConfig {
             .with_context(|| format!("reading configuration {}", path.display()))?;
         let config: Self =
             toml::from_str(&text).with_context(|| format!("configuration {}", path.display()))?;
-        config.swarm.layout.validate().with_context(|| format!("configuration {}", path.display()))?;
+        config
+            .swarm
+            .layout
+            .validate()
+            .with_context(|| format!("configuration {}", path.display()))?;
         Ok(config)
     }
 

@@ -100,7 +100,12 @@ pub fn model_files(task: DmcTask, layout: &Layout) -> Result<ModelFiles, AssetEr
     };
     let includes = COMMON_FILES
         .iter()
-        .map(|name| Ok((format!("common/{name}"), read(suite.join("common").join(name))?)))
+        .map(|name| {
+            Ok((
+                format!("common/{name}"),
+                read(suite.join("common").join(name))?,
+            ))
+        })
         .collect::<Result<Vec<_>, AssetError>>()?;
     Ok(ModelFiles {
         main_name: task.suite_file().into(),
@@ -138,7 +143,11 @@ pub fn quadruped_walk_xml(raw: &str, floor_size: f64) -> Result<String, AssetErr
         .attribute_node("size")
         .ok_or_else(|| mjcf_error("the floor geom has no size".into()))?;
     // Python formats the float as f'{floor_size} {floor_size} .5'.
-    let size_text = format!("{} {} .5", python_float(floor_size), python_float(floor_size));
+    let size_text = format!(
+        "{} {} .5",
+        python_float(floor_size),
+        python_float(floor_size)
+    );
     cuts.push((size.range_value(), size_text));
     for wall in ["wall_px", "wall_py", "wall_nx", "wall_ny"] {
         cuts.push((find("geom", wall)?.range(), String::new()));
@@ -201,19 +210,27 @@ mod tests {
     #[test]
     fn the_walk_variant_keeps_the_body_and_drops_walls_ball_target_terrain_and_rangefinders() {
         let sut = quadruped_walk_xml(MINI_QUADRUPED, 10.0).unwrap();
-        assert!(sut.contains(r#"<geom name="floor" type="plane" size="10.0 10.0 .5"/>"#), "{sut}");
+        assert!(
+            sut.contains(r#"<geom name="floor" type="plane" size="10.0 10.0 .5"/>"#),
+            "{sut}"
+        );
         for gone in ["wall_", "ball", "\"target\"", "terrain", "<rangefinder"] {
             assert!(!sut.contains(gone), "{gone} is still in {sut}");
         }
         assert!(sut.contains(r#"<velocimeter name="velocimeter""#));
-        assert!(sut.contains(r#"<site name="rf_00"/>"#), "rangefinder sites stay, as in dm_control");
+        assert!(
+            sut.contains(r#"<site name="rf_00"/>"#),
+            "rangefinder sites stay, as in dm_control"
+        );
         roxmltree::Document::parse(&sut).unwrap();
     }
 
     #[test]
     fn a_quadruped_without_its_ball_is_refused_by_name() {
         let without_ball = MINI_QUADRUPED.replace(r#"name="ball""#, r#"name="sphere""#);
-        let message = quadruped_walk_xml(&without_ball, 10.0).unwrap_err().to_string();
+        let message = quadruped_walk_xml(&without_ball, 10.0)
+            .unwrap_err()
+            .to_string();
         assert!(message.contains(r#"<body name="ball">"#), "{message}");
     }
 

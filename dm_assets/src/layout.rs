@@ -56,7 +56,11 @@ impl Layout {
     /// The layout this process uses: the workspace's `.deps` folder (as compiled in), with each
     /// part overridden by its environment variable where one is set.
     pub fn from_env() -> Self {
-        let var = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty()).map(PathBuf::from);
+        let var = |name: &str| {
+            std::env::var_os(name)
+                .filter(|v| !v.is_empty())
+                .map(PathBuf::from)
+        };
         let mut layout = Self::under(var(DEPS_DIR_VAR).unwrap_or_else(default_root));
         if let Some(dir) = var(MUJOCO_DIR_VAR) {
             layout.mujoco_lib_dir = dir;

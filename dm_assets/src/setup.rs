@@ -48,7 +48,11 @@ pub fn ensure(layout: &Layout, fetcher: &Fetcher) -> Result<Report, AssetError> 
     Ok(report)
 }
 
-fn ensure_mujoco(layout: &Layout, fetcher: &Fetcher, report: &mut Report) -> Result<(), AssetError> {
+fn ensure_mujoco(
+    layout: &Layout,
+    fetcher: &Fetcher,
+    report: &mut Report,
+) -> Result<(), AssetError> {
     if !layout.mujoco_is_managed() {
         layout.check_mujoco()?;
         report.lines.push(format!(
@@ -57,22 +61,31 @@ fn ensure_mujoco(layout: &Layout, fetcher: &Fetcher, report: &mut Report) -> Res
         ));
         return Ok(());
     }
-    let versioned = layout.mujoco_lib_dir.join(format!("libmujoco.so.{MUJOCO_VERSION}"));
+    let versioned = layout
+        .mujoco_lib_dir
+        .join(format!("libmujoco.so.{MUJOCO_VERSION}"));
     let link = layout.mujoco_lib_dir.join("libmujoco.so");
     if !versioned.is_file() {
         let wheel = wheel(layout, fetcher, &MUJOCO_WHEEL)?;
         let member = format!("mujoco/libmujoco.so.{MUJOCO_VERSION}");
         unpack(&wheel, &[(member.as_str(), versioned.clone())])?;
-        report.lines.push(format!("MuJoCo: unpacked {}", versioned.display()));
+        report
+            .lines
+            .push(format!("MuJoCo: unpacked {}", versioned.display()));
     }
     if !link.is_file() {
         let _ = std::fs::remove_file(&link);
         let target = format!("libmujoco.so.{MUJOCO_VERSION}");
         std::os::unix::fs::symlink(&target, &link)
             .map_err(|e| AssetError::io("linking", &link, e))?;
-        report.lines.push(format!("MuJoCo: linked {} -> {target}", link.display()));
+        report
+            .lines
+            .push(format!("MuJoCo: linked {} -> {target}", link.display()));
     }
-    report.lines.push(format!("MuJoCo {MUJOCO_VERSION}: {}", layout.mujoco_lib_dir.display()));
+    report.lines.push(format!(
+        "MuJoCo {MUJOCO_VERSION}: {}",
+        layout.mujoco_lib_dir.display()
+    ));
     Ok(())
 }
 
@@ -93,10 +106,17 @@ fn ensure_dm_control(
         let wheel = wheel(layout, fetcher, &DM_CONTROL_WHEEL)?;
         let members: Vec<(String, PathBuf)> = DM_CONTROL_FILES
             .iter()
-            .map(|file| (format!("dm_control/{file}"), layout.dm_control_dir.join(file)))
+            .map(|file| {
+                (
+                    format!("dm_control/{file}"),
+                    layout.dm_control_dir.join(file),
+                )
+            })
             .collect();
-        let members: Vec<(&str, PathBuf)> =
-            members.iter().map(|(m, p)| (m.as_str(), p.clone())).collect();
+        let members: Vec<(&str, PathBuf)> = members
+            .iter()
+            .map(|(m, p)| (m.as_str(), p.clone()))
+            .collect();
         unpack(&wheel, &members)?;
         report.lines.push(format!(
             "dm_control: unpacked {} model files into {}",
@@ -137,10 +157,17 @@ const DM_CONTROL_WHEEL: WheelSpec = WheelSpec {
 /// on the Python version, so we always ask for the CPython 3.11 wheel.
 fn pip_platform_args() -> Vec<String> {
     let arch = std::env::consts::ARCH;
-    ["--platform", &format!("manylinux_2_28_{arch}"), "--python-version", "3.11", "--implementation", "cp"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect()
+    [
+        "--platform",
+        &format!("manylinux_2_28_{arch}"),
+        "--python-version",
+        "3.11",
+        "--implementation",
+        "cp",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
 }
 
 /// The cached wheel, downloading it first where needed.
@@ -152,7 +179,15 @@ fn wheel(layout: &Layout, fetcher: &Fetcher, spec: &WheelSpec) -> Result<PathBuf
     std::fs::create_dir_all(&dir).map_err(|e| AssetError::io("creating", &dir, e))?;
     let mut command = Command::new(&fetcher.python);
     command
-        .args(["-m", "pip", "download", "--no-deps", "--only-binary=:all:", "--disable-pip-version-check", "--dest"])
+        .args([
+            "-m",
+            "pip",
+            "download",
+            "--no-deps",
+            "--only-binary=:all:",
+            "--disable-pip-version-check",
+            "--dest",
+        ])
         .arg(&dir)
         .arg(spec.requirement);
     if spec.binary {
@@ -187,11 +222,19 @@ fn wheel(layout: &Layout, fetcher: &Fetcher, spec: &WheelSpec) -> Result<PathBuf
 }
 
 fn manual_fetch_hint(spec: &WheelSpec, dir: &Path) -> String {
-    let platform = if spec.binary { format!(" {}", pip_platform_args().join(" ")) } else { String::new() };
-    let fallback = if spec.binary {
-        format!("or set {MUJOCO_DIR_VAR} to a folder holding libmujoco.so of MuJoCo {MUJOCO_VERSION}")
+    let platform = if spec.binary {
+        format!(" {}", pip_platform_args().join(" "))
     } else {
-        format!("or set {DM_CONTROL_DIR_VAR} to an unpacked dm_control {DM_CONTROL_VERSION} package folder")
+        String::new()
+    };
+    let fallback = if spec.binary {
+        format!(
+            "or set {MUJOCO_DIR_VAR} to a folder holding libmujoco.so of MuJoCo {MUJOCO_VERSION}"
+        )
+    } else {
+        format!(
+            "or set {DM_CONTROL_DIR_VAR} to an unpacked dm_control {DM_CONTROL_VERSION} package folder"
+        )
     };
     format!(
         "to provide it by hand, run `python3 -m pip download --no-deps --only-binary=:all:{platform} \
@@ -271,9 +314,13 @@ mod tests {
         std::fs::create_dir_all(path.parent().unwrap()).unwrap();
         let mut zip = zip::ZipWriter::new(std::fs::File::create(path).unwrap());
         for file in DM_CONTROL_FILES {
-            zip.start_file(format!("dm_control/{file}"), zip::write::SimpleFileOptions::default())
+            zip.start_file(
+                format!("dm_control/{file}"),
+                zip::write::SimpleFileOptions::default(),
+            )
+            .unwrap();
+            zip.write_all(format!("<mujoco model=\"{file}\"/>").as_bytes())
                 .unwrap();
-            zip.write_all(format!("<mujoco model=\"{file}\"/>").as_bytes()).unwrap();
         }
         zip.finish().unwrap();
     }
@@ -282,8 +329,14 @@ mod tests {
     fn a_cached_wheel_is_unpacked_without_running_pip_and_a_second_run_does_nothing() {
         let root = scratch("cached");
         let layout = Layout::under(&root);
-        fake_dm_control_wheel(&layout.wheels_dir().join("dm_control-1.0.50-py3-none-any.whl"));
-        let no_python = Fetcher { python: "/nonexistent/python3".into() };
+        fake_dm_control_wheel(
+            &layout
+                .wheels_dir()
+                .join("dm_control-1.0.50-py3-none-any.whl"),
+        );
+        let no_python = Fetcher {
+            python: "/nonexistent/python3".into(),
+        };
         let mut report = Report::default();
         ensure_dm_control(&layout, &no_python, &mut report).unwrap();
         assert!(layout.check_dm_control().is_ok());
@@ -292,7 +345,10 @@ mod tests {
 
         let mut again = Report::default();
         ensure_dm_control(&layout, &no_python, &mut again).unwrap();
-        assert!(again.lines.iter().all(|l| !l.contains("unpacked")), "{again:?}");
+        assert!(
+            again.lines.iter().all(|l| !l.contains("unpacked")),
+            "{again:?}"
+        );
         std::fs::remove_dir_all(root).unwrap();
     }
 
@@ -300,11 +356,16 @@ mod tests {
     fn without_network_or_cache_the_error_names_the_wheel_and_how_to_provide_it() {
         let root = scratch("offline");
         let layout = Layout::under(&root);
-        let no_python = Fetcher { python: "/nonexistent/python3".into() };
+        let no_python = Fetcher {
+            python: "/nonexistent/python3".into(),
+        };
         let message = ensure(&layout, &no_python).unwrap_err().to_string();
         assert!(message.contains("mujoco==3.17.0"), "{message}");
         assert!(message.contains("pip download"), "{message}");
-        assert!(message.contains(&layout.wheels_dir().display().to_string()), "{message}");
+        assert!(
+            message.contains(&layout.wheels_dir().display().to_string()),
+            "{message}"
+        );
         assert!(message.contains(MUJOCO_DIR_VAR), "{message}");
         let _ = std::fs::remove_dir_all(root);
     }
@@ -317,7 +378,10 @@ mod tests {
         let message = unpack(&wheel, &[("mujoco/libmujoco.so.3.17.0", root.join("lib"))])
             .unwrap_err()
             .to_string();
-        assert!(message.contains("no member mujoco/libmujoco.so.3.17.0"), "{message}");
+        assert!(
+            message.contains("no member mujoco/libmujoco.so.3.17.0"),
+            "{message}"
+        );
         std::fs::remove_dir_all(root).unwrap();
     }
 
@@ -326,7 +390,9 @@ mod tests {
         let root = scratch("user");
         let mut layout = Layout::under(&root);
         layout.mujoco_lib_dir = root.join("elsewhere");
-        let message = ensure(&layout, &Fetcher::default()).unwrap_err().to_string();
+        let message = ensure(&layout, &Fetcher::default())
+            .unwrap_err()
+            .to_string();
         assert!(message.contains("elsewhere/libmujoco.so"), "{message}");
         assert!(!root.join("wheels").exists());
     }

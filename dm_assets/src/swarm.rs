@@ -71,11 +71,31 @@ impl Default for SwarmLayout {
             goal: [8.0, 0.0],
             goal_radius: 1.5,
             obstacles: vec![
-                Obstacle { x: -3.5, y: 0.9, radius: 0.6 },
-                Obstacle { x: -1.0, y: -0.8, radius: 0.7 },
-                Obstacle { x: 1.5, y: 1.4, radius: 0.5 },
-                Obstacle { x: 3.5, y: -0.3, radius: 0.6 },
-                Obstacle { x: 0.2, y: 3.0, radius: 0.5 },
+                Obstacle {
+                    x: -3.5,
+                    y: 0.9,
+                    radius: 0.6,
+                },
+                Obstacle {
+                    x: -1.0,
+                    y: -0.8,
+                    radius: 0.7,
+                },
+                Obstacle {
+                    x: 1.5,
+                    y: 1.4,
+                    radius: 0.5,
+                },
+                Obstacle {
+                    x: 3.5,
+                    y: -0.3,
+                    radius: 0.6,
+                },
+                Obstacle {
+                    x: 0.2,
+                    y: 3.0,
+                    radius: 0.5,
+                },
             ],
             obstacle_height: 2.5,
             arena_half_size: 12.0,
@@ -134,7 +154,10 @@ impl SwarmLayout {
         let rows = self.n_drones.div_ceil(cols);
         let (row, col) = (i / cols, i % cols);
         let offset = |k: usize, n: usize| (k as f64 - (n as f64 - 1.0) / 2.0) * self.start_spacing;
-        [self.start[0] + offset(row, rows), self.start[1] + offset(col, cols)]
+        [
+            self.start[0] + offset(row, rows),
+            self.start[1] + offset(col, cols),
+        ]
     }
 
     /// The MJCF text of the swarm.
@@ -153,13 +176,23 @@ impl SwarmLayout {
         let r = self.drone_radius;
         let v = self.max_speed;
         writeln!(x, r#"<mujoco model="drone_swarm">"#)?;
-        writeln!(x, r#"  <option timestep="{}" integrator="implicitfast"/>"#, self.timestep)?;
+        writeln!(
+            x,
+            r#"  <option timestep="{}" integrator="implicitfast"/>"#,
+            self.timestep
+        )?;
         writeln!(x, r#"  <default>"#)?;
         writeln!(x, r#"    <joint damping="0" armature="0.001"/>"#)?;
-        writeln!(x, r#"    <geom contype="1" conaffinity="1" condim="3" friction="0.3 0.005 0.0001"/>"#)?;
+        writeln!(
+            x,
+            r#"    <geom contype="1" conaffinity="1" condim="3" friction="0.3 0.005 0.0001"/>"#
+        )?;
         writeln!(x, r#"  </default>"#)?;
         writeln!(x, r#"  <worldbody>"#)?;
-        writeln!(x, r#"    <light pos="0 0 20" dir="0 0 -1" directional="true"/>"#)?;
+        writeln!(
+            x,
+            r#"    <light pos="0 0 20" dir="0 0 -1" directional="true"/>"#
+        )?;
         let a = self.arena_half_size;
         writeln!(
             x,
@@ -185,8 +218,16 @@ impl SwarmLayout {
                 r#"    <body name="drone_{i}" pos="{px} {py} {}" gravcomp="1">"#,
                 self.altitude
             )?;
-            for (axis, kind, dir) in [("x", "slide", "1 0 0"), ("y", "slide", "0 1 0"), ("z", "slide", "0 0 1"), ("yaw", "hinge", "0 0 1")] {
-                writeln!(x, r#"      <joint name="drone_{i}_{axis}" type="{kind}" axis="{dir}"/>"#)?;
+            for (axis, kind, dir) in [
+                ("x", "slide", "1 0 0"),
+                ("y", "slide", "0 1 0"),
+                ("z", "slide", "0 0 1"),
+                ("yaw", "hinge", "0 0 1"),
+            ] {
+                writeln!(
+                    x,
+                    r#"      <joint name="drone_{i}_{axis}" type="{kind}" axis="{dir}"/>"#
+                )?;
             }
             writeln!(
                 x,
@@ -232,7 +273,10 @@ mod tests {
         let named = |tag: &str, prefix: &str| {
             doc.descendants()
                 .filter(|n| n.has_tag_name(tag))
-                .filter(|n| n.attribute("name").is_some_and(|name| name.starts_with(prefix)))
+                .filter(|n| {
+                    n.attribute("name")
+                        .is_some_and(|name| name.starts_with(prefix))
+                })
                 .count()
         };
         assert_eq!(named("body", "drone_"), sut.n_drones);
@@ -258,7 +302,10 @@ mod tests {
 
     #[test]
     fn a_layout_with_a_negative_radius_is_refused_by_field() {
-        let sut = SwarmLayout { drone_radius: -1.0, ..SwarmLayout::default() };
+        let sut = SwarmLayout {
+            drone_radius: -1.0,
+            ..SwarmLayout::default()
+        };
         let message = sut.mjcf().unwrap_err().to_string();
         assert!(message.contains("drone_radius"), "{message}");
     }

@@ -49,7 +49,10 @@ pub fn bench_env(
             if spec.domain == crate::swarm::DOMAIN {
                 spec.pdps.iter().map(|p| p.default).collect()
             } else {
-                spec.action_bounds.iter().map(|&(lo, hi)| random.uniform(lo, hi)).collect()
+                spec.action_bounds
+                    .iter()
+                    .map(|&(lo, hi)| random.uniform(lo, hi))
+                    .collect()
             }
         })
         .collect();

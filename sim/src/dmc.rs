@@ -168,14 +168,24 @@ impl DmcEnv {
 
     fn observation_layout(&self) -> Vec<(String, usize)> {
         let m = self.physics.model().ffi();
-        let (nbody, nq, nv, na) = (m.nbody as usize, m.nq as usize, m.nv as usize, m.na as usize);
+        let (nbody, nq, nv, na) = (
+            m.nbody as usize,
+            m.nq as usize,
+            m.nv as usize,
+            m.na as usize,
+        );
         let named = |pairs: &[(&str, usize)]| {
-            pairs.iter().map(|(name, n)| ((*name).to_string(), *n)).collect()
+            pairs
+                .iter()
+                .map(|(name, n)| ((*name).to_string(), *n))
+                .collect()
         };
         match &self.reader {
-            Reader::Walker { .. } => {
-                named(&[("orientations", 2 * (nbody - 1)), ("height", 1), ("velocity", nv)])
-            }
+            Reader::Walker { .. } => named(&[
+                ("orientations", 2 * (nbody - 1)),
+                ("height", 1),
+                ("velocity", nv),
+            ]),
             Reader::Cheetah { .. } => named(&[("position", nq - 1), ("velocity", nv)]),
             Reader::Quadruped {
                 hinge_qpos,
@@ -332,12 +342,23 @@ impl DmcEnv {
             }
             Reader::Cheetah { .. } => {
                 let run_speed = constants(self.task).target_speed;
-                tolerance(speed, (run_speed, f64::INFINITY), run_speed, Sigmoid::Linear, 0.0)
+                tolerance(
+                    speed,
+                    (run_speed, f64::INFINITY),
+                    run_speed,
+                    Sigmoid::Linear,
+                    0.0,
+                )
             }
             Reader::Quadruped { torso, .. } => {
                 let desired = constants(self.task).target_speed;
-                let move_reward =
-                    tolerance(speed, (desired, f64::INFINITY), desired, Sigmoid::Linear, 0.5);
+                let move_reward = tolerance(
+                    speed,
+                    (desired, f64::INFINITY),
+                    desired,
+                    Sigmoid::Linear,
+                    0.5,
+                );
                 // `_upright_reward(physics)` with deviation_angle = 0: cos(deg2rad(0)) = 1.
                 let deviation = 1.0;
                 let upright = tolerance(
@@ -384,15 +405,26 @@ impl Reader {
                 let sensors_of = |types: &[mjtSensor]| -> Vec<(usize, usize)> {
                     (0..model.ffi().nsensor as usize)
                         .filter(|&s| types.contains(&model.sensor_type()[s]))
-                        .map(|s| (model.sensor_adr()[s] as usize, model.sensor_dim()[s] as usize))
+                        .map(|s| {
+                            (
+                                model.sensor_adr()[s] as usize,
+                                model.sensor_dim()[s] as usize,
+                            )
+                        })
                         .collect()
                 };
                 let root = physics.id(domain, MjtObjBase::mjOBJ_JOINT, "root")?;
                 Self::Quadruped {
                     torso: body("torso")?,
                     velocimeter_adr: sensor_adr("velocimeter")?,
-                    hinge_qpos: hinges.iter().map(|&j| model.jnt_qposadr()[j] as usize).collect(),
-                    hinge_qvel: hinges.iter().map(|&j| model.jnt_dofadr()[j] as usize).collect(),
+                    hinge_qpos: hinges
+                        .iter()
+                        .map(|&j| model.jnt_qposadr()[j] as usize)
+                        .collect(),
+                    hinge_qvel: hinges
+                        .iter()
+                        .map(|&j| model.jnt_dofadr()[j] as usize)
+                        .collect(),
                     imu: sensors_of(&[mjtSensor::mjSENS_GYRO, mjtSensor::mjSENS_ACCELEROMETER]),
                     force_torque: sensors_of(&[mjtSensor::mjSENS_FORCE, mjtSensor::mjSENS_TORQUE]),
                     root_qpos_adr: model.jnt_qposadr()[root] as usize,

@@ -82,6 +82,9 @@ mod tests {
     fn an_unknown_domain_is_refused_with_the_known_ones_listed() {
         let message = "walker-run".parse::<Domain>().unwrap_err().to_string();
         assert!(message.contains("'walker-run'"), "{message}");
-        assert!(message.contains("drone-swarm, walker-walk, cheetah-run, quadruped-walk"), "{message}");
+        assert!(
+            message.contains("drone-swarm, walker-walk, cheetah-run, quadruped-walk"),
+            "{message}"
+        );
     }
 }

@@ -141,7 +141,10 @@ mod tests {
     #[test]
     fn uniform_matches_numpy_to_the_bit() {
         let mut sut = RandomState::new(7);
-        assert_eq!(sut.uniform(-std::f64::consts::PI, std::f64::consts::PI), -2.662_133_530_979_337_2);
+        assert_eq!(
+            sut.uniform(-std::f64::consts::PI, std::f64::consts::PI),
+            -2.662_133_530_979_337_2
+        );
         assert_eq!(sut.uniform(-1.0, 2.5), 1.729_715_772_840_401_1);
     }
 

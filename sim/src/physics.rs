@@ -49,8 +49,8 @@ impl Physics {
             vfs.add_from_buffer(name, bytes)
                 .map_err(|e| load_error(format!("{name}: {e}")))?;
         }
-        let model = MjModel::from_xml_vfs(&files.main_name, &vfs)
-            .map_err(|e| load_error(e.to_string()))?;
+        let model =
+            MjModel::from_xml_vfs(&files.main_name, &vfs).map_err(|e| load_error(e.to_string()))?;
         Ok(Self::from_model(model))
     }
 
@@ -93,11 +93,13 @@ impl Physics {
     /// # Errors
     /// [`SimError::MissingElement`].
     pub fn id(&self, domain: &str, kind: MjtObjBase, name: &str) -> Result<usize, SimError> {
-        self.model().name_to_id(kind, name).ok_or_else(|| SimError::MissingElement {
-            domain: domain.into(),
-            kind: kind_name(kind),
-            name: name.into(),
-        })
+        self.model()
+            .name_to_id(kind, name)
+            .ok_or_else(|| SimError::MissingElement {
+                domain: domain.into(),
+                kind: kind_name(kind),
+                name: name.into(),
+            })
     }
 
     /// `mj_resetData` followed by dm_control's `Physics.reset()` forward pass, which runs with
@@ -135,7 +137,13 @@ impl Physics {
     /// [`SimError::PhysicsDiverged`] naming the warnings.
     pub fn check_warnings(&mut self) -> Result<(), SimError> {
         let mut raised = Vec::new();
-        for (i, stat) in self.data.warning().iter().take(WARNING_NAMES.len()).enumerate() {
+        for (i, stat) in self
+            .data
+            .warning()
+            .iter()
+            .take(WARNING_NAMES.len())
+            .enumerate()
+        {
             if stat.number > self.warnings_seen[i] {
                 raised.push(WARNING_NAMES[i]);
             }
@@ -154,7 +162,13 @@ impl Physics {
     /// Forgets warnings raised so far (after a reset, which zeroes MuJoCo's counters).
     pub fn clear_warnings(&mut self) {
         self.warnings_seen = [0; WARNING_NAMES.len()];
-        for (i, stat) in self.data.warning().iter().take(WARNING_NAMES.len()).enumerate() {
+        for (i, stat) in self
+            .data
+            .warning()
+            .iter()
+            .take(WARNING_NAMES.len())
+            .enumerate()
+        {
             self.warnings_seen[i] = stat.number;
         }
     }

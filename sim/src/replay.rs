@@ -41,7 +41,10 @@ pub fn replay(env: &mut dyn Env, state: &[f64], actions: &[Vec<f64>]) -> Result<
     }
     if actions.len() > spec.episode_steps {
         return Err(SimError::LengthMismatch {
-            what: format!("actions (rows; the {} episode has that many steps)", spec.domain),
+            what: format!(
+                "actions (rows; the {} episode has that many steps)",
+                spec.domain
+            ),
             expected: spec.episode_steps,
             got: actions.len(),
         });

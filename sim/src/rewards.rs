@@ -40,7 +40,11 @@ pub fn tolerance(
         Sigmoid::Linear => {
             let scale = 1.0 - value_at_margin;
             let scaled = d * scale;
-            if scaled.abs() < 1.0 { 1.0 - scaled } else { 0.0 }
+            if scaled.abs() < 1.0 {
+                1.0 - scaled
+            } else {
+                0.0
+            }
         }
     }
 }
@@ -51,7 +55,10 @@ mod tests {
 
     #[test]
     fn inside_the_bounds_the_tolerance_is_one() {
-        assert_eq!(tolerance(1.5, (1.2, f64::INFINITY), 0.6, Sigmoid::Gaussian, 0.1), 1.0);
+        assert_eq!(
+            tolerance(1.5, (1.2, f64::INFINITY), 0.6, Sigmoid::Gaussian, 0.1),
+            1.0
+        );
     }
 
     #[test]
@@ -64,6 +71,9 @@ mod tests {
 
     #[test]
     fn a_linear_tolerance_reaches_zero_beyond_its_margin() {
-        assert_eq!(tolerance(-30.0, (10.0, f64::INFINITY), 10.0, Sigmoid::Linear, 0.0), 0.0);
+        assert_eq!(
+            tolerance(-30.0, (10.0, f64::INFINITY), 10.0, Sigmoid::Linear, 0.0),
+            0.0
+        );
     }
 }

@@ -218,8 +218,15 @@ pub struct Behaviours {
 impl Behaviours {
     /// Their sum, eq. 3.2.
     pub fn total(&self) -> [f64; 2] {
-        let parts = [self.goal, self.obstacle, self.centroid_attraction, self.centroid_repulsion];
-        parts.iter().fold([0.0, 0.0], |acc, v| [acc[0] + v[0], acc[1] + v[1]])
+        let parts = [
+            self.goal,
+            self.obstacle,
+            self.centroid_attraction,
+            self.centroid_repulsion,
+        ];
+        parts
+            .iter()
+            .fold([0.0, 0.0], |acc, v| [acc[0] + v[0], acc[1] + v[1]])
     }
 }
 
@@ -235,21 +242,56 @@ pub struct Plant<'a> {
 impl Plant<'_> {
     /// The local cluster of drone `i`: the drone itself and its `cluster_size − 1` nearest
     /// neighbours (ties broken by index), as indices in ascending order.
-    pub fn local_cluster(&self, positions: &[[f64; 2]], i: usize, cluster_size: usize) -> Vec<usize> {
+    pub fn local_cluster(
+        &self,
+        positions: &[[f64; 2]],
+        i: usize,
+        cluster_size: usize,
+    ) -> Vec<usize> {
+        let mut scratch = Scratch::default();
+        self.fill_local_cluster(positions, i, cluster_size, &mut scratch);
+        scratch.members
+    }
+
+    fn fill_local_cluster(
+        &self,
+        positions: &[[f64; 2]],
+        i: usize,
+        cluster_size: usize,
+        scratch: &mut Scratch,
+    ) {
         let k = cluster_size.clamp(1, positions.len().max(1));
-        let mut others: Vec<(f64, usize)> = (0..positions.len())
-            .filter(|&j| j != i)
-            .map(|j| (norm(sub(positions[j], positions[i])), j))
-            .collect();
-        others.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let mut members = vec![i];
-        members.extend(others.into_iter().take(k - 1).map(|(_, j)| j));
+        let others = &mut scratch.neighbours;
+        others.clear();
+        others.extend(
+            (0..positions.len())
+                .filter(|&j| j != i)
+                .map(|j| (norm_squared(sub(positions[j], positions[i])), j)),
+        );
+        if k > 1 && k - 1 < others.len() {
+            // The k − 1 nearest, in no particular order; ties go to the lower index.
+            others.select_nth_unstable_by(k - 2, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        }
+        others.truncate(k - 1);
+        let members = &mut scratch.members;
+        members.clear();
+        members.push(i);
+        members.extend(others.iter().map(|&(_, j)| j));
         members.sort_unstable();
-        members
     }
 
     /// The behaviours acting on drone `i`.
     pub fn behaviours(&self, positions: &[[f64; 2]], i: usize, pdps: &SwarmPdps) -> Behaviours {
+        self.behaviours_with(positions, i, pdps, &mut Scratch::default())
+    }
+
+    fn behaviours_with(
+        &self,
+        positions: &[[f64; 2]],
+        i: usize,
+        pdps: &SwarmPdps,
+        scratch: &mut Scratch,
+    ) -> Behaviours {
         let g = self.gains;
         let p = positions[i];
         let mut out = Behaviours::default();
@@ -269,7 +311,8 @@ impl Plant<'_> {
             }
         }
 
-        let members = self.local_cluster(positions, i, pdps.cluster_size);
+        self.fill_local_cluster(positions, i, pdps.cluster_size, scratch);
+        let members = &scratch.members;
         let n = members.len() as f64;
         let centroid = members
             .iter()
@@ -277,8 +320,10 @@ impl Plant<'_> {
         let to_centroid = sub(centroid, p);
         let r = norm(to_centroid);
         if r > pdps.attractive_centroid {
-            out.centroid_attraction =
-                scale(to_centroid, g.centroid_attraction * (r - pdps.attractive_centroid) / r);
+            out.centroid_attraction = scale(
+                to_centroid,
+                g.centroid_attraction * (r - pdps.attractive_centroid) / r,
+            );
         }
         for &j in members.iter().filter(|&&j| j != i) {
             let away = sub(p, positions[j]);
@@ -295,9 +340,26 @@ impl Plant<'_> {
     /// Every drone's commanded velocity: the behaviours' sum, its norm capped at the
     /// actuators' speed.
     pub fn commanded_velocities(&self, positions: &[[f64; 2]], pdps: &SwarmPdps) -> Vec<[f64; 2]> {
-        (0..positions.len())
-            .map(|i| cap(self.behaviours(positions, i, pdps).total(), self.layout.max_speed))
-            .collect()
+        let mut scratch = Scratch::default();
+        self.commanded_velocities_with(positions, pdps, &mut scratch);
+        scratch.velocities
+    }
+
+    /// [`Self::commanded_velocities`] into `scratch.velocities`, allocating nothing once the
+    /// buffers have grown.
+    fn commanded_velocities_with(
+        &self,
+        positions: &[[f64; 2]],
+        pdps: &SwarmPdps,
+        scratch: &mut Scratch,
+    ) {
+        let mut velocities = std::mem::take(&mut scratch.velocities);
+        velocities.clear();
+        for i in 0..positions.len() {
+            let total = self.behaviours_with(positions, i, pdps, scratch).total();
+            velocities.push(cap(total, self.layout.max_speed));
+        }
+        scratch.velocities = velocities;
     }
 
     /// Safety metrics of a configuration.
@@ -338,13 +400,27 @@ fn scale(a: [f64; 2], s: f64) -> [f64; 2] {
     [a[0] * s, a[1] * s]
 }
 
+fn norm_squared(a: [f64; 2]) -> f64 {
+    a[0] * a[0] + a[1] * a[1]
+}
+
+/// Euclidean norm; positions are metres in a bounded arena, so no overflow guard (`hypot`) is
+/// needed, and `sqrt` is several times cheaper.
 fn norm(a: [f64; 2]) -> f64 {
-    a[0].hypot(a[1])
+    norm_squared(a).sqrt()
 }
 
 fn cap(v: [f64; 2], max: f64) -> [f64; 2] {
     let n = norm(v);
     if n > max { scale(v, max / n) } else { v }
+}
+
+/// Buffers the plant reuses from step to step.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    neighbours: Vec<(f64, usize)>,
+    members: Vec<usize>,
+    velocities: Vec<[f64; 2]>,
 }
 
 /// Addresses of one drone in the MuJoCo model.
@@ -365,6 +441,7 @@ pub struct SwarmEnv {
     spec: EnvSpec,
     pdps: SwarmPdps,
     positions: Vec<[f64; 2]>,
+    scratch: Scratch,
     step_count: usize,
     running: bool,
 }
@@ -390,7 +467,11 @@ impl SwarmEnv {
                 body: physics.id(DOMAIN, MjtObjBase::mjOBJ_BODY, &format!("drone_{i}"))?,
                 qpos_x: physics.model().jnt_qposadr()[joint] as usize,
                 qvel_x: physics.model().jnt_dofadr()[joint] as usize,
-                actuator_vx: physics.id(DOMAIN, MjtObjBase::mjOBJ_ACTUATOR, &format!("drone_{i}_vx"))?,
+                actuator_vx: physics.id(
+                    DOMAIN,
+                    MjtObjBase::mjOBJ_ACTUATOR,
+                    &format!("drone_{i}_vx"),
+                )?,
             });
         }
         let pdp_specs = pdp_specs(config.layout.n_drones);
@@ -415,6 +496,7 @@ impl SwarmEnv {
         };
         Ok(Self {
             positions: vec![[0.0; 2]; n],
+            scratch: Scratch::default(),
             config,
             physics,
             drones,
@@ -451,7 +533,11 @@ impl SwarmEnv {
 
     fn mean_goal_distance(&self) -> f64 {
         let goal = self.config.layout.goal;
-        self.positions.iter().map(|p| norm(sub(goal, *p))).sum::<f64>() / self.positions.len() as f64
+        self.positions
+            .iter()
+            .map(|p| norm(sub(goal, *p)))
+            .sum::<f64>()
+            / self.positions.len() as f64
     }
 
     fn begin_episode(&mut self) -> Vec<f64> {
@@ -500,9 +586,13 @@ impl Env for SwarmEnv {
         let pdps = SwarmPdps::from_vector(action, &self.spec.pdps)?;
         self.pdps = pdps;
         let before = self.mean_goal_distance();
-        let velocities = self.plant().commanded_velocities(&self.positions, &pdps);
+        let plant = Plant {
+            layout: &self.config.layout,
+            gains: &self.config.gains,
+        };
+        plant.commanded_velocities_with(&self.positions, &pdps, &mut self.scratch);
         let ctrl = self.physics.data_mut().ctrl_mut();
-        for (d, v) in self.drones.iter().zip(&velocities) {
+        for (d, v) in self.drones.iter().zip(&self.scratch.velocities) {
             ctrl[d.actuator_vx] = v[0];
             ctrl[d.actuator_vx + 1] = v[1];
         }
@@ -513,7 +603,8 @@ impl Env for SwarmEnv {
         }
         self.read_positions();
         let safety = self.plant().safety(&self.positions);
-        let reward = before - self.mean_goal_distance()
+        let reward = before
+            - self.mean_goal_distance()
             - self.config.collision_penalty * f64::from(safety.collisions);
         self.step_count += 1;
         let goal = self.config.layout.goal;

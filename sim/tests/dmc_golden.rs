@@ -2,6 +2,9 @@
 //! (`scripts/golden_dmc.py`): resets, every reward of a whole episode, final states and
 //! observations, all to the bit.
 
+// Helpers here are test code too: a panic is the failure report.
+#![allow(clippy::unwrap_used)]
+
 use auc_dm_assets::{DmcTask, Layout};
 use auc_sim::Env;
 use auc_sim::dmc::DmcEnv;
@@ -28,7 +31,11 @@ struct Golden {
 }
 
 fn golden(task: DmcTask) -> Golden {
-    let path = format!("{}/tests/golden/{}.json", env!("CARGO_MANIFEST_DIR"), task.name());
+    let path = format!(
+        "{}/tests/golden/{}.json",
+        env!("CARGO_MANIFEST_DIR"),
+        task.name()
+    );
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
 }
@@ -41,7 +48,10 @@ fn sut(task: DmcTask) -> DmcEnv {
 fn assert_bits_eq(what: &str, got: &[f64], expected: &[f64]) {
     assert_eq!(got.len(), expected.len(), "{what}: length");
     if let Some(i) = (0..got.len()).find(|&i| got[i].to_bits() != expected[i].to_bits()) {
-        panic!("{what}[{i}]: got {:?}, dm_control has {:?}", got[i], expected[i]);
+        panic!(
+            "{what}[{i}]: got {:?}, dm_control has {:?}",
+            got[i], expected[i]
+        );
     }
 }
 
@@ -52,7 +62,11 @@ fn reset_from_seed_is_dm_controls_first_reset(task: DmcTask) {
     let data = sut.physics().data();
     assert_bits_eq("qpos", data.qpos(), &golden.reset.qpos);
     assert_bits_eq("qvel", data.qvel(), &golden.reset.qvel);
-    assert_bits_eq("integration state", &sut.integration_state(), &golden.reset.integration_state);
+    assert_bits_eq(
+        "integration state",
+        &sut.integration_state(),
+        &golden.reset.integration_state,
+    );
     assert_bits_eq("reset observation", &observation, &golden.reset.observation);
     assert_eq!(observation.len(), sut.spec().observation_dim);
 }
@@ -76,15 +90,27 @@ fn an_episode_from_the_recorded_state_reproduces_every_reward_and_the_final_stat
     assert_bits_eq("final qpos", data.qpos(), &golden.final_qpos);
     assert_bits_eq("final qvel", data.qvel(), &golden.final_qvel);
     let last = last.expect("a step");
-    assert_bits_eq("final observation", &last.observation, &golden.final_observation);
-    assert!(sut.step(&golden.actions[0]).is_err(), "a step after the episode ended is refused");
+    assert_bits_eq(
+        "final observation",
+        &last.observation,
+        &golden.final_observation,
+    );
+    assert!(
+        sut.step(&golden.actions[0]).is_err(),
+        "a step after the episode ended is refused"
+    );
 }
 
 /// NumPy's AVX-512 `exp`/`log` may differ from libm's in the last bit; the rewards dm_control
 /// computes with NumPy's default dispatch must then be within an ULP of ours.
 fn rewards_are_within_an_ulp_of_numpys_default_dispatch(task: DmcTask) {
     let golden = golden(task);
-    for (k, (a, b)) in golden.rewards.iter().zip(&golden.rewards_numpy_default).enumerate() {
+    for (k, (a, b)) in golden
+        .rewards
+        .iter()
+        .zip(&golden.rewards_numpy_default)
+        .enumerate()
+    {
         let ulps = (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs();
         assert!(ulps <= 1, "{task} step {k}: {a:?} vs {b:?}");
     }

@@ -40,12 +40,25 @@ fn main() -> ExitCode {
     }
     let cargo_args: Vec<OsString> = match command.to_str() {
         Some("setup") => return ExitCode::SUCCESS,
-        Some("auc") => ["run", "--quiet", "--release", "--package", "auc-coordinator", "--bin", "auc", "--"]
+        Some("auc") => [
+            "run",
+            "--quiet",
+            "--release",
+            "--package",
+            "auc-coordinator",
+            "--bin",
+            "auc",
+            "--",
+        ]
+        .iter()
+        .map(OsString::from)
+        .chain(rest)
+        .collect(),
+        Some("test") => ["test", "--workspace"]
             .iter()
             .map(OsString::from)
             .chain(rest)
             .collect(),
-        Some("test") => ["test", "--workspace"].iter().map(OsString::from).chain(rest).collect(),
         _ => {
             eprintln!("unknown command {command:?}; {USAGE}");
             return ExitCode::from(2);

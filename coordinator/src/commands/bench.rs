@@ -23,7 +23,11 @@ pub fn sim(
         Some(d) => vec![d.to_string()],
         None => Domain::ALL.iter().map(|d| d.name().to_string()).collect(),
     };
-    writeln!(out, "{:<16} {:>6} {:>16} {:>16} {:>7}", "domain", "n_sub", "Env::step /s", "bare mj_step /s", "ratio")?;
+    writeln!(
+        out,
+        "{:<16} {:>6} {:>16} {:>16} {:>7}",
+        "domain", "n_sub", "Env::step /s", "bare mj_step /s", "ratio"
+    )?;
     let mut results = Vec::new();
     for name in names {
         let (_, mut env) = super::make_env(config, &name)?;
@@ -37,7 +41,10 @@ pub fn sim(
         )?;
         results.push(r);
     }
-    writeln!(out, "(physics steps per second; best of {passes} passes of {steps} control steps each)")?;
+    writeln!(
+        out,
+        "(physics steps per second; best of {passes} passes of {steps} control steps each)"
+    )?;
     if let Some(path) = json {
         let text = serde_json::to_string_pretty(&results)?;
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;

@@ -38,10 +38,19 @@ pub fn run(config: &AucConfig, seed: u64, out: &mut dyn std::io::Write) -> anyho
         .iter()
         .filter(|p| (p[0] - goal[0]).hypot(p[1] - goal[1]) <= layout.goal_radius)
         .count();
-    writeln!(out, "AUC demo: drone-swarm, {} drones, {} obstacles, seed {seed}", layout.n_drones, layout.obstacles.len())?;
+    writeln!(
+        out,
+        "AUC demo: drone-swarm, {} drones, {} obstacles, seed {seed}",
+        layout.n_drones,
+        layout.obstacles.len()
+    )?;
     writeln!(out, "PDPs (defaults):")?;
     for (p, v) in spec.pdps.iter().zip(&pdps) {
-        writeln!(out, "  {:<32} {v} {}  (range {} to {})", p.name, p.unit, p.low, p.high)?;
+        writeln!(
+            out,
+            "  {:<32} {v} {}  (range {} to {})",
+            p.name, p.unit, p.low, p.high
+        )?;
     }
     writeln!(
         out,
@@ -53,7 +62,10 @@ pub fn run(config: &AucConfig, seed: u64, out: &mut dyn std::io::Write) -> anyho
     )?;
     writeln!(out, "drones at the goal: {arrived} of {}", layout.n_drones)?;
     writeln!(out, "return: {total_reward:.3}")?;
-    writeln!(out, "closest approach: drone-drone {min_agent:.3} m, drone-obstacle {min_obstacle:.3} m")?;
+    writeln!(
+        out,
+        "closest approach: drone-drone {min_agent:.3} m, drone-obstacle {min_obstacle:.3} m"
+    )?;
     writeln!(out, "collision pair-steps: {collisions}")?;
     writeln!(out, "wall time: {:.1} ms", elapsed.as_secs_f64() * 1e3)?;
     Ok(())

@@ -15,16 +15,32 @@ use crate::config::AucConfig;
 ///
 /// # Errors
 /// Whatever the subcommand reports.
-pub fn dispatch(command: Command, config: &AucConfig, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
+pub fn dispatch(
+    command: Command,
+    config: &AucConfig,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
     match command {
         Command::Demo { seed } => demo::run(config, seed.unwrap_or(config.seed), out),
         Command::Sim(SimCommand::Info { domain }) => sim::info(config, &domain, out),
-        Command::Sim(SimCommand::Replay { domain, state, actions }) => {
-            sim::replay(config, &domain, &state, &actions, out)
-        }
-        Command::Bench(BenchCommand::Sim { domain, steps, passes, json }) => {
-            bench::sim(config, domain.as_deref(), steps, passes, json.as_deref(), out)
-        }
+        Command::Sim(SimCommand::Replay {
+            domain,
+            state,
+            actions,
+        }) => sim::replay(config, &domain, &state, &actions, out),
+        Command::Bench(BenchCommand::Sim {
+            domain,
+            steps,
+            passes,
+            json,
+        }) => bench::sim(
+            config,
+            domain.as_deref(),
+            steps,
+            passes,
+            json.as_deref(),
+            out,
+        ),
         Command::Config => {
             write!(out, "{}", config.to_toml()?)?;
             Ok(())

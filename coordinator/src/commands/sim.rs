@@ -31,7 +31,8 @@ struct StateFile {
 /// # Errors
 /// When the file cannot be read or parsed.
 pub fn read_json<T: DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| {
         format!(
             "{} is not the expected JSON (NaN and Infinity are not JSON numbers)",

@@ -1,0 +1,245 @@
+//! The `auc` binary end to end: replay against dm_control's golden values through JSON files,
+//! and the errors bad input gets.
+
+// Helpers here are test code too: a panic is the failure report.
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde::Deserialize;
+
+fn auc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_auc"))
+        .args(args)
+        .output()
+        .expect("the auc binary runs")
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("auc-cli-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+
+    fn file(&self, name: &str, contents: &str) -> String {
+        let path = self.0.join(name);
+        std::fs::write(&path, contents).unwrap();
+        path.to_str().unwrap().to_string()
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[derive(Deserialize)]
+struct GoldenReset {
+    integration_state: Vec<f64>,
+}
+
+#[derive(Deserialize)]
+struct Golden {
+    reset: GoldenReset,
+    actions: Vec<Vec<f64>>,
+    rewards: Vec<f64>,
+    final_qpos: Vec<f64>,
+    final_qvel: Vec<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ReplayOut {
+    rewards: Vec<f64>,
+    final_qpos: Vec<f64>,
+    final_qvel: Vec<f64>,
+}
+
+fn golden(task: &str) -> Golden {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../sim/tests/golden/{task}.json"));
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn replay_through_json_files_reproduces_dm_control_to_the_bit() {
+    for task in ["walker-walk", "cheetah-run", "quadruped-walk"] {
+        let golden = golden(task);
+        let scratch = Scratch::new(task);
+        let state = scratch.file(
+            "state.json",
+            &serde_json::json!({ "integration_state": golden.reset.integration_state }).to_string(),
+        );
+        let actions = scratch.file(
+            "actions.json",
+            &serde_json::to_string(&golden.actions).unwrap(),
+        );
+        let output = auc(&[
+            "sim",
+            "replay",
+            "--domain",
+            task,
+            "--state",
+            &state,
+            "--actions",
+            &actions,
+        ]);
+        assert!(output.status.success(), "{task}: {}", stderr(&output));
+        let sut: ReplayOut = serde_json::from_slice(&output.stdout).unwrap();
+        assert_eq!(bits(&sut.rewards), bits(&golden.rewards), "{task}: rewards");
+        assert_eq!(
+            bits(&sut.final_qpos),
+            bits(&golden.final_qpos),
+            "{task}: final qpos"
+        );
+        assert_eq!(
+            bits(&sut.final_qvel),
+            bits(&golden.final_qvel),
+            "{task}: final qvel"
+        );
+    }
+}
+
+fn replay_error(task: &str, state: &str, actions: &str) -> String {
+    let scratch = Scratch::new(&format!("bad-{task}-{}", state.len() + actions.len()));
+    let state = scratch.file("state.json", state);
+    let actions = scratch.file("actions.json", actions);
+    let output = auc(&[
+        "sim",
+        "replay",
+        "--domain",
+        task,
+        "--state",
+        &state,
+        "--actions",
+        &actions,
+    ]);
+    assert!(!output.status.success(), "bad input must fail");
+    stderr(&output)
+}
+
+fn walker_state() -> String {
+    serde_json::json!({ "integration_state": golden("walker-walk").reset.integration_state })
+        .to_string()
+}
+
+#[test]
+fn an_unknown_domain_is_refused_by_name() {
+    let output = auc(&["sim", "info", "--domain", "humanoid-run"]);
+    assert!(!output.status.success());
+    let message = stderr(&output);
+    assert!(
+        message.contains("unknown domain 'humanoid-run'") && message.contains("walker-walk"),
+        "{message}"
+    );
+}
+
+#[test]
+fn an_action_row_of_the_wrong_width_is_refused_by_row() {
+    let message = replay_error("walker-walk", &walker_state(), "[[0,0,0,0,0,0],[0,0,0]]");
+    assert!(
+        message.contains("actions row 1 has 3 entries, expected 6"),
+        "{message}"
+    );
+}
+
+#[test]
+fn a_state_of_the_wrong_size_is_refused_with_both_sizes() {
+    let message = replay_error(
+        "walker-walk",
+        r#"{"integration_state": [0.0, 1.0]}"#,
+        "[[0,0,0,0,0,0]]",
+    );
+    assert!(
+        message.contains("integration state has 2 entries, expected"),
+        "{message}"
+    );
+}
+
+#[test]
+fn nan_in_an_actions_file_is_refused_as_not_json() {
+    let message = replay_error("walker-walk", &walker_state(), "[[0,0,NaN,0,0,0]]");
+    assert!(
+        message.contains("actions.json") && message.contains("NaN"),
+        "{message}"
+    );
+}
+
+#[test]
+fn a_state_file_with_an_unexpected_key_is_refused() {
+    let message = replay_error("walker-walk", r#"{"state": [0.0]}"#, "[[0,0,0,0,0,0]]");
+    assert!(message.contains("state.json"), "{message}");
+}
+
+#[test]
+fn info_lists_the_swarm_pdps_with_ranges() {
+    let output = auc(&["sim", "info", "--domain", "drone-swarm"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let info: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let names: Vec<&str> = info["pdps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "attractive centroid threshold",
+            "repulsive centroid threshold",
+            "repulsive obstacle threshold",
+            "local cluster size"
+        ]
+    );
+    assert_eq!(info["action_dim"], 4);
+    assert!(info["pdps"][3]["integer"].as_bool().unwrap());
+}
+
+#[test]
+fn info_reports_dm_control_timing() {
+    let output = auc(&["sim", "info", "--domain", "quadruped-walk"]);
+    let info: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(info["n_sub_steps"], 4);
+    assert_eq!(info["episode_steps"], 1000);
+    assert_eq!(info["observation_dim"], 78);
+    assert_eq!(info["pdps"][0]["name"], "forward velocity");
+}
+
+#[test]
+fn the_demo_flies_the_swarm_to_the_goal() {
+    let output = auc(&["demo"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let text = String::from_utf8(output.stdout).unwrap();
+    assert!(text.contains("drones at the goal: 12 of 12"), "{text}");
+}
+
+#[test]
+fn the_printed_config_reads_back_and_unknown_keys_are_refused() {
+    let output = auc(&["config"]);
+    assert!(output.status.success());
+    let scratch = Scratch::new("config");
+    let good = scratch.file("good.toml", &String::from_utf8(output.stdout).unwrap());
+    assert!(auc(&["--config", &good, "config"]).status.success());
+    let bad = scratch.file("bad.toml", "seed = 1\n[swarm]\nn_sub_step = 3\n");
+    let output = auc(&["--config", &bad, "config"]);
+    assert!(!output.status.success());
+    let message = stderr(&output);
+    assert!(
+        message.contains("bad.toml") && message.contains("n_sub_step"),
+        "{message}"
+    );
+}
