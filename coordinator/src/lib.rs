@@ -15,6 +15,8 @@ pub use config::AucConfig;
 
 /// Parses the process arguments, runs, and turns an error into a message and exit status 1.
 pub fn main() -> ExitCode {
+    // SAFETY: first thing in the process; no thread exists yet, nothing has used MuJoCo.
+    unsafe { auc_sim::physics::keep_mujoco_log_on_console() };
     let cli = Cli::parse();
     match run(cli, &mut std::io::stdout().lock()) {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,7 +2,7 @@
 //! step ordering, its actuation-free `forward`, the integration state and divergence checks.
 
 use auc_dm_assets::ModelFiles;
-use mujoco_rs::mujoco_c::{mjtDisableBit, mjtState};
+use mujoco_rs::mujoco_c::{mjtDisableBit, mjtState, mjtWarning};
 use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
 use mujoco_rs::wrappers::mj_auxiliary::MjVfs;
 
@@ -12,17 +12,28 @@ use crate::SimError;
 /// controls, applied forces, mocap, user data, plugin state).
 pub const INTEGRATION_STATE: u32 = mjtState::mjSTATE_INTEGRATION as u32;
 
-/// MuJoCo's warning names, in `mjtWarning` order.
-const WARNING_NAMES: [&str; 8] = [
+/// MuJoCo 3.17's warning names, in `mjtWarning` order (the array length is checked against
+/// `mjNWARNING` at compile time).
+const WARNING_NAMES: [&str; mjtWarning::mjNWARNING as usize] = [
     "mjWARN_INERTIA",
     "mjWARN_CONTACTFULL",
     "mjWARN_CNSTRFULL",
-    "mjWARN_VGEOMFULL",
     "mjWARN_BADQPOS",
     "mjWARN_BADQVEL",
     "mjWARN_BADQACC",
     "mjWARN_BADCTRL",
 ];
+
+/// Stops MuJoCo from appending its messages to `MUJOCO_LOG.TXT` in the working directory; they
+/// still reach the console (standard error).
+///
+/// # Safety
+/// No other thread may use MuJoCo during the call: call it first thing in `main`.
+pub unsafe fn keep_mujoco_log_on_console() {
+    use mujoco_rs::wrappers::mj_logging::{log_config, set_log_config};
+    // SAFETY: the caller guarantees no other thread uses MuJoCo.
+    unsafe { set_log_config(log_config().with_logto_file(false)) };
+}
 
 /// A compiled model with one data instance.
 #[derive(Debug)]
