@@ -1,7 +1,7 @@
 //! The folders setup fills, and the environment variables that override them.
 //!
 //! ```text
-//! .deps/                                   (AUC_DEPS_DIR overrides)
+//! .deps/                                   beside the workspace root
 //!   wheels/mujoco-3.17.0-*.whl             pip's download, kept as the offline cache
 //!   wheels/dm_control-1.0.50-*.whl
 //!   mujoco-3.17.0/lib/libmujoco.so.3.17.0  (MUJOCO_DYNAMIC_LINK_DIR overrides the folder)
@@ -14,8 +14,6 @@ use std::path::{Path, PathBuf};
 
 use crate::{AssetError, DM_CONTROL_VERSION, MUJOCO_VERSION};
 
-/// Overrides the whole `.deps` folder.
-pub const DEPS_DIR_VAR: &str = "AUC_DEPS_DIR";
 /// Names a folder holding `libmujoco.so` (MuJoCo 3.17.0); nothing is downloaded then.
 pub const MUJOCO_DIR_VAR: &str = "MUJOCO_DYNAMIC_LINK_DIR";
 /// Names an unpacked dm_control package folder (the one holding `suite/`).
@@ -61,7 +59,7 @@ impl Layout {
                 .filter(|v| !v.is_empty())
                 .map(PathBuf::from)
         };
-        let mut layout = Self::under(var(DEPS_DIR_VAR).unwrap_or_else(default_root));
+        let mut layout = Self::under(default_root());
         if let Some(dir) = var(MUJOCO_DIR_VAR) {
             layout.mujoco_lib_dir = dir;
         }
