@@ -22,7 +22,7 @@ use auc_dm_assets::{DmcTask, Layout};
 use mujoco_rs::mujoco_c::{mjtJoint, mjtSensor};
 use mujoco_rs::prelude::MjtObjBase;
 
-use crate::env::{EnvSpec, ModelSizes, PdpSpec, SafetyMetrics, Step, check_action};
+use crate::env::{EnvSpec, Episode, ModelSizes, PdpSpec, SafetyMetrics, Step, check_action};
 use crate::numpy::{self, RandomState};
 use crate::physics::Physics;
 use crate::rewards::{DEFAULT_VALUE_AT_MARGIN, Sigmoid, tolerance};
@@ -98,8 +98,7 @@ pub struct DmcEnv {
     spec: EnvSpec,
     /// dm_control's `_step_limit` (a float).
     step_limit: f64,
-    step_count: usize,
-    running: bool,
+    episode: Episode,
 }
 
 impl DmcEnv {
@@ -153,8 +152,7 @@ impl DmcEnv {
             },
             physics,
             step_limit,
-            step_count: 0,
-            running: false,
+            episode: Episode::default(),
         };
         env.spec.observation_layout = env.observation_layout();
         env.spec.observation_dim = env.spec.observation_layout.iter().map(|(_, n)| n).sum();
@@ -375,8 +373,7 @@ impl DmcEnv {
 
     fn begin_episode(&mut self) -> Vec<f64> {
         self.physics.clear_warnings();
-        self.step_count = 0;
-        self.running = true;
+        self.episode.begin();
         self.observation()
     }
 }
@@ -487,26 +484,19 @@ impl Env for DmcEnv {
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step, SimError> {
-        if !self.running {
-            return Err(SimError::NotRunning(if self.step_count == 0 {
-                "before reset"
-            } else {
-                "after the episode ended"
-            }));
-        }
+        self.episode.check_running()?;
         check_action(&self.spec, action)?;
         self.physics.data_mut().ctrl_mut().copy_from_slice(action);
         self.physics.legacy_step(self.spec.n_sub_steps);
         if let Err(e) = self.physics.check_warnings() {
-            self.running = false;
+            self.episode.abort();
             return Err(e);
         }
         let reward = self.reward();
         let mut observation = Vec::with_capacity(self.spec.observation_dim);
         self.read_observation(&mut observation);
-        self.step_count += 1;
-        let done = self.step_count as f64 >= self.step_limit;
-        self.running = !done;
+        let done = (self.episode.steps() + 1) as f64 >= self.step_limit;
+        self.episode.advance(done);
         Ok(Step {
             observation,
             reward,

@@ -156,6 +156,54 @@ pub trait Env: Send {
     fn physics(&self) -> &Physics;
 }
 
+/// Where an environment is in its episode: not started, running (with a step count), or ended.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Episode {
+    steps: usize,
+    running: bool,
+}
+
+impl Episode {
+    /// Starts a new episode at step 0.
+    pub fn begin(&mut self) {
+        *self = Self {
+            steps: 0,
+            running: true,
+        };
+    }
+
+    /// Fails unless an episode is running.
+    ///
+    /// # Errors
+    /// [`SimError::NotRunning`], saying whether no episode began or the last one ended.
+    pub fn check_running(&self) -> Result<(), SimError> {
+        if self.running {
+            Ok(())
+        } else if self.steps == 0 {
+            Err(SimError::NotRunning("before reset"))
+        } else {
+            Err(SimError::NotRunning("after the episode ended"))
+        }
+    }
+
+    /// Counts a completed step; the episode ends when `done`.
+    pub fn advance(&mut self, done: bool) {
+        self.steps += 1;
+        self.running = !done;
+    }
+
+    /// Ends the episode early (the physics diverged).
+    pub fn abort(&mut self) {
+        self.steps = self.steps.max(1);
+        self.running = false;
+    }
+
+    /// Control steps taken in this episode.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+}
+
 /// Checks an action's length and finiteness against a spec.
 ///
 /// # Errors

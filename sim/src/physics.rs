@@ -148,17 +148,16 @@ impl Physics {
     /// [`SimError::PhysicsDiverged`] naming the warnings.
     pub fn check_warnings(&mut self) -> Result<(), SimError> {
         let mut raised = Vec::new();
-        for (i, stat) in self
-            .data
-            .warning()
-            .iter()
-            .take(WARNING_NAMES.len())
-            .enumerate()
+        for ((seen, stat), name) in self
+            .warnings_seen
+            .iter_mut()
+            .zip(self.data.warning())
+            .zip(WARNING_NAMES)
         {
-            if stat.number > self.warnings_seen[i] {
-                raised.push(WARNING_NAMES[i]);
+            if stat.number > *seen {
+                raised.push(name);
             }
-            self.warnings_seen[i] = stat.number;
+            *seen = stat.number;
         }
         if raised.is_empty() {
             Ok(())
@@ -170,17 +169,10 @@ impl Physics {
         }
     }
 
-    /// Forgets warnings raised so far (after a reset, which zeroes MuJoCo's counters).
+    /// Forgets warnings raised so far.
     pub fn clear_warnings(&mut self) {
-        self.warnings_seen = [0; WARNING_NAMES.len()];
-        for (i, stat) in self
-            .data
-            .warning()
-            .iter()
-            .take(WARNING_NAMES.len())
-            .enumerate()
-        {
-            self.warnings_seen[i] = stat.number;
+        for (seen, stat) in self.warnings_seen.iter_mut().zip(self.data.warning()) {
+            *seen = stat.number;
         }
     }
 

@@ -36,7 +36,7 @@ use auc_dm_assets::SwarmLayout;
 use mujoco_rs::prelude::MjtObjBase;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{EnvSpec, ModelSizes, PdpSpec, SafetyMetrics, Step, check_action};
+use crate::env::{EnvSpec, Episode, ModelSizes, PdpSpec, SafetyMetrics, Step, check_action};
 use crate::numpy::RandomState;
 use crate::physics::Physics;
 use crate::{Env, SimError};
@@ -442,8 +442,7 @@ pub struct SwarmEnv {
     pdps: SwarmPdps,
     positions: Vec<[f64; 2]>,
     scratch: Scratch,
-    step_count: usize,
-    running: bool,
+    episode: Episode,
 }
 
 impl SwarmEnv {
@@ -502,8 +501,7 @@ impl SwarmEnv {
             drones,
             spec,
             pdps,
-            step_count: 0,
-            running: false,
+            episode: Episode::default(),
         })
     }
 
@@ -543,8 +541,7 @@ impl SwarmEnv {
     fn begin_episode(&mut self) -> Vec<f64> {
         self.read_positions();
         self.physics.clear_warnings();
-        self.step_count = 0;
-        self.running = true;
+        self.episode.begin();
         self.observation()
     }
 }
@@ -575,13 +572,7 @@ impl Env for SwarmEnv {
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step, SimError> {
-        if !self.running {
-            return Err(SimError::NotRunning(if self.step_count == 0 {
-                "before reset"
-            } else {
-                "after the episode ended"
-            }));
-        }
+        self.episode.check_running()?;
         check_action(&self.spec, action)?;
         let pdps = SwarmPdps::from_vector(action, &self.spec.pdps)?;
         self.pdps = pdps;
@@ -598,7 +589,7 @@ impl Env for SwarmEnv {
         }
         self.physics.legacy_step(self.config.n_sub_steps);
         if let Err(e) = self.physics.check_warnings() {
-            self.running = false;
+            self.episode.abort();
             return Err(e);
         }
         self.read_positions();
@@ -606,14 +597,13 @@ impl Env for SwarmEnv {
         let reward = before
             - self.mean_goal_distance()
             - self.config.collision_penalty * f64::from(safety.collisions);
-        self.step_count += 1;
         let goal = self.config.layout.goal;
         let arrived = self
             .positions
             .iter()
             .all(|p| norm(sub(goal, *p)) <= self.config.layout.goal_radius);
-        let done = arrived || self.step_count >= self.config.episode_steps;
-        self.running = !done;
+        let done = arrived || self.episode.steps() + 1 >= self.config.episode_steps;
+        self.episode.advance(done);
         Ok(Step {
             observation: self.observation(),
             reward,
