@@ -20,11 +20,27 @@ fn stderr(output: &Output) -> String {
     String::from_utf8_lossy(&output.stderr).into_owned()
 }
 
+fn replay(task: &str, state: &str, actions: &str) -> Output {
+    auc(&[
+        "sim",
+        "replay",
+        "--domain",
+        task,
+        "--state",
+        state,
+        "--actions",
+        actions,
+    ])
+}
+
+/// A temporary folder of its own for each test (tests run in parallel).
 struct Scratch(PathBuf);
 
 impl Scratch {
     fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("auc-cli-{name}-{}", std::process::id()));
+        static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("auc-cli-{name}-{}-{n}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         Self(dir)
@@ -88,16 +104,7 @@ fn replay_through_json_files_reproduces_dm_control_to_the_bit() {
             "actions.json",
             &serde_json::to_string(&golden.actions).unwrap(),
         );
-        let output = auc(&[
-            "sim",
-            "replay",
-            "--domain",
-            task,
-            "--state",
-            &state,
-            "--actions",
-            &actions,
-        ]);
+        let output = replay(task, &state, &actions);
         assert!(output.status.success(), "{task}: {}", stderr(&output));
         let sut: ReplayOut = serde_json::from_slice(&output.stdout).unwrap();
         assert_eq!(bits(&sut.rewards), bits(&golden.rewards), "{task}: rewards");
@@ -115,19 +122,10 @@ fn replay_through_json_files_reproduces_dm_control_to_the_bit() {
 }
 
 fn replay_error(task: &str, state: &str, actions: &str) -> String {
-    let scratch = Scratch::new(&format!("bad-{task}-{}", state.len() + actions.len()));
+    let scratch = Scratch::new(task);
     let state = scratch.file("state.json", state);
     let actions = scratch.file("actions.json", actions);
-    let output = auc(&[
-        "sim",
-        "replay",
-        "--domain",
-        task,
-        "--state",
-        &state,
-        "--actions",
-        &actions,
-    ]);
+    let output = replay(task, &state, &actions);
     assert!(!output.status.success(), "bad input must fail");
     stderr(&output)
 }
