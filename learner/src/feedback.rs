@@ -1,0 +1,435 @@
+//! Partial preferences, their conversion into targets, and the durable feedback log.
+//!
+//! A feedback item is a time `t` and, for each PDP it names, a [`Preference`]: a direction
+//! (increase / keep / decrease) or an explicit value. A direction becomes a target relative to
+//! the value the run had at `t`: plus or minus the PDP's step (clamped into its range), or that
+//! value itself for "keep". The JSON form of an item is
+//! `{"t": 3.5, "observed": {"0": "increase", "2": 1.25}}`.
+//!
+//! The [`FeedbackLog`] is append-only JSON lines; an item counts as received only once its line
+//! is written, flushed and synced. Every line keeps the item as given and the targets it was
+//! turned into, so the model can be rebuilt from the log alone.
+
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::space::PdpSpace;
+use crate::{FeedbackError, LearnerError};
+
+/// What a user says about one PDP.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Direction {
+    /// More of it.
+    Increase,
+    /// As it is.
+    Keep,
+    /// Less of it.
+    Decrease,
+}
+
+/// A preference on one PDP: a direction relative to the run, or a value.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Preference {
+    /// An explicit target value.
+    Value(f64),
+    /// A direction relative to the run's value at the item's time.
+    Direction(Direction),
+}
+
+/// One partial preference: a time and the PDPs it names.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FeedbackItem {
+    /// When, in seconds from the start of the episode.
+    pub t: f64,
+    /// The PDPs named, by index.
+    pub observed: BTreeMap<usize, Preference>,
+}
+
+/// A feedback item turned into targets: what the model is trained on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    /// When (s).
+    pub t: f64,
+    /// Target value of each PDP named, by index.
+    pub targets: BTreeMap<usize, f64>,
+}
+
+impl FeedbackItem {
+    /// Parses the JSON of an item, naming the field at fault.
+    ///
+    /// # Errors
+    /// [`LearnerError::Parse`] for malformed JSON or fields, [`FeedbackError::UnknownPdp`] for a
+    /// key that is not a PDP index of `space`.
+    pub fn from_json(text: &str, space: &PdpSpace) -> Result<Self, LearnerError> {
+        let value: Value = serde_json::from_str(text).map_err(|e| {
+            LearnerError::Parse(format!(
+                "invalid JSON (NaN and Infinity are not JSON numbers): {e}"
+            ))
+        })?;
+        Self::from_value(&value, space)
+    }
+
+    fn from_value(value: &Value, space: &PdpSpace) -> Result<Self, LearnerError> {
+        let object = value
+            .as_object()
+            .ok_or_else(|| LearnerError::Parse("not a JSON object".into()))?;
+        for key in object.keys() {
+            if !["t", "observed", "seq", "targets"].contains(&key.as_str()) {
+                return Err(LearnerError::Parse(format!("unknown field \"{key}\"")));
+            }
+        }
+        let t = object
+            .get("t")
+            .ok_or_else(|| LearnerError::Parse("missing field \"t\"".into()))?
+            .as_f64()
+            .ok_or_else(|| LearnerError::Parse("\"t\" is not a number".into()))?;
+        let observed = object
+            .get("observed")
+            .ok_or_else(|| LearnerError::Parse("missing field \"observed\"".into()))?
+            .as_object()
+            .ok_or_else(|| LearnerError::Parse("\"observed\" is not an object".into()))?;
+        let mut out = BTreeMap::new();
+        for (key, v) in observed {
+            let index = parse_index(key, space)?;
+            let preference = match v {
+                Value::Number(n) => Preference::Value(n.as_f64().ok_or_else(|| {
+                    LearnerError::Parse(format!("observed[\"{key}\"] is not a number"))
+                })?),
+                Value::String(s) => Preference::Direction(match s.as_str() {
+                    "increase" => Direction::Increase,
+                    "keep" => Direction::Keep,
+                    "decrease" => Direction::Decrease,
+                    other => {
+                        return Err(LearnerError::Parse(format!(
+                            "observed[\"{key}\"] is \"{other}\"; a direction is \"increase\", \"keep\" or \"decrease\""
+                        )));
+                    }
+                }),
+                _ => {
+                    return Err(LearnerError::Parse(format!(
+                        "observed[\"{key}\"] must be a number or a direction"
+                    )));
+                }
+            };
+            out.insert(index, preference);
+        }
+        Ok(Self { t, observed: out })
+    }
+
+    /// Checks the item against `space`: a finite time inside the episode, at least one PDP, and
+    /// finite explicit values inside their ranges.
+    ///
+    /// # Errors
+    /// The first [`FeedbackError`] found.
+    pub fn validate(&self, space: &PdpSpace) -> Result<(), FeedbackError> {
+        if !self.t.is_finite() {
+            return Err(FeedbackError::NotFinite {
+                field: "t".into(),
+                value: self.t,
+            });
+        }
+        if self.t < 0.0 || self.t > space.episode_duration {
+            return Err(FeedbackError::TimeOutsideEpisode {
+                t: self.t,
+                duration: space.episode_duration,
+            });
+        }
+        if self.observed.is_empty() {
+            return Err(FeedbackError::Empty);
+        }
+        for (&index, preference) in &self.observed {
+            let Some(axis) = space.axes.get(index) else {
+                return Err(FeedbackError::UnknownPdp {
+                    key: index.to_string(),
+                    last: space.dims().saturating_sub(1),
+                });
+            };
+            if let Preference::Value(value) = *preference {
+                check_value(index, value, space)?;
+                debug_assert!(axis.low <= value && value <= axis.high);
+            }
+        }
+        Ok(())
+    }
+
+    /// Validates the item and turns it into targets. `run_at_t` is the run's PDP vector at the
+    /// item's time, needed only for directions.
+    ///
+    /// # Errors
+    /// Any [`FeedbackError`] of [`Self::validate`]; [`FeedbackError::NoRunState`] for a direction
+    /// without `run_at_t`; [`FeedbackError::NotFinite`] if the run's value is not finite.
+    pub fn resolve(
+        &self,
+        space: &PdpSpace,
+        run_at_t: Option<&[f64]>,
+    ) -> Result<Sample, FeedbackError> {
+        self.validate(space)?;
+        let mut targets = BTreeMap::new();
+        for (&index, preference) in &self.observed {
+            let axis = &space.axes[index];
+            let target = match *preference {
+                Preference::Value(value) => value,
+                Preference::Direction(direction) => {
+                    let current = run_at_t
+                        .and_then(|run| run.get(index).copied())
+                        .ok_or(FeedbackError::NoRunState { index, t: self.t })?;
+                    if !current.is_finite() {
+                        return Err(FeedbackError::NotFinite {
+                            field: format!("the run's PDP {index} at t = {}", self.t),
+                            value: current,
+                        });
+                    }
+                    let moved = match direction {
+                        Direction::Increase => current + axis.step,
+                        Direction::Keep => current,
+                        Direction::Decrease => current - axis.step,
+                    };
+                    moved.clamp(axis.low, axis.high)
+                }
+            };
+            targets.insert(index, target);
+        }
+        Ok(Sample { t: self.t, targets })
+    }
+}
+
+fn parse_index(key: &str, space: &PdpSpace) -> Result<usize, FeedbackError> {
+    key.parse::<usize>()
+        .ok()
+        .filter(|&i| i < space.dims())
+        .ok_or_else(|| FeedbackError::UnknownPdp {
+            key: key.into(),
+            last: space.dims().saturating_sub(1),
+        })
+}
+
+fn check_value(index: usize, value: f64, space: &PdpSpace) -> Result<(), FeedbackError> {
+    let axis = &space.axes[index];
+    if !value.is_finite() {
+        return Err(FeedbackError::NotFinite {
+            field: format!("observed[\"{index}\"]"),
+            value,
+        });
+    }
+    if value < axis.low || value > axis.high {
+        return Err(FeedbackError::OutOfRange {
+            index,
+            name: axis.name.clone(),
+            value,
+            low: axis.low,
+            high: axis.high,
+        });
+    }
+    Ok(())
+}
+
+impl Sample {
+    /// Checks a sample (as read back from a log) against `space`.
+    ///
+    /// # Errors
+    /// The first [`FeedbackError`] found.
+    pub fn validate(&self, space: &PdpSpace) -> Result<(), FeedbackError> {
+        let as_item = FeedbackItem {
+            t: self.t,
+            observed: self
+                .targets
+                .iter()
+                .map(|(&i, &v)| (i, Preference::Value(v)))
+                .collect(),
+        };
+        as_item.validate(space)
+    }
+}
+
+/// Reads a file of feedback items with explicit values, one JSON object per line (blank lines
+/// skipped), into samples.
+///
+/// # Errors
+/// [`LearnerError::Io`] if the file cannot be read; [`LearnerError::FeedbackLine`] naming the
+/// line and the field at fault otherwise. Either way no sample is returned.
+pub fn read_samples(path: &Path, space: &PdpSpace) -> Result<Vec<Sample>, LearnerError> {
+    let text = std::fs::read_to_string(path).map_err(|e| LearnerError::io("reading", path, e))?;
+    let mut samples = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let sample = FeedbackItem::from_json(line, space)
+            .and_then(|item| Ok(item.resolve(space, None)?))
+            .map_err(|source| LearnerError::FeedbackLine {
+                path: path.into(),
+                line: i + 1,
+                source: Box::new(source),
+            })?;
+        samples.push(sample);
+    }
+    Ok(samples)
+}
+
+/// One line of the log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogRecord {
+    /// Position in the log, from 0.
+    pub seq: u64,
+    /// The item as given.
+    pub item: FeedbackItem,
+    /// What it was turned into.
+    pub sample: Sample,
+}
+
+#[derive(Serialize)]
+struct LogLine<'a> {
+    seq: u64,
+    t: f64,
+    observed: &'a BTreeMap<usize, Preference>,
+    targets: &'a BTreeMap<usize, f64>,
+}
+
+/// The append-only, synced feedback log.
+#[derive(Debug)]
+pub struct FeedbackLog {
+    path: PathBuf,
+    file: File,
+    records: Vec<LogRecord>,
+}
+
+impl FeedbackLog {
+    /// Opens (or creates) the log at `path` and reads back every record in it.
+    ///
+    /// A last line without its newline is an append that never completed (its item was never
+    /// acknowledged); it is cut off. Any other bad line is an error naming it.
+    ///
+    /// # Errors
+    /// [`LearnerError::Io`], or [`LearnerError::FeedbackLine`] for a line that is not a valid
+    /// record of `space`.
+    pub fn open(path: &Path, space: &PdpSpace) -> Result<Self, LearnerError> {
+        let text = match std::fs::read_to_string(path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+            Err(e) => return Err(LearnerError::io("reading", path, e)),
+        };
+        let complete = match text.rfind('\n') {
+            Some(end) => end + 1,
+            None => 0,
+        };
+        let mut records = Vec::new();
+        for (i, line) in text[..complete].lines().enumerate() {
+            let record = parse_record(line, space, records.len() as u64).map_err(|source| {
+                LearnerError::FeedbackLine {
+                    path: path.into(),
+                    line: i + 1,
+                    source: Box::new(source),
+                }
+            })?;
+            records.push(record);
+        }
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| LearnerError::io("opening", path, e))?;
+        if complete < text.len() {
+            file.set_len(complete as u64)
+                .map_err(|e| LearnerError::io("truncating an incomplete line of", path, e))?;
+        }
+        Ok(Self {
+            path: path.into(),
+            file,
+            records,
+        })
+    }
+
+    /// Appends a validated item and the sample it was turned into. Returns once the line is on
+    /// disk (written, flushed and synced); only then does the record join [`Self::records`].
+    ///
+    /// # Errors
+    /// [`LearnerError::Io`]; the record is then not part of the log.
+    pub fn append(
+        &mut self,
+        item: FeedbackItem,
+        sample: Sample,
+    ) -> Result<&LogRecord, LearnerError> {
+        let seq = self.records.len() as u64;
+        let line = LogLine {
+            seq,
+            t: item.t,
+            observed: &item.observed,
+            targets: &sample.targets,
+        };
+        let mut text = serde_json::to_string(&line)
+            .map_err(|e| LearnerError::Parse(format!("cannot serialise record: {e}")))?;
+        text.push('\n');
+        self.file
+            .write_all(text.as_bytes())
+            .and_then(|()| self.file.flush())
+            .and_then(|()| self.file.sync_data())
+            .map_err(|e| LearnerError::io("appending to", &self.path, e))?;
+        self.records.push(LogRecord { seq, item, sample });
+        Ok(self.records.last().expect("just pushed"))
+    }
+
+    /// Every record, in order.
+    pub fn records(&self) -> &[LogRecord] {
+        &self.records
+    }
+
+    /// The samples of every record, in order.
+    pub fn samples(&self) -> Vec<Sample> {
+        self.records.iter().map(|r| r.sample.clone()).collect()
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+fn parse_record(
+    line: &str,
+    space: &PdpSpace,
+    expected_seq: u64,
+) -> Result<LogRecord, LearnerError> {
+    let value: Value = serde_json::from_str(line)
+        .map_err(|e| LearnerError::Parse(format!("invalid JSON: {e}")))?;
+    let seq = value.get("seq").and_then(Value::as_u64);
+    if seq != Some(expected_seq) {
+        return Err(LearnerError::Parse(format!(
+            "\"seq\" is {seq:?}, expected {expected_seq}"
+        )));
+    }
+    let item = FeedbackItem::from_value(&value, space)?;
+    item.validate(space)?;
+    let targets = value
+        .get("targets")
+        .and_then(Value::as_object)
+        .ok_or_else(|| LearnerError::Parse("missing object \"targets\"".into()))?;
+    let mut sample = Sample {
+        t: item.t,
+        targets: BTreeMap::new(),
+    };
+    for (key, v) in targets {
+        let index = parse_index(key, space)?;
+        let value = v
+            .as_f64()
+            .ok_or_else(|| LearnerError::Parse(format!("targets[\"{key}\"] is not a number")))?;
+        sample.targets.insert(index, value);
+    }
+    if sample.targets.keys().ne(item.observed.keys()) {
+        return Err(LearnerError::Parse(
+            "\"targets\" and \"observed\" name different PDPs".into(),
+        ));
+    }
+    sample.validate(space)?;
+    Ok(LogRecord {
+        seq: expected_seq,
+        item,
+        sample,
+    })
+}

@@ -1,0 +1,30 @@
+//! The learner of AUC: partial preferences over plant dynamic parameters (PDPs) in, a full PDP
+//! trajectory with its uncertainty out.
+//!
+//! * [`feedback`]: feedback items (directions or values for *some* PDPs at a time), their
+//!   validation and conversion into targets, and the durable append-only log.
+//! * [`model`]: the sparse Bayesian GPLVM with a GP prior over time on its latent points,
+//!   trained by doubly-stochastic variational inference; prediction; the safety term.
+//! * [`learner`]: log and model together; rebuilding a model from its log exactly.
+//! * [`query`]: the times where feedback would help most.
+//! * [`ops`]: Cholesky and triangular-solve custom ops for candle, with analytic backward passes.
+//! * [`baseline`]: independent per-PDP GP regression on time, the reference the model must beat.
+
+pub mod adam;
+pub mod baseline;
+pub mod data;
+pub mod error;
+pub mod feedback;
+pub mod learner;
+pub mod model;
+pub mod ops;
+pub mod quadrature;
+pub mod query;
+pub mod space;
+pub mod svgp;
+
+pub use error::{FeedbackError, LearnerError};
+pub use feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Preference, Sample};
+pub use learner::Learner;
+pub use model::{ElboTerms, Gplvm, GplvmConfig, GplvmParams, Prediction, SafetyTerm};
+pub use space::{PdpAxis, PdpSpace};

@@ -1,0 +1,420 @@
+//! The two linear-algebra operations candle lacks, as custom ops: a Cholesky factorisation and a
+//! lower-triangular solve, each with its analytic backward pass.
+//!
+//! With whitened inducing variables these are the only matrix decompositions the ELBO needs.
+//! Forward passes run in nalgebra on contiguous f64 data; backward passes are written with candle
+//! operations (and these ops), so gradients flow through them like through any other op.
+//!
+//! * [`cholesky`]: `A = L Lᵀ`. Backward (Murray 2016, "Differentiation of the Cholesky
+//!   decomposition", eq. 10): with `Φ(X)` the lower triangle of `X` with its diagonal halved,
+//!   `Ā = sym(L⁻ᵀ Φ(Lᵀ L̄) L⁻¹)`, where `L̄` is first restricted to the lower triangle (the
+//!   upper triangle of `L` is not a function of `A`) and `sym(X) = (X + Xᵀ)/2` (the forward pass
+//!   reads the lower triangle of a matrix that is symmetric by construction).
+//! * [`solve_lower`] / [`solve_lower_transposed`]: `X = L⁻¹B` / `X = L⁻ᵀB`. Backward of
+//!   `X = L⁻¹B`: `B̄ = L⁻ᵀ X̄`, `L̄ = −tril(B̄ Xᵀ)`; of `X = L⁻ᵀB`: `B̄ = L⁻¹ X̄`,
+//!   `L̄ = −tril(X B̄ᵀ)`.
+//!
+//! Inputs may carry leading batch dimensions: `[.., n, n]` for `L`/`A`, `[.., n, k]` for `B`.
+
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Shape, Tensor};
+use nalgebra::DMatrix;
+
+/// Why a factorisation failed, surfaced through candle's error type.
+fn op_error(message: String) -> candle_core::Error {
+    candle_core::Error::Msg(message)
+}
+
+/// The f64 data of a storage as one contiguous slice, with its dims.
+fn contiguous_f64<'a>(
+    storage: &'a CpuStorage,
+    layout: &Layout,
+    op: &str,
+) -> candle_core::Result<(&'a [f64], Vec<usize>)> {
+    let CpuStorage::F64(data) = storage else {
+        return Err(op_error(format!("{op}: expected f64 data")));
+    };
+    let Some((start, end)) = layout.contiguous_offsets() else {
+        return Err(op_error(format!("{op}: expected a contiguous tensor")));
+    };
+    Ok((&data[start..end], layout.dims().to_vec()))
+}
+
+/// Splits dims into (batch count, rows, columns).
+fn batch_dims(dims: &[usize], op: &str) -> candle_core::Result<(usize, usize, usize)> {
+    match dims {
+        [.., r, c] => Ok((dims[..dims.len() - 2].iter().product(), *r, *c)),
+        _ => Err(op_error(format!(
+            "{op}: expected a matrix, got shape {dims:?}"
+        ))),
+    }
+}
+
+/// A row-major `rows × cols` slice as an nalgebra (column-major) matrix.
+fn matrix(data: &[f64], rows: usize, cols: usize) -> DMatrix<f64> {
+    DMatrix::from_row_slice(rows, cols, data)
+}
+
+fn push_row_major(out: &mut Vec<f64>, m: &DMatrix<f64>) {
+    for r in 0..m.nrows() {
+        for c in 0..m.ncols() {
+            out.push(m[(r, c)]);
+        }
+    }
+}
+
+/// `L = chol(A)` for a symmetric positive-definite `A` (batched over leading dims).
+#[derive(Debug, Clone, Copy)]
+struct Cholesky;
+
+impl CustomOp1 for Cholesky {
+    fn name(&self) -> &'static str {
+        "cholesky"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (data, dims) = contiguous_f64(storage, layout, "cholesky")?;
+        let (batch, n, m) = batch_dims(&dims, "cholesky")?;
+        if n != m {
+            return Err(op_error(format!(
+                "cholesky: expected a square matrix, got {n}×{m}"
+            )));
+        }
+        let mut out = Vec::with_capacity(data.len());
+        for b in 0..batch {
+            let a = matrix(&data[b * n * n..(b + 1) * n * n], n, n);
+            let chol = nalgebra::Cholesky::new(a).ok_or_else(|| {
+                op_error(format!(
+                    "cholesky: matrix {b} of {batch} ({n}×{n}) is not positive definite"
+                ))
+            })?;
+            push_row_major(&mut out, &chol.l());
+        }
+        Ok((CpuStorage::F64(out), Shape::from_dims(&dims)))
+    }
+
+    fn bwd(
+        &self,
+        _arg: &Tensor,
+        l: &Tensor,
+        grad_l: &Tensor,
+    ) -> candle_core::Result<Option<Tensor>> {
+        let n = l.dim(candle_core::D::Minus1)?;
+        let lower = Tensor::tril2(n, DType::F64, l.device())?;
+        let half_diag = (Tensor::eye(n, DType::F64, l.device())? * 0.5)?;
+        // Φ: the lower triangle, diagonal halved.
+        let phi_mask = (lower - &half_diag)?;
+        let grad_l = grad_l.broadcast_mul(&Tensor::tril2(n, DType::F64, l.device())?)?;
+        let p = l.t()?.matmul(&grad_l)?.broadcast_mul(&phi_mask)?;
+        // L⁻ᵀ P L⁻¹ = L⁻ᵀ (L⁻ᵀ Pᵀ)ᵀ.
+        let right = solve_lower_transposed(l, &p.t()?.contiguous()?)?
+            .t()?
+            .contiguous()?;
+        let grad_a = solve_lower_transposed(l, &right)?;
+        let grad_a = ((&grad_a + grad_a.t()?)? * 0.5)?;
+        Ok(Some(grad_a))
+    }
+}
+
+/// `X = L⁻¹ B` (or `L⁻ᵀ B` when `transposed`) for lower-triangular `L`.
+#[derive(Debug, Clone, Copy)]
+struct SolveLower {
+    transposed: bool,
+}
+
+impl CustomOp2 for SolveLower {
+    fn name(&self) -> &'static str {
+        if self.transposed {
+            "solve_lower_transposed"
+        } else {
+            "solve_lower"
+        }
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let name = self.name();
+        let (l_data, l_dims) = contiguous_f64(s1, l1, name)?;
+        let (b_data, b_dims) = contiguous_f64(s2, l2, name)?;
+        let (batch, n, n2) = batch_dims(&l_dims, name)?;
+        let (batch_b, rows, k) = batch_dims(&b_dims, name)?;
+        if n != n2 || rows != n || batch != batch_b {
+            return Err(op_error(format!(
+                "{name}: shapes {l_dims:?} and {b_dims:?} do not match"
+            )));
+        }
+        let mut out = Vec::with_capacity(b_data.len());
+        for b in 0..batch {
+            let l = matrix(&l_data[b * n * n..(b + 1) * n * n], n, n);
+            let mut x = matrix(&b_data[b * n * k..(b + 1) * n * k], n, k);
+            let solved = if self.transposed {
+                l.tr_solve_lower_triangular_mut(&mut x)
+            } else {
+                l.solve_lower_triangular_mut(&mut x)
+            };
+            if !solved {
+                return Err(op_error(format!(
+                    "{name}: matrix {b} of {batch} is singular"
+                )));
+            }
+            push_row_major(&mut out, &x);
+        }
+        Ok((CpuStorage::F64(out), Shape::from_dims(&b_dims)))
+    }
+
+    fn bwd(
+        &self,
+        l: &Tensor,
+        _b: &Tensor,
+        x: &Tensor,
+        grad_x: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let n = l.dim(candle_core::D::Minus1)?;
+        let lower = Tensor::tril2(n, DType::F64, l.device())?;
+        let grad_x = grad_x.contiguous()?;
+        let (grad_b, outer) = if self.transposed {
+            let grad_b = solve_lower(l, &grad_x)?;
+            let outer = x.matmul(&grad_b.t()?)?;
+            (grad_b, outer)
+        } else {
+            let grad_b = solve_lower_transposed(l, &grad_x)?;
+            let outer = grad_b.matmul(&x.t()?)?;
+            (grad_b, outer)
+        };
+        let grad_l = outer.neg()?.broadcast_mul(&lower)?;
+        Ok((Some(grad_l), Some(grad_b)))
+    }
+}
+
+/// The lower Cholesky factor of each symmetric positive-definite matrix in `a` (`[.., n, n]`).
+///
+/// # Errors
+/// When a matrix is not positive definite, not square, or not f64.
+pub fn cholesky(a: &Tensor) -> candle_core::Result<Tensor> {
+    a.contiguous()?.apply_op1(Cholesky)
+}
+
+/// `L⁻¹ B` for lower-triangular `L` (`[.., n, n]`) and `B` (`[.., n, k]`).
+///
+/// # Errors
+/// On mismatched shapes or a singular `L`.
+pub fn solve_lower(l: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    l.contiguous()?
+        .apply_op2(&b.contiguous()?, SolveLower { transposed: false })
+}
+
+/// `L⁻ᵀ B` for lower-triangular `L` (`[.., n, n]`) and `B` (`[.., n, k]`).
+///
+/// # Errors
+/// On mismatched shapes or a singular `L`.
+pub fn solve_lower_transposed(l: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    l.contiguous()?
+        .apply_op2(&b.contiguous()?, SolveLower { transposed: true })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    fn tensor(rows: usize, cols: usize, data: &[f64]) -> Tensor {
+        Tensor::from_slice(data, (rows, cols), &Device::Cpu).unwrap()
+    }
+
+    fn spd(n: usize, seed: f64) -> Vec<f64> {
+        // B Bᵀ + n I for a fixed pseudo-random B.
+        let b: Vec<f64> = (0..n * n)
+            .map(|i| ((i as f64 + seed) * 0.7).sin())
+            .collect();
+        let mut a = vec![0.0; n * n];
+        for r in 0..n {
+            for c in 0..n {
+                a[r * n + c] = (0..n).map(|k| b[r * n + k] * b[c * n + k]).sum::<f64>()
+                    + if r == c { n as f64 } else { 0.0 };
+            }
+        }
+        a
+    }
+
+    fn to_vec(t: &Tensor) -> Vec<f64> {
+        t.flatten_all().unwrap().to_vec1::<f64>().unwrap()
+    }
+
+    /// A scalar function of the op's output with a non-trivial gradient.
+    fn weights(len: usize) -> Vec<f64> {
+        (0..len)
+            .map(|i| (i as f64 * 1.3).cos() + 0.1 * i as f64)
+            .collect()
+    }
+
+    fn loss(y: &Tensor) -> Tensor {
+        let w = Tensor::from_vec(weights(y.elem_count()), y.shape(), y.device()).unwrap();
+        (y * w).unwrap().sum_all().unwrap()
+    }
+
+    /// Central finite differences of `f` at `x`, perturbing entry `i` and, if `symmetric`, its
+    /// mirror image too (for functions of a symmetric matrix).
+    fn finite_difference(
+        f: &dyn Fn(&[f64]) -> f64,
+        x: &[f64],
+        i: usize,
+        mirror: Option<usize>,
+    ) -> f64 {
+        let h = 1e-6;
+        let mut up = x.to_vec();
+        let mut down = x.to_vec();
+        up[i] += h;
+        down[i] -= h;
+        if let Some(j) = mirror.filter(|&j| j != i) {
+            up[j] += h;
+            down[j] -= h;
+        }
+        (f(&up) - f(&down)) / (2.0 * h)
+    }
+
+    #[test]
+    fn cholesky_reproduces_the_matrix() {
+        let n = 5;
+        let a = spd(n, 0.0);
+        let l = cholesky(&tensor(n, n, &a)).unwrap();
+        let back = l.matmul(&l.t().unwrap()).unwrap();
+        for (x, y) in to_vec(&back).iter().zip(&a) {
+            assert!((x - y).abs() < 1e-10);
+        }
+        let upper = to_vec(&l);
+        for r in 0..n {
+            for c in r + 1..n {
+                assert_eq!(upper[r * n + c], 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn cholesky_gradient_matches_finite_differences() {
+        let n = 4;
+        let a = spd(n, 1.0);
+        let var = Var::from_tensor(&tensor(n, n, &a)).unwrap();
+        let grads = loss(&cholesky(var.as_tensor()).unwrap())
+            .backward()
+            .unwrap();
+        let analytic = to_vec(grads.get(var.as_tensor()).unwrap());
+        let f = |x: &[f64]| to_vec(&loss(&cholesky(&tensor(n, n, x)).unwrap()))[0];
+        for r in 0..n {
+            for c in 0..=r {
+                // Perturbing a symmetric matrix symmetrically moves both entries.
+                let numeric = finite_difference(&f, &a, r * n + c, Some(c * n + r));
+                let analytic = if r == c {
+                    analytic[r * n + c]
+                } else {
+                    analytic[r * n + c] + analytic[c * n + r]
+                };
+                assert!(
+                    (numeric - analytic).abs() < 1e-6,
+                    "({r},{c}): {numeric} vs {analytic}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_matrix_that_is_not_positive_definite_is_refused() {
+        let a = tensor(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        let message = cholesky(&a).unwrap_err().to_string();
+        assert!(message.contains("not positive definite"), "{message}");
+    }
+
+    fn lower_factor(n: usize) -> Vec<f64> {
+        let a = spd(n, 2.0);
+        to_vec(&cholesky(&tensor(n, n, &a)).unwrap())
+    }
+
+    fn check_solve_gradients(transposed: bool) {
+        let (n, k) = (4, 3);
+        let l = lower_factor(n);
+        let b: Vec<f64> = (0..n * k).map(|i| (i as f64 * 0.37).sin()).collect();
+        let solve = |l: &Tensor, b: &Tensor| {
+            if transposed {
+                solve_lower_transposed(l, b)
+            } else {
+                solve_lower(l, b)
+            }
+            .unwrap()
+        };
+        let lv = Var::from_tensor(&tensor(n, n, &l)).unwrap();
+        let bv = Var::from_tensor(&tensor(n, k, &b)).unwrap();
+        let grads = loss(&solve(lv.as_tensor(), bv.as_tensor()))
+            .backward()
+            .unwrap();
+        let grad_l = to_vec(grads.get(lv.as_tensor()).unwrap());
+        let grad_b = to_vec(grads.get(bv.as_tensor()).unwrap());
+        let f_l = |x: &[f64]| to_vec(&loss(&solve(&tensor(n, n, x), &tensor(n, k, &b))))[0];
+        let f_b = |x: &[f64]| to_vec(&loss(&solve(&tensor(n, n, &l), &tensor(n, k, x))))[0];
+        for r in 0..n {
+            for c in 0..=r {
+                let numeric = finite_difference(&f_l, &l, r * n + c, None);
+                assert!((numeric - grad_l[r * n + c]).abs() < 1e-6, "L({r},{c})");
+            }
+        }
+        for (i, analytic) in grad_b.iter().enumerate() {
+            let numeric = finite_difference(&f_b, &b, i, None);
+            assert!((numeric - analytic).abs() < 1e-6, "B[{i}]");
+        }
+    }
+
+    #[test]
+    fn solve_lower_gradients_match_finite_differences() {
+        check_solve_gradients(false);
+    }
+
+    #[test]
+    fn solve_lower_transposed_gradients_match_finite_differences() {
+        check_solve_gradients(true);
+    }
+
+    #[test]
+    fn solves_are_inverses_of_multiplication() {
+        let n = 5;
+        let l = tensor(n, n, &lower_factor(n));
+        let b = tensor(
+            n,
+            2,
+            &(0..2 * n).map(|i| i as f64 - 3.0).collect::<Vec<_>>(),
+        );
+        let x = solve_lower(&l, &b).unwrap();
+        let back = l.matmul(&x).unwrap();
+        for (p, q) in to_vec(&back).iter().zip(to_vec(&b)) {
+            assert!((p - q).abs() < 1e-10);
+        }
+        let y = solve_lower_transposed(&l, &b).unwrap();
+        let back = l.t().unwrap().matmul(&y).unwrap();
+        for (p, q) in to_vec(&back).iter().zip(to_vec(&b)) {
+            assert!((p - q).abs() < 1e-10);
+        }
+    }
+
+    #[test]
+    fn batched_factorisations_match_one_at_a_time() {
+        let n = 3;
+        let a0 = spd(n, 3.0);
+        let a1 = spd(n, 4.0);
+        let batch =
+            Tensor::from_vec([a0.clone(), a1.clone()].concat(), (2, n, n), &Device::Cpu).unwrap();
+        let l = to_vec(&cholesky(&batch).unwrap());
+        assert_eq!(
+            &l[..n * n],
+            &to_vec(&cholesky(&tensor(n, n, &a0)).unwrap())[..]
+        );
+        assert_eq!(
+            &l[n * n..],
+            &to_vec(&cholesky(&tensor(n, n, &a1)).unwrap())[..]
+        );
+    }
+}
