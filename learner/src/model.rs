@@ -481,7 +481,8 @@ impl Gplvm {
     /// [`LearnerError::Numerical`] if a factorisation fails.
     pub fn fit(&mut self, iterations: usize) -> Result<(), LearnerError> {
         for _ in 0..iterations {
-            let refresh = self.prior.is_none() || self.iterations.is_multiple_of(self.config.prior_refresh);
+            let refresh =
+                self.prior.is_none() || self.iterations.is_multiple_of(self.config.prior_refresh);
             let batch = self.draw_batch();
             let eps = self.draw_eps(batch.len());
             let (elbo, _) = self.elbo_graph(&batch, &eps, refresh)?;
@@ -631,7 +632,7 @@ impl Gplvm {
         let (kl_x, l_time) = self.kl_latent(refresh)?;
         let safety = match &self.safety {
             Some(term) if !term.anchors.is_empty() => {
-                self.safety_penalty(term, &l_time, &lz, dims)?
+                self.safety_penalty(term, &l_time, &lz, dims, refresh)?
             }
             _ => Tensor::zeros((), DType::F64, &self.device)?,
         };
@@ -653,6 +654,7 @@ impl Gplvm {
         l_time: &Tensor,
         lz: &Tensor,
         dims: usize,
+        refresh: bool,
     ) -> Result<Tensor, LearnerError> {
         let g = term.anchors.len();
         let anchor_times: Vec<f64> = term
@@ -682,10 +684,16 @@ impl Gplvm {
         }
         let n = self.len();
         let t_anchor = Tensor::from_vec(anchor_times, (g, 1), &self.device)?;
+        // ℓ_t is learned only in refresh iterations, as in the KL term.
+        let log_ls = if refresh {
+            self.log_time_lengthscale.as_tensor().clone()
+        } else {
+            self.log_time_lengthscale.as_tensor().detach()
+        };
         let k_star = rbf(
             &t_anchor,
             &self.times.reshape((n, 1))?,
-            self.log_time_lengthscale.as_tensor(),
+            &log_ls,
             &Tensor::zeros(1, DType::F64, &self.device)?,
         )?;
         let alpha = solve_lower_transposed(l_time, &solve_lower(l_time, self.mu.as_tensor())?)?;
@@ -773,7 +781,8 @@ impl Gplvm {
                 for d in 0..dims {
                     let (mut m1, mut m2, mut v) = (0.0, 0.0, 0.0);
                     let at = d * width + i * g;
-                    for ((w, m), v2) in weights.iter().zip(&mean[at..at + g]).zip(&var[at..at + g]) {
+                    for ((w, m), v2) in weights.iter().zip(&mean[at..at + g]).zip(&var[at..at + g])
+                    {
                         m1 += w * m;
                         m2 += w * m * m;
                         v += w * v2.max(0.0);
