@@ -184,7 +184,7 @@ fn bad_settings_and_inputs_are_refused() {
         t: 99.0,
         targets: [(0, 1.0)].into_iter().collect(),
     };
-    assert!(Gplvm::new(&space, &[outside.clone()], config()).is_err());
+    assert!(Gplvm::new(&space, std::slice::from_ref(&outside), config()).is_err());
     let mut sut = Gplvm::new(&space, &samples, config()).unwrap();
     assert!(sut.add_samples(&[outside]).is_err());
     assert_eq!(sut.len(), 4);
