@@ -32,8 +32,31 @@ pub enum Command {
     /// Benchmarks, side by side with a baseline in the same run.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Fits the GPLVM to partial feedback and prints the predicted PDP trajectory.
+    Learn(LearnArgs),
     /// Prints the effective configuration as TOML.
     Config,
+}
+
+/// `auc learn`.
+#[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("pdps").required(true).args(["domain", "dims"])))]
+pub struct LearnArgs {
+    /// The domain whose PDPs the feedback names (fixes their number, names and ranges).
+    #[arg(long)]
+    pub domain: Option<String>,
+    /// Serve data of no domain: this many unnamed, unbounded PDPs.
+    #[arg(long)]
+    pub dims: Option<usize>,
+    /// JSON lines, each `{"t": <seconds>, "observed": {"<PDP index>": <value>, ...}}`.
+    #[arg(long)]
+    pub feedback: PathBuf,
+    /// A JSON array of the times (s) to predict at.
+    #[arg(long)]
+    pub times: PathBuf,
+    /// Seed of the fit (default: the configuration's learner seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 /// `auc sim ...`.
@@ -77,5 +100,23 @@ pub enum BenchCommand {
         /// Also write the results as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+    /// The GPLVM: time per SVI iteration, hidden-PDP and trajectory error on synthetic partial
+    /// feedback, and the time from a new feedback item to an updated prediction. Writes the
+    /// data and the results as JSON for `scripts/bench_gplvm.py`, which runs the GPyTorch peers
+    /// on the same data.
+    Learner {
+        /// Feedback samples.
+        #[arg(long, default_value_t = 200)]
+        samples: usize,
+        /// SVI iterations of the fit.
+        #[arg(long, default_value_t = 2000)]
+        iterations: usize,
+        /// Seed of the synthetic data and the fit.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Write `data.json` and `results.json` into this folder.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }

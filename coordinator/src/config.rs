@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use anyhow::Context as _;
+use auc_learner::GplvmConfig;
 use auc_sim::swarm::SwarmConfig;
 use serde::{Deserialize, Serialize};
 
@@ -15,6 +16,8 @@ pub struct AucConfig {
     pub seed: u64,
     /// The drone-swarm domain.
     pub swarm: SwarmConfig,
+    /// The GPLVM learner.
+    pub learner: GplvmConfig,
 }
 
 impl AucConfig {

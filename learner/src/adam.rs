@@ -1,5 +1,8 @@
 //! Adam (Kingma & Ba 2015) over candle variables, with state that can follow a parameter as it
 //! grows (new local variational parameters join with zero moments).
+//!
+//! The moments live in plain `Vec<f64>`s and the update is a plain loop: the parameters are
+//! small, and a dozen candle operations per parameter per step would cost more than the maths.
 
 use candle_core::backprop::GradStore;
 use candle_core::{Tensor, Var};
@@ -19,20 +22,15 @@ pub struct AdamConfig {
 
 impl Default for AdamConfig {
     fn default() -> Self {
-        Self {
-            learning_rate: 0.01,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-        }
+        Self { learning_rate: 0.01, beta1: 0.9, beta2: 0.999, eps: 1e-8 }
     }
 }
 
 #[derive(Debug)]
 struct Slot {
     var: Var,
-    m: Tensor,
-    v: Tensor,
+    m: Vec<f64>,
+    v: Vec<f64>,
     steps: i32,
 }
 
@@ -45,22 +43,27 @@ pub struct Adam {
 
 impl Adam {
     /// Adam over `vars`, moments at zero.
-    ///
-    /// # Errors
-    /// On tensor allocation failure.
     pub fn new(vars: &[&Var], config: AdamConfig) -> candle_core::Result<Self> {
         let slots = vars
             .iter()
-            .map(|var| {
-                Ok(Slot {
-                    var: (*var).clone(),
-                    m: var.zeros_like()?,
-                    v: var.zeros_like()?,
-                    steps: 0,
-                })
+            .map(|var| Slot {
+                var: (*var).clone(),
+                m: vec![0.0; var.elem_count()],
+                v: vec![0.0; var.elem_count()],
+                steps: 0,
             })
-            .collect::<candle_core::Result<Vec<_>>>()?;
+            .collect();
         Ok(Self { config, slots })
+    }
+
+    /// The step size.
+    pub fn learning_rate(&self) -> f64 {
+        self.config.learning_rate
+    }
+
+    /// Sets the step size.
+    pub fn set_learning_rate(&mut self, learning_rate: f64) {
+        self.config.learning_rate = learning_rate;
     }
 
     /// One step on every variable that has a gradient in `grads`.
@@ -73,35 +76,62 @@ impl Adam {
             let Some(g) = grads.get(slot.var.as_tensor()) else {
                 continue;
             };
+            let g: Vec<f64> = g.flatten_all()?.to_vec1()?;
+            let mut theta: Vec<f64> = slot.var.as_tensor().flatten_all()?.to_vec1()?;
             slot.steps += 1;
-            slot.m = ((&slot.m * c.beta1)? + (g * (1.0 - c.beta1))?)?;
-            slot.v = ((&slot.v * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?;
-            let m_hat = (&slot.m / (1.0 - c.beta1.powi(slot.steps)))?;
-            let v_hat = (&slot.v / (1.0 - c.beta2.powi(slot.steps)))?;
-            let update = (m_hat / (v_hat.sqrt()? + c.eps)?)?;
-            slot.var
-                .set(&(slot.var.as_tensor() - (update * c.learning_rate)?)?)?;
+            Self::update(&c, slot.steps, &mut theta, &g, &mut slot.m, &mut slot.v);
+            slot.var.set(&Tensor::from_vec(theta, slot.var.shape(), slot.var.device())?)?;
         }
         Ok(())
+    }
+
+    /// One step on `var` with an explicitly given gradient (for a parameter whose gradient is
+    /// computed in closed form rather than by backpropagation).
+    ///
+    /// # Errors
+    /// When `var` is not managed here or `grad` has the wrong length.
+    pub fn step_one(&mut self, var: &Var, grad: &[f64]) -> candle_core::Result<()> {
+        let c = self.config;
+        let slot = self
+            .slots
+            .iter_mut()
+            .find(|s| s.var.as_tensor().id() == var.as_tensor().id())
+            .ok_or_else(|| candle_core::Error::Msg("Adam::step_one: unknown variable".into()))?;
+        if grad.len() != slot.m.len() {
+            return Err(candle_core::Error::Msg("Adam::step_one: gradient of the wrong length".into()));
+        }
+        let mut theta: Vec<f64> = slot.var.as_tensor().flatten_all()?.to_vec1()?;
+        slot.steps += 1;
+        Self::update(&c, slot.steps, &mut theta, grad, &mut slot.m, &mut slot.v);
+        slot.var.set(&Tensor::from_vec(theta, slot.var.shape(), slot.var.device())?)
+    }
+
+    fn update(c: &AdamConfig, steps: i32, theta: &mut [f64], g: &[f64], m: &mut [f64], v: &mut [f64]) {
+        let bias1 = 1.0 - c.beta1.powi(steps);
+        let bias2 = 1.0 - c.beta2.powi(steps);
+        for (((theta, g), m), v) in theta.iter_mut().zip(g).zip(m).zip(v) {
+            *m = c.beta1 * *m + (1.0 - c.beta1) * g;
+            *v = c.beta2 * *v + (1.0 - c.beta2) * g * g;
+            *theta -= c.learning_rate * (*m / bias1) / ((*v / bias2).sqrt() + c.eps);
+        }
     }
 
     /// Replaces variable `old` by `new`, whose leading dimension has grown: the moments of the
     /// existing rows are kept and the new rows start at zero.
     ///
     /// # Errors
-    /// When `old` is not managed here or the shapes do not extend each other.
+    /// When `old` is not managed here or `new` is smaller.
     pub fn grow(&mut self, old: &Var, new: &Var) -> candle_core::Result<()> {
         let slot = self
             .slots
             .iter_mut()
             .find(|s| s.var.as_tensor().id() == old.as_tensor().id())
             .ok_or_else(|| candle_core::Error::Msg("Adam::grow: unknown variable".into()))?;
-        let rows = new.dim(0)? - slot.m.dim(0)?;
-        let mut tail_shape = new.dims().to_vec();
-        tail_shape[0] = rows;
-        let zeros = Tensor::zeros(tail_shape.as_slice(), new.dtype(), new.device())?;
-        slot.m = Tensor::cat(&[&slot.m, &zeros], 0)?;
-        slot.v = Tensor::cat(&[&slot.v, &zeros], 0)?;
+        if new.elem_count() < slot.m.len() {
+            return Err(candle_core::Error::Msg("Adam::grow: the new variable is smaller".into()));
+        }
+        slot.m.resize(new.elem_count(), 0.0);
+        slot.v.resize(new.elem_count(), 0.0);
         slot.var = new.clone();
         Ok(())
     }

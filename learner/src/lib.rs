@@ -8,6 +8,7 @@
 //! * [`learner`]: log and model together; rebuilding a model from its log exactly.
 //! * [`query`]: the times where feedback would help most.
 //! * [`ops`]: Cholesky and triangular-solve custom ops for candle, with analytic backward passes.
+//! * [`synthetic`]: feedback from a known correlated ground truth, for tests and benchmarks.
 //! * [`baseline`]: independent per-PDP GP regression on time, the reference the model must beat.
 
 pub mod adam;
@@ -22,6 +23,7 @@ pub mod quadrature;
 pub mod query;
 pub mod space;
 pub mod svgp;
+pub mod synthetic;
 
 pub use error::{FeedbackError, LearnerError};
 pub use feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Preference, Sample};

@@ -78,6 +78,8 @@ pub struct GplvmConfig {
     pub jitter: f64,
     /// Gauss–Hermite points per latent dimension for predictions.
     pub quadrature_points: usize,
+    /// Each fit's step size decays geometrically from `learning_rate` to this fraction of it.
+    pub final_learning_rate_fraction: f64,
     /// Seed of every random draw (minibatches, ε, initial inducing points).
     pub seed: u64,
 }
@@ -89,15 +91,16 @@ impl Default for GplvmConfig {
             inducing: 32,
             batch_size: 100,
             latent_samples: 1,
-            learning_rate: 0.02,
+            learning_rate: 0.05,
             initial_iterations: 1500,
-            update_iterations: 150,
-            prior_refresh: 20,
+            update_iterations: 100,
+            prior_refresh: 100,
             time_lengthscale: 0.1,
-            latent_white_noise: 0.01,
+            latent_white_noise: 1e-4,
             noise: 0.01,
             jitter: 1e-6,
-            quadrature_points: 7,
+            quadrature_points: 5,
+            final_learning_rate_fraction: 0.1,
             seed: 0,
         }
     }
@@ -170,6 +173,7 @@ pub struct GplvmParams {
 #[derive(Debug)]
 struct PriorFactor {
     l: Tensor,
+    l_inv: Tensor,
     diag_inverse: Tensor,
     log_det: f64,
 }
@@ -181,9 +185,6 @@ pub struct Gplvm {
     space: PdpSpace,
     standardizer: Standardizer,
     data: Dataset,
-    y: Tensor,
-    mask: Tensor,
-    observed: Tensor,
     times: Tensor,
     mu: Var,
     log_s: Var,
@@ -272,15 +273,12 @@ impl Gplvm {
                 ..AdamConfig::default()
             },
         )?;
-        let (y, mask, observed, times) = data_tensors(&data, &device)?;
+        let times = Tensor::from_vec(data.times.clone(), data.len(), &device)?;
         Ok(Self {
             config,
             space: space.clone(),
             standardizer,
             data,
-            y,
-            mask,
-            observed,
             times,
             mu,
             log_s,
@@ -470,29 +468,46 @@ impl Gplvm {
         self.log_s = log_s;
         self.data
             .extend(samples, &self.standardizer, self.space.episode_duration);
-        (self.y, self.mask, self.observed, self.times) = data_tensors(&self.data, &self.device)?;
+        self.times = Tensor::from_vec(self.data.times.clone(), self.data.len(), &self.device)?;
         self.prior = None;
         Ok(())
     }
 
-    /// Runs `iterations` of doubly-stochastic VI with Adam.
+    /// Runs `iterations` of doubly-stochastic VI with Adam, the step size decaying geometrically
+    /// from `learning_rate` to `final_learning_rate_fraction` of it over the call.
     ///
     /// # Errors
     /// [`LearnerError::Numerical`] if a factorisation fails.
     pub fn fit(&mut self, iterations: usize) -> Result<(), LearnerError> {
-        for _ in 0..iterations {
+        let top = self.config.learning_rate;
+        let decay = self.config.final_learning_rate_fraction.clamp(1e-6, 1.0);
+        for k in 0..iterations {
+            let progress = k as f64 / iterations.saturating_sub(1).max(1) as f64;
+            self.adam.set_learning_rate(top * decay.powf(progress));
             let refresh =
                 self.prior.is_none() || self.iterations.is_multiple_of(self.config.prior_refresh);
-            let batch = self.draw_batch();
-            let eps = self.draw_eps(batch.len());
-            let (elbo, _) = self.elbo_graph(&batch, &eps, refresh)?;
-            let loss = (elbo.neg()? / self.data.observed().max(1) as f64)?;
-            let grads = loss.backward()?;
-            self.adam.step(&grads)?;
-            self.iterations += 1;
-            if refresh {
+            if self.prior.is_none() {
                 self.refresh_prior()?;
             }
+            let batch = self.draw_batch();
+            let eps = self.draw_eps(batch.len());
+            let (elbo, _) = self.elbo_graph(&batch, &eps, false)?;
+            let observed = self.data.observed().max(1) as f64;
+            let loss = (elbo.neg()? / observed)?;
+            let grads = loss.backward()?;
+            // ℓ_t's gradient, in closed form at this iteration's parameters: only the KL term
+            // depends on it (the safety term's dependence through the anchors is not followed).
+            let time_gradient = if refresh {
+                Some(self.time_lengthscale_gradient()? / observed)
+            } else {
+                None
+            };
+            self.adam.step(&grads)?;
+            if let Some(g) = time_gradient {
+                self.adam.step_one(&self.log_time_lengthscale, &[g])?;
+                self.refresh_prior()?;
+            }
+            self.iterations += 1;
         }
         Ok(())
     }
@@ -560,10 +575,34 @@ impl Gplvm {
         let log_det = 2.0 * diagonal(&l)?.log()?.sum_all()?.to_scalar::<f64>()?;
         self.prior = Some(PriorFactor {
             l,
+            l_inv,
             diag_inverse,
             log_det,
         });
         Ok(())
+    }
+
+    /// `∂ KL(q(X) ‖ p(X)) / ∂ log ℓ_t`, from the cached factor: with `E = ∂K_t/∂ log ℓ_t`
+    /// (`k_SE ⊙ d²/ℓ²`), `α = K_t⁻¹ μ` and `σ_n = Σ_q s_nq`, it is
+    /// `½ Σ_ij [Q K_t⁻¹ − K_t⁻¹ diag(σ) K_t⁻¹ − α αᵀ]_ij E_ij`.
+    fn time_lengthscale_gradient(&self) -> Result<f64, LearnerError> {
+        let prior = self
+            .prior
+            .as_ref()
+            .ok_or_else(|| model_error("the time prior has not been factored"))?;
+        let n = self.len();
+        let q = self.config.latent_dims as f64;
+        let k_inv = prior.l_inv.t()?.matmul(&prior.l_inv)?;
+        let mu = self.mu.as_tensor().detach();
+        let s = self.log_s.as_tensor().detach().exp()?;
+        let alpha = k_inv.matmul(&mu)?;
+        let scaled = k_inv.broadcast_mul(&s.sum(1)?.sqrt()?.unsqueeze(0)?)?;
+        let g = (((k_inv * q)? - scaled.matmul(&scaled.t()?)?)? - alpha.matmul(&alpha.t()?)?)?;
+        let inverse_lengthscale = self.log_time_lengthscale.as_tensor().detach().neg()?.exp()?;
+        let tau = self.times.broadcast_mul(&inverse_lengthscale)?.reshape((n, 1))?;
+        let d2 = tau.broadcast_sub(&tau.t()?)?.sqr()?;
+        let e = ((&d2 * -0.5)?.exp()? * d2)?;
+        Ok(0.5 * (g * e)?.sum_all()?.to_scalar::<f64>()?)
     }
 
     /// `KL(q(X) ‖ p(X))` with `K_t` factored in the graph (`refresh`) or the fixed factor.
@@ -571,9 +610,12 @@ impl Gplvm {
         let n = self.len();
         let q = self.config.latent_dims;
         let s = self.log_s.exp()?;
-        let (l, diag_inverse, log_det) = match (&self.prior, refresh) {
+        let (l, whitened, diag_inverse, log_det) = match (&self.prior, refresh) {
+            // Between refreshes `K_t` is a constant: its inverse factor turns the whitening
+            // into one matrix product.
             (Some(p), false) => (
                 p.l.clone(),
+                p.l_inv.matmul(self.mu.as_tensor())?,
                 p.diag_inverse.clone(),
                 Tensor::new(&[p.log_det], &self.device)?,
             ),
@@ -582,10 +624,10 @@ impl Gplvm {
                 let l_inv = solve_lower(&l, &Tensor::eye(n, DType::F64, &self.device)?)?;
                 let diag_inverse = l_inv.sqr()?.sum(0)?;
                 let log_det = (diagonal(&l)?.log()?.sum_all()? * 2.0)?.reshape(1)?;
-                (l, diag_inverse, log_det)
+                let whitened = solve_lower(&l, self.mu.as_tensor())?;
+                (l, whitened, diag_inverse, log_det)
             }
         };
-        let whitened = solve_lower(&l, self.mu.as_tensor())?;
         let mahalanobis = whitened.sqr()?.sum_all()?;
         let trace = s.broadcast_mul(&diag_inverse.unsqueeze(1)?)?.sum_all()?;
         let log_s_sum = self.log_s.sum_all()?;
@@ -613,26 +655,40 @@ impl Gplvm {
         let mu_b = self.mu.index_select(&index, 0)?;
         let sd_b = (self.log_s.index_select(&index, 0)? * 0.5)?.exp()?;
         let eps = Tensor::from_vec(eps.to_vec(), (j * b, q), &self.device)?;
-        let x = mu_b.repeat((j, 1))?.add(&sd_b.repeat((j, 1))?.mul(&eps)?)?;
-        let lz = self.svgp.kzz_factor()?;
-        let f = self.svgp.marginals_with(&lz, &x)?;
-        // Unobserved targets are selected away before any arithmetic: whatever they hold (NaN
-        // included) cannot reach the ELBO or its gradient.
-        let observed_b = self.observed.index_select(&index, 0)?.t()?.repeat((1, j))?;
-        let y_b = self.y.index_select(&index, 0)?.t()?.repeat((1, j))?;
-        let y_b = observed_b.where_cond(&y_b, &y_b.zeros_like()?)?;
-        let mask_b = self.mask.index_select(&index, 0)?.t()?.repeat((1, j))?;
+        let x = if j == 1 {
+            (mu_b + sd_b.mul(&eps)?)?
+        } else {
+            mu_b.repeat((j, 1))?.add(&sd_b.repeat((j, 1))?.mul(&eps)?)?
+        };
+        let factors = self.svgp.factors()?;
+        let f = self.svgp.marginals_with(&factors, &x)?;
+        // Targets and mask of the batch, `[D, J·B]`, gathered on the host. Unobserved targets
+        // are selected away here, before any arithmetic: whatever the data holds in those slots
+        // (NaN included) cannot reach the ELBO or its gradient.
+        let mut y_host = Vec::with_capacity(dims * j * b);
+        let mut mask_host = Vec::with_capacity(dims * j * b);
+        for d in 0..dims {
+            for _ in 0..j {
+                for &i in batch {
+                    let observed = self.data.mask[i * dims + d] > 0.0;
+                    y_host.push(if observed { self.data.y[i * dims + d] } else { 0.0 });
+                    mask_host.push(if observed { 1.0 } else { 0.0 });
+                }
+            }
+        }
+        let y_b = Tensor::from_vec(y_host, (dims, j * b), &self.device)?;
+        let mask_b = Tensor::from_vec(mask_host, (dims, j * b), &self.device)?;
         let noise = self.log_noise.exp()?.unsqueeze(1)?;
         let squared = ((y_b - &f.mean)?.sqr()? + &f.var)?;
         let log_lik = (squared.broadcast_div(&noise)? * -0.5)?
             .broadcast_sub(&(self.log_noise.unsqueeze(1)? * 0.5)?)?
             .affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?;
         let log_lik = ((log_lik * mask_b)?.sum_all()? * (n as f64 / b as f64 / j as f64))?;
-        let kl_u = self.svgp.kl()?;
+        let kl_u = self.svgp.kl_with(&factors)?;
         let (kl_x, l_time) = self.kl_latent(refresh)?;
         let safety = match &self.safety {
             Some(term) if !term.anchors.is_empty() => {
-                self.safety_penalty(term, &l_time, &lz, dims, refresh)?
+                self.safety_penalty(term, &l_time, &factors, dims, refresh)?
             }
             _ => Tensor::zeros((), DType::F64, &self.device)?,
         };
@@ -652,7 +708,7 @@ impl Gplvm {
         &self,
         term: &SafetyTerm,
         l_time: &Tensor,
-        lz: &Tensor,
+        factors: &crate::svgp::Factors,
         dims: usize,
         refresh: bool,
     ) -> Result<Tensor, LearnerError> {
@@ -698,7 +754,7 @@ impl Gplvm {
         )?;
         let alpha = solve_lower_transposed(l_time, &solve_lower(l_time, self.mu.as_tensor())?)?;
         let x_anchor = k_star.matmul(&alpha)?;
-        let f = self.svgp.marginals_with(lz, &x_anchor)?;
+        let f = self.svgp.marginals_with(factors, &x_anchor)?;
         let target = Tensor::from_vec(target, (dims, g), &self.device)?;
         let mask = Tensor::from_vec(mask, (dims, g), &self.device)?;
         let epsilon = Tensor::from_vec(epsilon, (dims, 1), &self.device)?;
@@ -711,7 +767,15 @@ impl Gplvm {
         let n = self.len();
         let t = times.len();
         let log_ls = self.log_time_lengthscale.as_tensor().detach();
-        let l = cholesky(&self.time_covariance(&log_ls)?)?;
+        // `L_t⁻¹`: the cached one is current (ℓ_t only moves in refresh steps, after each of
+        // which the cache is rebuilt); otherwise factor now.
+        let l_inv = match &self.prior {
+            Some(p) => p.l_inv.clone(),
+            None => {
+                let l = cholesky(&self.time_covariance(&log_ls)?)?;
+                solve_lower(&l, &Tensor::eye(n, DType::F64, &self.device)?)?
+            }
+        };
         let t_star = Tensor::from_vec(times.to_vec(), (t, 1), &self.device)?;
         let k_star = rbf(
             &t_star,
@@ -719,10 +783,11 @@ impl Gplvm {
             &log_ls,
             &Tensor::zeros(1, DType::F64, &self.device)?,
         )?;
-        let b = solve_lower(&l, &k_star.t()?)?;
-        let c = solve_lower_transposed(&l, &b)?;
+        // B = L⁻¹ k*ᵀ, C = K⁻¹ k*ᵀ = L⁻ᵀ B.
+        let b = l_inv.matmul(&k_star.t()?)?;
+        let c = l_inv.t()?.matmul(&b)?;
         let mu = self.mu.as_tensor().detach();
-        let mean = b.t()?.matmul(&solve_lower(&l, &mu)?)?;
+        let mean = b.t()?.matmul(&l_inv.matmul(&mu)?)?;
         let s = self.log_s.as_tensor().detach().exp()?;
         let spread = c.sqr()?.t()?.matmul(&s)?;
         let var = spread.broadcast_add(&b.sqr()?.sum(0)?.neg()?.affine(1.0, 1.0)?.unsqueeze(1)?)?;
@@ -753,7 +818,7 @@ impl Gplvm {
         let dims = self.space.dims();
         let (nodes, weights) = gauss_hermite_product(self.config.quadrature_points, q);
         let g = weights.len();
-        let lz = self.svgp.kzz_factor()?.detach();
+        let factors = self.svgp.factors()?.detach();
         let mut prediction = Prediction {
             mean: Vec::with_capacity(times.len()),
             var: Vec::with_capacity(times.len()),
@@ -771,7 +836,7 @@ impl Gplvm {
                 }
             }
             let x = Tensor::from_vec(points, ((end - start) * g, q), &self.device)?;
-            let f = self.svgp.marginals_with(&lz, &x)?;
+            let f = self.svgp.marginals_with(&factors, &x)?;
             let mean: Vec<f64> = f.mean.detach().flatten_all()?.to_vec1()?;
             let var: Vec<f64> = f.var.detach().flatten_all()?.to_vec1()?;
             let width = (end - start) * g;
@@ -824,21 +889,6 @@ fn diagonal(l: &Tensor) -> candle_core::Result<Tensor> {
     let n = l.dim(D::Minus1)?;
     l.broadcast_mul(&Tensor::eye(n, DType::F64, l.device())?)?
         .sum(D::Minus1)
-}
-
-/// Targets, mask (f64 and u8) and times as tensors.
-fn data_tensors(
-    data: &Dataset,
-    device: &Device,
-) -> candle_core::Result<(Tensor, Tensor, Tensor, Tensor)> {
-    let (n, dims) = (data.len(), data.dims);
-    let observed: Vec<u8> = data.mask.iter().map(|&m| u8::from(m > 0.0)).collect();
-    Ok((
-        Tensor::from_vec(data.y.clone(), (n, dims), device)?,
-        Tensor::from_vec(data.mask.clone(), (n, dims), device)?,
-        Tensor::from_vec(observed, (n, dims), device)?,
-        Tensor::from_vec(data.times.clone(), n, device)?,
-    ))
 }
 
 /// Latent means from PCA of the (interpolated) standardised targets, each column scaled to
@@ -966,6 +1016,28 @@ mod tests {
     }
 
     #[test]
+    fn the_closed_form_time_lengthscale_gradient_matches_finite_differences() {
+        let space = PdpSpace::unbounded(3, 10.0);
+        let mut sut = Gplvm::new(&space, &samples(), GplvmConfig::default()).unwrap();
+        sut.fit(30).unwrap();
+        let batch: Vec<usize> = (0..sut.len()).collect();
+        let eps = vec![0.0; batch.len() * 2];
+        let kl_at = |sut: &mut Gplvm, log_ls: f64| {
+            let mut p = sut.params().unwrap();
+            p.log_time_lengthscale = log_ls;
+            sut.set_params(&p).unwrap();
+            sut.elbo_terms(&batch, &eps).unwrap().kl_latent
+        };
+        let at = sut.params().unwrap().log_time_lengthscale;
+        let h = 1e-5;
+        let numeric = (kl_at(&mut sut, at + h) - kl_at(&mut sut, at - h)) / (2.0 * h);
+        kl_at(&mut sut, at);
+        sut.refresh_prior().unwrap();
+        let analytic = sut.time_lengthscale_gradient().unwrap();
+        assert!((numeric - analytic).abs() < 1e-5 * (1.0 + numeric.abs()), "{numeric} vs {analytic}");
+    }
+
+    #[test]
     fn values_in_unobserved_slots_change_nothing_not_even_nan() {
         let space = PdpSpace::unbounded(3, 10.0);
         let mut sut = Gplvm::new(&space, &samples(), GplvmConfig::default()).unwrap();
@@ -982,7 +1054,7 @@ mod tests {
                 .zip(&sut.data.mask)
                 .map(|(&y, &m)| if m > 0.0 { y } else { poison })
                 .collect();
-            sut.y = Tensor::from_vec(y, sut.y.shape(), &sut.device).unwrap();
+            sut.data.y = y;
             let poisoned = sut.elbo_terms(&batch, &eps).unwrap();
             assert_eq!(
                 poisoned.elbo.to_bits(),

@@ -2,8 +2,8 @@
 //! lower-triangular solve, each with its analytic backward pass.
 //!
 //! With whitened inducing variables these are the only matrix decompositions the ELBO needs.
-//! Forward passes run in nalgebra on contiguous f64 data; backward passes are written with candle
-//! operations (and these ops), so gradients flow through them like through any other op.
+//! Forward and backward passes both run in nalgebra on contiguous f64 data (the backward
+//! passes return plain tensors: first derivatives are all the ELBO needs).
 //!
 //! * [`cholesky`]: `A = L Lᵀ`. Backward (Murray 2016, "Differentiation of the Cholesky
 //!   decomposition", eq. 10): with `Φ(X)` the lower triangle of `X` with its diagonal halved,
@@ -16,7 +16,7 @@
 //!
 //! Inputs may carry leading batch dimensions: `[.., n, n]` for `L`/`A`, `[.., n, k]` for `B`.
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor};
 use nalgebra::DMatrix;
 
 /// Why a factorisation failed, surfaced through candle's error type.
@@ -102,20 +102,27 @@ impl CustomOp1 for Cholesky {
         l: &Tensor,
         grad_l: &Tensor,
     ) -> candle_core::Result<Option<Tensor>> {
-        let n = l.dim(candle_core::D::Minus1)?;
-        let lower = Tensor::tril2(n, DType::F64, l.device())?;
-        let half_diag = (Tensor::eye(n, DType::F64, l.device())? * 0.5)?;
-        // Φ: the lower triangle, diagonal halved.
-        let phi_mask = (lower - &half_diag)?;
-        let grad_l = grad_l.broadcast_mul(&Tensor::tril2(n, DType::F64, l.device())?)?;
-        let p = l.t()?.matmul(&grad_l)?.broadcast_mul(&phi_mask)?;
-        // L⁻ᵀ P L⁻¹ = L⁻ᵀ (L⁻ᵀ Pᵀ)ᵀ.
-        let right = solve_lower_transposed(l, &p.t()?.contiguous()?)?
-            .t()?
-            .contiguous()?;
-        let grad_a = solve_lower_transposed(l, &right)?;
-        let grad_a = ((&grad_a + grad_a.t()?)? * 0.5)?;
-        Ok(Some(grad_a))
+        let dims = l.dims().to_vec();
+        let (batch, n, _) = batch_dims(&dims, "cholesky backward")?;
+        let l_data = host(l)?;
+        let g_data = host(grad_l)?;
+        let mut out = Vec::with_capacity(l_data.len());
+        for b in 0..batch {
+            let l = matrix(&l_data[b * n * n..(b + 1) * n * n], n, n);
+            // The upper triangle of L is not a function of A.
+            let g = matrix(&g_data[b * n * n..(b + 1) * n * n], n, n).lower_triangle();
+            // Φ(Lᵀ L̄): the lower triangle with its diagonal halved.
+            let mut p = (l.transpose() * g).lower_triangle();
+            for i in 0..n {
+                p[(i, i)] *= 0.5;
+            }
+            // L⁻ᵀ P L⁻¹ = (L⁻ᵀ (L⁻ᵀ P)ᵀ)ᵀ.
+            let left = tr_solve(&l, p)?;
+            let grad_a = tr_solve(&l, left.transpose())?.transpose();
+            let grad_a = (&grad_a + grad_a.transpose()) * 0.5;
+            push_row_major(&mut out, &grad_a);
+        }
+        Ok(Some(Tensor::from_vec(out, dims, l.device())?))
     }
 }
 
@@ -177,20 +184,50 @@ impl CustomOp2 for SolveLower {
         x: &Tensor,
         grad_x: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let n = l.dim(candle_core::D::Minus1)?;
-        let lower = Tensor::tril2(n, DType::F64, l.device())?;
-        let grad_x = grad_x.contiguous()?;
-        let (grad_b, outer) = if self.transposed {
-            let grad_b = solve_lower(l, &grad_x)?;
-            let outer = x.matmul(&grad_b.t()?)?;
-            (grad_b, outer)
-        } else {
-            let grad_b = solve_lower_transposed(l, &grad_x)?;
-            let outer = grad_b.matmul(&x.t()?)?;
-            (grad_b, outer)
-        };
-        let grad_l = outer.neg()?.broadcast_mul(&lower)?;
-        Ok((Some(grad_l), Some(grad_b)))
+        let l_dims = l.dims().to_vec();
+        let x_dims = x.dims().to_vec();
+        let (batch, n, _) = batch_dims(&l_dims, "solve backward")?;
+        let (_, _, k) = batch_dims(&x_dims, "solve backward")?;
+        let (l_data, x_data, g_data) = (host(l)?, host(x)?, host(grad_x)?);
+        let mut grad_l = Vec::with_capacity(l_data.len());
+        let mut grad_b = Vec::with_capacity(x_data.len());
+        for b in 0..batch {
+            let l = matrix(&l_data[b * n * n..(b + 1) * n * n], n, n);
+            let x = matrix(&x_data[b * n * k..(b + 1) * n * k], n, k);
+            let g = matrix(&g_data[b * n * k..(b + 1) * n * k], n, k);
+            let (gb, outer) = if self.transposed {
+                let mut gb = g;
+                if !l.solve_lower_triangular_mut(&mut gb) {
+                    return Err(op_error("solve backward: singular factor".into()));
+                }
+                let outer = &x * gb.transpose();
+                (gb, outer)
+            } else {
+                let gb = tr_solve(&l, g)?;
+                let outer = &gb * x.transpose();
+                (gb, outer)
+            };
+            push_row_major(&mut grad_l, &(-outer).lower_triangle());
+            push_row_major(&mut grad_b, &gb);
+        }
+        Ok((
+            Some(Tensor::from_vec(grad_l, l_dims, l.device())?),
+            Some(Tensor::from_vec(grad_b, x_dims, l.device())?),
+        ))
+    }
+}
+
+/// A tensor's f64 data, row-major.
+fn host(t: &Tensor) -> candle_core::Result<Vec<f64>> {
+    t.flatten_all()?.to_vec1::<f64>()
+}
+
+/// `L⁻ᵀ B`.
+fn tr_solve(l: &DMatrix<f64>, mut b: DMatrix<f64>) -> candle_core::Result<DMatrix<f64>> {
+    if l.tr_solve_lower_triangular_mut(&mut b) {
+        Ok(b)
+    } else {
+        Err(op_error("backward: singular factor".into()))
     }
 }
 

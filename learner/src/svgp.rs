@@ -6,7 +6,7 @@
 //! `mean = Aᵀ m_p` and `var = k(x, x) − ‖A‖² + ‖L_pᵀ A‖²` (column norms), and
 //! `KL(q(u) ‖ p(u)) = ½ Σ_p [tr S_p + m_pᵀ m_p − M − log |S_p|]` since `p(v) = N(0, I)`.
 
-use candle_core::{D, DType, Device, Tensor, Var};
+use candle_core::{D, DType, Tensor, Var};
 
 use crate::ops::{cholesky, solve_lower};
 
@@ -21,25 +21,18 @@ pub fn rbf(
     log_variance: &Tensor,
 ) -> candle_core::Result<Tensor> {
     let inverse = log_lengthscales.neg()?.exp()?;
-    let a = a.broadcast_mul(&inverse)?;
-    let b = b.broadcast_mul(&inverse)?;
-    let diff = a.unsqueeze(1)?.broadcast_sub(&b.unsqueeze(0)?)?;
-    let squared = diff.sqr()?.sum(D::Minus1)?;
-    (squared * -0.5)?.exp()?.broadcast_mul(&log_variance.exp()?)
+    rbf_scaled(
+        &a.broadcast_mul(&inverse)?,
+        &b.broadcast_mul(&inverse)?,
+        &log_variance.exp()?,
+    )
 }
 
-/// A batch of lower-triangular factors from unconstrained parameters: the strict lower
-/// triangle of `raw` plus `exp(log_diag)` on the diagonal.
-///
-/// # Errors
-/// On shape mismatch.
-pub fn lower_factor(raw: &Tensor, log_diag: &Tensor) -> candle_core::Result<Tensor> {
-    let m = raw.dim(D::Minus1)?;
-    let device = raw.device();
-    let strict = (Tensor::tril2(m, DType::F64, device)? - Tensor::eye(m, DType::F64, device)?)?;
-    let eye = Tensor::eye(m, DType::F64, device)?;
-    let diag = log_diag.exp()?.unsqueeze(D::Minus1)?.broadcast_mul(&eye)?;
-    raw.broadcast_mul(&strict)? + diag
+/// [`rbf`] of inputs already divided by the lengthscales, with the variance given.
+fn rbf_scaled(a: &Tensor, b: &Tensor, variance: &Tensor) -> candle_core::Result<Tensor> {
+    let diff = a.unsqueeze(1)?.broadcast_sub(&b.unsqueeze(0)?)?;
+    let squared = diff.sqr()?.sum(D::Minus1)?;
+    (squared * -0.5)?.exp()?.broadcast_mul(variance)
 }
 
 /// The sparse variational GP layer.
@@ -59,6 +52,42 @@ pub struct Svgp {
     pub log_variance: Var,
     /// Added to `Kzz`'s diagonal.
     pub jitter: f64,
+    constants: Constants,
+}
+
+/// Constant matrices, built once.
+#[derive(Debug)]
+struct Constants {
+    eye: Tensor,
+    strict_lower: Tensor,
+    jitter_eye: Tensor,
+    ones_row: Tensor,
+}
+
+/// What one evaluation of the layer shares between the marginals and the KL term: computed
+/// once per ELBO.
+#[derive(Debug)]
+pub struct Factors {
+    /// `chol(Kzz + jitter I)`.
+    pub lz: Tensor,
+    /// The whitened square roots `L_p` `[P, M, M]`.
+    pub l: Tensor,
+    z_scaled: Tensor,
+    inverse_lengthscales: Tensor,
+    variance: Tensor,
+}
+
+impl Factors {
+    /// The same factors with every tensor cut from the graph (for predictions).
+    pub fn detach(&self) -> Self {
+        Self {
+            lz: self.lz.detach(),
+            l: self.l.detach(),
+            z_scaled: self.z_scaled.detach(),
+            inverse_lengthscales: self.inverse_lengthscales.detach(),
+            variance: self.variance.detach(),
+        }
+    }
 }
 
 /// Marginals of `q(f)` at a set of inputs.
@@ -85,6 +114,13 @@ impl Svgp {
     ) -> candle_core::Result<Self> {
         let (p, m) = q_mu.dims2()?;
         let device = z.device().clone();
+        let eye = Tensor::eye(m, DType::F64, &device)?;
+        let constants = Constants {
+            strict_lower: (Tensor::tril2(m, DType::F64, &device)? - &eye)?,
+            jitter_eye: (&eye * jitter)?,
+            ones_row: Tensor::ones((1, m), DType::F64, &device)?,
+            eye,
+        };
         Ok(Self {
             z: Var::from_tensor(&z)?,
             q_mu: Var::from_tensor(&q_mu)?,
@@ -93,6 +129,7 @@ impl Svgp {
             log_lengthscales: Var::from_tensor(&log_lengthscales)?,
             log_variance: Var::from_tensor(&Tensor::new(&[log_variance], &device)?)?,
             jitter,
+            constants,
         })
     }
 
@@ -118,19 +155,20 @@ impl Svgp {
         self.q_mu.dims()[0]
     }
 
-    fn device(&self) -> &Device {
-        self.z.device()
-    }
-
-    /// `chol(Kzz + jitter I)`.
+    /// The factors of the current parameters.
     ///
     /// # Errors
     /// When `Kzz` is not positive definite.
-    pub fn kzz_factor(&self) -> candle_core::Result<Tensor> {
-        let m = self.inducing();
-        let kzz = rbf(&self.z, &self.z, &self.log_lengthscales, &self.log_variance)?;
-        let kzz = (kzz + (Tensor::eye(m, DType::F64, self.device())? * self.jitter)?)?;
-        cholesky(&kzz)
+    pub fn factors(&self) -> candle_core::Result<Factors> {
+        let c = &self.constants;
+        let inverse_lengthscales = self.log_lengthscales.neg()?.exp()?;
+        let variance = self.log_variance.exp()?;
+        let z_scaled = self.z.broadcast_mul(&inverse_lengthscales)?;
+        let kzz = (rbf_scaled(&z_scaled, &z_scaled, &variance)? + &c.jitter_eye)?;
+        let lz = cholesky(&kzz)?;
+        let diag = self.q_sqrt_log_diag.exp()?.unsqueeze(D::Minus1)?.broadcast_mul(&c.eye)?;
+        let l = (self.q_sqrt_raw.broadcast_mul(&c.strict_lower)? + diag)?;
+        Ok(Factors { lz, l, z_scaled, inverse_lengthscales, variance })
     }
 
     /// Marginals of `q(f_p(x))` at the rows of `x` (`[N, Q]`).
@@ -138,28 +176,26 @@ impl Svgp {
     /// # Errors
     /// On tensor failures.
     pub fn marginals(&self, x: &Tensor) -> candle_core::Result<Marginals> {
-        let lz = self.kzz_factor()?;
-        self.marginals_with(&lz, x)
+        self.marginals_with(&self.factors()?, x)
     }
 
-    /// [`Self::marginals`] with a precomputed [`Self::kzz_factor`].
+    /// [`Self::marginals`] with precomputed [`Factors`].
     ///
     /// # Errors
     /// On tensor failures.
-    pub fn marginals_with(&self, lz: &Tensor, x: &Tensor) -> candle_core::Result<Marginals> {
+    pub fn marginals_with(&self, f: &Factors, x: &Tensor) -> candle_core::Result<Marginals> {
         let (p, m) = (self.outputs(), self.inducing());
         let n = x.dim(0)?;
-        let kzx = rbf(&self.z, x, &self.log_lengthscales, &self.log_variance)?;
-        let a = solve_lower(lz, &kzx)?;
+        let kzx = rbf_scaled(&f.z_scaled, &x.broadcast_mul(&f.inverse_lengthscales)?, &f.variance)?;
+        let a = solve_lower(&f.lz, &kzx)?;
         let mean = self.q_mu.matmul(&a)?;
-        let l = lower_factor(&self.q_sqrt_raw, &self.q_sqrt_log_diag)?;
-        let lt_a = l
-            .transpose(1, 2)?
-            .matmul(&a.unsqueeze(0)?.broadcast_as((p, m, n))?.contiguous()?)?;
-        let explained = lt_a.sqr()?.sum(1)?;
-        let prior = self.log_variance.exp()?;
-        let reduction = a.sqr()?.sum(0)?;
-        let var = explained.broadcast_add(&prior.broadcast_sub(&reduction)?.unsqueeze(0)?)?;
+        // ‖L_pᵀ a_n‖² for every p and n at once: Aᵀ [L_1 … L_P] is [N, P·M]; its squares summed
+        // over each block of M columns (a contiguous reduction) are the explained variances.
+        let blocks = f.l.permute((1, 0, 2))?.reshape((m, p * m))?;
+        let explained = a.t()?.matmul(&blocks)?.sqr()?.reshape((n, p, m))?.sum(2)?.t()?;
+        // Column sums as a product: a strided reduction is slow in candle.
+        let reduction = self.constants.ones_row.matmul(&a.sqr()?)?;
+        let var = explained.broadcast_add(&f.variance.unsqueeze(0)?.broadcast_sub(&reduction)?)?;
         Ok(Marginals { mean, var })
     }
 
@@ -168,9 +204,16 @@ impl Svgp {
     /// # Errors
     /// On tensor failures.
     pub fn kl(&self) -> candle_core::Result<Tensor> {
+        self.kl_with(&self.factors()?)
+    }
+
+    /// [`Self::kl`] with precomputed [`Factors`].
+    ///
+    /// # Errors
+    /// On tensor failures.
+    pub fn kl_with(&self, f: &Factors) -> candle_core::Result<Tensor> {
         let (p, m) = (self.outputs(), self.inducing());
-        let l = lower_factor(&self.q_sqrt_raw, &self.q_sqrt_log_diag)?;
-        let trace = l.sqr()?.sum_all()?;
+        let trace = f.l.sqr()?.sum_all()?;
         let mahalanobis = self.q_mu.sqr()?.sum_all()?;
         let log_det = (self.q_sqrt_log_diag.sum_all()? * 2.0)?;
         ((trace + mahalanobis)? - log_det)?.affine(0.5, -0.5 * (p * m) as f64)

@@ -51,3 +51,119 @@ pub fn sim(
     }
     Ok(())
 }
+
+/// What `auc bench learner` measured.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LearnerBench {
+    /// Feedback samples `N`.
+    pub samples: usize,
+    /// SVI iterations of the fit.
+    pub iterations: usize,
+    /// Minibatch size, latent samples, inducing points, latent and PDP dimensions.
+    pub sizes: [usize; 5],
+    /// Mean wall time of one SVI iteration (ms).
+    pub ms_per_iteration: f64,
+    /// RMSE of the hidden entries at the sample times.
+    pub hidden_rmse: f64,
+    /// RMSE of the predicted trajectory on the grid, every PDP.
+    pub trajectory_rmse: f64,
+    /// The same two for independent GPs on time.
+    pub independent_gps: [f64; 2],
+    /// Wall time from a new feedback item to the updated prediction on the grid (ms), median of
+    /// five items.
+    pub update_ms: f64,
+    /// Warm-start iterations per update.
+    pub update_iterations: usize,
+}
+
+/// Runs `auc bench learner`.
+///
+/// # Errors
+/// A failed fit or an unwritable output folder.
+pub fn learner(
+    config: &AucConfig,
+    samples: usize,
+    iterations: usize,
+    seed: u64,
+    dir: Option<&Path>,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    use auc_learner::baseline::IndependentGps;
+    use auc_learner::synthetic::{DURATION, Synthetic, space, truth};
+    use auc_learner::{Gplvm, GplvmConfig};
+    use std::time::Instant;
+
+    anyhow::ensure!(samples >= 10, "--samples must be at least 10");
+    let data = Synthetic::generate(seed, samples);
+    let space = space();
+    let learner = GplvmConfig { seed, ..config.learner.clone() };
+    let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
+    let sample_times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
+
+    let mut model = Gplvm::new(&space, &data.samples, learner.clone())?;
+    let started = Instant::now();
+    model.fit(iterations)?;
+    let ms_per_iteration = started.elapsed().as_secs_f64() * 1e3 / iterations.max(1) as f64;
+    let hidden_rmse = data.hidden_rmse(&model.predict(&sample_times)?.mean);
+    let trajectory_rmse = Synthetic::trajectory_rmse(&grid, &model.predict(&grid)?.mean);
+
+    let independent = IndependentGps::fit(&space, &data.samples, 300)?;
+    let independent_gps = [
+        data.hidden_rmse(&independent.predict(&sample_times)?.mean),
+        Synthetic::trajectory_rmse(&grid, &independent.predict(&grid)?.mean),
+    ];
+
+    // A new item after N − 1: warm start, then the prediction over the episode.
+    let mut base = Gplvm::new(&space, &data.samples[..samples - 1], learner.clone())?;
+    base.fit(iterations)?;
+    let mut latencies = Vec::new();
+    for k in 0..5 {
+        let mut model = Gplvm::new(&space, &data.samples[..samples - 1], learner.clone())?;
+        model.set_params(&base.params()?)?;
+        let item = if k == 0 {
+            data.samples[samples - 1].clone()
+        } else {
+            let t = DURATION * (k as f64 + 0.5) / 5.0;
+            auc_learner::Sample { t, targets: [(1, truth(t)[1])].into_iter().collect() }
+        };
+        let started = Instant::now();
+        model.add_samples(&[item])?;
+        model.fit(learner.update_iterations)?;
+        let _ = model.predict(&grid)?;
+        latencies.push(started.elapsed().as_secs_f64() * 1e3);
+    }
+    latencies.sort_by(f64::total_cmp);
+    let result = LearnerBench {
+        samples,
+        iterations,
+        sizes: [learner.batch_size.min(samples), learner.latent_samples, learner.inducing, learner.latent_dims, space.dims()],
+        ms_per_iteration,
+        hidden_rmse,
+        trajectory_rmse,
+        independent_gps,
+        update_ms: latencies[latencies.len() / 2],
+        update_iterations: learner.update_iterations,
+    };
+    writeln!(out, "GPLVM on synthetic partial feedback: N = {samples}, B = {}, J = {}, M = {}, Q = {}, D = {}", result.sizes[0], result.sizes[1], result.sizes[2], result.sizes[3], result.sizes[4])?;
+    writeln!(out, "  SVI iteration:            {:.3} ms (mean of {iterations})", result.ms_per_iteration)?;
+    writeln!(out, "  hidden-PDP RMSE:          {:.4}   (independent GPs on time: {:.4})", hidden_rmse, independent_gps[0])?;
+    writeln!(out, "  trajectory RMSE:          {:.4}   (independent GPs on time: {:.4})", trajectory_rmse, independent_gps[1])?;
+    writeln!(out, "  new item -> prediction:   {:.1} ms (median of 5; {} warm-start iterations + {} grid times)", result.update_ms, result.update_iterations, grid.len())?;
+    if let Some(dir) = dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let truth_samples: Vec<[f64; 4]> = sample_times.iter().map(|&t| truth(t)).collect();
+        let truth_grid: Vec<[f64; 4]> = grid.iter().map(|&t| truth(t)).collect();
+        let payload = serde_json::json!({
+            "duration": DURATION,
+            "samples": data.samples,
+            "hidden": data.hidden,
+            "truth_samples": truth_samples,
+            "grid": grid,
+            "truth_grid": truth_grid,
+            "config": learner,
+        });
+        std::fs::write(dir.join("data.json"), payload.to_string()).context("writing data.json")?;
+        std::fs::write(dir.join("results.json"), serde_json::to_string_pretty(&result)?).context("writing results.json")?;
+    }
+    Ok(())
+}

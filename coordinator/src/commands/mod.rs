@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod demo;
+pub mod learn;
 pub mod sim;
 
 use anyhow::Context as _;
@@ -41,6 +42,13 @@ pub fn dispatch(
             json.as_deref(),
             out,
         ),
+        Command::Bench(BenchCommand::Learner {
+            samples,
+            iterations,
+            seed,
+            out: dir,
+        }) => bench::learner(config, samples, iterations, seed, dir.as_deref(), out),
+        Command::Learn(args) => learn::run(config, &args, out),
         Command::Config => {
             write!(out, "{}", config.to_toml()?)?;
             Ok(())

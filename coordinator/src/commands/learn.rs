@@ -1,0 +1,76 @@
+//! `auc learn`: fit the GPLVM to a feedback file, print the predicted trajectory.
+
+use anyhow::{Context as _, bail};
+use auc_learner::{Gplvm, GplvmConfig, PdpAxis, PdpSpace};
+use auc_sim::EnvSpec;
+
+use crate::cli::LearnArgs;
+use crate::config::AucConfig;
+
+/// The learner's view of a domain's PDPs: names, ranges, defaults, a step of a tenth of the
+/// range for "increase"/"decrease", and the episode's duration.
+pub fn pdp_space(spec: &EnvSpec) -> PdpSpace {
+    PdpSpace {
+        axes: spec
+            .pdps
+            .iter()
+            .map(|p| PdpAxis {
+                name: p.name.into(),
+                low: p.low,
+                high: p.high,
+                default: p.default,
+                step: (p.high - p.low) / 10.0,
+            })
+            .collect(),
+        episode_duration: spec.episode_steps as f64 * spec.control_timestep,
+    }
+}
+
+/// The latent dimensions used for `dims` PDPs: the configured number, at most `dims − 1` (and
+/// 1 for a single PDP).
+pub fn latent_dims(config: &GplvmConfig, dims: usize) -> usize {
+    config.latent_dims.min(dims.saturating_sub(1)).max(1)
+}
+
+/// Runs `auc learn`.
+///
+/// # Errors
+/// Bad files (naming the line and field), an unknown domain, or a failed fit.
+pub fn run(config: &AucConfig, args: &LearnArgs, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
+    let times: Vec<f64> = super::sim::read_json(&args.times)?;
+    let space = match (&args.domain, args.dims) {
+        (Some(domain), None) => {
+            let (_, env) = super::make_env(config, domain)?;
+            pdp_space(env.spec())
+        }
+        (None, Some(0)) => bail!("--dims must be at least 1"),
+        (None, Some(dims)) => {
+            // Without a domain the episode is whatever the data and the query span.
+            let text = std::fs::read_to_string(&args.feedback)
+                .with_context(|| format!("reading {}", args.feedback.display()))?;
+            let mut latest = times.iter().copied().fold(0.0f64, f64::max);
+            for line in text.lines().filter(|l| !l.trim().is_empty()) {
+                if let Some(t) = serde_json::from_str::<serde_json::Value>(line).ok().and_then(|v| v["t"].as_f64()) {
+                    latest = latest.max(t);
+                }
+            }
+            PdpSpace::unbounded(dims, if latest > 0.0 { latest } else { 1.0 })
+        }
+        _ => bail!("give exactly one of --domain and --dims"),
+    };
+    let samples = auc_learner::feedback::read_samples(&args.feedback, &space)?;
+    if samples.is_empty() {
+        bail!("{} holds no feedback", args.feedback.display());
+    }
+    let learner = GplvmConfig {
+        latent_dims: latent_dims(&config.learner, space.dims()),
+        seed: args.seed.unwrap_or(config.learner.seed),
+        ..config.learner.clone()
+    };
+    let mut model = Gplvm::new(&space, &samples, learner).context("building the model")?;
+    model.fit(model.config().initial_iterations).context("fitting the model")?;
+    let prediction = model.predict(&times)?;
+    serde_json::to_writer(&mut *out, &prediction)?;
+    writeln!(out)?;
+    Ok(())
+}

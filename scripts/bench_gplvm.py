@@ -1,0 +1,207 @@
+#!/usr/bin/env python3
+"""The peers of `auc bench learner`, on the same synthetic partial feedback.
+
+    python3 -m pip install "gpytorch==1.15.*"
+    cargo xtask auc bench learner --out target/bench-learner
+    python3 scripts/bench_gplvm.py target/bench-learner
+
+Reads `data.json` and `results.json` written by `auc bench learner` and runs, on the same
+samples:
+
+1. GPyTorch 1.15's Bayesian GPLVM recipe (VariationalLatentVariable with a N(0, I) prior,
+   whitened VariationalStrategy with Cholesky q(u), a batch of one GP per PDP, ScaleKernel(RBF
+   ARD), Gaussian likelihood per PDP), minibatch 100, one latent sample per iteration, Adam at
+   the same step size and for the same number of iterations as ours, missing targets masked
+   (`observation_nan_policy("fill")`). It reports the mean time per SVI iteration and the RMSE on
+   the hidden entries (the posterior mean of each sample's latent pushed through the GPs).
+2. GPyTorch's multitask GP in Hadamard form (ICM: an RBF kernel on time times a rank-2
+   IndexKernel over PDPs), exact, trained on the observed entries only, 300 Adam steps; its
+   RMSE on the hidden entries and on the whole trajectory grid.
+
+Then prints the comparison with our numbers. Torch runs on one thread, as ours does.
+"""
+
+import json
+import math
+import os
+import sys
+import time
+
+import torch
+import gpytorch
+from gpytorch.models.gplvm.latent_variable import VariationalLatentVariable
+from gpytorch.models.gplvm.bayesian_gplvm import BayesianGPLVM
+from gpytorch.variational import CholeskyVariationalDistribution, VariationalStrategy
+from gpytorch.priors import NormalPrior
+
+torch.set_num_threads(1)
+torch.set_default_dtype(torch.float64)
+
+
+def load(folder):
+    with open(os.path.join(folder, "data.json")) as f:
+        data = json.load(f)
+    with open(os.path.join(folder, "results.json")) as f:
+        ours = json.load(f)
+    return data, ours
+
+
+def targets(data):
+    n, d = len(data["samples"]), 4
+    y = torch.full((n, d), float("nan"))
+    for i, s in enumerate(data["samples"]):
+        for k, v in s["targets"].items():
+            y[i, int(k)] = v
+    return y
+
+
+class BGPLVM(BayesianGPLVM):
+    def __init__(self, n, data_dim, latent_dim, n_inducing, x_init):
+        self.n_samples = n
+        self.batch_shape = torch.Size([data_dim])
+        inducing = torch.randn(data_dim, n_inducing, latent_dim)
+        q_u = CholeskyVariationalDistribution(n_inducing, batch_shape=self.batch_shape)
+        q_f = VariationalStrategy(self, inducing, q_u, learn_inducing_locations=True)
+        prior_mean = torch.zeros(n, latent_dim)
+        prior_x = NormalPrior(prior_mean, torch.ones_like(prior_mean))
+        x = VariationalLatentVariable(n, data_dim, latent_dim, x_init, prior_x)
+        super().__init__(x, q_f)
+        self.mean_module = gpytorch.means.ConstantMean(batch_shape=self.batch_shape)
+        self.covar_module = gpytorch.kernels.ScaleKernel(
+            gpytorch.kernels.RBFKernel(ard_num_dims=latent_dim, batch_shape=self.batch_shape),
+            batch_shape=self.batch_shape)
+
+    def forward(self, x):
+        return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+
+    def _get_batch_idx(self, batch_size, generator):
+        return torch.randperm(self.n_samples, generator=generator)[:batch_size]
+
+
+def standardise(y):
+    mean = torch.nanmean(y, dim=0)
+    centred = y - mean
+    std = torch.sqrt(torch.nanmean(centred ** 2, dim=0))
+    return centred / std, mean, std
+
+
+def pca_init(y_std, latent_dim):
+    filled = torch.nan_to_num(y_std, nan=0.0)
+    u, s, v = torch.pca_lowrank(filled, q=latent_dim, center=False)
+    x = filled @ v[:, :latent_dim]
+    return x / x.std(dim=0)
+
+
+def bench_bgplvm(data, ours):
+    y = targets(data)
+    n, d = y.shape
+    q, m, batch = ours["sizes"][3], ours["sizes"][2], ours["sizes"][0]
+    iterations = ours["iterations"]
+    lr = data["config"]["learning_rate"]
+    torch.manual_seed(0)
+    generator = torch.Generator().manual_seed(0)
+    y_std, mean, std = standardise(y)
+    model = BGPLVM(n, d, q, m, torch.nn.Parameter(pca_init(y_std, q)))
+    likelihood = gpytorch.likelihoods.GaussianLikelihood(batch_shape=model.batch_shape)
+    optimizer = torch.optim.Adam([{"params": model.parameters()}, {"params": likelihood.parameters()}], lr=lr)
+    elbo = gpytorch.mlls.VariationalELBO(likelihood, model, num_data=n)
+    model.train()
+    likelihood.train()
+    with gpytorch.settings.observation_nan_policy("fill"):
+        def step():
+            index = model._get_batch_idx(batch, generator)
+            optimizer.zero_grad()
+            sample = model.sample_latent_variable()
+            output = model(sample[index])
+            loss = -elbo(output, y_std[index].T).sum()
+            loss.backward()
+            optimizer.step()
+        for _ in range(20):
+            step()
+        start = time.perf_counter()
+        for _ in range(iterations - 20):
+            step()
+        ms = (time.perf_counter() - start) * 1e3 / (iterations - 20)
+    model.eval()
+    with torch.no_grad():
+        f = model(model.X.q_mu).mean.T  # [N, D]
+        pred = f * std + mean
+    hidden = data["hidden"]
+    truth = data["truth_samples"]
+    se = sum((pred[i, k].item() - truth[i][k]) ** 2 for i, k in hidden)
+    return ms, math.sqrt(se / len(hidden))
+
+
+class Hadamard(gpytorch.models.ExactGP):
+    def __init__(self, x, task, y, likelihood):
+        super().__init__((x, task), y, likelihood)
+        self.mean_module = gpytorch.means.ConstantMean()
+        self.covar_module = gpytorch.kernels.ScaleKernel(gpytorch.kernels.RBFKernel())
+        self.task_covar_module = gpytorch.kernels.IndexKernel(num_tasks=4, rank=2)
+
+    def forward(self, x, task):
+        covar = self.covar_module(x).mul(self.task_covar_module(task))
+        return gpytorch.distributions.MultivariateNormal(self.mean_module(x), covar)
+
+
+def bench_icm(data):
+    duration = data["duration"]
+    y = targets(data)
+    y_std, mean, std = standardise(y)
+    xs, tasks, ys = [], [], []
+    for i, s in enumerate(data["samples"]):
+        for k in s["targets"]:
+            xs.append(s["t"] / duration)
+            tasks.append(int(k))
+            ys.append(y_std[i, int(k)].item())
+    x = torch.tensor(xs).unsqueeze(-1)
+    task = torch.tensor(tasks).unsqueeze(-1)
+    target = torch.tensor(ys)
+    likelihood = gpytorch.likelihoods.GaussianLikelihood()
+    model = Hadamard(x, task, target, likelihood)
+    model.train()
+    likelihood.train()
+    optimizer = torch.optim.Adam(model.parameters(), lr=0.05)
+    mll = gpytorch.mlls.ExactMarginalLogLikelihood(likelihood, model)
+    for _ in range(300):
+        optimizer.zero_grad()
+        loss = -mll(model(x, task), target)
+        loss.backward()
+        optimizer.step()
+    model.eval()
+
+    def predict(times):
+        t = torch.tensor(times).unsqueeze(-1) / duration
+        out = torch.zeros(len(times), 4)
+        with torch.no_grad(), gpytorch.settings.fast_pred_var():
+            for k in range(4):
+                out[:, k] = model(t, torch.full((len(times), 1), k, dtype=torch.long)).mean * std[k] + mean[k]
+        return out
+
+    sample_times = [s["t"] for s in data["samples"]]
+    at_samples = predict(sample_times)
+    se = sum((at_samples[i, k].item() - data["truth_samples"][i][k]) ** 2 for i, k in data["hidden"])
+    hidden = math.sqrt(se / len(data["hidden"]))
+    grid = predict(data["grid"])
+    se = sum((grid[j, k].item() - data["truth_grid"][j][k]) ** 2 for j in range(len(data["grid"])) for k in range(4))
+    trajectory = math.sqrt(se / (4 * len(data["grid"])))
+    return hidden, trajectory
+
+
+def main():
+    folder = sys.argv[1] if len(sys.argv) > 1 else "target/bench-learner"
+    data, ours = load(folder)
+    ms, bgplvm_hidden = bench_bgplvm(data, ours)
+    icm_hidden, icm_trajectory = bench_icm(data)
+    n, it = ours["samples"], ours["iterations"]
+    print(f"N = {n}, B = {ours['sizes'][0]}, J = 1, M = {ours['sizes'][2]}, Q = {ours['sizes'][3]}, D = 4, {it} iterations")
+    print(f"{'':34} {'ms/iteration':>12} {'hidden RMSE':>12} {'trajectory RMSE':>16}")
+    print(f"{'AUC GPLVM (Rust, candle)':34} {ours['ms_per_iteration']:>12.3f} {ours['hidden_rmse']:>12.4f} {ours['trajectory_rmse']:>16.4f}")
+    print(f"{'GPyTorch Bayesian GPLVM':34} {ms:>12.3f} {bgplvm_hidden:>12.4f} {'—':>16}")
+    print(f"{'GPyTorch multitask (ICM) GP':34} {'—':>12} {icm_hidden:>12.4f} {icm_trajectory:>16.4f}")
+    print(f"{'independent GPs on time (Rust)':34} {'—':>12} {ours['independent_gps'][0]:>12.4f} {ours['independent_gps'][1]:>16.4f}")
+    print(f"speed-up per SVI iteration: {ms / ours['ms_per_iteration']:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
