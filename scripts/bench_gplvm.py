@@ -189,9 +189,13 @@ def bench_icm(data):
 
 
 def main():
-    folder = sys.argv[1] if len(sys.argv) > 1 else "target/bench-learner"
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    folder = args[0] if args else "target/bench-learner"
     data, ours = load(folder)
-    ms, bgplvm_hidden = bench_bgplvm(data, ours)
+    if "--skip-bgplvm" in sys.argv:
+        ms, bgplvm_hidden = float("nan"), float("nan")
+    else:
+        ms, bgplvm_hidden = bench_bgplvm(data, ours)
     icm_hidden, icm_trajectory = bench_icm(data)
     n, it = ours["samples"], ours["iterations"]
     print(f"N = {n}, B = {ours['sizes'][0]}, J = 1, M = {ours['sizes'][2]}, Q = {ours['sizes'][3]}, D = 4, {it} iterations")

@@ -80,6 +80,10 @@ pub struct GplvmConfig {
     pub quadrature_points: usize,
     /// Each fit's step size decays geometrically from `learning_rate` to this fraction of it.
     pub final_learning_rate_fraction: f64,
+    /// Whether the GPs from latent space to the PDPs have a linear mean function.
+    pub linear_mean: bool,
+    /// Initial signal variance of the latent → PDP kernel (standardised units).
+    pub signal_variance: f64,
     /// Seed of every random draw (minibatches, ε, initial inducing points).
     pub seed: u64,
 }
@@ -101,6 +105,8 @@ impl Default for GplvmConfig {
             jitter: 1e-6,
             quadrature_points: 5,
             final_learning_rate_fraction: 0.1,
+            linear_mean: true,
+            signal_variance: 1.0,
             seed: 0,
         }
     }
@@ -167,6 +173,8 @@ pub struct GplvmParams {
     pub log_variance: f64,
     /// Log likelihood noise variances `[D]`.
     pub log_noise: Vec<f64>,
+    /// Linear-mean weights `[Q, D]` (empty without a linear mean).
+    pub linear_mean: Vec<f64>,
 }
 
 /// The fixed factor of `K_t` between refreshes.
@@ -252,10 +260,14 @@ impl Gplvm {
         let z0 = spread_points(&x0, data.len(), q, m, &mut rng);
         let log_ls = Tensor::zeros(q, DType::F64, &device)?;
         let z = Tensor::from_vec(z0.clone(), (m, q), &device)?;
-        let q_mu = ridge_inducing_means(&data, &x0, &z0, q, config.noise, config.jitter)?;
+        let linear = if config.linear_mean { ridge_linear_mean(&data, &x0, q) } else { vec![0.0; q * dims] };
+        let q_mu = ridge_inducing_means(&data, &x0, &z0, &linear, q, config.noise, config.jitter)?;
         let q_mu = Tensor::from_vec(q_mu, (dims, m), &device)?;
         let log_diag = Tensor::full(0.5 * 0.1f64.ln(), (dims, m), &device)?;
-        let svgp = Svgp::new(z, q_mu, log_diag, log_ls, 0.0, config.jitter)?;
+        let mut svgp = Svgp::new(z, q_mu, log_diag, log_ls, config.signal_variance.ln(), config.jitter)?;
+        if config.linear_mean {
+            svgp = svgp.with_linear_mean(Tensor::from_vec(linear, (q, dims), &device)?)?;
+        }
 
         let n = data.len();
         let mu = Var::from_tensor(&Tensor::from_vec(x0, (n, q), &device)?)?;
@@ -342,6 +354,10 @@ impl Gplvm {
             log_lengthscales: flat(&self.svgp.log_lengthscales)?,
             log_variance: flat(&self.svgp.log_variance)?[0],
             log_noise: flat(&self.log_noise)?,
+            linear_mean: match &self.svgp.linear_mean {
+                Some(w) => flat(w)?,
+                None => Vec::new(),
+            },
         })
     }
 
@@ -394,6 +410,11 @@ impl Gplvm {
             &[params.log_variance],
         )?;
         put(&self.log_noise, "log_noise", &params.log_noise)?;
+        if let Some(w) = &self.svgp.linear_mean {
+            put(w, "linear_mean", &params.linear_mean)?;
+        } else if !params.linear_mean.is_empty() {
+            return Err(model_error("linear_mean given, but the model has no linear mean"));
+        }
         self.prior = None;
         Ok(())
     }
@@ -950,12 +971,34 @@ fn spread_points(x: &[f64], n: usize, q: usize, m: usize, rng: &mut ChaCha8Rng) 
     out
 }
 
-/// Whitened inducing means fitted by ridge regression of the observed targets on the initial
-/// latent means: `m_d = (A W_d Aᵀ + η I)⁻¹ A W_d y_d`, `A = Lz⁻¹ K(Z, X0)`. Row-major `D × M`.
+/// Linear-mean weights fitted by ridge regression of each PDP's observed targets on the initial
+/// latent means. Row-major `Q × D`.
+fn ridge_linear_mean(data: &Dataset, x0: &[f64], q: usize) -> Vec<f64> {
+    let (n, dims) = (data.len(), data.dims);
+    let mut w = vec![0.0; q * dims];
+    for d in 0..dims {
+        let rows: Vec<usize> = (0..n).filter(|&i| data.mask[i * dims + d] > 0.0).collect();
+        let x = DMatrix::from_fn(rows.len(), q, |r, c| x0[rows[r] * q + c]);
+        let y = DMatrix::from_fn(rows.len(), 1, |r, _| data.y[rows[r] * dims + d]);
+        let lhs = x.transpose() * &x + DMatrix::identity(q, q);
+        if let Some(chol) = lhs.cholesky() {
+            let solution = chol.solve(&(x.transpose() * y));
+            for k in 0..q {
+                w[k * dims + d] = solution[(k, 0)];
+            }
+        }
+    }
+    w
+}
+
+/// Whitened inducing means fitted by ridge regression of the observed targets (less the linear
+/// mean) on the initial latent means: `m_d = (A W_d Aᵀ + η I)⁻¹ A W_d r_d`,
+/// `A = Lz⁻¹ K(Z, X0)`. Row-major `D × M`.
 fn ridge_inducing_means(
     data: &Dataset,
     x0: &[f64],
     z0: &[f64],
+    linear: &[f64],
     q: usize,
     noise: f64,
     jitter: f64,
@@ -981,7 +1024,10 @@ fn ridge_inducing_means(
     for d in 0..dims {
         let w = DMatrix::from_fn(n, 1, |r, _| data.mask[r * dims + d]);
         let aw = DMatrix::from_fn(m, n, |r, c| a[(r, c)] * w[(c, 0)]);
-        let yd = DMatrix::from_fn(n, 1, |r, _| data.y[r * dims + d]);
+        let yd = DMatrix::from_fn(n, 1, |r, _| {
+            let linear_part: f64 = (0..q).map(|k| x0[r * q + k] * linear[k * dims + d]).sum();
+            data.y[r * dims + d] - linear_part
+        });
         let lhs = &aw * a.transpose() + DMatrix::identity(m, m) * noise;
         let rhs = &aw * yd;
         let solution = lhs

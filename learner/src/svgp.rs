@@ -5,6 +5,9 @@
 //! With `Lz = chol(Kzz)` and `A = Lz⁻¹ Kzx`, the marginals of `q(f_p(x))` are
 //! `mean = Aᵀ m_p` and `var = k(x, x) − ‖A‖² + ‖L_pᵀ A‖²` (column norms), and
 //! `KL(q(u) ‖ p(u)) = ½ Σ_p [tr S_p + m_pᵀ m_p − M − log |S_p|]` since `p(v) = N(0, I)`.
+//! An optional linear mean function `m_p(x) = xᵀ w_p` is added to the GP (the GP then models
+//! the residual): it carries the linear part of how PDPs follow the latent, which a few
+//! feedback samples already determine.
 
 use candle_core::{D, DType, Tensor, Var};
 
@@ -50,6 +53,8 @@ pub struct Svgp {
     pub log_lengthscales: Var,
     /// Log signal variance `[1]`.
     pub log_variance: Var,
+    /// Weights `[Q, P]` of a linear mean function `m_p(x) = xᵀ w_p`, if there is one.
+    pub linear_mean: Option<Var>,
     /// Added to `Kzz`'s diagonal.
     pub jitter: f64,
     constants: Constants,
@@ -128,21 +133,33 @@ impl Svgp {
             q_sqrt_log_diag: Var::from_tensor(&q_sqrt_log_diag)?,
             log_lengthscales: Var::from_tensor(&log_lengthscales)?,
             log_variance: Var::from_tensor(&Tensor::new(&[log_variance], &device)?)?,
+            linear_mean: None,
             jitter,
             constants,
         })
     }
 
+    /// Adds a linear mean function with initial weights `w` (`[Q, P]`).
+    ///
+    /// # Errors
+    /// On tensor failures.
+    pub fn with_linear_mean(mut self, w: Tensor) -> candle_core::Result<Self> {
+        self.linear_mean = Some(Var::from_tensor(&w)?);
+        Ok(self)
+    }
+
     /// The trainable variables.
-    pub fn vars(&self) -> [&Var; 6] {
-        [
+    pub fn vars(&self) -> Vec<&Var> {
+        let mut vars = vec![
             &self.z,
             &self.q_mu,
             &self.q_sqrt_raw,
             &self.q_sqrt_log_diag,
             &self.log_lengthscales,
             &self.log_variance,
-        ]
+        ];
+        vars.extend(self.linear_mean.as_ref());
+        vars
     }
 
     /// Number of inducing points.
@@ -188,7 +205,10 @@ impl Svgp {
         let n = x.dim(0)?;
         let kzx = rbf_scaled(&f.z_scaled, &x.broadcast_mul(&f.inverse_lengthscales)?, &f.variance)?;
         let a = solve_lower(&f.lz, &kzx)?;
-        let mean = self.q_mu.matmul(&a)?;
+        let mut mean = self.q_mu.matmul(&a)?;
+        if let Some(w) = &self.linear_mean {
+            mean = (mean + w.t()?.matmul(&x.t()?)?)?;
+        }
         // ‖L_pᵀ a_n‖² for every p and n at once: Aᵀ [L_1 … L_P] is [N, P·M]; its squares summed
         // over each block of M columns (a contiguous reduction) are the explained variances.
         let blocks = f.l.permute((1, 0, 2))?.reshape((m, p * m))?;
