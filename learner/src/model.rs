@@ -105,7 +105,7 @@ impl Default for GplvmConfig {
             jitter: 1e-6,
             quadrature_points: 5,
             final_learning_rate_fraction: 0.1,
-            linear_mean: true,
+            linear_mean: false,
             signal_variance: 1.0,
             seed: 0,
         }
@@ -194,7 +194,8 @@ pub struct Gplvm {
     standardizer: Standardizer,
     data: Dataset,
     times: Tensor,
-    mu: Var,
+    /// Whitened latent means `v`: `μ = L_t v` with `L_t` the cached factor of `K_t`.
+    v: Var,
     log_s: Var,
     log_time_lengthscale: Var,
     svgp: Svgp,
@@ -270,13 +271,15 @@ impl Gplvm {
         }
 
         let n = data.len();
-        let mu = Var::from_tensor(&Tensor::from_vec(x0, (n, q), &device)?)?;
+        let times = Tensor::from_vec(data.times.clone(), n, &device)?;
+        let prior = factor_time_prior(&times, config.time_lengthscale.ln(), &config, &device)?;
+        let v = Var::from_tensor(&prior.l_inv.matmul(&Tensor::from_vec(x0, (n, q), &device)?)?)?;
         let log_s = Var::from_tensor(&Tensor::full(0.05f64.ln(), (n, q), &device)?)?;
         let log_time_lengthscale =
             Var::from_tensor(&Tensor::new(&[config.time_lengthscale.ln()], &device)?)?;
         let log_noise = Var::from_tensor(&Tensor::full(config.noise.ln(), dims, &device)?)?;
 
-        let mut vars: Vec<&Var> = vec![&mu, &log_s, &log_time_lengthscale, &log_noise];
+        let mut vars: Vec<&Var> = vec![&v, &log_s, &log_time_lengthscale, &log_noise];
         vars.extend(svgp.vars());
         let adam = Adam::new(
             &vars,
@@ -285,21 +288,20 @@ impl Gplvm {
                 ..AdamConfig::default()
             },
         )?;
-        let times = Tensor::from_vec(data.times.clone(), data.len(), &device)?;
         Ok(Self {
             config,
             space: space.clone(),
             standardizer,
             data,
             times,
-            mu,
+            v,
             log_s,
             log_time_lengthscale,
             svgp,
             log_noise,
             adam,
             rng,
-            prior: None,
+            prior: Some(prior),
             iterations: 0,
             safety: None,
             device,
@@ -344,7 +346,7 @@ impl Gplvm {
         let flat =
             |v: &Var| -> candle_core::Result<Vec<f64>> { v.as_tensor().flatten_all()?.to_vec1() };
         Ok(GplvmParams {
-            mu: flat(&self.mu)?,
+            mu: self.latent_means()?.flatten_all()?.to_vec1()?,
             log_s: flat(&self.log_s)?,
             log_time_lengthscale: flat(&self.log_time_lengthscale)?[0],
             z: flat(&self.svgp.z)?,
@@ -384,7 +386,10 @@ impl Gplvm {
             )?)?;
             Ok(())
         }
-        put(&self.mu, "mu", &params.mu)?;
+        let (n, q) = (self.len(), self.config.latent_dims);
+        if params.mu.len() != n * q || params.mu.iter().any(|v| !v.is_finite()) {
+            return Err(model_error(format!("mu needs {} finite values", n * q)));
+        }
         put(&self.log_s, "log_s", &params.log_s)?;
         put(
             &self.log_time_lengthscale,
@@ -410,12 +415,14 @@ impl Gplvm {
             &[params.log_variance],
         )?;
         put(&self.log_noise, "log_noise", &params.log_noise)?;
+        self.refresh_prior()?;
+        let mu = Tensor::from_vec(params.mu.clone(), (n, q), &self.device)?;
+        self.v.set(&self.prior_factor()?.l_inv.matmul(&mu)?)?;
         if let Some(w) = &self.svgp.linear_mean {
             put(w, "linear_mean", &params.linear_mean)?;
         } else if !params.linear_mean.is_empty() {
             return Err(model_error("linear_mean given, but the model has no linear mean"));
         }
-        self.prior = None;
         Ok(())
     }
 
@@ -481,16 +488,17 @@ impl Gplvm {
         let mean = Tensor::from_vec(mean, (k, q), &self.device)?;
         let log_var: Vec<f64> = var.iter().map(|v| v.max(1e-3).ln()).collect();
         let log_var = Tensor::from_vec(log_var, (k, q), &self.device)?;
-        let mu = Var::from_tensor(&Tensor::cat(&[self.mu.as_tensor(), &mean], 0)?)?;
+        let mu = Tensor::cat(&[&self.latent_means()?.detach(), &mean], 0)?;
         let log_s = Var::from_tensor(&Tensor::cat(&[self.log_s.as_tensor(), &log_var], 0)?)?;
-        self.adam.grow(&self.mu, &mu)?;
-        self.adam.grow(&self.log_s, &log_s)?;
-        self.mu = mu;
-        self.log_s = log_s;
         self.data
             .extend(samples, &self.standardizer, self.space.episode_duration);
         self.times = Tensor::from_vec(self.data.times.clone(), self.data.len(), &self.device)?;
-        self.prior = None;
+        self.refresh_prior()?;
+        let v = Var::from_tensor(&self.prior_factor()?.l_inv.matmul(&mu)?)?;
+        self.adam.grow(&self.v, &v)?;
+        self.adam.grow(&self.log_s, &log_s)?;
+        self.v = v;
+        self.log_s = log_s;
         Ok(())
     }
 
@@ -505,11 +513,7 @@ impl Gplvm {
         for k in 0..iterations {
             let progress = k as f64 / iterations.saturating_sub(1).max(1) as f64;
             self.adam.set_learning_rate(top * decay.powf(progress));
-            let refresh =
-                self.prior.is_none() || self.iterations.is_multiple_of(self.config.prior_refresh);
-            if self.prior.is_none() {
-                self.refresh_prior()?;
-            }
+            let refresh = self.iterations.is_multiple_of(self.config.prior_refresh);
             let batch = self.draw_batch();
             let eps = self.draw_eps(batch.len());
             let (elbo, _) = self.elbo_graph(&batch, &eps, false)?;
@@ -525,8 +529,11 @@ impl Gplvm {
             };
             self.adam.step(&grads)?;
             if let Some(g) = time_gradient {
+                // A new ℓ_t changes the factor; the latent means stay where they are.
+                let mu = self.latent_means()?.detach();
                 self.adam.step_one(&self.log_time_lengthscale, &[g])?;
                 self.refresh_prior()?;
+                self.v.set(&self.prior_factor()?.l_inv.matmul(&mu)?)?;
             }
             self.iterations += 1;
         }
@@ -587,34 +594,34 @@ impl Gplvm {
             * (self.config.latent_white_noise + self.config.jitter))?
     }
 
+    /// Factors `K_t` for the current `ℓ_t` and sample times (the latent means are not moved:
+    /// callers that change `ℓ_t` or the samples re-whiten them).
     fn refresh_prior(&mut self) -> Result<(), LearnerError> {
-        let log_ls = self.log_time_lengthscale.as_tensor().detach();
-        let l = cholesky(&self.time_covariance(&log_ls)?)?;
-        let n = self.len();
-        let l_inv = solve_lower(&l, &Tensor::eye(n, DType::F64, &self.device)?)?;
-        let diag_inverse = l_inv.sqr()?.sum(0)?;
-        let log_det = 2.0 * diagonal(&l)?.log()?.sum_all()?.to_scalar::<f64>()?;
-        self.prior = Some(PriorFactor {
-            l,
-            l_inv,
-            diag_inverse,
-            log_det,
-        });
+        let log_ls = self.log_time_lengthscale.as_tensor().detach().to_vec1::<f64>()?[0];
+        self.prior = Some(factor_time_prior(&self.times, log_ls, &self.config, &self.device)?);
         Ok(())
+    }
+
+    fn prior_factor(&self) -> Result<&PriorFactor, LearnerError> {
+        self.prior
+            .as_ref()
+            .ok_or_else(|| model_error("the time prior has not been factored"))
+    }
+
+    /// The latent means `μ = L_t v` `[N, Q]` (in the graph).
+    fn latent_means(&self) -> Result<Tensor, LearnerError> {
+        Ok(self.prior_factor()?.l.matmul(self.v.as_tensor())?)
     }
 
     /// `∂ KL(q(X) ‖ p(X)) / ∂ log ℓ_t`, from the cached factor: with `E = ∂K_t/∂ log ℓ_t`
     /// (`k_SE ⊙ d²/ℓ²`), `α = K_t⁻¹ μ` and `σ_n = Σ_q s_nq`, it is
     /// `½ Σ_ij [Q K_t⁻¹ − K_t⁻¹ diag(σ) K_t⁻¹ − α αᵀ]_ij E_ij`.
     fn time_lengthscale_gradient(&self) -> Result<f64, LearnerError> {
-        let prior = self
-            .prior
-            .as_ref()
-            .ok_or_else(|| model_error("the time prior has not been factored"))?;
+        let prior = self.prior_factor()?;
         let n = self.len();
         let q = self.config.latent_dims as f64;
         let k_inv = prior.l_inv.t()?.matmul(&prior.l_inv)?;
-        let mu = self.mu.as_tensor().detach();
+        let mu = self.latent_means()?.detach();
         let s = self.log_s.as_tensor().detach().exp()?;
         let alpha = k_inv.matmul(&mu)?;
         let scaled = k_inv.broadcast_mul(&s.sum(1)?.sqrt()?.unsqueeze(0)?)?;
@@ -631,23 +638,23 @@ impl Gplvm {
         let n = self.len();
         let q = self.config.latent_dims;
         let s = self.log_s.exp()?;
-        let (l, whitened, diag_inverse, log_det) = match (&self.prior, refresh) {
-            // Between refreshes `K_t` is a constant: its inverse factor turns the whitening
-            // into one matrix product.
-            (Some(p), false) => (
-                p.l.clone(),
-                p.l_inv.matmul(self.mu.as_tensor())?,
-                p.diag_inverse.clone(),
-                Tensor::new(&[p.log_det], &self.device)?,
-            ),
-            _ => {
-                let l = cholesky(&self.time_covariance(self.log_time_lengthscale.as_tensor())?)?;
-                let l_inv = solve_lower(&l, &Tensor::eye(n, DType::F64, &self.device)?)?;
-                let diag_inverse = l_inv.sqr()?.sum(0)?;
-                let log_det = (diagonal(&l)?.log()?.sum_all()? * 2.0)?.reshape(1)?;
-                let whitened = solve_lower(&l, self.mu.as_tensor())?;
-                (l, whitened, diag_inverse, log_det)
-            }
+        let prior = self.prior_factor()?;
+        let (l, whitened, diag_inverse, log_det) = if refresh {
+            // `K_t` factored in the graph, at the latent means of the cached factor.
+            let l = cholesky(&self.time_covariance(self.log_time_lengthscale.as_tensor())?)?;
+            let l_inv = solve_lower(&l, &Tensor::eye(n, DType::F64, &self.device)?)?;
+            let diag_inverse = l_inv.sqr()?.sum(0)?;
+            let log_det = (diagonal(&l)?.log()?.sum_all()? * 2.0)?.reshape(1)?;
+            let whitened = solve_lower(&l, &self.latent_means()?)?;
+            (l, whitened, diag_inverse, log_det)
+        } else {
+            // Between refreshes `K_t` is a constant and `L_t⁻¹ μ` is `v` itself.
+            (
+                prior.l.clone(),
+                self.v.as_tensor().clone(),
+                prior.diag_inverse.clone(),
+                Tensor::new(&[prior.log_det], &self.device)?,
+            )
         };
         let mahalanobis = whitened.sqr()?.sum_all()?;
         let trace = s.broadcast_mul(&diag_inverse.unsqueeze(1)?)?.sum_all()?;
@@ -673,7 +680,11 @@ impl Gplvm {
             b,
             &self.device,
         )?;
-        let mu_b = self.mu.index_select(&index, 0)?;
+        let mu_b = self
+            .prior_factor()?
+            .l
+            .index_select(&index, 0)?
+            .matmul(self.v.as_tensor())?;
         let sd_b = (self.log_s.index_select(&index, 0)? * 0.5)?.exp()?;
         let eps = Tensor::from_vec(eps.to_vec(), (j * b, q), &self.device)?;
         let x = if j == 1 {
@@ -773,7 +784,8 @@ impl Gplvm {
             &log_ls,
             &Tensor::zeros(1, DType::F64, &self.device)?,
         )?;
-        let alpha = solve_lower_transposed(l_time, &solve_lower(l_time, self.mu.as_tensor())?)?;
+        // K_t⁻¹ μ = L_t⁻ᵀ v.
+        let alpha = solve_lower_transposed(l_time, self.v.as_tensor())?;
         let x_anchor = k_star.matmul(&alpha)?;
         let f = self.svgp.marginals_with(factors, &x_anchor)?;
         let target = Tensor::from_vec(target, (dims, g), &self.device)?;
@@ -790,13 +802,7 @@ impl Gplvm {
         let log_ls = self.log_time_lengthscale.as_tensor().detach();
         // `L_t⁻¹`: the cached one is current (ℓ_t only moves in refresh steps, after each of
         // which the cache is rebuilt); otherwise factor now.
-        let l_inv = match &self.prior {
-            Some(p) => p.l_inv.clone(),
-            None => {
-                let l = cholesky(&self.time_covariance(&log_ls)?)?;
-                solve_lower(&l, &Tensor::eye(n, DType::F64, &self.device)?)?
-            }
-        };
+        let l_inv = self.prior_factor()?.l_inv.clone();
         let t_star = Tensor::from_vec(times.to_vec(), (t, 1), &self.device)?;
         let k_star = rbf(
             &t_star,
@@ -807,8 +813,7 @@ impl Gplvm {
         // B = L⁻¹ k*ᵀ, C = K⁻¹ k*ᵀ = L⁻ᵀ B.
         let b = l_inv.matmul(&k_star.t()?)?;
         let c = l_inv.t()?.matmul(&b)?;
-        let mu = self.mu.as_tensor().detach();
-        let mean = b.t()?.matmul(&l_inv.matmul(&mu)?)?;
+        let mean = b.t()?.matmul(&self.v.as_tensor().detach())?;
         let s = self.log_s.as_tensor().detach().exp()?;
         let spread = c.sqr()?.t()?.matmul(&s)?;
         let var = spread.broadcast_add(&b.sqr()?.sum(0)?.neg()?.affine(1.0, 1.0)?.unsqueeze(1)?)?;
@@ -903,6 +908,29 @@ impl Gplvm {
     pub fn time_lengthscale(&self) -> Result<f64, LearnerError> {
         Ok(self.log_time_lengthscale.exp()?.to_vec1::<f64>()?[0] * self.space.episode_duration)
     }
+}
+
+/// The cached factorisation of `K_t = k_SE(t, t'; ℓ_t) + (σ_w² + jitter) I` (no gradients).
+fn factor_time_prior(
+    times: &Tensor,
+    log_lengthscale: f64,
+    config: &GplvmConfig,
+    device: &Device,
+) -> Result<PriorFactor, LearnerError> {
+    let n = times.dim(0)?;
+    let t = times.reshape((n, 1))?;
+    let k = rbf(
+        &t,
+        &t,
+        &Tensor::new(&[log_lengthscale], device)?,
+        &Tensor::zeros(1, DType::F64, device)?,
+    )?;
+    let k = (k + (Tensor::eye(n, DType::F64, device)? * (config.latent_white_noise + config.jitter))?)?;
+    let l = cholesky(&k)?;
+    let l_inv = solve_lower(&l, &Tensor::eye(n, DType::F64, device)?)?;
+    let diag_inverse = l_inv.sqr()?.sum(0)?;
+    let log_det = 2.0 * diagonal(&l)?.log()?.sum_all()?.to_scalar::<f64>()?;
+    Ok(PriorFactor { l, l_inv, diag_inverse, log_det })
 }
 
 /// The diagonal of the last two dims of a square tensor.
@@ -1110,7 +1138,7 @@ mod tests {
             let batch_elbo = sut.elbo_graph(&batch, &eps, true).unwrap().0;
             let grads = batch_elbo.backward().unwrap();
             let g = grads
-                .get(sut.mu.as_tensor())
+                .get(sut.v.as_tensor())
                 .unwrap()
                 .flatten_all()
                 .unwrap()
