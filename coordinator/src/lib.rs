@@ -17,6 +17,12 @@ pub use config::AucConfig;
 pub fn main() -> ExitCode {
     // SAFETY: first thing in the process; no thread exists yet, nothing has used MuJoCo.
     unsafe { auc_sim::physics::keep_mujoco_log_on_console() };
+    // The learner's tensors are small: candle's thread pool costs more than it saves. One
+    // thread unless the user says otherwise (RAYON_NUM_THREADS is read when the pool starts).
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: no other thread exists yet to read the environment concurrently.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
     let cli = Cli::parse();
     match run(cli, &mut std::io::stdout().lock()) {
         Ok(()) => ExitCode::SUCCESS,

@@ -241,3 +241,135 @@ fn the_printed_config_reads_back_and_unknown_keys_are_refused() {
         "{message}"
     );
 }
+
+fn learn(args: &[&str]) -> Output {
+    let mut all = vec!["learn"];
+    all.extend_from_slice(args);
+    auc(&all)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LearnOut {
+    mean: Vec<Vec<f64>>,
+    var: Vec<Vec<f64>>,
+}
+
+#[test]
+fn learn_predicts_every_pdp_at_every_requested_time() {
+    let scratch = Scratch::new("learn");
+    let mut lines = String::new();
+    for i in 0..12 {
+        let t = 2.0 * i as f64;
+        let a = 1.0 + 0.5 * (t / 10.0).sin();
+        lines.push_str(&format!(
+            "{{\"t\": {t}, \"observed\": {{\"0\": {a}, \"2\": {}}}}}\n",
+            1.5 - 0.3 * a
+        ));
+    }
+    let feedback = scratch.file("feedback.jsonl", &lines);
+    let times = scratch.file("times.json", "[0, 5.5, 11, 20.25]");
+    let output = learn(&[
+        "--domain",
+        "drone-swarm",
+        "--feedback",
+        &feedback,
+        "--times",
+        &times,
+        "--seed",
+        "3",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let sut: LearnOut = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(sut.mean.len(), 4);
+    assert!(
+        sut.mean
+            .iter()
+            .chain(&sut.var)
+            .all(|row| row.len() == 4 && row.iter().all(|v| v.is_finite()))
+    );
+    assert!(sut.var.iter().flatten().all(|&v| v >= 0.0));
+    // The PDP the feedback named follows it.
+    assert!(
+        (sut.mean[2][0] - (1.0 + 0.5 * 1.1f64.sin())).abs() < 0.3,
+        "{:?}",
+        sut.mean[2]
+    );
+
+    let again = learn(&[
+        "--domain",
+        "drone-swarm",
+        "--feedback",
+        &feedback,
+        "--times",
+        &times,
+        "--seed",
+        "3",
+    ]);
+    assert_eq!(
+        again.stdout, output.stdout,
+        "the same seed gives the same bytes"
+    );
+}
+
+#[test]
+fn learn_serves_data_of_no_domain() {
+    let scratch = Scratch::new("learn-dims");
+    let feedback = scratch.file("f.jsonl", "{\"t\": 0, \"observed\": {\"0\": 1.0}}\n{\"t\": 3, \"observed\": {\"0\": 2.0, \"1\": -1.0}}\n{\"t\": 6, \"observed\": {\"1\": 0.5}}\n");
+    let times = scratch.file("t.json", "[0, 3, 6]");
+    let output = learn(&["--dims", "2", "--feedback", &feedback, "--times", &times]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let sut: LearnOut = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!((sut.mean.len(), sut.mean[0].len()), (3, 2));
+}
+
+#[test]
+fn bad_feedback_is_refused_by_line_and_field() {
+    let scratch = Scratch::new("learn-bad");
+    let times = scratch.file("t.json", "[1]");
+    let cases = [
+        (
+            "{\"t\": 1, \"observed\": {\"0\": 1.0}}\n{\"t\": 1, \"observed\": {\"9\": 1.0}}\n",
+            "line 2",
+            "observed[\"9\"] is not a PDP",
+        ),
+        (
+            "{\"t\": 1, \"observed\": {\"2\": 50.0}}\n",
+            "line 1",
+            "(repulsive obstacle threshold) = 50 is outside its range",
+        ),
+        (
+            "{\"t\": 1000, \"observed\": {\"0\": 1.0}}\n",
+            "line 1",
+            "outside the episode [0, 30]",
+        ),
+        ("{\"t\": 1, \"observed\": {\"0\": NaN}}\n", "line 1", "NaN"),
+        (
+            "{\"t\": 1, \"observed\": {\"0\": \"increase\"}}\n",
+            "line 1",
+            "direction",
+        ),
+    ];
+    for (i, (text, line, field)) in cases.iter().enumerate() {
+        let feedback = scratch.file(&format!("f{i}.jsonl"), text);
+        let output = learn(&[
+            "--domain",
+            "drone-swarm",
+            "--feedback",
+            &feedback,
+            "--times",
+            &times,
+        ]);
+        assert!(!output.status.success());
+        let message = stderr(&output);
+        assert!(
+            message.contains(line) && message.contains(field),
+            "case {i}: {message}"
+        );
+    }
+    let output = learn(&["--feedback", "x", "--times", &times]);
+    assert!(
+        !output.status.success(),
+        "one of --domain and --dims is required"
+    );
+}

@@ -22,7 +22,12 @@ pub struct AdamConfig {
 
 impl Default for AdamConfig {
     fn default() -> Self {
-        Self { learning_rate: 0.01, beta1: 0.9, beta2: 0.999, eps: 1e-8 }
+        Self {
+            learning_rate: 0.01,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
     }
 }
 
@@ -80,7 +85,11 @@ impl Adam {
             let mut theta: Vec<f64> = slot.var.as_tensor().flatten_all()?.to_vec1()?;
             slot.steps += 1;
             Self::update(&c, slot.steps, &mut theta, &g, &mut slot.m, &mut slot.v);
-            slot.var.set(&Tensor::from_vec(theta, slot.var.shape(), slot.var.device())?)?;
+            slot.var.set(&Tensor::from_vec(
+                theta,
+                slot.var.shape(),
+                slot.var.device(),
+            )?)?;
         }
         Ok(())
     }
@@ -98,15 +107,28 @@ impl Adam {
             .find(|s| s.var.as_tensor().id() == var.as_tensor().id())
             .ok_or_else(|| candle_core::Error::Msg("Adam::step_one: unknown variable".into()))?;
         if grad.len() != slot.m.len() {
-            return Err(candle_core::Error::Msg("Adam::step_one: gradient of the wrong length".into()));
+            return Err(candle_core::Error::Msg(
+                "Adam::step_one: gradient of the wrong length".into(),
+            ));
         }
         let mut theta: Vec<f64> = slot.var.as_tensor().flatten_all()?.to_vec1()?;
         slot.steps += 1;
         Self::update(&c, slot.steps, &mut theta, grad, &mut slot.m, &mut slot.v);
-        slot.var.set(&Tensor::from_vec(theta, slot.var.shape(), slot.var.device())?)
+        slot.var.set(&Tensor::from_vec(
+            theta,
+            slot.var.shape(),
+            slot.var.device(),
+        )?)
     }
 
-    fn update(c: &AdamConfig, steps: i32, theta: &mut [f64], g: &[f64], m: &mut [f64], v: &mut [f64]) {
+    fn update(
+        c: &AdamConfig,
+        steps: i32,
+        theta: &mut [f64],
+        g: &[f64],
+        m: &mut [f64],
+        v: &mut [f64],
+    ) {
         let bias1 = 1.0 - c.beta1.powi(steps);
         let bias2 = 1.0 - c.beta2.powi(steps);
         for (((theta, g), m), v) in theta.iter_mut().zip(g).zip(m).zip(v) {
@@ -128,7 +150,9 @@ impl Adam {
             .find(|s| s.var.as_tensor().id() == old.as_tensor().id())
             .ok_or_else(|| candle_core::Error::Msg("Adam::grow: unknown variable".into()))?;
         if new.elem_count() < slot.m.len() {
-            return Err(candle_core::Error::Msg("Adam::grow: the new variable is smaller".into()));
+            return Err(candle_core::Error::Msg(
+                "Adam::grow: the new variable is smaller".into(),
+            ));
         }
         slot.m.resize(new.elem_count(), 0.0);
         slot.v.resize(new.elem_count(), 0.0);

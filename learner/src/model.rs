@@ -261,11 +261,22 @@ impl Gplvm {
         let z0 = spread_points(&x0, data.len(), q, m, &mut rng);
         let log_ls = Tensor::zeros(q, DType::F64, &device)?;
         let z = Tensor::from_vec(z0.clone(), (m, q), &device)?;
-        let linear = if config.linear_mean { ridge_linear_mean(&data, &x0, q) } else { vec![0.0; q * dims] };
+        let linear = if config.linear_mean {
+            ridge_linear_mean(&data, &x0, q)
+        } else {
+            vec![0.0; q * dims]
+        };
         let q_mu = ridge_inducing_means(&data, &x0, &z0, &linear, q, config.noise, config.jitter)?;
         let q_mu = Tensor::from_vec(q_mu, (dims, m), &device)?;
         let log_diag = Tensor::full(0.5 * 0.1f64.ln(), (dims, m), &device)?;
-        let mut svgp = Svgp::new(z, q_mu, log_diag, log_ls, config.signal_variance.ln(), config.jitter)?;
+        let mut svgp = Svgp::new(
+            z,
+            q_mu,
+            log_diag,
+            log_ls,
+            config.signal_variance.ln(),
+            config.jitter,
+        )?;
         if config.linear_mean {
             svgp = svgp.with_linear_mean(Tensor::from_vec(linear, (q, dims), &device)?)?;
         }
@@ -273,7 +284,11 @@ impl Gplvm {
         let n = data.len();
         let times = Tensor::from_vec(data.times.clone(), n, &device)?;
         let prior = factor_time_prior(&times, config.time_lengthscale.ln(), &config, &device)?;
-        let v = Var::from_tensor(&prior.l_inv.matmul(&Tensor::from_vec(x0, (n, q), &device)?)?)?;
+        let v = Var::from_tensor(
+            &prior
+                .l_inv
+                .matmul(&Tensor::from_vec(x0, (n, q), &device)?)?,
+        )?;
         let log_s = Var::from_tensor(&Tensor::full(0.05f64.ln(), (n, q), &device)?)?;
         let log_time_lengthscale =
             Var::from_tensor(&Tensor::new(&[config.time_lengthscale.ln()], &device)?)?;
@@ -421,7 +436,9 @@ impl Gplvm {
         if let Some(w) = &self.svgp.linear_mean {
             put(w, "linear_mean", &params.linear_mean)?;
         } else if !params.linear_mean.is_empty() {
-            return Err(model_error("linear_mean given, but the model has no linear mean"));
+            return Err(model_error(
+                "linear_mean given, but the model has no linear mean",
+            ));
         }
         Ok(())
     }
@@ -597,8 +614,17 @@ impl Gplvm {
     /// Factors `K_t` for the current `ℓ_t` and sample times (the latent means are not moved:
     /// callers that change `ℓ_t` or the samples re-whiten them).
     fn refresh_prior(&mut self) -> Result<(), LearnerError> {
-        let log_ls = self.log_time_lengthscale.as_tensor().detach().to_vec1::<f64>()?[0];
-        self.prior = Some(factor_time_prior(&self.times, log_ls, &self.config, &self.device)?);
+        let log_ls = self
+            .log_time_lengthscale
+            .as_tensor()
+            .detach()
+            .to_vec1::<f64>()?[0];
+        self.prior = Some(factor_time_prior(
+            &self.times,
+            log_ls,
+            &self.config,
+            &self.device,
+        )?);
         Ok(())
     }
 
@@ -626,8 +652,16 @@ impl Gplvm {
         let alpha = k_inv.matmul(&mu)?;
         let scaled = k_inv.broadcast_mul(&s.sum(1)?.sqrt()?.unsqueeze(0)?)?;
         let g = (((k_inv * q)? - scaled.matmul(&scaled.t()?)?)? - alpha.matmul(&alpha.t()?)?)?;
-        let inverse_lengthscale = self.log_time_lengthscale.as_tensor().detach().neg()?.exp()?;
-        let tau = self.times.broadcast_mul(&inverse_lengthscale)?.reshape((n, 1))?;
+        let inverse_lengthscale = self
+            .log_time_lengthscale
+            .as_tensor()
+            .detach()
+            .neg()?
+            .exp()?;
+        let tau = self
+            .times
+            .broadcast_mul(&inverse_lengthscale)?
+            .reshape((n, 1))?;
         let d2 = tau.broadcast_sub(&tau.t()?)?.sqr()?;
         let e = ((&d2 * -0.5)?.exp()? * d2)?;
         Ok(0.5 * (g * e)?.sum_all()?.to_scalar::<f64>()?)
@@ -703,7 +737,11 @@ impl Gplvm {
             for _ in 0..j {
                 for &i in batch {
                     let observed = self.data.mask[i * dims + d] > 0.0;
-                    y_host.push(if observed { self.data.y[i * dims + d] } else { 0.0 });
+                    y_host.push(if observed {
+                        self.data.y[i * dims + d]
+                    } else {
+                        0.0
+                    });
                     mask_host.push(if observed { 1.0 } else { 0.0 });
                 }
             }
@@ -925,12 +963,18 @@ fn factor_time_prior(
         &Tensor::new(&[log_lengthscale], device)?,
         &Tensor::zeros(1, DType::F64, device)?,
     )?;
-    let k = (k + (Tensor::eye(n, DType::F64, device)? * (config.latent_white_noise + config.jitter))?)?;
+    let k =
+        (k + (Tensor::eye(n, DType::F64, device)? * (config.latent_white_noise + config.jitter))?)?;
     let l = cholesky(&k)?;
     let l_inv = solve_lower(&l, &Tensor::eye(n, DType::F64, device)?)?;
     let diag_inverse = l_inv.sqr()?.sum(0)?;
     let log_det = 2.0 * diagonal(&l)?.log()?.sum_all()?.to_scalar::<f64>()?;
-    Ok(PriorFactor { l, l_inv, diag_inverse, log_det })
+    Ok(PriorFactor {
+        l,
+        l_inv,
+        diag_inverse,
+        log_det,
+    })
 }
 
 /// The diagonal of the last two dims of a square tensor.
@@ -1108,7 +1152,10 @@ mod tests {
         kl_at(&mut sut, at);
         sut.refresh_prior().unwrap();
         let analytic = sut.time_lengthscale_gradient().unwrap();
-        assert!((numeric - analytic).abs() < 1e-5 * (1.0 + numeric.abs()), "{numeric} vs {analytic}");
+        assert!(
+            (numeric - analytic).abs() < 1e-5 * (1.0 + numeric.abs()),
+            "{numeric} vs {analytic}"
+        );
     }
 
     #[test]

@@ -183,9 +183,19 @@ impl Svgp {
         let z_scaled = self.z.broadcast_mul(&inverse_lengthscales)?;
         let kzz = (rbf_scaled(&z_scaled, &z_scaled, &variance)? + &c.jitter_eye)?;
         let lz = cholesky(&kzz)?;
-        let diag = self.q_sqrt_log_diag.exp()?.unsqueeze(D::Minus1)?.broadcast_mul(&c.eye)?;
+        let diag = self
+            .q_sqrt_log_diag
+            .exp()?
+            .unsqueeze(D::Minus1)?
+            .broadcast_mul(&c.eye)?;
         let l = (self.q_sqrt_raw.broadcast_mul(&c.strict_lower)? + diag)?;
-        Ok(Factors { lz, l, z_scaled, inverse_lengthscales, variance })
+        Ok(Factors {
+            lz,
+            l,
+            z_scaled,
+            inverse_lengthscales,
+            variance,
+        })
     }
 
     /// Marginals of `q(f_p(x))` at the rows of `x` (`[N, Q]`).
@@ -203,7 +213,11 @@ impl Svgp {
     pub fn marginals_with(&self, f: &Factors, x: &Tensor) -> candle_core::Result<Marginals> {
         let (p, m) = (self.outputs(), self.inducing());
         let n = x.dim(0)?;
-        let kzx = rbf_scaled(&f.z_scaled, &x.broadcast_mul(&f.inverse_lengthscales)?, &f.variance)?;
+        let kzx = rbf_scaled(
+            &f.z_scaled,
+            &x.broadcast_mul(&f.inverse_lengthscales)?,
+            &f.variance,
+        )?;
         let a = solve_lower(&f.lz, &kzx)?;
         let mut mean = self.q_mu.matmul(&a)?;
         if let Some(w) = &self.linear_mean {
@@ -212,7 +226,13 @@ impl Svgp {
         // ‖L_pᵀ a_n‖² for every p and n at once: Aᵀ [L_1 … L_P] is [N, P·M]; its squares summed
         // over each block of M columns (a contiguous reduction) are the explained variances.
         let blocks = f.l.permute((1, 0, 2))?.reshape((m, p * m))?;
-        let explained = a.t()?.matmul(&blocks)?.sqr()?.reshape((n, p, m))?.sum(2)?.t()?;
+        let explained = a
+            .t()?
+            .matmul(&blocks)?
+            .sqr()?
+            .reshape((n, p, m))?
+            .sum(2)?
+            .t()?;
         // Column sums as a product: a strided reduction is slow in candle.
         let reduction = self.constants.ones_row.matmul(&a.sqr()?)?;
         let var = explained.broadcast_add(&f.variance.unsqueeze(0)?.broadcast_sub(&reduction)?)?;

@@ -26,7 +26,12 @@ pub fn truth(t: f64) -> [f64; 4] {
     let tau = t / DURATION;
     let h1 = (2.0 * std::f64::consts::PI * 2.0 * tau).sin();
     let h2 = (2.0 * std::f64::consts::PI * 1.3 * tau + 0.5).cos();
-    [h1 + 0.3 * h2, (1.5 * h2).tanh(), h1 * h2 + 0.5 * h1, 0.8 * h1 - 0.6 * h2 * h2]
+    [
+        h1 + 0.3 * h2,
+        (1.5 * h2).tanh(),
+        h1 * h2 + 0.5 * h1,
+        0.8 * h1 - 0.6 * h2 * h2,
+    ]
 }
 
 /// The synthetic task's PDP space (unbounded, four PDPs).
@@ -84,7 +89,13 @@ impl Synthetic {
         let se: f64 = times
             .iter()
             .zip(mean)
-            .map(|(&t, m)| truth(t).iter().zip(m).map(|(a, b)| (a - b).powi(2)).sum::<f64>())
+            .map(|(&t, m)| {
+                truth(t)
+                    .iter()
+                    .zip(m)
+                    .map(|(a, b)| (a - b).powi(2))
+                    .sum::<f64>()
+            })
             .sum();
         (se / (4 * times.len()).max(1) as f64).sqrt()
     }

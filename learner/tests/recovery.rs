@@ -17,7 +17,15 @@ fn the_gplvm_recovers_hidden_pdps_clearly_better_than_independent_gps_on_time() 
     for seed in 0..3 {
         let data = Synthetic::generate(seed, 40);
         let times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
-        let mut sut = Gplvm::new(&space, &data.samples, GplvmConfig { seed, ..GplvmConfig::default() }).unwrap();
+        let mut sut = Gplvm::new(
+            &space,
+            &data.samples,
+            GplvmConfig {
+                seed,
+                ..GplvmConfig::default()
+            },
+        )
+        .unwrap();
         sut.fit(sut.config().initial_iterations).unwrap();
         ours.push(data.hidden_rmse(&sut.predict(&times).unwrap().mean));
         let baseline = IndependentGps::fit(&space, &data.samples, 300).unwrap();

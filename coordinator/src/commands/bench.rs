@@ -96,7 +96,10 @@ pub fn learner(
     anyhow::ensure!(samples >= 10, "--samples must be at least 10");
     let data = Synthetic::generate(seed, samples);
     let space = space();
-    let learner = GplvmConfig { seed, ..config.learner.clone() };
+    let learner = GplvmConfig {
+        seed,
+        ..config.learner.clone()
+    };
     let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
     let sample_times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
 
@@ -124,7 +127,10 @@ pub fn learner(
             data.samples[samples - 1].clone()
         } else {
             let t = DURATION * (k as f64 + 0.5) / 5.0;
-            auc_learner::Sample { t, targets: [(1, truth(t)[1])].into_iter().collect() }
+            auc_learner::Sample {
+                t,
+                targets: [(1, truth(t)[1])].into_iter().collect(),
+            }
         };
         let started = Instant::now();
         model.add_samples(&[item])?;
@@ -136,7 +142,13 @@ pub fn learner(
     let result = LearnerBench {
         samples,
         iterations,
-        sizes: [learner.batch_size.min(samples), learner.latent_samples, learner.inducing, learner.latent_dims, space.dims()],
+        sizes: [
+            learner.batch_size.min(samples),
+            learner.latent_samples,
+            learner.inducing,
+            learner.latent_dims,
+            space.dims(),
+        ],
         ms_per_iteration,
         hidden_rmse,
         trajectory_rmse,
@@ -144,11 +156,33 @@ pub fn learner(
         update_ms: latencies[latencies.len() / 2],
         update_iterations: learner.update_iterations,
     };
-    writeln!(out, "GPLVM on synthetic partial feedback: N = {samples}, B = {}, J = {}, M = {}, Q = {}, D = {}", result.sizes[0], result.sizes[1], result.sizes[2], result.sizes[3], result.sizes[4])?;
-    writeln!(out, "  SVI iteration:            {:.3} ms (mean of {iterations})", result.ms_per_iteration)?;
-    writeln!(out, "  hidden-PDP RMSE:          {:.4}   (independent GPs on time: {:.4})", hidden_rmse, independent_gps[0])?;
-    writeln!(out, "  trajectory RMSE:          {:.4}   (independent GPs on time: {:.4})", trajectory_rmse, independent_gps[1])?;
-    writeln!(out, "  new item -> prediction:   {:.1} ms (median of 5; {} warm-start iterations + {} grid times)", result.update_ms, result.update_iterations, grid.len())?;
+    writeln!(
+        out,
+        "GPLVM on synthetic partial feedback: N = {samples}, B = {}, J = {}, M = {}, Q = {}, D = {}",
+        result.sizes[0], result.sizes[1], result.sizes[2], result.sizes[3], result.sizes[4]
+    )?;
+    writeln!(
+        out,
+        "  SVI iteration:            {:.3} ms (mean of {iterations})",
+        result.ms_per_iteration
+    )?;
+    writeln!(
+        out,
+        "  hidden-PDP RMSE:          {:.4}   (independent GPs on time: {:.4})",
+        hidden_rmse, independent_gps[0]
+    )?;
+    writeln!(
+        out,
+        "  trajectory RMSE:          {:.4}   (independent GPs on time: {:.4})",
+        trajectory_rmse, independent_gps[1]
+    )?;
+    writeln!(
+        out,
+        "  new item -> prediction:   {:.1} ms (median of 5; {} warm-start iterations + {} grid times)",
+        result.update_ms,
+        result.update_iterations,
+        grid.len()
+    )?;
     if let Some(dir) = dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let truth_samples: Vec<[f64; 4]> = sample_times.iter().map(|&t| truth(t)).collect();
@@ -163,7 +197,11 @@ pub fn learner(
             "config": learner,
         });
         std::fs::write(dir.join("data.json"), payload.to_string()).context("writing data.json")?;
-        std::fs::write(dir.join("results.json"), serde_json::to_string_pretty(&result)?).context("writing results.json")?;
+        std::fs::write(
+            dir.join("results.json"),
+            serde_json::to_string_pretty(&result)?,
+        )
+        .context("writing results.json")?;
     }
     Ok(())
 }

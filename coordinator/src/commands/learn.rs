@@ -36,7 +36,11 @@ pub fn latent_dims(config: &GplvmConfig, dims: usize) -> usize {
 ///
 /// # Errors
 /// Bad files (naming the line and field), an unknown domain, or a failed fit.
-pub fn run(config: &AucConfig, args: &LearnArgs, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
+pub fn run(
+    config: &AucConfig,
+    args: &LearnArgs,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
     let times: Vec<f64> = super::sim::read_json(&args.times)?;
     let space = match (&args.domain, args.dims) {
         (Some(domain), None) => {
@@ -50,7 +54,10 @@ pub fn run(config: &AucConfig, args: &LearnArgs, out: &mut dyn std::io::Write) -
                 .with_context(|| format!("reading {}", args.feedback.display()))?;
             let mut latest = times.iter().copied().fold(0.0f64, f64::max);
             for line in text.lines().filter(|l| !l.trim().is_empty()) {
-                if let Some(t) = serde_json::from_str::<serde_json::Value>(line).ok().and_then(|v| v["t"].as_f64()) {
+                if let Some(t) = serde_json::from_str::<serde_json::Value>(line)
+                    .ok()
+                    .and_then(|v| v["t"].as_f64())
+                {
                     latest = latest.max(t);
                 }
             }
@@ -68,7 +75,9 @@ pub fn run(config: &AucConfig, args: &LearnArgs, out: &mut dyn std::io::Write) -
         ..config.learner.clone()
     };
     let mut model = Gplvm::new(&space, &samples, learner).context("building the model")?;
-    model.fit(model.config().initial_iterations).context("fitting the model")?;
+    model
+        .fit(model.config().initial_iterations)
+        .context("fitting the model")?;
     let prediction = model.predict(&times)?;
     serde_json::to_writer(&mut *out, &prediction)?;
     writeln!(out)?;
