@@ -269,7 +269,7 @@ fn learn_predicts_every_pdp_at_every_requested_time() {
     }
     let feedback = scratch.file("feedback.jsonl", &lines);
     let times = scratch.file("times.json", "[0, 5.5, 11, 20.25]");
-    let output = learn(&[
+    let args = [
         "--domain",
         "drone-swarm",
         "--feedback",
@@ -278,7 +278,8 @@ fn learn_predicts_every_pdp_at_every_requested_time() {
         &times,
         "--seed",
         "3",
-    ]);
+    ];
+    let output = learn(&args);
     assert!(output.status.success(), "{}", stderr(&output));
     let sut: LearnOut = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(sut.mean.len(), 4);
@@ -296,16 +297,7 @@ fn learn_predicts_every_pdp_at_every_requested_time() {
         sut.mean[2]
     );
 
-    let again = learn(&[
-        "--domain",
-        "drone-swarm",
-        "--feedback",
-        &feedback,
-        "--times",
-        &times,
-        "--seed",
-        "3",
-    ]);
+    let again = learn(&args);
     assert_eq!(
         again.stdout, output.stdout,
         "the same seed gives the same bytes"

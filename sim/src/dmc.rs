@@ -471,11 +471,7 @@ impl Env for DmcEnv {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Vec<f64>, SimError> {
-        let seed = u32::try_from(seed).map_err(|_| SimError::SeedOutOfRange {
-            seed,
-            reason: "NumPy's RandomState takes seeds in [0, 2**32 - 1]",
-        })?;
-        let mut random = RandomState::new(seed);
+        let mut random = RandomState::from_seed(seed)?;
         // `Environment.reset`: `with physics.reset_context(): task.initialize_episode(physics)`.
         self.physics.reset();
         self.initialize_episode(&mut random)?;

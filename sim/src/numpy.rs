@@ -50,6 +50,19 @@ impl RandomState {
         self.index = 0;
     }
 
+    /// `RandomState(seed)` for a seed given as `u64`, refused unless it fits NumPy's range.
+    ///
+    /// # Errors
+    /// [`crate::SimError::SeedOutOfRange`] for a seed above `2**32 - 1`.
+    pub fn from_seed(seed: u64) -> Result<Self, crate::SimError> {
+        u32::try_from(seed)
+            .map(Self::new)
+            .map_err(|_| crate::SimError::SeedOutOfRange {
+                seed,
+                reason: "NumPy's RandomState takes seeds in [0, 2**32 - 1]",
+            })
+    }
+
     /// The next raw 32-bit output (tempered).
     pub fn next_u32(&mut self) -> u32 {
         if self.index >= N {

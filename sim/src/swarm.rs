@@ -552,11 +552,7 @@ impl Env for SwarmEnv {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Vec<f64>, SimError> {
-        let seed = u32::try_from(seed).map_err(|_| SimError::SeedOutOfRange {
-            seed,
-            reason: "seeds are 32-bit",
-        })?;
-        let mut random = RandomState::new(seed);
+        let mut random = RandomState::from_seed(seed)?;
         let jitter = self.config.start_jitter;
         self.physics.reset();
         let qpos = self.physics.data_mut().qpos_mut();
