@@ -34,8 +34,34 @@ pub enum Command {
     Bench(BenchCommand),
     /// Fits the GPLVM to partial feedback and prints the predicted PDP trajectory.
     Learn(LearnArgs),
+    /// Simulates scalar model reference adaptive control and prints the trajectory as JSON.
+    Mrac(MracArgs),
     /// Prints the effective configuration as TOML.
     Config,
+}
+
+/// `auc mrac`: plant `ẏ = −A y + B u`, model `ẏm = −AM ym + BM r`, control `u = φ1 r − φ2 y`,
+/// adaptation `φ̇1 = −γ e r sgn(B)`, `φ̇2 = γ e y sgn(B)`, RK4.
+#[derive(Debug, clap::Args)]
+pub struct MracArgs {
+    /// `A,B` of the plant.
+    #[arg(long, allow_hyphen_values = true)]
+    pub plant: String,
+    /// `AM,BM` of the reference model.
+    #[arg(long = "reference-model", allow_hyphen_values = true)]
+    pub reference_model: String,
+    /// Adaptation gain γ.
+    #[arg(long)]
+    pub gamma: f64,
+    /// `square:AMPLITUDE:PERIOD` (starting at +AMPLITUDE at t = 0) or `constant:VALUE`.
+    #[arg(long)]
+    pub input: String,
+    /// Integration step (s).
+    #[arg(long, default_value_t = 0.01)]
+    pub dt: f64,
+    /// End time (s).
+    #[arg(long = "t-end")]
+    pub t_end: f64,
 }
 
 /// `auc learn`.

@@ -365,3 +365,71 @@ fn bad_feedback_is_refused_by_line_and_field() {
         "one of --domain and --dims is required"
     );
 }
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MracOut {
+    t: Vec<f64>,
+    y: Vec<f64>,
+    ym: Vec<f64>,
+    phi1: Vec<f64>,
+    phi2: Vec<f64>,
+}
+
+#[test]
+fn mrac_simulates_astrom_and_wittenmarks_example_5_7() {
+    let output = auc(&[
+        "mrac",
+        "--plant",
+        "1,0.5",
+        "--reference-model",
+        "2,2",
+        "--gamma",
+        "25",
+        "--input",
+        "square:1:20",
+        "--dt",
+        "0.01",
+        "--t-end",
+        "200",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let sut: MracOut = serde_json::from_slice(&output.stdout).unwrap();
+    let k = sut.t.len() - 1;
+    assert_eq!(sut.t.len(), 20_001);
+    assert!((sut.t[k] - 200.0).abs() < 1e-9);
+    assert!(
+        (sut.phi1[k] - 4.0).abs() < 0.05 && (sut.phi2[k] - 2.0).abs() < 0.05,
+        "{} {}",
+        sut.phi1[k],
+        sut.phi2[k]
+    );
+    assert!((sut.y[k] - sut.ym[k]).abs() < 0.01);
+    assert_eq!(sut.ym[0], 0.0);
+}
+
+#[test]
+fn mrac_refuses_malformed_options_by_name() {
+    let run = |plant: &str, model: &str, input: &str| {
+        let output = auc(&[
+            "mrac",
+            "--plant",
+            plant,
+            "--reference-model",
+            model,
+            "--gamma",
+            "1",
+            "--input",
+            input,
+            "--t-end",
+            "1",
+        ]);
+        assert!(!output.status.success());
+        stderr(&output)
+    };
+    assert!(run("1", "2,2", "square:1:20").contains("--plant takes two numbers"));
+    assert!(run("1,x", "2,2", "square:1:20").contains("'x' is not a number"));
+    assert!(run("1,0.5", "-2,2", "square:1:20").contains("AM must be positive"));
+    assert!(run("1,0.5", "2,2", "triangle:1:20").contains("--input takes square"));
+    assert!(run("1,0", "2,2", "square:1:20").contains("uncontrollable"));
+}

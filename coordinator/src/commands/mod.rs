@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod demo;
 pub mod learn;
+pub mod mrac;
 pub mod sim;
 
 use anyhow::Context as _;
@@ -49,6 +50,7 @@ pub fn dispatch(
             out: dir,
         }) => bench::learner(config, samples, iterations, seed, dir.as_deref(), out),
         Command::Learn(args) => learn::run(config, &args, out),
+        Command::Mrac(args) => mrac::run(&args, out),
         Command::Config => {
             write!(out, "{}", config.to_toml()?)?;
             Ok(())

@@ -1,0 +1,13 @@
+//! The controller of AUC: model reference adaptive control tracking a time-varying reference
+//! derived from the learner's PDP trajectory, and PDP-conditioned SAC policies.
+//!
+//! * [`mrac`]: the plant, control law, reference model and Lyapunov adaptation law of thesis
+//!   §3.1, integrated with RK4.
+//! * [`schedule`]: cutting a PDP trajectory into piecewise-constant reference segments, each at
+//!   least as long as the closed loop's settling time.
+
+pub mod error;
+pub mod mrac;
+pub mod schedule;
+
+pub use error::ControllerError;
