@@ -3,11 +3,13 @@
 //!
 //! * [`mrac`]: the plant, control law, reference model and Lyapunov adaptation law of thesis
 //!   §3.1, integrated with RK4.
+//! * [`sac`]: soft actor-critic on candle, seeded, with checkpoints that resume exactly.
 //! * [`schedule`]: cutting a PDP trajectory into piecewise-constant reference segments, each at
 //!   least as long as the closed loop's settling time.
 
 pub mod error;
 pub mod mrac;
+pub mod sac;
 pub mod schedule;
 
 pub use error::ControllerError;

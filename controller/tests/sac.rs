@@ -1,0 +1,191 @@
+//! SAC on a small control task: it learns within a bounded budget, two runs with one seed are
+//! identical, and a run resumed from a checkpoint equals the uninterrupted one.
+
+#![allow(clippy::unwrap_used)]
+
+use auc_controller::ControllerError;
+use auc_controller::sac::{ControlEnv, EnvStep, Sac, SacConfig, TrainerState, train};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A point mass on a plane pushed by a bounded force, rewarded for being near the origin.
+struct PointMass {
+    p: [f64; 2],
+    v: [f64; 2],
+    t: usize,
+}
+
+const HORIZON: usize = 40;
+
+impl PointMass {
+    fn new() -> Self {
+        Self {
+            p: [0.0; 2],
+            v: [0.0; 2],
+            t: 0,
+        }
+    }
+
+    fn obs(&self) -> Vec<f64> {
+        vec![self.p[0], self.p[1], self.v[0], self.v[1]]
+    }
+
+    fn distance(&self) -> f64 {
+        self.p[0].hypot(self.p[1])
+    }
+}
+
+impl ControlEnv for PointMass {
+    fn observation_dim(&self) -> usize {
+        4
+    }
+
+    fn action_dim(&self) -> usize {
+        2
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Vec<f64>, ControllerError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        self.p = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+        self.v = [0.0; 2];
+        self.t = 0;
+        Ok(self.obs())
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<EnvStep, ControllerError> {
+        for k in 0..2 {
+            self.v[k] = 0.8 * self.v[k] + 0.2 * action[k].clamp(-1.0, 1.0);
+            self.p[k] += 0.2 * self.v[k];
+        }
+        self.t += 1;
+        Ok(EnvStep {
+            observation: self.obs(),
+            reward: -self.distance(),
+            terminal: false,
+            truncated: self.t >= HORIZON,
+        })
+    }
+}
+
+fn config(seed: u64) -> SacConfig {
+    SacConfig {
+        hidden: vec![64, 64],
+        batch_size: 64,
+        buffer_capacity: 20_000,
+        learning_starts: 400,
+        learning_rate: 1e-3,
+        seed,
+        ..SacConfig::default()
+    }
+}
+
+fn final_distance(agent: &mut Sac, episodes: u64) -> f64 {
+    let mut env = PointMass::new();
+    let mut total = 0.0;
+    for k in 0..episodes {
+        let mut obs = env.reset(10_000 + k).unwrap();
+        loop {
+            let step = env.step(&agent.act(&obs, true).unwrap()).unwrap();
+            obs = step.observation;
+            if step.truncated {
+                break;
+            }
+        }
+        total += env.distance();
+    }
+    total / episodes as f64
+}
+
+#[test]
+fn sac_learns_to_bring_a_point_mass_to_the_target_within_a_bounded_budget() {
+    let mut agent = Sac::new(4, 2, config(1)).unwrap();
+    let before = final_distance(&mut agent, 20);
+    let mut state = TrainerState::default();
+    train(
+        &mut agent,
+        &mut PointMass::new(),
+        &mut state,
+        4_000,
+        &mut |_, _, _| Ok(()),
+    )
+    .unwrap();
+    let after = final_distance(&mut agent, 20);
+    assert!(
+        after < 0.15,
+        "mean final distance {after} (untrained {before})"
+    );
+    assert!(after < 0.3 * before);
+}
+
+fn run(seed: u64, steps: u64) -> (Vec<f32>, TrainerState) {
+    let mut agent = Sac::new(4, 2, config(seed)).unwrap();
+    let mut state = TrainerState::default();
+    train(
+        &mut agent,
+        &mut PointMass::new(),
+        &mut state,
+        steps,
+        &mut |_, _, _| Ok(()),
+    )
+    .unwrap();
+    (agent.parameters().unwrap(), state)
+}
+
+#[test]
+fn two_runs_with_one_seed_are_identical_and_another_seed_differs() {
+    let (a, _) = run(3, 800);
+    let (b, _) = run(3, 800);
+    assert!(a == b, "same seed, different parameters");
+    let (c, _) = run(4, 800);
+    assert!(a != c);
+}
+
+#[test]
+fn a_run_resumed_from_a_checkpoint_equals_the_uninterrupted_run() {
+    let dir = std::env::temp_dir().join(format!("auc-sac-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let total = 1_200;
+    let (straight, straight_state) = run(5, total);
+
+    // Interrupted: stop after the episode that crosses half-way, saving at that boundary.
+    let mut agent = Sac::new(4, 2, config(5)).unwrap();
+    let mut state = TrainerState::default();
+    train(
+        &mut agent,
+        &mut PointMass::new(),
+        &mut state,
+        total / 2,
+        &mut |_, agent, state| agent.save(&dir, serde_json::to_value(state).unwrap()),
+    )
+    .unwrap();
+    drop(agent);
+
+    let (mut resumed, extra) = Sac::load(&dir).unwrap();
+    let mut state: TrainerState = serde_json::from_value(extra).unwrap();
+    train(
+        &mut resumed,
+        &mut PointMass::new(),
+        &mut state,
+        total,
+        &mut |_, _, _| Ok(()),
+    )
+    .unwrap();
+    assert_eq!(state, straight_state);
+    assert!(
+        resumed.parameters().unwrap() == straight,
+        "resumed run diverged from the uninterrupted one"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_sizes_are_refused() {
+    assert!(Sac::new(0, 2, config(0)).is_err());
+    let mut agent = Sac::new(4, 2, config(0)).unwrap();
+    assert!(agent.act(&[0.0; 3], true).is_err());
+    assert!(
+        agent.update().is_err(),
+        "no update before the buffer holds a batch"
+    );
+    assert!(Sac::load(std::path::Path::new("/nonexistent/checkpoint")).is_err());
+}
