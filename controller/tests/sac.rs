@@ -53,9 +53,9 @@ impl ControlEnv for PointMass {
     }
 
     fn step(&mut self, action: &[f64]) -> Result<EnvStep, ControllerError> {
-        for k in 0..2 {
-            self.v[k] = 0.8 * self.v[k] + 0.2 * action[k].clamp(-1.0, 1.0);
-            self.p[k] += 0.2 * self.v[k];
+        for ((p, v), a) in self.p.iter_mut().zip(&mut self.v).zip(action) {
+            *v = 0.8 * *v + 0.2 * a.clamp(-1.0, 1.0);
+            *p += 0.2 * *v;
         }
         self.t += 1;
         Ok(EnvStep {
