@@ -127,6 +127,19 @@ pub enum BenchCommand {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// SAC gradient updates per second (networks 2×256, batch 256 by default) on a replay buffer
+    /// of random transitions, for `scripts/bench_sac.py` to set beside Stable-Baselines3.
+    Sac {
+        /// Observation width (walker-walk's 24 plus one PDP by default).
+        #[arg(long, default_value_t = 25)]
+        obs: usize,
+        /// Action width.
+        #[arg(long, default_value_t = 6)]
+        act: usize,
+        /// Timed updates (after 20 warm-up updates).
+        #[arg(long, default_value_t = 500)]
+        updates: usize,
+    },
     /// The GPLVM: time per SVI iteration, hidden-PDP and trajectory error on synthetic partial
     /// feedback, and the time from a new feedback item to an updated prediction. Writes the
     /// data and the results as JSON for `scripts/bench_gplvm.py`, which runs the GPyTorch peers

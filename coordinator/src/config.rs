@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use anyhow::Context as _;
+use auc_controller::sac::SacConfig;
 use auc_learner::GplvmConfig;
 use auc_sim::swarm::SwarmConfig;
 use serde::{Deserialize, Serialize};
@@ -18,6 +19,8 @@ pub struct AucConfig {
     pub swarm: SwarmConfig,
     /// The GPLVM learner.
     pub learner: GplvmConfig,
+    /// SAC, for the behaviour policies and the safety model.
+    pub sac: SacConfig,
 }
 
 impl AucConfig {

@@ -205,3 +205,57 @@ pub fn learner(
     }
     Ok(())
 }
+
+/// Runs `auc bench sac`.
+///
+/// # Errors
+/// A failed update.
+pub fn sac(
+    config: &AucConfig,
+    obs: usize,
+    act: usize,
+    updates: usize,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    use auc_controller::sac::{Sac, SacConfig};
+    use std::time::Instant;
+
+    let settings = SacConfig {
+        buffer_capacity: 20_000,
+        learning_starts: 0,
+        ..config.sac.clone()
+    };
+    let mut agent = Sac::new(obs, act, settings)?;
+    // Random transitions: the update's cost does not depend on what they hold.
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    for _ in 0..10_000 {
+        let o: Vec<f64> = (0..obs).map(|_| next()).collect();
+        let a: Vec<f64> = (0..act).map(|_| next()).collect();
+        let o2: Vec<f64> = (0..obs).map(|_| next()).collect();
+        agent.observe(&o, &a, next(), &o2, false);
+    }
+    for _ in 0..20 {
+        agent.update()?;
+    }
+    let started = Instant::now();
+    for _ in 0..updates {
+        agent.update()?;
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    let rate = updates as f64 / seconds;
+    writeln!(
+        out,
+        "SAC updates: {rate:.1}/s ({:.2} ms each; networks {:?}, batch {}, obs {obs}, act {act}, {} thread(s))",
+        1e3 / rate,
+        agent.config().hidden,
+        agent.config().batch_size,
+        std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into())
+    )?;
+    Ok(())
+}

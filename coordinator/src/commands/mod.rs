@@ -49,6 +49,9 @@ pub fn dispatch(
             seed,
             out: dir,
         }) => bench::learner(config, samples, iterations, seed, dir.as_deref(), out),
+        Command::Bench(BenchCommand::Sac { obs, act, updates }) => {
+            bench::sac(config, obs, act, updates, out)
+        }
         Command::Learn(args) => learn::run(config, &args, out),
         Command::Mrac(args) => mrac::run(&args, out),
         Command::Config => {
