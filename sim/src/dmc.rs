@@ -314,9 +314,11 @@ impl DmcEnv {
         }
     }
 
-    fn reward(&self) -> f64 {
+    /// The task reward's posture factor, the part that does not depend on speed: walker's
+    /// stand reward `(3·standing + upright)/4`, quadruped's upright reward, and 1 for the
+    /// cheetah (whose reward is speed alone).
+    pub fn posture(&self) -> f64 {
         let data = self.physics.data();
-        let speed = self.speed();
         match &self.reader {
             Reader::Walker { torso, .. } => {
                 let standing = tolerance(
@@ -327,46 +329,49 @@ impl DmcEnv {
                     DEFAULT_VALUE_AT_MARGIN,
                 );
                 let upright = (1.0 + data.xmat()[*torso][8]) / 2.0;
-                let stand_reward = (3.0 * standing + upright) / 4.0;
-                let move_speed = constants(self.task).target_speed;
-                let move_reward = tolerance(
-                    speed,
-                    (move_speed, f64::INFINITY),
-                    move_speed / 2.0,
-                    Sigmoid::Linear,
-                    0.5,
-                );
-                stand_reward * (5.0 * move_reward + 1.0) / 6.0
+                (3.0 * standing + upright) / 4.0
             }
-            Reader::Cheetah { .. } => {
-                let run_speed = constants(self.task).target_speed;
-                tolerance(
-                    speed,
-                    (run_speed, f64::INFINITY),
-                    run_speed,
-                    Sigmoid::Linear,
-                    0.0,
-                )
-            }
+            Reader::Cheetah { .. } => 1.0,
             Reader::Quadruped { torso, .. } => {
-                let desired = constants(self.task).target_speed;
-                let move_reward = tolerance(
-                    speed,
-                    (desired, f64::INFINITY),
-                    desired,
-                    Sigmoid::Linear,
-                    0.5,
-                );
                 // `_upright_reward(physics)` with deviation_angle = 0: cos(deg2rad(0)) = 1.
                 let deviation = 1.0;
-                let upright = tolerance(
+                tolerance(
                     data.xmat()[*torso][8],
                     (deviation, f64::INFINITY),
                     1.0 + deviation,
                     Sigmoid::Linear,
                     0.0,
+                )
+            }
+        }
+    }
+
+    /// The forward velocity the task reward reads (the domain's PDP).
+    pub fn forward_speed(&self) -> f64 {
+        self.speed()
+    }
+
+    fn reward(&self) -> f64 {
+        let speed = self.speed();
+        let target = constants(self.task).target_speed;
+        match &self.reader {
+            Reader::Walker { .. } => {
+                let move_reward = tolerance(
+                    speed,
+                    (target, f64::INFINITY),
+                    target / 2.0,
+                    Sigmoid::Linear,
+                    0.5,
                 );
-                upright * move_reward
+                self.posture() * (5.0 * move_reward + 1.0) / 6.0
+            }
+            Reader::Cheetah { .. } => {
+                tolerance(speed, (target, f64::INFINITY), target, Sigmoid::Linear, 0.0)
+            }
+            Reader::Quadruped { .. } => {
+                let move_reward =
+                    tolerance(speed, (target, f64::INFINITY), target, Sigmoid::Linear, 0.5);
+                self.posture() * move_reward
             }
         }
     }

@@ -438,7 +438,10 @@ mod tests {
     fn loss(y: &Tensor) -> Tensor {
         let n = y.elem_count();
         let w: Vec<f32> = (0..n).map(|i| ((i as f32) * 0.7).sin()).collect();
-        (y * Tensor::from_vec(w, y.shape(), y.device()).unwrap()).unwrap().sum_all().unwrap()
+        (y * Tensor::from_vec(w, y.shape(), y.device()).unwrap())
+            .unwrap()
+            .sum_all()
+            .unwrap()
     }
 
     #[test]
@@ -446,27 +449,68 @@ mod tests {
         let device = Device::Cpu;
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let (b, inputs, out) = (5, 4, 3);
-        let x: Vec<f32> = (0..b * inputs).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let w: Vec<f32> = (0..(inputs + 1) * out).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let x: Vec<f32> = (0..b * inputs)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let w: Vec<f32> = (0..(inputs + 1) * out)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
         for relu in [false, true] {
-            let xv = Var::from_tensor(&Tensor::from_vec(x.clone(), (b, inputs), &device).unwrap()).unwrap();
-            let wv = Var::from_tensor(&Tensor::from_vec(w.clone(), (inputs + 1, out), &device).unwrap()).unwrap();
-            let y = xv.as_tensor().apply_op2(wv.as_tensor(), Dense { relu, weight_grad: true }).unwrap();
+            let xv = Var::from_tensor(&Tensor::from_vec(x.clone(), (b, inputs), &device).unwrap())
+                .unwrap();
+            let wv =
+                Var::from_tensor(&Tensor::from_vec(w.clone(), (inputs + 1, out), &device).unwrap())
+                    .unwrap();
+            let y = xv
+                .as_tensor()
+                .apply_op2(
+                    wv.as_tensor(),
+                    Dense {
+                        relu,
+                        weight_grad: true,
+                    },
+                )
+                .unwrap();
             // The same layer from candle's own ops.
             let ones = Tensor::ones((b, 1), DType::F32, &device).unwrap();
-            let mut reference = Tensor::cat(&[xv.as_tensor(), &ones], 1).unwrap().matmul(wv.as_tensor()).unwrap();
+            let mut reference = Tensor::cat(&[xv.as_tensor(), &ones], 1)
+                .unwrap()
+                .matmul(wv.as_tensor())
+                .unwrap();
             if relu {
                 reference = reference.relu().unwrap();
             }
-            let diff: f32 = (&y - &reference).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+            let diff: f32 = (&y - &reference)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar()
+                .unwrap();
             assert!(diff < 1e-5, "forward differs by {diff}");
             let grads = loss(&y).backward().unwrap();
             let reference_grads = loss(&reference).backward().unwrap();
             for var in [&xv, &wv] {
-                let a: Vec<f32> = grads.get(var.as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
-                let r: Vec<f32> = reference_grads.get(var.as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+                let a: Vec<f32> = grads
+                    .get(var.as_tensor())
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap();
+                let r: Vec<f32> = reference_grads
+                    .get(var.as_tensor())
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap();
                 for (a, r) in a.iter().zip(&r) {
-                    assert!((a - r).abs() < 1e-5, "relu {relu}: gradient {a} vs candle's {r}");
+                    assert!(
+                        (a - r).abs() < 1e-5,
+                        "relu {relu}: gradient {a} vs candle's {r}"
+                    );
                 }
             }
         }
