@@ -36,6 +36,26 @@ pub enum Command {
     Learn(LearnArgs),
     /// Simulates scalar model reference adaptive control and prints the trajectory as JSON.
     Mrac(MracArgs),
+    /// Trains SAC: a PDP-conditioned behaviour policy (DeepMind Control tasks: observation plus
+    /// commanded forward velocity, reward = posture × velocity tracking) or the drone-swarm
+    /// safety model (actions are PDPs). Resumes from a checkpoint in `--out`.
+    Train {
+        /// The domain.
+        #[arg(long)]
+        domain: String,
+        /// Environment steps to train to (in all, resumed runs included).
+        #[arg(long, default_value_t = 100_000)]
+        steps: u64,
+        /// Checkpoint folder (`agent.safetensors`, `agent.json`, `config.toml`).
+        #[arg(long, default_value = "runs/policy")]
+        out: PathBuf,
+        /// Checkpoint every this many episodes (and at the end).
+        #[arg(long, default_value_t = 10)]
+        checkpoint_every: u64,
+    },
+    /// Trained policies.
+    #[command(subcommand)]
+    Policy(PolicyCommand),
     /// Prints the effective configuration as TOML.
     Config,
 }
@@ -83,6 +103,24 @@ pub struct LearnArgs {
     /// Seed of the fit (default: the configuration's learner seed).
     #[arg(long)]
     pub seed: Option<u64>,
+}
+
+/// `auc policy ...`.
+#[derive(Debug, Subcommand)]
+pub enum PolicyCommand {
+    /// Runs one episode with a behaviour policy following a command profile and prints the mean
+    /// absolute velocity-tracking error.
+    Eval {
+        /// The DeepMind Control domain.
+        #[arg(long)]
+        domain: String,
+        /// The checkpoint folder `auc train` wrote.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// JSON `[[t, command], ...]`: piecewise-constant commanded velocity (m/s) from each `t`.
+        #[arg(long = "command-profile")]
+        command_profile: PathBuf,
+    },
 }
 
 /// `auc sim ...`.

@@ -5,6 +5,7 @@
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod plants;
 
 use std::process::ExitCode;
 

@@ -433,3 +433,116 @@ fn mrac_refuses_malformed_options_by_name() {
     assert!(run("1,0.5", "2,2", "triangle:1:20").contains("--input takes square"));
     assert!(run("1,0", "2,2", "square:1:20").contains("uncontrollable"));
 }
+
+const TINY_SAC: &str =
+    "[sac]\nhidden = [16, 16]\nbatch_size = 16\nbuffer_capacity = 5000\nlearning_starts = 50\n";
+
+#[test]
+fn train_checkpoints_resumes_and_the_policy_can_be_evaluated() {
+    let scratch = Scratch::new("train");
+    let config = scratch.file("tiny.toml", TINY_SAC);
+    let out = scratch.0.join("walker");
+    let out = out.to_str().unwrap();
+    let first = auc(&[
+        "--config",
+        &config,
+        "train",
+        "--domain",
+        "walker-walk",
+        "--steps",
+        "900",
+        "--out",
+        out,
+    ]);
+    assert!(first.status.success(), "{}", stderr(&first));
+    assert!(
+        String::from_utf8_lossy(&first.stdout)
+            .contains("trained walker-walk to step 1000 (1 episodes)")
+    );
+    for file in ["agent.safetensors", "agent.json", "config.toml"] {
+        assert!(std::path::Path::new(out).join(file).is_file(), "{file}");
+    }
+    let second = auc(&[
+        "--config",
+        &config,
+        "train",
+        "--domain",
+        "walker-walk",
+        "--steps",
+        "1500",
+        "--out",
+        out,
+    ]);
+    let text = String::from_utf8_lossy(&second.stdout);
+    assert!(
+        text.contains("resuming walker-walk at step 1000 (episode 1)"),
+        "{text}"
+    );
+    assert!(text.contains("to step 2000 (2 episodes)"), "{text}");
+
+    let profile = scratch.file("profile.json", "[[0, 0.5], [12.5, 1.5]]");
+    let eval = auc(&[
+        "policy",
+        "eval",
+        "--domain",
+        "walker-walk",
+        "--checkpoint",
+        out,
+        "--command-profile",
+        &profile,
+    ]);
+    assert!(eval.status.success(), "{}", stderr(&eval));
+    let result: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    assert_eq!(result["steps"], 1000);
+    assert!(
+        result["mean_abs_tracking_error"]
+            .as_f64()
+            .unwrap()
+            .is_finite()
+    );
+
+    let wrong = auc(&[
+        "--config",
+        &config,
+        "train",
+        "--domain",
+        "cheetah-run",
+        "--steps",
+        "10",
+        "--out",
+        out,
+    ]);
+    assert!(!wrong.status.success() && stderr(&wrong).contains("holds a walker-walk checkpoint"));
+    let bad_profile = scratch.file("bad.json", "[[0, 0.5], [0, 1.5]]");
+    let eval = auc(&[
+        "policy",
+        "eval",
+        "--domain",
+        "walker-walk",
+        "--checkpoint",
+        out,
+        "--command-profile",
+        &bad_profile,
+    ]);
+    assert!(!eval.status.success() && stderr(&eval).contains("start times must increase"));
+}
+
+#[test]
+fn the_swarm_safety_model_trains_on_pdp_actions() {
+    let scratch = Scratch::new("safety");
+    let config = scratch.file("tiny.toml", TINY_SAC);
+    let out = scratch.0.join("safety");
+    let output = auc(&[
+        "--config",
+        &config,
+        "train",
+        "--domain",
+        "drone-swarm",
+        "--steps",
+        "300",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("trained drone-swarm"));
+}

@@ -40,6 +40,11 @@ pub trait ControlEnv {
     /// # Errors
     /// Whatever the environment reports.
     fn step(&mut self, action: &[f64]) -> Result<EnvStep, ControllerError>;
+    /// A task-specific figure of the episode just finished, for reports (the behaviour tasks:
+    /// the mean absolute velocity-tracking error).
+    fn episode_summary(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// One environment step.
@@ -589,6 +594,8 @@ pub struct EpisodeReport {
     pub episode_return: f64,
     /// Steps in the episode.
     pub length: usize,
+    /// The environment's [`ControlEnv::episode_summary`].
+    pub summary: Option<f64>,
 }
 
 /// Trains whole episodes until at least `total_steps` environment steps have been taken (one
@@ -639,6 +646,7 @@ pub fn train(
             env_steps: state.env_steps,
             episode_return,
             length,
+            summary: env.episode_summary(),
         };
         on_episode(&report, agent, state)?;
     }

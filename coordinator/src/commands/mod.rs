@@ -5,12 +5,13 @@ pub mod demo;
 pub mod learn;
 pub mod mrac;
 pub mod sim;
+pub mod train;
 
 use anyhow::Context as _;
 use auc_dm_assets::Layout;
 use auc_sim::{Domain, Env};
 
-use crate::cli::{BenchCommand, Command, SimCommand};
+use crate::cli::{BenchCommand, Command, PolicyCommand, SimCommand};
 use crate::config::AucConfig;
 
 /// Runs `command`.
@@ -54,6 +55,17 @@ pub fn dispatch(
         }
         Command::Learn(args) => learn::run(config, &args, out),
         Command::Mrac(args) => mrac::run(&args, out),
+        Command::Train {
+            domain,
+            steps,
+            out: dir,
+            checkpoint_every,
+        } => train::run(config, &domain, steps, &dir, checkpoint_every, out),
+        Command::Policy(PolicyCommand::Eval {
+            domain,
+            checkpoint,
+            command_profile,
+        }) => train::eval(config, &domain, &checkpoint, &command_profile, out),
         Command::Config => {
             write!(out, "{}", config.to_toml()?)?;
             Ok(())

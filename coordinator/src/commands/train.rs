@@ -1,0 +1,220 @@
+//! `auc train` and `auc policy eval`: PDP-conditioned behaviour policies for the DeepMind
+//! Control tasks, the safety model for the drone swarm.
+
+use std::io::IsTerminal as _;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context as _, bail};
+use auc_controller::behaviour::{CommandProfile, PdpConditioned, SafetyReward};
+use auc_controller::sac::{ControlEnv, EpisodeReport, Sac, TrainerState, mean, train};
+use auc_dm_assets::Layout;
+use auc_sim::Domain;
+use auc_sim::dmc::DmcEnv;
+use auc_sim::swarm::SwarmEnv;
+use serde::{Deserialize, Serialize};
+
+use crate::config::AucConfig;
+use crate::plants::{DmcPlant, SafetyEnv, command_range};
+
+/// What a training run keeps beside the agent.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct RunState {
+    domain: String,
+    trainer: TrainerState,
+}
+
+/// The training task of a domain: a PDP-conditioned behaviour task for the DeepMind Control
+/// tasks, the safety model for the drone swarm.
+fn task(config: &AucConfig, domain: Domain) -> anyhow::Result<Box<dyn ControlEnv>> {
+    Ok(match domain {
+        Domain::Dmc(dmc) => {
+            let env =
+                DmcEnv::new(dmc, &Layout::from_env()).with_context(|| format!("building {dmc}"))?;
+            let duration = env_duration(&env);
+            Box::new(PdpConditioned::new(
+                DmcPlant(env),
+                command_range(dmc),
+                duration,
+            ))
+        }
+        Domain::DroneSwarm => {
+            let env = SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?;
+            Box::new(SafetyEnv {
+                env,
+                reward: SafetyReward::default(),
+            })
+        }
+    })
+}
+
+fn env_duration(env: &DmcEnv) -> f64 {
+    use auc_sim::Env as _;
+    env.spec().episode_steps as f64 * env.spec().control_timestep
+}
+
+/// Runs `auc train`: trains (or resumes, when `out` holds a checkpoint of the same domain) until
+/// `steps` environment steps, checkpointing into `out` every `checkpoint_every` episodes and at
+/// the end.
+///
+/// # Errors
+/// An unknown domain, a checkpoint of another domain, or a failure while training.
+pub fn run(
+    config: &AucConfig,
+    domain: &str,
+    steps: u64,
+    out: &Path,
+    checkpoint_every: u64,
+    log: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    let domain: Domain = domain.parse()?;
+    let mut task = task(config, domain)?;
+    let (obs, act) = (task.observation_dim(), task.action_dim());
+    let (mut agent, mut state) = if out.join("agent.json").is_file() {
+        let (agent, extra) =
+            Sac::load(out).with_context(|| format!("resuming from {}", out.display()))?;
+        let run: RunState = serde_json::from_value(extra).context("the checkpoint's run state")?;
+        if run.domain != domain.name() {
+            bail!(
+                "{} holds a {} checkpoint, not {}",
+                out.display(),
+                run.domain,
+                domain.name()
+            );
+        }
+        writeln!(
+            log,
+            "resuming {} at step {} (episode {})",
+            run.domain, run.trainer.env_steps, run.trainer.episodes
+        )?;
+        (agent, run.trainer)
+    } else {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        std::fs::write(out.join("config.toml"), config.to_toml()?)
+            .context("writing the configuration")?;
+        (
+            Sac::new(obs, act, config.sac.clone())?,
+            TrainerState::default(),
+        )
+    };
+    if agent.dims() != (obs, act) {
+        bail!(
+            "the checkpoint's network sizes {:?} do not fit {} ({obs}, {act})",
+            agent.dims(),
+            domain
+        );
+    }
+    let started = Instant::now();
+    let first_step = state.env_steps;
+    let tty = std::io::stderr().is_terminal();
+    let name = domain.name().to_string();
+    let mut errors: Vec<f64> = Vec::new();
+    let mut on_episode = |report: &EpisodeReport,
+                          agent: &Sac,
+                          state: &TrainerState|
+     -> Result<(), auc_controller::ControllerError> {
+        let tracking = report.summary;
+        errors.extend(tracking);
+        let rate =
+            (state.env_steps - first_step) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        let tracking = tracking.map_or(String::new(), |e| format!("  tracking error {e:.3} m/s"));
+        let line = format!(
+            "step {}/{steps}  {rate:.0} steps/s  episode {}  return {:.1}{tracking}",
+            state.env_steps, report.episode, report.episode_return
+        );
+        if tty {
+            eprint!("\r{line}   ")
+        } else {
+            eprintln!("{line}")
+        }
+        if state.episodes.is_multiple_of(checkpoint_every.max(1)) || state.env_steps >= steps {
+            let run = RunState {
+                domain: name.clone(),
+                trainer: *state,
+            };
+            agent.save(
+                out,
+                serde_json::to_value(run)
+                    .map_err(|e| auc_controller::ControllerError::Config(e.to_string()))?,
+            )?;
+        }
+        Ok(())
+    };
+    train(
+        &mut agent,
+        task.as_mut(),
+        &mut state,
+        steps,
+        &mut on_episode,
+    )?;
+    if tty {
+        eprintln!();
+    }
+    let last: Vec<f64> = errors.iter().rev().take(10).copied().collect();
+    writeln!(
+        log,
+        "trained {} to step {} ({} episodes); checkpoint in {}",
+        domain,
+        state.env_steps,
+        state.episodes,
+        out.display()
+    )?;
+    if !last.is_empty() {
+        writeln!(
+            log,
+            "mean tracking error over the last {} episodes: {:.3} m/s",
+            last.len(),
+            mean(&last)
+        )?;
+    }
+    Ok(())
+}
+
+/// Runs `auc policy eval`: one episode of `domain` with the checkpoint's deterministic policy
+/// following the command profile in `profile` (`[[t, command], ...]`), printing the mean
+/// absolute velocity-tracking error.
+///
+/// # Errors
+/// An unknown or non-DMC domain, a bad profile file or checkpoint.
+pub fn eval(
+    config: &AucConfig,
+    domain: &str,
+    checkpoint: &Path,
+    profile: &Path,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    let domain: Domain = domain.parse()?;
+    let Domain::Dmc(dmc) = domain else {
+        bail!(
+            "policy eval measures velocity tracking: give a DeepMind Control domain, not {domain}"
+        );
+    };
+    let profile: CommandProfile = super::sim::read_json(profile)?;
+    profile.validate()?;
+    let (mut agent, _) =
+        Sac::load(checkpoint).with_context(|| format!("loading {}", checkpoint.display()))?;
+    let env = DmcEnv::new(dmc, &Layout::from_env())?;
+    let duration = env_duration(&env);
+    let mut task =
+        PdpConditioned::new(DmcPlant(env), command_range(dmc), duration).with_profile(profile);
+    if agent.dims() != (task.observation_dim(), task.action_dim()) {
+        bail!("the checkpoint was not trained on {dmc}");
+    }
+    let _ = config;
+    let mut obs = task.reset(0)?;
+    loop {
+        let action = agent.act(&obs, true)?;
+        let step = task.step(&action)?;
+        obs = step.observation;
+        if step.truncated || step.terminal {
+            break;
+        }
+    }
+    let result = serde_json::json!({
+        "domain": dmc.name(),
+        "steps": task.errors.len(),
+        "mean_abs_tracking_error": mean(&task.errors),
+    });
+    writeln!(out, "{result}")?;
+    Ok(())
+}
