@@ -5,6 +5,7 @@
 //! * [`mrac`]: the plant, control law, reference model and Lyapunov adaptation law of thesis
 //!   §3.1, integrated with RK4.
 //! * [`sac`]: soft actor-critic on candle, seeded, with checkpoints that resume exactly.
+//! * [`swarm_model`]: the drone swarm's linearised plant, `A = f(T_OR, T_CA, T_CR)`.
 //! * [`schedule`]: cutting a PDP trajectory into piecewise-constant reference segments, each at
 //!   least as long as the closed loop's settling time.
 
@@ -13,5 +14,6 @@ pub mod error;
 pub mod mrac;
 pub mod sac;
 pub mod schedule;
+pub mod swarm_model;
 
 pub use error::ControllerError;

@@ -392,3 +392,76 @@ pub fn simulate_scalar(
     }
     Ok(trace)
 }
+
+/// MRAC against a measured plant: whatever produces `S` (a simulator, a robot) is the plant.
+/// Each [`Self::update`] takes the measured state and the reference, integrates the reference
+/// model and the adaptation law over the control interval with both held (RK4), and returns the
+/// control for the next interval.
+#[derive(Debug, Clone)]
+pub struct AdaptiveController {
+    /// The reference model (may be replaced between segments of a schedule).
+    pub model: ReferenceModel,
+    /// The adaptation law.
+    pub law: AdaptationLaw,
+    /// Reference-model state.
+    pub sm: DVector<f64>,
+    /// Feedforward gain.
+    pub phi1: DMatrix<f64>,
+    /// Feedback gain.
+    pub phi2: DMatrix<f64>,
+}
+
+impl AdaptiveController {
+    /// Starts with the reference model at the measured state `s0` and the gains `Φ1 = I`,
+    /// `Φ2 = 0` (apply the reference as it is until adaptation says otherwise).
+    ///
+    /// # Errors
+    /// [`ControllerError::Shape`] for mismatched sizes; [`ControllerError::Unstable`] when the
+    /// reference model is not stable.
+    pub fn new(
+        model: ReferenceModel,
+        law: AdaptationLaw,
+        s0: DVector<f64>,
+    ) -> Result<Self, ControllerError> {
+        model.settling_time()?;
+        let n = model.a.nrows();
+        let m = law.b_hat.ncols();
+        if s0.len() != n || model.b.ncols() != m || law.b_hat.nrows() != n || law.p.nrows() != n {
+            return Err(ControllerError::Shape(
+                "model, law and state sizes differ".into(),
+            ));
+        }
+        Ok(Self {
+            model,
+            law,
+            sm: s0,
+            phi1: DMatrix::identity(m, m),
+            phi2: DMatrix::zeros(m, n),
+        })
+    }
+
+    /// The control `u = Φ1 r − Φ2 S` for the next interval, after advancing the reference model
+    /// and the gains by `dt` with the measured `s` and the reference `r` held.
+    pub fn update(&mut self, s: &DVector<f64>, r: &DVector<f64>, dt: f64) -> DVector<f64> {
+        // With `s` and `r` held, the gains' rates depend on the interval's state only through
+        // the reference model's `sm`: RK4 on `sm`, the gains integrated with the same weights.
+        let derivative = |sm: &DVector<f64>| {
+            let pe = self.law.b_hat.transpose() * &self.law.p * (s - sm) * self.law.gamma;
+            (
+                -&self.model.a * sm + &self.model.b * r,
+                -(&pe * r.transpose()),
+                &pe * s.transpose(),
+            )
+        };
+        let sm = self.sm.clone();
+        let k1 = derivative(&sm);
+        let k2 = derivative(&(&sm + &k1.0 * (dt / 2.0)));
+        let k3 = derivative(&(&sm + &k2.0 * (dt / 2.0)));
+        let k4 = derivative(&(&sm + &k3.0 * dt));
+        let w = dt / 6.0;
+        self.sm = &sm + (&k1.0 + &k2.0 * 2.0 + &k3.0 * 2.0 + &k4.0) * w;
+        self.phi1 += (&k1.1 + &k2.1 * 2.0 + &k3.1 * 2.0 + &k4.1) * w;
+        self.phi2 += (&k1.2 + &k2.2 * 2.0 + &k3.2 * 2.0 + &k4.2) * w;
+        &self.phi1 * r - &self.phi2 * s
+    }
+}

@@ -4,7 +4,8 @@
 #![allow(clippy::unwrap_used)]
 
 use auc_controller::mrac::{
-    AdaptationLaw, Input, LinearPlant, Mrac, ReferenceModel, simulate_scalar, solve_lyapunov,
+    AdaptationLaw, AdaptiveController, Input, LinearPlant, Mrac, ReferenceModel, simulate_scalar,
+    solve_lyapunov,
 };
 use auc_controller::schedule::{piecewise_constant, segment_at};
 use nalgebra::{DMatrix, DVector};
@@ -224,4 +225,88 @@ fn a_switching_reference_is_tracked_on_every_segment_after_its_transient() {
             );
         }
     }
+}
+
+/// A plant only the controller's measurements see: `ẏ = −a y + b u` sampled every `dt` with the
+/// control held (exact zero-order-hold discretisation).
+fn sampled_plant(a: f64, b: f64, dt: f64) -> impl FnMut(f64, f64) -> f64 {
+    let decay = (-a * dt).exp();
+    move |y, u| decay * y + (1.0 - decay) * b / a * u
+}
+
+#[test]
+fn the_measured_plant_controller_tracks_a_plant_whose_gains_it_does_not_know() {
+    let (dt, half_period) = (0.01, 2000);
+    let mut plant = sampled_plant(1.0, 3.0, dt);
+    let model = ReferenceModel::scalar(2.0, 2.0);
+    let mut sut = AdaptiveController::new(
+        model,
+        AdaptationLaw::scalar(4.0, 1.0),
+        DVector::from_element(1, 0.0),
+    )
+    .unwrap();
+    let (mut y, mut errors) = (0.0, Vec::new());
+    for k in 0..10 * half_period {
+        // A square wave keeps the reference exciting, so the gains go where they match.
+        let r = if (k / half_period) % 2 == 0 {
+            1.0
+        } else {
+            -0.5
+        };
+        let u = sut.update(
+            &DVector::from_element(1, y),
+            &DVector::from_element(1, r),
+            dt,
+        )[0];
+        y = plant(y, u);
+        errors.push((y - sut.sm[0]).abs());
+    }
+    let peak = |period: usize| {
+        errors[period * half_period..(period + 1) * half_period]
+            .iter()
+            .cloned()
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        peak(9) < 0.2 * peak(0),
+        "peak tracking error {} in the first half-period, {} in the last",
+        peak(0),
+        peak(9)
+    );
+    for period in 0..10 {
+        let settled = errors[(period + 1) * half_period - 1];
+        assert!(
+            settled < 1e-4,
+            "half-period {period} ends {settled} off the model"
+        );
+    }
+    // `u = Φ1 r − Φ2 y` makes the plant the model when `b Φ1 = bm` and `a + b Φ2 = am`; sampling
+    // the plant every `dt` leaves the gains an O(dt) way off, their difference (the DC gain) exact.
+    let (phi1, phi2) = (sut.phi1[(0, 0)], sut.phi2[(0, 0)]);
+    assert!(
+        (phi1 - 2.0 / 3.0).abs() < 0.03 && (phi2 - 1.0 / 3.0).abs() < 0.03,
+        "Φ1 {phi1}, Φ2 {phi2}"
+    );
+    assert!(
+        (phi1 - phi2 - 1.0 / 3.0).abs() < 1e-3,
+        "DC gain Φ1 − Φ2 = {}",
+        phi1 - phi2
+    );
+}
+
+#[test]
+fn the_measured_plant_controller_refuses_an_unstable_model_and_wrong_sizes() {
+    let law = AdaptationLaw::scalar(1.0, 1.0);
+    let unstable = AdaptiveController::new(
+        ReferenceModel::scalar(-1.0, 1.0),
+        law.clone(),
+        DVector::from_element(1, 0.0),
+    );
+    assert!(unstable.is_err());
+    let wrong = AdaptiveController::new(
+        ReferenceModel::scalar(1.0, 1.0),
+        law,
+        DVector::from_element(2, 0.0),
+    );
+    assert!(wrong.is_err());
 }
