@@ -108,18 +108,24 @@ pub struct LearnArgs {
 /// `auc policy ...`.
 #[derive(Debug, Subcommand)]
 pub enum PolicyCommand {
-    /// Runs one episode with a behaviour policy following a command profile and prints the mean
-    /// absolute velocity-tracking error.
+    /// A DeepMind Control domain: runs one episode with a behaviour policy following a command
+    /// profile and prints the mean absolute velocity-tracking error. The drone swarm: flies the
+    /// safety model and the default PDPs over the same episodes and prints their collisions,
+    /// clearances and progress.
     Eval {
-        /// The DeepMind Control domain.
+        /// The domain the checkpoint was trained on.
         #[arg(long)]
         domain: String,
         /// The checkpoint folder `auc train` wrote.
         #[arg(long)]
         checkpoint: PathBuf,
-        /// JSON `[[t, command], ...]`: piecewise-constant commanded velocity (m/s) from each `t`.
+        /// JSON `[[t, command], ...]`: piecewise-constant commanded velocity (m/s) from each `t`
+        /// (DeepMind Control domains).
         #[arg(long = "command-profile")]
-        command_profile: PathBuf,
+        command_profile: Option<PathBuf>,
+        /// Episodes to fly (the drone swarm; seeds 0, 1, ...).
+        #[arg(long, default_value_t = 5)]
+        episodes: u64,
     },
 }
 

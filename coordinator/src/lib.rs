@@ -6,6 +6,7 @@ pub mod cli;
 pub mod commands;
 pub mod config;
 pub mod plants;
+pub mod safety;
 
 use std::process::ExitCode;
 

@@ -85,11 +85,7 @@ pub struct SafetyEnv {
 impl SafetyEnv {
     /// Maps an action in `[-1, 1]⁴` onto the PDP ranges.
     pub fn pdps(&self, action: &[f64]) -> Vec<f64> {
-        action
-            .iter()
-            .zip(&self.env.spec().pdps)
-            .map(|(a, p)| p.low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (p.high - p.low))
-            .collect()
+        crate::safety::action_to_pdps(action, &self.env.spec().pdps)
     }
 }
 

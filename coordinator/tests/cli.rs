@@ -545,4 +545,46 @@ fn the_swarm_safety_model_trains_on_pdp_actions() {
     ]);
     assert!(output.status.success(), "{}", stderr(&output));
     assert!(String::from_utf8_lossy(&output.stdout).contains("trained drone-swarm"));
+
+    // The evaluation flies the model and the default PDPs over the same seeds, on the swarm the
+    // checkpoint was trained with.
+    let eval = auc(&[
+        "policy",
+        "eval",
+        "--domain",
+        "drone-swarm",
+        "--checkpoint",
+        out.to_str().unwrap(),
+        "--episodes",
+        "2",
+    ]);
+    assert!(eval.status.success(), "{}", stderr(&eval));
+    let result: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    assert_eq!(result["per_episode"]["seeds"], serde_json::json!([0, 1]));
+    for who in ["safety_model", "default_pdps"] {
+        let episodes = result["per_episode"][who].as_array().unwrap();
+        assert_eq!(episodes.len(), 2);
+        assert!(episodes.iter().all(|e| e["steps"].as_u64().unwrap() > 0));
+        let clearance = result[who]["min_obstacle_clearance"].as_f64().unwrap();
+        assert!(clearance.is_finite(), "{who}: {clearance}");
+    }
+
+    let walker = auc(&[
+        "policy",
+        "eval",
+        "--domain",
+        "walker-walk",
+        "--checkpoint",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!walker.status.success() && stderr(&walker).contains("needs --command-profile"));
+    let none = auc(&[
+        "policy",
+        "eval",
+        "--domain",
+        "drone-swarm",
+        "--checkpoint",
+        scratch.0.join("missing").to_str().unwrap(),
+    ]);
+    assert!(!none.status.success() && stderr(&none).contains("loading the safety model"));
 }

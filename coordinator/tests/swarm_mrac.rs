@@ -108,7 +108,7 @@ fn mrac_makes_the_swarms_spacing_follow_a_switching_reference_without_overshoot(
             .collect();
         let worst = tail.iter().map(|p| (p.2 - r).abs()).fold(0.0, f64::max);
         assert!(
-            worst < 0.03,
+            worst < 0.01,
             "segment {i}: spacing off the reference {r} by {worst}"
         );
         // Without overshoot past a quarter of the step, and with the applied threshold inside

@@ -65,7 +65,15 @@ pub fn dispatch(
             domain,
             checkpoint,
             command_profile,
-        }) => train::eval(config, &domain, &checkpoint, &command_profile, out),
+            episodes,
+        }) => train::eval(
+            config,
+            &domain,
+            &checkpoint,
+            command_profile.as_deref(),
+            episodes,
+            out,
+        ),
         Command::Config => {
             write!(out, "{}", config.to_toml()?)?;
             Ok(())

@@ -9,13 +9,14 @@ use anyhow::{Context as _, bail};
 use auc_controller::behaviour::{CommandProfile, PdpConditioned, SafetyReward};
 use auc_controller::sac::{ControlEnv, EpisodeReport, Sac, TrainerState, mean, train};
 use auc_dm_assets::Layout;
-use auc_sim::Domain;
 use auc_sim::dmc::DmcEnv;
 use auc_sim::swarm::SwarmEnv;
+use auc_sim::{Domain, Env as _};
 use serde::{Deserialize, Serialize};
 
 use crate::config::AucConfig;
 use crate::plants::{DmcPlant, SafetyEnv, command_range};
+use crate::safety::{SafetyEpisode, SafetyModel};
 
 /// What a training run keeps beside the agent.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -49,7 +50,6 @@ fn task(config: &AucConfig, domain: Domain) -> anyhow::Result<Box<dyn ControlEnv
 }
 
 fn env_duration(env: &DmcEnv) -> f64 {
-    use auc_sim::Env as _;
     env.spec().episode_steps as f64 * env.spec().control_timestep
 }
 
@@ -170,24 +170,29 @@ pub fn run(
     Ok(())
 }
 
-/// Runs `auc policy eval`: one episode of `domain` with the checkpoint's deterministic policy
-/// following the command profile in `profile` (`[[t, command], ...]`), printing the mean
-/// absolute velocity-tracking error.
+/// Runs `auc policy eval`. A DeepMind Control domain: one episode with the checkpoint's
+/// deterministic policy following the command profile in `profile` (`[[t, command], ...]`),
+/// printing the mean absolute velocity-tracking error. The drone swarm: `episodes` episodes
+/// flown by the safety model and the same episodes on the default PDPs, with the swarm the
+/// checkpoint was trained on (its `config.toml`).
 ///
 /// # Errors
-/// An unknown or non-DMC domain, a bad profile file or checkpoint.
+/// An unknown domain, a missing or bad profile file, or a checkpoint of another domain.
 pub fn eval(
     config: &AucConfig,
     domain: &str,
     checkpoint: &Path,
-    profile: &Path,
+    profile: Option<&Path>,
+    episodes: u64,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
     let domain: Domain = domain.parse()?;
-    let Domain::Dmc(dmc) = domain else {
-        bail!(
-            "policy eval measures velocity tracking: give a DeepMind Control domain, not {domain}"
-        );
+    let dmc = match domain {
+        Domain::Dmc(dmc) => dmc,
+        Domain::DroneSwarm => return eval_safety(config, checkpoint, episodes, out),
+    };
+    let Some(profile) = profile else {
+        bail!("policy eval of {dmc} needs --command-profile FILE");
     };
     let profile: CommandProfile = super::sim::read_json(profile)?;
     profile.validate()?;
@@ -200,7 +205,6 @@ pub fn eval(
     if agent.dims() != (task.observation_dim(), task.action_dim()) {
         bail!("the checkpoint was not trained on {dmc}");
     }
-    let _ = config;
     let mut obs = task.reset(0)?;
     loop {
         let action = agent.act(&obs, true)?;
@@ -214,6 +218,50 @@ pub fn eval(
         "domain": dmc.name(),
         "steps": task.errors.len(),
         "mean_abs_tracking_error": mean(&task.errors),
+    });
+    writeln!(out, "{result}")?;
+    Ok(())
+}
+
+fn eval_safety(
+    config: &AucConfig,
+    checkpoint: &Path,
+    episodes: u64,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let trained = checkpoint.join("config.toml");
+    let config = if trained.is_file() {
+        AucConfig::load(Some(&trained))?
+    } else {
+        config.clone()
+    };
+    let mut task = SafetyEnv {
+        env: SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?,
+        reward: SafetyReward::default(),
+    };
+    let specs = task.env.spec().pdps.clone();
+    let mut model = SafetyModel::load(checkpoint, task.observation_dim(), specs)?;
+    let comparison = crate::safety::compare(&mut task, &mut model, episodes)?;
+    let summary = |episodes: &[SafetyEpisode]| {
+        let of = |f: fn(&SafetyEpisode) -> f64| mean(&episodes.iter().map(f).collect::<Vec<_>>());
+        serde_json::json!({
+            "collisions": of(|e| f64::from(e.collisions)),
+            "unsafe_steps": of(|e| f64::from(e.unsafe_steps)),
+            "min_agent_clearance": of(|e| e.min_agent_clearance),
+            "min_obstacle_clearance": of(|e| e.min_obstacle_clearance),
+            "final_goal_distance": of(|e| e.final_goal_distance),
+            "safety_return": of(|e| e.safety_return),
+        })
+    };
+    let result = serde_json::json!({
+        "domain": "drone-swarm",
+        "episodes": episodes,
+        "safety_model": summary(&comparison.safety_model),
+        "default_pdps": summary(&comparison.default_pdps),
+        "per_episode": comparison,
     });
     writeln!(out, "{result}")?;
     Ok(())
