@@ -8,6 +8,8 @@ use auc_learner::GplvmConfig;
 use auc_sim::swarm::SwarmConfig;
 use serde::{Deserialize, Serialize};
 
+use crate::plants::SafetyTask;
+
 /// Everything `auc` can be configured with; every field has a default, unknown fields are
 /// refused.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -21,6 +23,8 @@ pub struct AucConfig {
     pub learner: GplvmConfig,
     /// SAC, for the behaviour policies and the safety model.
     pub sac: SacConfig,
+    /// The drone swarm's safety model task.
+    pub safety: SafetyTask,
 }
 
 impl AucConfig {

@@ -4,10 +4,11 @@
 use auc_controller::ControllerError;
 use auc_controller::behaviour::{CommandRange, SafetyReward, VelocityPlant};
 use auc_controller::sac::{ControlEnv, EnvStep};
-use auc_dm_assets::DmcTask;
+use auc_dm_assets::{DmcTask, SwarmLayout};
 use auc_sim::Env;
 use auc_sim::dmc::DmcEnv;
 use auc_sim::swarm::SwarmEnv;
+use serde::{Deserialize, Serialize};
 
 fn sim_error(e: auc_sim::SimError) -> ControllerError {
     ControllerError::Config(format!("simulator: {e}"))
@@ -72,14 +73,81 @@ pub fn command_range(task: DmcTask) -> CommandRange {
     }
 }
 
+/// The safety model's task: how often it chooses PDPs and what it is rewarded for.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyTask {
+    /// Control steps each choice of PDPs is held for (the potential fields need time to act:
+    /// PDPs that change every step only shake the swarm).
+    pub action_repeat: usize,
+    /// The reward.
+    pub reward: SafetyReward,
+}
+
+impl Default for SafetyTask {
+    fn default() -> Self {
+        Self {
+            action_repeat: 10,
+            reward: SafetyReward::default(),
+        }
+    }
+}
+
+/// The safety model's observation of the swarm: the swarm's own observation (each drone's
+/// `x, y, vx, vy`) followed by each drone's clearance to its nearest neighbour and to the
+/// nearest obstacle (m, capped at 5) — computed from the positions in the observation, so a
+/// recorded observation gives the same input as a live one.
+///
+/// # Errors
+/// An observation whose length does not match the layout's drones.
+pub fn safety_observation(
+    observation: &[f64],
+    layout: &SwarmLayout,
+) -> Result<Vec<f64>, ControllerError> {
+    let n = layout.n_drones;
+    if observation.len() != 4 * n {
+        return Err(ControllerError::Shape(format!(
+            "a swarm observation of {n} drones has {} entries, got {}",
+            4 * n,
+            observation.len()
+        )));
+    }
+    const CAP: f64 = 5.0;
+    let r = layout.drone_radius;
+    let position = |i: usize| [observation[4 * i], observation[4 * i + 1]];
+    let mut out = observation.to_vec();
+    for i in 0..n {
+        let p = position(i);
+        let neighbour = (0..n)
+            .filter(|&j| j != i)
+            .map(|j| {
+                let q = position(j);
+                (p[0] - q[0]).hypot(p[1] - q[1]) - 2.0 * r
+            })
+            .fold(CAP, f64::min);
+        out.push(neighbour);
+    }
+    for i in 0..n {
+        let p = position(i);
+        let obstacle = layout
+            .obstacles
+            .iter()
+            .map(|o| (p[0] - o.x).hypot(p[1] - o.y) - o.radius - r)
+            .fold(CAP, f64::min);
+        out.push(obstacle);
+    }
+    Ok(out)
+}
+
 /// The drone swarm as the safety model's environment: actions in `[-1, 1]` map onto the PDP
-/// ranges, the reward is [`SafetyReward`] of the step's progress and safety metrics.
+/// ranges and are held for [`SafetyTask::action_repeat`] control steps; the reward is the sum of
+/// [`SafetyReward`] over those steps.
 #[derive(Debug)]
 pub struct SafetyEnv {
     /// The swarm.
     pub env: SwarmEnv,
-    /// The reward.
-    pub reward: SafetyReward,
+    /// The task.
+    pub task: SafetyTask,
 }
 
 impl SafetyEnv {
@@ -87,11 +155,15 @@ impl SafetyEnv {
     pub fn pdps(&self, action: &[f64]) -> Vec<f64> {
         crate::safety::action_to_pdps(action, &self.env.spec().pdps)
     }
+
+    fn observe(&self, observation: &[f64]) -> Result<Vec<f64>, ControllerError> {
+        safety_observation(observation, &self.env.config().layout)
+    }
 }
 
 impl ControlEnv for SafetyEnv {
     fn observation_dim(&self) -> usize {
-        self.env.spec().observation_dim
+        self.env.spec().observation_dim + 2 * self.env.config().layout.n_drones
     }
 
     fn action_dim(&self) -> usize {
@@ -99,24 +171,107 @@ impl ControlEnv for SafetyEnv {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Vec<f64>, ControllerError> {
-        self.env.reset(seed % (1 << 32)).map_err(sim_error)
+        let observation = self.env.reset(seed % (1 << 32)).map_err(sim_error)?;
+        self.observe(&observation)
     }
 
     fn step(&mut self, action: &[f64]) -> Result<EnvStep, ControllerError> {
         let pdps = self.pdps(action);
-        let step = self.env.step(&pdps).map_err(sim_error)?;
-        let s = step.safety;
-        let reward = self.reward.reward(
-            step.reward + self.env.config().collision_penalty * f64::from(s.collisions),
-            s.min_agent_distance,
-            s.min_obstacle_distance,
-            s.collisions,
+        let mut reward = 0.0;
+        let mut held = 0;
+        loop {
+            let step = self.env.step(&pdps).map_err(sim_error)?;
+            let s = step.safety;
+            reward += self.task.reward.reward(
+                step.reward + self.env.config().collision_penalty * f64::from(s.collisions),
+                s.min_agent_distance,
+                s.min_obstacle_distance,
+                s.collisions,
+            );
+            held += 1;
+            if step.done || held >= self.task.action_repeat.max(1) {
+                // Arrival ends the task (nothing more to gain); running out of time does not.
+                let layout = &self.env.config().layout;
+                let arrived = step.done
+                    && self.env.positions().iter().all(|p| {
+                        (p[0] - layout.goal[0]).hypot(p[1] - layout.goal[1]) <= layout.goal_radius
+                    });
+                return Ok(EnvStep {
+                    observation: self.observe(&step.observation)?,
+                    reward,
+                    terminal: arrived,
+                    truncated: step.done && !arrived,
+                });
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use auc_dm_assets::Obstacle;
+    use auc_sim::swarm::SwarmConfig;
+
+    #[test]
+    fn the_safety_observation_adds_each_drones_clearances() {
+        let layout = SwarmLayout {
+            n_drones: 3,
+            drone_radius: 0.1,
+            obstacles: vec![Obstacle {
+                x: 0.0,
+                y: 2.0,
+                radius: 0.5,
+            }],
+            ..SwarmLayout::default()
+        };
+        let observation = [0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 20.0, 0.0, 0.0, 0.0];
+        let got = safety_observation(&observation, &layout).unwrap();
+        assert_eq!(got[..12], observation);
+        // Neighbour clearances: 1 − 0.2 for the two close drones, capped at 5 for the far one.
+        assert_eq!(got[12..15], [0.8, 0.8, 5.0]);
+        // Obstacle clearances: 2 − 0.6; √5 − 0.6; capped.
+        assert!((got[15] - 1.4).abs() < 1e-12);
+        assert!((got[16] - (5.0f64.sqrt() - 0.6)).abs() < 1e-12);
+        assert_eq!(got[17], 5.0);
+        let short = safety_observation(&observation[..8], &layout).unwrap_err();
+        assert!(
+            short.to_string().contains("has 12 entries, got 8"),
+            "{short}"
         );
-        Ok(EnvStep {
-            observation: step.observation,
-            reward,
-            terminal: false,
-            truncated: step.done,
-        })
+    }
+
+    #[test]
+    fn a_safety_step_holds_the_pdps_for_the_action_repeat_and_sums_the_reward() {
+        let config = SwarmConfig::default();
+        let mut held = SafetyEnv {
+            env: SwarmEnv::new(config.clone()).unwrap(),
+            task: SafetyTask {
+                action_repeat: 4,
+                ..SafetyTask::default()
+            },
+        };
+        let mut single = SafetyEnv {
+            env: SwarmEnv::new(config).unwrap(),
+            task: SafetyTask {
+                action_repeat: 1,
+                ..SafetyTask::default()
+            },
+        };
+        let action = [0.3, -0.2, 0.1, 0.0];
+        assert_eq!(held.reset(5).unwrap(), single.reset(5).unwrap());
+        let step = held.step(&action).unwrap();
+        let mut reward = 0.0;
+        let mut last = None;
+        for _ in 0..4 {
+            let s = single.step(&action).unwrap();
+            reward += s.reward;
+            last = Some(s);
+        }
+        let last = last.unwrap();
+        assert_eq!(step.observation, last.observation);
+        assert!((step.reward - reward).abs() < 1e-12);
+        assert_eq!(held.observation_dim(), step.observation.len());
+        assert!(!step.terminal && !step.truncated);
     }
 }

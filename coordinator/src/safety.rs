@@ -7,12 +7,13 @@ use std::path::Path;
 use anyhow::{Context as _, bail};
 use auc_controller::behaviour::SafetyReward;
 use auc_controller::sac::Sac;
+use auc_dm_assets::SwarmLayout;
 use auc_learner::SafetyTerm;
-use auc_sim::swarm::SwarmEnv;
+use auc_sim::swarm::{SwarmConfig, SwarmEnv, pdp_specs};
 use auc_sim::{Env as _, PdpSpec};
 use serde::Serialize;
 
-use crate::plants::SafetyEnv;
+use crate::plants::{SafetyEnv, safety_observation};
 
 /// Maps an action in `[-1, 1]ⁿ` onto the PDP ranges (integer PDPs rounded, as the plant
 /// applies them).
@@ -32,34 +33,43 @@ pub fn action_to_pdps(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
 pub struct SafetyModel {
     agent: Sac,
     specs: Vec<PdpSpec>,
+    layout: SwarmLayout,
 }
 
 impl SafetyModel {
-    /// Loads the checkpoint `auc train --domain drone-swarm` wrote into `dir`, for a swarm whose
-    /// observations have `observation_dim` entries and whose PDPs are `specs`.
+    /// Loads the checkpoint `auc train --domain drone-swarm` wrote into `dir`, for the swarm
+    /// `swarm`.
     ///
     /// # Errors
     /// A missing or unreadable checkpoint, or one trained on another swarm.
-    pub fn load(dir: &Path, observation_dim: usize, specs: Vec<PdpSpec>) -> anyhow::Result<Self> {
+    pub fn load(dir: &Path, swarm: &SwarmConfig) -> anyhow::Result<Self> {
         let (agent, _) = Sac::load(dir)
             .with_context(|| format!("loading the safety model {}", dir.display()))?;
-        if agent.dims() != (observation_dim, specs.len()) {
+        let n = swarm.layout.n_drones;
+        let specs = pdp_specs(n);
+        let wanted = (6 * n, specs.len());
+        if agent.dims() != wanted {
             bail!(
-                "the safety model in {} takes {:?} (observation, PDPs), the swarm has ({observation_dim}, {})",
+                "the safety model in {} takes {:?} (observation, PDPs), a swarm of {n} drones {wanted:?}",
                 dir.display(),
                 agent.dims(),
-                specs.len()
             );
         }
-        Ok(Self { agent, specs })
+        Ok(Self {
+            agent,
+            specs,
+            layout: swarm.layout.clone(),
+        })
     }
 
-    /// The PDPs the safety model would fly with in state `observation`.
+    /// The PDPs the safety model would fly with in the swarm state `observation` (the swarm's
+    /// own observation: each drone's `x, y, vx, vy`).
     ///
     /// # Errors
     /// An observation of the wrong size or with non-finite entries.
     pub fn p_safe(&mut self, observation: &[f64]) -> anyhow::Result<Vec<f64>> {
-        let action = self.agent.act(observation, true)?;
+        let input = safety_observation(observation, &self.layout)?;
+        let action = self.agent.act(&input, true)?;
         Ok(action_to_pdps(&action, &self.specs))
     }
 
@@ -110,7 +120,7 @@ pub struct SafetyEpisode {
     pub steps: usize,
 }
 
-/// Flies one episode of `env` from `seed`, asking `pdps` for the PDPs at every step.
+/// Flies one episode of `env` from `seed`, asking `pdps` for the PDPs every `hold` steps.
 ///
 /// # Errors
 /// A simulator failure or PDPs the swarm refuses.
@@ -118,6 +128,7 @@ pub fn fly(
     env: &mut SwarmEnv,
     reward: &SafetyReward,
     seed: u64,
+    hold: usize,
     mut pdps: impl FnMut(&[f64]) -> anyhow::Result<Vec<f64>>,
 ) -> anyhow::Result<SafetyEpisode> {
     let mut observation = env.reset(seed)?;
@@ -130,8 +141,11 @@ pub fn fly(
         safety_return: 0.0,
         steps: 0,
     };
+    let mut applied = Vec::new();
     loop {
-        let applied = pdps(&observation)?;
+        if episode.steps % hold.max(1) == 0 {
+            applied = pdps(&observation)?;
+        }
         let step = env.step(&applied)?;
         let s = step.safety;
         episode.collisions += s.collisions;
@@ -186,7 +200,7 @@ pub fn compare(
     episodes: u64,
 ) -> anyhow::Result<SafetyComparison> {
     let defaults: Vec<f64> = task.env.spec().pdps.iter().map(|p| p.default).collect();
-    let reward = task.reward;
+    let (reward, hold) = (task.task.reward, task.task.action_repeat);
     let mut comparison = SafetyComparison {
         seeds: (0..episodes).collect(),
         safety_model: Vec::new(),
@@ -195,10 +209,14 @@ pub fn compare(
     for seed in 0..episodes {
         comparison
             .safety_model
-            .push(fly(&mut task.env, &reward, seed, |o| model.p_safe(o))?);
+            .push(fly(&mut task.env, &reward, seed, hold, |o| {
+                model.p_safe(o)
+            })?);
         comparison
             .default_pdps
-            .push(fly(&mut task.env, &reward, seed, |_| Ok(defaults.clone()))?);
+            .push(fly(&mut task.env, &reward, seed, hold, |_| {
+                Ok(defaults.clone())
+            })?);
     }
     Ok(comparison)
 }

@@ -23,17 +23,17 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
         seed: 3,
         ..SacConfig::default()
     };
-    Sac::new(spec.observation_dim, spec.pdps.len(), config)
+    // The safety model's input: the swarm's observation and two clearances per drone.
+    let n = env.config().layout.n_drones;
+    Sac::new(spec.observation_dim + 2 * n, spec.pdps.len(), config)
         .unwrap()
         .save(&dir, serde_json::json!({}))
         .unwrap();
-    let mut model = SafetyModel::load(&dir, spec.observation_dim, spec.pdps.clone()).unwrap();
-    assert!(
-        SafetyModel::load(&dir, spec.observation_dim + 1, spec.pdps.clone())
-            .unwrap_err()
-            .to_string()
-            .contains("takes")
-    );
+    let mut model = SafetyModel::load(&dir, env.config()).unwrap();
+    let mut other = env.config().clone();
+    other.layout.n_drones = 5;
+    let refused = SafetyModel::load(&dir, &other).unwrap_err().to_string();
+    assert!(refused.contains("a swarm of 5 drones"), "{refused}");
 
     // States recorded while the swarm flies on its defaults, one every second.
     let defaults: Vec<f64> = spec.pdps.iter().map(|p| p.default).collect();
@@ -58,10 +58,10 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
     }
     assert!(model.p_safe(&[f64::NAN; 3]).is_err());
 
-    // The user spoke about the attractive threshold early in the episode only.
-    let samples: Vec<Sample> = (0..6)
+    // The user spoke about the attractive threshold only, through the episode.
+    let samples: Vec<Sample> = (0..10)
         .map(|i| Sample {
-            t: 0.2 * i as f64,
+            t: 2.0 * i as f64 + 0.3,
             targets: BTreeMap::from([(0, 3.5)]),
         })
         .collect();
@@ -72,17 +72,18 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
         ..GplvmConfig::default()
     };
     let times: Vec<f64> = term.anchors.iter().map(|a| a.0).collect();
-    let gap = |with: Option<&auc_learner::SafetyTerm>| {
+    let fit = |with: Option<&auc_learner::SafetyTerm>| {
         let mut gplvm = Gplvm::new(&space, &samples, config.clone()).unwrap();
         gplvm.set_safety(with.cloned()).unwrap();
         gplvm.fit(config.initial_iterations).unwrap();
-        let prediction = gplvm.predict(&times).unwrap();
-        prediction
-            .mean
-            .iter()
+        gplvm.predict(&times).unwrap().mean
+    };
+    // Distance to p_safe of the PDPs the user left out, in fractions of their ranges.
+    let gap = |mean: &[Vec<f64>]| {
+        mean.iter()
             .zip(&term.anchors)
             .map(|(m, (_, safe))| {
-                (1..3)
+                (1..4)
                     .map(|d| {
                         (m[d] - safe[d].unwrap()).abs() / (spec.pdps[d].high - spec.pdps[d].low)
                     })
@@ -90,10 +91,20 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
             })
             .sum::<f64>()
     };
-    let (free, safe) = (gap(None), gap(Some(&term)));
+    let (free, safe) = (fit(None), fit(Some(&term)));
     assert!(
-        safe < 0.5 * free,
-        "gap to p_safe {safe} with the term, {free} without"
+        gap(&safe) < 0.25 * gap(&free),
+        "gap to p_safe {} with the term, {} without",
+        gap(&safe),
+        gap(&free)
     );
+    // What the user did say stands.
+    for m in &safe {
+        assert!(
+            (m[0] - 3.5).abs() < 0.05,
+            "the attractive threshold moved to {}",
+            m[0]
+        );
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -6,7 +6,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context as _, bail};
-use auc_controller::behaviour::{CommandProfile, PdpConditioned, SafetyReward};
+use auc_controller::behaviour::{CommandProfile, PdpConditioned};
 use auc_controller::sac::{ControlEnv, EpisodeReport, Sac, TrainerState, mean, train};
 use auc_dm_assets::Layout;
 use auc_sim::dmc::DmcEnv;
@@ -43,7 +43,7 @@ fn task(config: &AucConfig, domain: Domain) -> anyhow::Result<Box<dyn ControlEnv
             let env = SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?;
             Box::new(SafetyEnv {
                 env,
-                reward: SafetyReward::default(),
+                task: config.safety,
             })
         }
     })
@@ -240,10 +240,9 @@ fn eval_safety(
     };
     let mut task = SafetyEnv {
         env: SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?,
-        reward: SafetyReward::default(),
+        task: config.safety,
     };
-    let specs = task.env.spec().pdps.clone();
-    let mut model = SafetyModel::load(checkpoint, task.observation_dim(), specs)?;
+    let mut model = SafetyModel::load(checkpoint, &config.swarm)?;
     let comparison = crate::safety::compare(&mut task, &mut model, episodes)?;
     let summary = |episodes: &[SafetyEpisode]| {
         let of = |f: fn(&SafetyEpisode) -> f64| mean(&episodes.iter().map(f).collect::<Vec<_>>());
