@@ -143,7 +143,7 @@ pub fn fly(
     };
     let mut applied = Vec::new();
     loop {
-        if episode.steps % hold.max(1) == 0 {
+        if episode.steps.is_multiple_of(hold.max(1)) {
             applied = pdps(&observation)?;
         }
         let step = env.step(&applied)?;
