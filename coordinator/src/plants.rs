@@ -58,11 +58,13 @@ pub fn command_range(task: DmcTask) -> CommandRange {
             mean_hold: 5.0,
             margin: 0.5,
         },
+        // Up to 4 m/s: SAC's cheetah reaches 6 m/s only after several hundred thousand steps,
+        // and commands it cannot reach give a tracking reward of ~0 (no gradient).
         DmcTask::CheetahRun => CommandRange {
             low: 0.0,
-            high: 6.0,
+            high: 4.0,
             mean_hold: 3.0,
-            margin: 1.0,
+            margin: 1.5,
         },
         DmcTask::QuadrupedWalk => CommandRange {
             low: 0.0,
