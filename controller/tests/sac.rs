@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 use auc_controller::ControllerError;
+use auc_controller::sac::policy::Policy;
 use auc_controller::sac::{ControlEnv, EnvStep, Sac, SacConfig, TrainerState, train};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -188,4 +189,49 @@ fn bad_sizes_are_refused() {
         "no update before the buffer holds a batch"
     );
     assert!(Sac::load(std::path::Path::new("/nonexistent/checkpoint")).is_err());
+}
+
+#[test]
+fn the_exported_policy_acts_as_the_agent_does_and_stays_put_while_training_goes_on() {
+    let dir = std::env::temp_dir().join(format!("auc-sac-policy-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut agent = Sac::new(4, 2, config(6)).unwrap();
+    let mut state = TrainerState::default();
+    let mut env = PointMass::new();
+    train(&mut agent, &mut env, &mut state, 600, &mut |_, _, _| Ok(())).unwrap();
+    let policy = agent.policy().unwrap();
+    policy
+        .save(&dir, serde_json::json!({"domain": "point-mass"}))
+        .unwrap();
+    assert!(Policy::exists(&dir));
+    let (loaded, extra) = Policy::load(&dir).unwrap();
+    assert_eq!(extra["domain"], "point-mass");
+    assert_eq!(loaded.dims(), (4, 2));
+    let probes: Vec<Vec<f64>> = (0..20).map(|k| env.reset(500 + k).unwrap()).collect();
+    let before: Vec<Vec<f64>> = probes.iter().map(|o| agent.act(o, true).unwrap()).collect();
+    for (o, a) in probes.iter().zip(&before) {
+        assert_eq!(&policy.act(o).unwrap(), a);
+        assert_eq!(&loaded.act(o).unwrap(), a);
+    }
+    // Training on changes the agent, not the exported policy.
+    train(&mut agent, &mut env, &mut state, 1_200, &mut |_, _, _| {
+        Ok(())
+    })
+    .unwrap();
+    let after: Vec<Vec<f64>> = probes.iter().map(|o| agent.act(o, true).unwrap()).collect();
+    assert_ne!(after, before);
+    for (o, a) in probes.iter().zip(&before) {
+        assert_eq!(&policy.act(o).unwrap(), a);
+    }
+    assert!(policy.act(&[0.0; 3]).is_err());
+    assert!(policy.act(&[0.0, f64::NAN, 0.0, 0.0]).is_err());
+    // A policy file that does not describe its actor is refused.
+    let json = dir.join("policy.json");
+    let text = std::fs::read_to_string(&json)
+        .unwrap()
+        .replace("\"obs_dim\": 4", "\"obs_dim\": 5");
+    std::fs::write(&json, text).unwrap();
+    let refused = Policy::load(&dir).unwrap_err().to_string();
+    assert!(refused.contains("the actor maps"), "{refused}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }

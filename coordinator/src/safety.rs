@@ -2,11 +2,9 @@
 //! swarm's PDPs, read as `p_safe(state)` for the learner's safety term, and the episode metrics
 //! that compare it with flying on fixed PDPs.
 
-use std::path::Path;
-
-use anyhow::{Context as _, bail};
+use anyhow::bail;
 use auc_controller::behaviour::SafetyReward;
-use auc_controller::sac::Sac;
+use auc_controller::sac::policy::Policy;
 use auc_dm_assets::SwarmLayout;
 use auc_learner::SafetyTerm;
 use auc_sim::swarm::{SwarmConfig, SwarmEnv, pdp_specs};
@@ -31,32 +29,29 @@ pub fn action_to_pdps(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
 /// A trained safety policy: the swarm's observation in, safe PDPs out.
 #[derive(Debug)]
 pub struct SafetyModel {
-    agent: Sac,
+    policy: Policy,
     specs: Vec<PdpSpec>,
     layout: SwarmLayout,
 }
 
 impl SafetyModel {
-    /// Loads the checkpoint `auc train --domain drone-swarm` wrote into `dir`, for the swarm
-    /// `swarm`.
+    /// The safety model `policy` (as [`crate::commands::train::load_policy`] reads it from the
+    /// folder `auc train --domain drone-swarm` wrote) for the swarm `swarm`.
     ///
     /// # Errors
-    /// A missing or unreadable checkpoint, or one trained on another swarm.
-    pub fn load(dir: &Path, swarm: &SwarmConfig) -> anyhow::Result<Self> {
-        let (agent, _) = Sac::load(dir)
-            .with_context(|| format!("loading the safety model {}", dir.display()))?;
+    /// A policy trained on another swarm.
+    pub fn new(policy: Policy, swarm: &SwarmConfig) -> anyhow::Result<Self> {
         let n = swarm.layout.n_drones;
         let specs = pdp_specs(n);
         let wanted = (6 * n, specs.len());
-        if agent.dims() != wanted {
+        if policy.dims() != wanted {
             bail!(
-                "the safety model in {} takes {:?} (observation, PDPs), a swarm of {n} drones {wanted:?}",
-                dir.display(),
-                agent.dims(),
+                "the safety model takes {:?} (observation, PDPs), a swarm of {n} drones {wanted:?}",
+                policy.dims(),
             );
         }
         Ok(Self {
-            agent,
+            policy,
             specs,
             layout: swarm.layout.clone(),
         })
@@ -67,9 +62,9 @@ impl SafetyModel {
     ///
     /// # Errors
     /// An observation of the wrong size or with non-finite entries.
-    pub fn p_safe(&mut self, observation: &[f64]) -> anyhow::Result<Vec<f64>> {
+    pub fn p_safe(&self, observation: &[f64]) -> anyhow::Result<Vec<f64>> {
         let input = safety_observation(observation, &self.layout)?;
-        let action = self.agent.act(&input, true)?;
+        let action = self.policy.act(&input)?;
         Ok(action_to_pdps(&action, &self.specs))
     }
 
@@ -79,7 +74,7 @@ impl SafetyModel {
     /// # Errors
     /// As [`Self::p_safe`].
     pub fn term(
-        &mut self,
+        &self,
         states: &[(f64, Vec<f64>)],
         lambda: f64,
         epsilon: f64,
@@ -196,7 +191,7 @@ pub struct SafetyComparison {
 /// As [`fly`].
 pub fn compare(
     task: &mut SafetyEnv,
-    model: &mut SafetyModel,
+    model: &SafetyModel,
     episodes: u64,
 ) -> anyhow::Result<SafetyComparison> {
     let defaults: Vec<f64> = task.env.spec().pdps.iter().map(|p| p.default).collect();

@@ -459,7 +459,13 @@ fn train_checkpoints_resumes_and_the_policy_can_be_evaluated() {
         String::from_utf8_lossy(&first.stdout)
             .contains("trained walker-walk to step 1000 (1 episodes)")
     );
-    for file in ["agent.safetensors", "agent.json", "config.toml"] {
+    for file in [
+        "agent.safetensors",
+        "agent.json",
+        "config.toml",
+        "policy.safetensors",
+        "policy.json",
+    ] {
         assert!(std::path::Path::new(out).join(file).is_file(), "{file}");
     }
     let second = auc(&[
@@ -578,6 +584,22 @@ fn the_swarm_safety_model_trains_on_pdp_actions() {
         out.to_str().unwrap(),
     ]);
     assert!(!walker.status.success() && stderr(&walker).contains("needs --command-profile"));
+    let profile = scratch.file("profile.json", "[[0, 1.0]]");
+    let walker = auc(&[
+        "policy",
+        "eval",
+        "--domain",
+        "walker-walk",
+        "--checkpoint",
+        out.to_str().unwrap(),
+        "--command-profile",
+        &profile,
+    ]);
+    assert!(
+        !walker.status.success() && stderr(&walker).contains("holds a drone-swarm policy"),
+        "{}",
+        stderr(&walker)
+    );
     let none = auc(&[
         "policy",
         "eval",
@@ -586,5 +608,5 @@ fn the_swarm_safety_model_trains_on_pdp_actions() {
         "--checkpoint",
         scratch.0.join("missing").to_str().unwrap(),
     ]);
-    assert!(!none.status.success() && stderr(&none).contains("loading the safety model"));
+    assert!(!none.status.success() && stderr(&none).contains("loading"));
 }

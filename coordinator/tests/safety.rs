@@ -17,7 +17,6 @@ use auc_sim::swarm::{SwarmConfig, SwarmEnv};
 fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
     let mut env = SwarmEnv::new(SwarmConfig::default()).unwrap();
     let spec = env.spec().clone();
-    let dir = std::env::temp_dir().join(format!("auc-safety-term-{}", std::process::id()));
     let config = SacConfig {
         hidden: vec![16, 16],
         seed: 3,
@@ -25,14 +24,13 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
     };
     // The safety model's input: the swarm's observation and two clearances per drone.
     let n = env.config().layout.n_drones;
-    Sac::new(spec.observation_dim + 2 * n, spec.pdps.len(), config)
-        .unwrap()
-        .save(&dir, serde_json::json!({}))
-        .unwrap();
-    let mut model = SafetyModel::load(&dir, env.config()).unwrap();
+    let agent = Sac::new(spec.observation_dim + 2 * n, spec.pdps.len(), config).unwrap();
+    let model = SafetyModel::new(agent.policy().unwrap(), env.config()).unwrap();
     let mut other = env.config().clone();
     other.layout.n_drones = 5;
-    let refused = SafetyModel::load(&dir, &other).unwrap_err().to_string();
+    let refused = SafetyModel::new(agent.policy().unwrap(), &other)
+        .unwrap_err()
+        .to_string();
     assert!(refused.contains("a swarm of 5 drones"), "{refused}");
 
     // States recorded while the swarm flies on its defaults, one every second.
@@ -106,5 +104,4 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
             m[0]
         );
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }

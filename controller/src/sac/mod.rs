@@ -9,6 +9,7 @@
 
 pub mod buffer;
 pub mod nets;
+pub mod policy;
 
 use std::collections::HashMap;
 use std::path::Path;

@@ -298,6 +298,44 @@ impl Mlp {
             .collect()
     }
 
+    /// The network saved by [`Self::named`] under `prefix`, its widths read from the tensors
+    /// (`{prefix}.0`, `{prefix}.1`, ... until one is missing).
+    ///
+    /// # Errors
+    /// No layer under `prefix`, or layers whose widths do not chain.
+    pub fn from_named(
+        prefix: &str,
+        tensors: &HashMap<String, Tensor>,
+    ) -> candle_core::Result<Self> {
+        let mut layers: Vec<Var> = Vec::new();
+        while let Some(t) = tensors.get(&format!("{prefix}.{}", layers.len())) {
+            let (rows, _) = t.dims2()?;
+            if let Some(previous) = layers.last() {
+                let width = previous.dims()[1];
+                if rows != width + 1 {
+                    return Err(candle_core::Error::Msg(format!(
+                        "{prefix}.{} takes {} inputs, the layer before gives {width}",
+                        layers.len(),
+                        rows - 1
+                    )));
+                }
+            }
+            // A copy: a variable of a live agent would otherwise be shared, not read.
+            layers.push(Var::from_tensor(&t.to_dtype(DType::F32)?.copy()?)?);
+        }
+        if layers.is_empty() {
+            return Err(candle_core::Error::Msg(format!("no layer {prefix}.0")));
+        }
+        Ok(Self { layers })
+    }
+
+    /// Input and output widths.
+    pub fn widths(&self) -> (usize, usize) {
+        let first = self.layers[0].dims();
+        let last = self.layers[self.layers.len() - 1].dims();
+        (first[0] - 1, last[1])
+    }
+
     /// Loads parameters saved by [`Self::named`].
     ///
     /// # Errors

@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context as _, bail};
 use auc_controller::behaviour::{CommandProfile, PdpConditioned};
+use auc_controller::sac::policy::Policy;
 use auc_controller::sac::{ControlEnv, EpisodeReport, Sac, TrainerState, mean, train};
 use auc_dm_assets::Layout;
 use auc_sim::dmc::DmcEnv;
@@ -132,11 +133,10 @@ pub fn run(
                 domain: name.clone(),
                 trainer: *state,
             };
-            agent.save(
-                out,
-                serde_json::to_value(run)
-                    .map_err(|e| auc_controller::ControllerError::Config(e.to_string()))?,
-            )?;
+            let run = serde_json::to_value(run)
+                .map_err(|e| auc_controller::ControllerError::Config(e.to_string()))?;
+            agent.save(out, run.clone())?;
+            agent.policy()?.save(out, run)?;
         }
         Ok(())
     };
@@ -170,6 +170,33 @@ pub fn run(
     Ok(())
 }
 
+/// The deterministic policy in `dir`: the exported `policy.*` files `auc train` writes beside
+/// each checkpoint (or, for a checkpoint without them, the full agent's), refusing one that a
+/// run of another domain wrote.
+///
+/// # Errors
+/// Nothing loadable in `dir`, or a policy of another domain.
+pub fn load_policy(dir: &Path, domain: Domain) -> anyhow::Result<Policy> {
+    let (policy, extra) = if Policy::exists(dir) {
+        Policy::load(dir).with_context(|| format!("loading the policy in {}", dir.display()))?
+    } else {
+        let (agent, extra) =
+            Sac::load(dir).with_context(|| format!("loading {}", dir.display()))?;
+        (agent.policy()?, extra)
+    };
+    if let Ok(run) = serde_json::from_value::<RunState>(extra)
+        && run.domain != domain.name()
+    {
+        bail!(
+            "{} holds a {} policy, not {}",
+            dir.display(),
+            run.domain,
+            domain.name()
+        );
+    }
+    Ok(policy)
+}
+
 /// Runs `auc policy eval`. A DeepMind Control domain: one episode with the checkpoint's
 /// deterministic policy following the command profile in `profile` (`[[t, command], ...]`),
 /// printing the mean absolute velocity-tracking error. The drone swarm: `episodes` episodes
@@ -196,18 +223,17 @@ pub fn eval(
     };
     let profile: CommandProfile = super::sim::read_json(profile)?;
     profile.validate()?;
-    let (mut agent, _) =
-        Sac::load(checkpoint).with_context(|| format!("loading {}", checkpoint.display()))?;
+    let policy = load_policy(checkpoint, domain)?;
     let env = DmcEnv::new(dmc, &Layout::from_env())?;
     let duration = env_duration(&env);
     let mut task =
         PdpConditioned::new(DmcPlant(env), command_range(dmc), duration).with_profile(profile);
-    if agent.dims() != (task.observation_dim(), task.action_dim()) {
+    if policy.dims() != (task.observation_dim(), task.action_dim()) {
         bail!("the checkpoint was not trained on {dmc}");
     }
     let mut obs = task.reset(0)?;
     loop {
-        let action = agent.act(&obs, true)?;
+        let action = policy.act(&obs)?;
         let step = task.step(&action)?;
         obs = step.observation;
         if step.truncated || step.terminal {
@@ -242,8 +268,8 @@ fn eval_safety(
         env: SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?,
         task: config.safety,
     };
-    let mut model = SafetyModel::load(checkpoint, &config.swarm)?;
-    let comparison = crate::safety::compare(&mut task, &mut model, episodes)?;
+    let model = SafetyModel::new(load_policy(checkpoint, Domain::DroneSwarm)?, &config.swarm)?;
+    let comparison = crate::safety::compare(&mut task, &model, episodes)?;
     let summary = |episodes: &[SafetyEpisode]| {
         let of = |f: fn(&SafetyEpisode) -> f64| mean(&episodes.iter().map(f).collect::<Vec<_>>());
         serde_json::json!({
