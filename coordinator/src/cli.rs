@@ -127,6 +127,16 @@ pub enum PolicyCommand {
         #[arg(long, default_value_t = 5)]
         episodes: u64,
     },
+    /// Writes the deterministic policy of a training checkpoint on its own (`policy.safetensors`
+    /// and `policy.json`, a few hundred kB) into `--out`.
+    Export {
+        /// The checkpoint folder `auc train` wrote.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Where to write the policy.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 /// `auc sim ...`.

@@ -507,6 +507,35 @@ fn train_checkpoints_resumes_and_the_policy_can_be_evaluated() {
             .is_finite()
     );
 
+    // The exported policy alone evaluates to the same figure.
+    let exported = scratch.0.join("walker-policy");
+    let export = auc(&[
+        "policy",
+        "export",
+        "--checkpoint",
+        out,
+        "--out",
+        exported.to_str().unwrap(),
+    ]);
+    assert!(
+        String::from_utf8_lossy(&export.stdout)
+            .contains("exported the walker-walk policy at step 2000"),
+        "{}",
+        stderr(&export)
+    );
+    assert!(!exported.join("agent.safetensors").exists());
+    let again = auc(&[
+        "policy",
+        "eval",
+        "--domain",
+        "walker-walk",
+        "--checkpoint",
+        exported.to_str().unwrap(),
+        "--command-profile",
+        &profile,
+    ]);
+    assert_eq!(again.stdout, eval.stdout, "{}", stderr(&again));
+
     let wrong = auc(&[
         "--config",
         &config,

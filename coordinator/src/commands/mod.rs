@@ -74,6 +74,10 @@ pub fn dispatch(
             episodes,
             out,
         ),
+        Command::Policy(PolicyCommand::Export {
+            checkpoint,
+            out: dir,
+        }) => train::export(&checkpoint, &dir, out),
         Command::Config => {
             write!(out, "{}", config.to_toml()?)?;
             Ok(())

@@ -197,6 +197,32 @@ pub fn load_policy(dir: &Path, domain: Domain) -> anyhow::Result<Policy> {
     Ok(policy)
 }
 
+/// Runs `auc policy export`: the checkpoint's policy, with its run state and configuration, on
+/// its own in `out`.
+///
+/// # Errors
+/// A folder without a checkpoint, or a failure writing `out`.
+pub fn export(checkpoint: &Path, out: &Path, log: &mut dyn std::io::Write) -> anyhow::Result<()> {
+    let (agent, extra) =
+        Sac::load(checkpoint).with_context(|| format!("loading {}", checkpoint.display()))?;
+    agent.policy()?.save(out, extra.clone())?;
+    // The configuration the policy was trained with (the swarm's layout, the safety task).
+    let config = checkpoint.join("config.toml");
+    if config.is_file() {
+        std::fs::copy(&config, out.join("config.toml"))
+            .with_context(|| format!("copying {}", config.display()))?;
+    }
+    let at = match serde_json::from_value::<RunState>(extra) {
+        Ok(run) => format!(
+            "the {} policy at step {}",
+            run.domain, run.trainer.env_steps
+        ),
+        Err(_) => "the policy".into(),
+    };
+    writeln!(log, "exported {at} to {}", out.display())?;
+    Ok(())
+}
+
 /// Runs `auc policy eval`. A DeepMind Control domain: one episode with the checkpoint's
 /// deterministic policy following the command profile in `profile` (`[[t, command], ...]`),
 /// printing the mean absolute velocity-tracking error. The drone swarm: `episodes` episodes
