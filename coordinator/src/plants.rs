@@ -5,9 +5,9 @@ use auc_controller::ControllerError;
 use auc_controller::behaviour::{CommandRange, SafetyReward, VelocityPlant};
 use auc_controller::sac::{ControlEnv, EnvStep};
 use auc_dm_assets::{DmcTask, SwarmLayout};
-use auc_sim::Env;
 use auc_sim::dmc::DmcEnv;
 use auc_sim::swarm::SwarmEnv;
+use auc_sim::{Env, Step};
 use serde::{Deserialize, Serialize};
 
 fn sim_error(e: auc_sim::SimError) -> ControllerError {
@@ -141,6 +141,19 @@ pub fn safety_observation(
     Ok(out)
 }
 
+/// The safety reward of one swarm step: the step's progress (the swarm's own reward without its
+/// collision penalty) and its safety metrics.
+pub fn safety_reward(reward: &SafetyReward, env: &SwarmEnv, step: &Step) -> f64 {
+    let s = step.safety;
+    let progress = step.reward + env.config().collision_penalty * f64::from(s.collisions);
+    reward.reward(
+        progress,
+        s.min_agent_distance,
+        s.min_obstacle_distance,
+        s.collisions,
+    )
+}
+
 /// The drone swarm as the safety model's environment: actions in `[-1, 1]` map onto the PDP
 /// ranges and are held for [`SafetyTask::action_repeat`] control steps; the reward is the sum of
 /// [`SafetyReward`] over those steps.
@@ -183,13 +196,7 @@ impl ControlEnv for SafetyEnv {
         let mut held = 0;
         loop {
             let step = self.env.step(&pdps).map_err(sim_error)?;
-            let s = step.safety;
-            reward += self.task.reward.reward(
-                step.reward + self.env.config().collision_penalty * f64::from(s.collisions),
-                s.min_agent_distance,
-                s.min_obstacle_distance,
-                s.collisions,
-            );
+            reward += safety_reward(&self.task.reward, &self.env, &step);
             held += 1;
             if step.done || held >= self.task.action_repeat.max(1) {
                 // Arrival ends the task (nothing more to gain); running out of time does not.

@@ -11,7 +11,7 @@ use auc_sim::swarm::{SwarmConfig, SwarmEnv, pdp_specs};
 use auc_sim::{Env as _, PdpSpec};
 use serde::Serialize;
 
-use crate::plants::{SafetyEnv, safety_observation};
+use crate::plants::{SafetyEnv, safety_observation, safety_reward};
 
 /// Maps an action in `[-1, 1]ⁿ` onto the PDP ranges (integer PDPs rounded, as the plant
 /// applies them).
@@ -151,12 +151,7 @@ pub fn fly(
         episode.min_agent_clearance = episode.min_agent_clearance.min(s.min_agent_distance);
         episode.min_obstacle_clearance =
             episode.min_obstacle_clearance.min(s.min_obstacle_distance);
-        episode.safety_return += reward.reward(
-            step.reward + env.config().collision_penalty * f64::from(s.collisions),
-            s.min_agent_distance,
-            s.min_obstacle_distance,
-            s.collisions,
-        );
+        episode.safety_return += safety_reward(reward, env, &step);
         episode.steps += 1;
         observation = step.observation;
         if step.done {
