@@ -506,6 +506,11 @@ fn train_checkpoints_resumes_and_the_policy_can_be_evaluated() {
             .unwrap()
             .is_finite()
     );
+    // Half the 25 s episode at 0.5 m/s, half at 1.5 m/s: standing still would be 1.0 m/s off.
+    let standing = result["standing_still_error"].as_f64().unwrap();
+    assert!((standing - 1.0).abs() < 0.005, "{result}");
+    assert_eq!(result["standing_still_error"], result["mean_command"]);
+    assert!(result["mean_speed"].as_f64().unwrap().is_finite());
 
     // The exported policy alone evaluates to the same figure.
     let exported = scratch.0.join("walker-policy");

@@ -6,7 +6,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context as _, bail};
-use auc_controller::behaviour::{CommandProfile, PdpConditioned};
+use auc_controller::behaviour::{CommandProfile, PdpConditioned, VelocityPlant as _};
 use auc_controller::sac::policy::Policy;
 use auc_controller::sac::{ControlEnv, EpisodeReport, Sac, TrainerState, mean, train};
 use auc_dm_assets::Layout;
@@ -258,18 +258,26 @@ pub fn eval(
         bail!("the checkpoint was not trained on {dmc}");
     }
     let mut obs = task.reset(0)?;
+    let (mut commands, mut speeds) = (Vec::new(), Vec::new());
     loop {
         let action = policy.act(&obs)?;
+        commands.push(task.command());
         let step = task.step(&action)?;
+        speeds.push(task.plant.forward_speed());
         obs = step.observation;
         if step.truncated || step.terminal {
             break;
         }
     }
+    // Standing still scores the mean |command|: the reference a tracking error is read against.
+    let standing: Vec<f64> = commands.iter().map(|c| c.abs()).collect();
     let result = serde_json::json!({
         "domain": dmc.name(),
         "steps": task.errors.len(),
         "mean_abs_tracking_error": mean(&task.errors),
+        "standing_still_error": mean(&standing),
+        "mean_command": mean(&commands),
+        "mean_speed": mean(&speeds),
     });
     writeln!(out, "{result}")?;
     Ok(())
