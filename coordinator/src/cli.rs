@@ -109,7 +109,8 @@ pub struct LearnArgs {
 #[derive(Debug, Subcommand)]
 pub enum PolicyCommand {
     /// A DeepMind Control domain: runs one episode with a behaviour policy following a command
-    /// profile and prints the mean absolute velocity-tracking error. The drone swarm: flies the
+    /// profile and prints the mean absolute velocity-tracking error, beside standing still's
+    /// (the mean |command|), the mean command and the mean speed. The drone swarm: flies the
     /// safety model and the default PDPs over the same episodes and prints their collisions,
     /// clearances and progress.
     Eval {
