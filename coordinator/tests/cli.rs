@@ -20,6 +20,20 @@ fn stderr(output: &Output) -> String {
     String::from_utf8_lossy(&output.stderr).into_owned()
 }
 
+/// `auc policy eval` of a walker checkpoint on a command profile.
+fn eval_walker(checkpoint: &str, profile: &str) -> Output {
+    auc(&[
+        "policy",
+        "eval",
+        "--domain",
+        "walker-walk",
+        "--checkpoint",
+        checkpoint,
+        "--command-profile",
+        profile,
+    ])
+}
+
 fn replay(task: &str, state: &str, actions: &str) -> Output {
     auc(&[
         "sim",
@@ -487,16 +501,7 @@ fn train_checkpoints_resumes_and_the_policy_can_be_evaluated() {
     assert!(text.contains("to step 2000 (2 episodes)"), "{text}");
 
     let profile = scratch.file("profile.json", "[[0, 0.5], [12.5, 1.5]]");
-    let eval = auc(&[
-        "policy",
-        "eval",
-        "--domain",
-        "walker-walk",
-        "--checkpoint",
-        out,
-        "--command-profile",
-        &profile,
-    ]);
+    let eval = eval_walker(out, &profile);
     assert!(eval.status.success(), "{}", stderr(&eval));
     let result: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
     assert_eq!(result["steps"], 1000);
@@ -529,16 +534,7 @@ fn train_checkpoints_resumes_and_the_policy_can_be_evaluated() {
         stderr(&export)
     );
     assert!(!exported.join("agent.safetensors").exists());
-    let again = auc(&[
-        "policy",
-        "eval",
-        "--domain",
-        "walker-walk",
-        "--checkpoint",
-        exported.to_str().unwrap(),
-        "--command-profile",
-        &profile,
-    ]);
+    let again = eval_walker(exported.to_str().unwrap(), &profile);
     assert_eq!(again.stdout, eval.stdout, "{}", stderr(&again));
 
     let wrong = auc(&[
@@ -554,16 +550,7 @@ fn train_checkpoints_resumes_and_the_policy_can_be_evaluated() {
     ]);
     assert!(!wrong.status.success() && stderr(&wrong).contains("holds a walker-walk checkpoint"));
     let bad_profile = scratch.file("bad.json", "[[0, 0.5], [0, 1.5]]");
-    let eval = auc(&[
-        "policy",
-        "eval",
-        "--domain",
-        "walker-walk",
-        "--checkpoint",
-        out,
-        "--command-profile",
-        &bad_profile,
-    ]);
+    let eval = eval_walker(out, &bad_profile);
     assert!(!eval.status.success() && stderr(&eval).contains("start times must increase"));
 }
 
@@ -619,16 +606,7 @@ fn the_swarm_safety_model_trains_on_pdp_actions() {
     ]);
     assert!(!walker.status.success() && stderr(&walker).contains("needs --command-profile"));
     let profile = scratch.file("profile.json", "[[0, 1.0]]");
-    let walker = auc(&[
-        "policy",
-        "eval",
-        "--domain",
-        "walker-walk",
-        "--checkpoint",
-        out.to_str().unwrap(),
-        "--command-profile",
-        &profile,
-    ]);
+    let walker = eval_walker(out.to_str().unwrap(), &profile);
     assert!(
         !walker.status.success() && stderr(&walker).contains("holds a drone-swarm policy"),
         "{}",

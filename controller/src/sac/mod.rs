@@ -465,11 +465,7 @@ impl Sac {
     /// # Errors
     /// [`ControllerError::Io`] and tensor failures.
     pub fn save(&self, dir: &Path, extra: serde_json::Value) -> Result<(), ControllerError> {
-        std::fs::create_dir_all(dir).map_err(|source| ControllerError::Io {
-            action: "creating",
-            path: dir.into(),
-            source,
-        })?;
+        create_dir(dir)?;
         candle_core::safetensors::save(&self.tensors()?, dir.join("agent.safetensors"))?;
         let state = State {
             config: self.config.clone(),
@@ -483,14 +479,7 @@ impl Sac {
             buffer_pos: self.buffer.pos,
             extra,
         };
-        let path = dir.join("agent.json");
-        let text = serde_json::to_string_pretty(&state)
-            .map_err(|e| ControllerError::Config(e.to_string()))?;
-        std::fs::write(&path, text).map_err(|source| ControllerError::Io {
-            action: "writing",
-            path,
-            source,
-        })
+        write_json(&dir.join("agent.json"), &state)
     }
 
     /// Loads an agent saved by [`Self::save`], with the trainer's `extra` state.
@@ -499,14 +488,7 @@ impl Sac {
     /// [`ControllerError::Io`] for missing files, [`ControllerError::Config`] for a malformed
     /// state, tensor failures for missing or mis-shaped tensors.
     pub fn load(dir: &Path) -> Result<(Self, serde_json::Value), ControllerError> {
-        let path = dir.join("agent.json");
-        let text = std::fs::read_to_string(&path).map_err(|source| ControllerError::Io {
-            action: "reading",
-            path: path.clone(),
-            source,
-        })?;
-        let state: State = serde_json::from_str(&text)
-            .map_err(|e| ControllerError::Config(format!("{}: {e}", path.display())))?;
+        let state: State = read_json(&dir.join("agent.json"))?;
         let mut agent = Self::new(state.obs_dim, state.act_dim, state.config)?;
         let tensors = candle_core::safetensors::load(dir.join("agent.safetensors"), &agent.device)?;
         for (name, net) in [
@@ -668,4 +650,35 @@ impl Sac {
     pub fn dims(&self) -> (usize, usize) {
         (self.obs_dim, self.act_dim)
     }
+}
+
+/// Creates `dir` and its parents.
+pub(crate) fn create_dir(dir: &Path) -> Result<(), ControllerError> {
+    std::fs::create_dir_all(dir).map_err(|source| ControllerError::Io {
+        action: "creating",
+        path: dir.into(),
+        source,
+    })
+}
+
+/// Writes `value` to `path` as pretty-printed JSON.
+pub(crate) fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ControllerError> {
+    let text =
+        serde_json::to_string_pretty(value).map_err(|e| ControllerError::Config(e.to_string()))?;
+    std::fs::write(path, text).map_err(|source| ControllerError::Io {
+        action: "writing",
+        path: path.into(),
+        source,
+    })
+}
+
+/// Reads the JSON file at `path`; a malformed one is a [`ControllerError::Config`] naming it.
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ControllerError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ControllerError::Io {
+        action: "reading",
+        path: path.into(),
+        source,
+    })?;
+    serde_json::from_str(&text)
+        .map_err(|e| ControllerError::Config(format!("{}: {e}", path.display())))
 }

@@ -483,7 +483,7 @@ mod tests {
     }
 
     #[test]
-    fn the_dense_layer_matches_its_composition_and_its_gradients_match_finite_differences() {
+    fn the_dense_layer_and_its_gradients_match_candles_own_ops() {
         let device = Device::Cpu;
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let (b, inputs, out) = (5, 4, 3);
@@ -529,21 +529,17 @@ mod tests {
             assert!(diff < 1e-5, "forward differs by {diff}");
             let grads = loss(&y).backward().unwrap();
             let reference_grads = loss(&reference).backward().unwrap();
+            let grad = |store: &candle_core::backprop::GradStore, var: &Var| -> Vec<f32> {
+                store
+                    .get(var.as_tensor())
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap()
+            };
             for var in [&xv, &wv] {
-                let a: Vec<f32> = grads
-                    .get(var.as_tensor())
-                    .unwrap()
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1()
-                    .unwrap();
-                let r: Vec<f32> = reference_grads
-                    .get(var.as_tensor())
-                    .unwrap()
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1()
-                    .unwrap();
+                let (a, r) = (grad(&grads, var), grad(&reference_grads, var));
                 for (a, r) in a.iter().zip(&r) {
                     assert!(
                         (a - r).abs() < 1e-5,

@@ -7,9 +7,9 @@ use std::path::Path;
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::Sac;
 use super::buffer::RunningNorm;
 use super::nets::Mlp;
+use super::{Sac, create_dir, read_json, write_json};
 use crate::ControllerError;
 
 /// The actor's deterministic policy, `tanh(μ(normalise(obs)))`.
@@ -91,11 +91,7 @@ impl Policy {
     /// # Errors
     /// [`ControllerError::Io`] and tensor failures.
     pub fn save(&self, dir: &Path, extra: serde_json::Value) -> Result<(), ControllerError> {
-        std::fs::create_dir_all(dir).map_err(|source| ControllerError::Io {
-            action: "creating",
-            path: dir.into(),
-            source,
-        })?;
+        create_dir(dir)?;
         let tensors: std::collections::HashMap<String, Tensor> =
             self.actor.named("actor").into_iter().collect();
         candle_core::safetensors::save(&tensors, dir.join(TENSORS))?;
@@ -105,14 +101,7 @@ impl Policy {
             norm: self.norm.clone(),
             extra,
         };
-        let path = dir.join(STATE);
-        let text = serde_json::to_string_pretty(&file)
-            .map_err(|e| ControllerError::Config(e.to_string()))?;
-        std::fs::write(&path, text).map_err(|source| ControllerError::Io {
-            action: "writing",
-            path,
-            source,
-        })
+        write_json(&dir.join(STATE), &file)
     }
 
     /// Loads a policy written by [`Self::save`], with its `extra`.
@@ -121,14 +110,7 @@ impl Policy {
     /// [`ControllerError::Io`] for missing files, [`ControllerError::Config`] for a malformed
     /// file or an actor whose widths do not match it.
     pub fn load(dir: &Path) -> Result<(Self, serde_json::Value), ControllerError> {
-        let path = dir.join(STATE);
-        let text = std::fs::read_to_string(&path).map_err(|source| ControllerError::Io {
-            action: "reading",
-            path: path.clone(),
-            source,
-        })?;
-        let file: PolicyFile = serde_json::from_str(&text)
-            .map_err(|e| ControllerError::Config(format!("{}: {e}", path.display())))?;
+        let file: PolicyFile = read_json(&dir.join(STATE))?;
         let tensors = candle_core::safetensors::load(dir.join(TENSORS), &Device::Cpu)?;
         let actor = Mlp::from_named("actor", &tensors)?;
         if actor.widths() != (file.obs_dim, 2 * file.act_dim)
