@@ -200,11 +200,7 @@ impl ControlEnv for SafetyEnv {
             held += 1;
             if step.done || held >= self.task.action_repeat.max(1) {
                 // Arrival ends the task (nothing more to gain); running out of time does not.
-                let layout = &self.env.config().layout;
-                let arrived = step.done
-                    && self.env.positions().iter().all(|p| {
-                        (p[0] - layout.goal[0]).hypot(p[1] - layout.goal[1]) <= layout.goal_radius
-                    });
+                let arrived = step.done && self.env.arrived();
                 return Ok(EnvStep {
                     observation: self.observe(&step.observation)?,
                     reward,

@@ -515,6 +515,20 @@ impl SwarmEnv {
         &self.positions
     }
 
+    /// How many drones are within the goal radius now.
+    pub fn drones_at_goal(&self) -> usize {
+        let goal = self.config.layout.goal;
+        self.positions
+            .iter()
+            .filter(|p| norm(sub(goal, **p)) <= self.config.layout.goal_radius)
+            .count()
+    }
+
+    /// Whether every drone is within the goal radius (arrival ends an episode).
+    pub fn arrived(&self) -> bool {
+        self.drones_at_goal() == self.positions.len()
+    }
+
     fn plant(&self) -> Plant<'_> {
         Plant {
             layout: &self.config.layout,
@@ -593,12 +607,7 @@ impl Env for SwarmEnv {
         let reward = before
             - self.mean_goal_distance()
             - self.config.collision_penalty * f64::from(safety.collisions);
-        let goal = self.config.layout.goal;
-        let arrived = self
-            .positions
-            .iter()
-            .all(|p| norm(sub(goal, *p)) <= self.config.layout.goal_radius);
-        let done = arrived || self.episode.steps() + 1 >= self.config.episode_steps;
+        let done = self.arrived() || self.episode.steps() + 1 >= self.config.episode_steps;
         self.episode.advance(done);
         Ok(Step {
             observation: self.observation(),

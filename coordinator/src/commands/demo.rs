@@ -32,12 +32,7 @@ pub fn run(config: &AucConfig, seed: u64, out: &mut dyn std::io::Write) -> anyho
     }
     let elapsed = started.elapsed();
     let layout = &env.config().layout;
-    let goal = layout.goal;
-    let arrived = env
-        .positions()
-        .iter()
-        .filter(|p| (p[0] - goal[0]).hypot(p[1] - goal[1]) <= layout.goal_radius)
-        .count();
+    let arrived = env.drones_at_goal();
     writeln!(
         out,
         "AUC demo: drone-swarm, {} drones, {} obstacles, seed {seed}",
