@@ -9,7 +9,8 @@ Run by hand (CI never runs it), from the repository root:
 For each task it loads `suite.load(domain, task, task_kwargs={"random": seed})`, resets once and
 records the MuJoCo integration state (`mj_getState(..., mjSTATE_INTEGRATION)`), qpos, qvel and the
 flattened observation; then it steps a whole episode (1000 control steps) with recorded random
-actions and records every reward, the final qpos/qvel and the final observation.
+actions and records every reward, the flattened observation after every step (`observations`, one
+row per step, the same flattening as the reset's), the final qpos/qvel and the final observation.
 
 NumPy dispatches float64 `exp`/`log`/`arcsinh` to its own AVX-512 kernels where the CPU has them,
 and to the C library (libm) elsewhere; the two differ in the last bit for some inputs, so
@@ -58,10 +59,12 @@ def record(domain, task, seed):
         spec.minimum, spec.maximum, size=(EPISODE, spec.shape[0]))
     actions = np.round(actions, 6)  # short in JSON, still exact doubles
     rewards = []
+    observations = []
     last = None
     for a in actions:
         last = env.step(a)
         rewards.append(float(last.reward))
+        observations.append(flat(last.observation).tolist())
     assert last.last(), "the episode must end after exactly 1000 steps"
     return {
         "domain": domain,
@@ -75,6 +78,7 @@ def record(domain, task, seed):
         "final_qpos": data.qpos.tolist(),
         "final_qvel": data.qvel.tolist(),
         "final_observation": flat(last.observation).tolist(),
+        "observations": observations,
     }
 
 
@@ -98,6 +102,7 @@ def main():
         default = run_child(domain, task, seed, {})
         for key in ("final_qpos", "final_qvel"):
             assert golden[key] == default[key], f"{domain}: {key} depends on NumPy's dispatch"
+        assert golden["observations"][-1] == golden["final_observation"], domain
         golden["rewards_numpy_default"] = default["rewards"]
         differing = sum(a != b for a, b in zip(golden["rewards"], default["rewards"]))
         path = os.path.join(out_dir, f"{domain}-{task}.json")

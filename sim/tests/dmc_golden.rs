@@ -1,6 +1,6 @@
 //! The DeepMind Control tasks against golden values recorded from dm_control 1.0.50
-//! (`scripts/golden_dmc.py`): resets, every reward of a whole episode, final states and
-//! observations, all to the bit.
+//! (`scripts/golden_dmc.py`): resets, every reward and every observation of a whole episode,
+//! final states, all to the bit.
 
 // Helpers here are test code too: a panic is the failure report.
 #![allow(clippy::unwrap_used)]
@@ -28,6 +28,8 @@ struct Golden {
     final_qpos: Vec<f64>,
     final_qvel: Vec<f64>,
     final_observation: Vec<f64>,
+    /// The flattened observation after every control step, one row per step.
+    observations: Vec<Vec<f64>>,
 }
 
 fn golden(task: DmcTask) -> Golden {
@@ -55,6 +57,52 @@ fn assert_bits_eq(what: &str, got: &[f64], expected: &[f64]) {
     }
 }
 
+/// What our environment did over the recorded episode.
+struct Replay {
+    /// The environment after the last step.
+    sut: DmcEnv,
+    /// The reward of every step.
+    rewards: Vec<f64>,
+    /// The observation after every step.
+    observations: Vec<Vec<f64>>,
+}
+
+/// Restores the recorded integration state and steps the recorded actions: the whole episode,
+/// which must end exactly at the last action.
+fn replay_recorded_episode(task: DmcTask, golden: &Golden) -> Replay {
+    let mut sut = sut(task);
+    let steps = golden.actions.len();
+    assert_eq!(sut.spec().episode_steps, steps, "{task}: episode length");
+    sut.restore(&golden.reset.integration_state).unwrap();
+    let mut rewards = Vec::with_capacity(steps);
+    let mut observations = Vec::with_capacity(steps);
+    for (k, action) in golden.actions.iter().enumerate() {
+        let step = sut
+            .step(action)
+            .unwrap_or_else(|e| panic!("{task} step {k}: {e}"));
+        assert_eq!(step.done, k + 1 == steps, "{task}: done at step {k}");
+        assert_eq!(step.pdps.len(), 1, "{task}: PDPs at step {k}");
+        rewards.push(step.reward);
+        observations.push(step.observation);
+    }
+    Replay {
+        sut,
+        rewards,
+        observations,
+    }
+}
+
+/// How many representable doubles lie between `a` and `b` (0 when equal, +0 and -0 included).
+fn ulps_apart(a: f64, b: f64) -> u64 {
+    assert!(!a.is_nan() && !b.is_nan(), "NaN: {a:?} vs {b:?}");
+    // Maps the doubles onto the integers in order: negatives below zero, by magnitude.
+    fn ordered(x: f64) -> i128 {
+        let bits = i128::from(x.to_bits() & !(1 << 63));
+        if x.is_sign_negative() { -bits } else { bits }
+    }
+    u64::try_from((ordered(a) - ordered(b)).unsigned_abs()).unwrap()
+}
+
 fn reset_from_seed_is_dm_controls_first_reset(task: DmcTask) {
     let golden = golden(task);
     let mut sut = sut(task);
@@ -71,33 +119,47 @@ fn reset_from_seed_is_dm_controls_first_reset(task: DmcTask) {
     assert_eq!(observation.len(), sut.spec().observation_dim);
 }
 
-fn an_episode_from_the_recorded_state_reproduces_every_reward_and_the_final_state(task: DmcTask) {
+fn an_episode_from_the_recorded_state_reproduces_every_reward_observation_and_the_final_state(
+    task: DmcTask,
+) {
     let golden = golden(task);
-    let mut sut = sut(task);
-    assert_eq!(sut.spec().episode_steps, golden.actions.len());
-    sut.restore(&golden.reset.integration_state).unwrap();
-    let mut rewards = Vec::new();
-    let mut last = None;
-    for (k, action) in golden.actions.iter().enumerate() {
-        let step = sut.step(action).unwrap();
-        assert_eq!(step.done, k + 1 == golden.actions.len(), "done at step {k}");
-        assert_eq!(step.pdps.len(), 1);
-        rewards.push(step.reward);
-        last = Some(step);
+    let Replay {
+        mut sut,
+        rewards,
+        observations,
+    } = replay_recorded_episode(task, &golden);
+    assert_bits_eq(&format!("{task} rewards"), &rewards, &golden.rewards);
+    assert_eq!(
+        observations.len(),
+        golden.observations.len(),
+        "{task}: number of observations (one per step)"
+    );
+    for (k, (ours, recorded)) in observations.iter().zip(&golden.observations).enumerate() {
+        assert_bits_eq(
+            &format!("{task} observation after step {k} (from 0)"),
+            ours,
+            recorded,
+        );
     }
-    assert_bits_eq("rewards", &rewards, &golden.rewards);
     let data = sut.physics().data();
-    assert_bits_eq("final qpos", data.qpos(), &golden.final_qpos);
-    assert_bits_eq("final qvel", data.qvel(), &golden.final_qvel);
-    let last = last.expect("a step");
     assert_bits_eq(
-        "final observation",
-        &last.observation,
+        &format!("{task} final qpos"),
+        data.qpos(),
+        &golden.final_qpos,
+    );
+    assert_bits_eq(
+        &format!("{task} final qvel"),
+        data.qvel(),
+        &golden.final_qvel,
+    );
+    assert_bits_eq(
+        &format!("{task} final observation"),
+        observations.last().expect("a step"),
         &golden.final_observation,
     );
     assert!(
         sut.step(&golden.actions[0]).is_err(),
-        "a step after the episode ended is refused"
+        "{task}: a step after the episode ended is refused"
     );
 }
 
@@ -105,15 +167,33 @@ fn an_episode_from_the_recorded_state_reproduces_every_reward_and_the_final_stat
 /// computes with NumPy's default dispatch must then be within an ULP of ours.
 fn rewards_are_within_an_ulp_of_numpys_default_dispatch(task: DmcTask) {
     let golden = golden(task);
-    for (k, (a, b)) in golden
-        .rewards
-        .iter()
-        .zip(&golden.rewards_numpy_default)
-        .enumerate()
-    {
-        let ulps = (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs();
-        assert!(ulps <= 1, "{task} step {k}: {a:?} vs {b:?}");
+    let ours = replay_recorded_episode(task, &golden).rewards;
+    let numpy = &golden.rewards_numpy_default;
+    assert_eq!(
+        ours.len(),
+        numpy.len(),
+        "{task}: number of rewards, ours vs NumPy's default dispatch"
+    );
+    for (k, (&a, &b)) in ours.iter().zip(numpy).enumerate() {
+        let ulps = ulps_apart(a, b);
+        assert!(
+            ulps <= 1,
+            "{task} step {k}: ours {a:?}, NumPy's default dispatch {b:?} ({ulps} ULPs apart)"
+        );
     }
+}
+
+#[test]
+fn ulps_apart_counts_representable_doubles() {
+    let one_up = f64::from_bits(1.0f64.to_bits() + 1);
+    assert_eq!(ulps_apart(1.0, 1.0), 0);
+    assert_eq!(ulps_apart(0.0, -0.0), 0);
+    assert_eq!(ulps_apart(1.0, one_up), 1);
+    assert_eq!(ulps_apart(one_up, 1.0), 1);
+    assert_eq!(ulps_apart(-1.0, -one_up), 1);
+    let tiny = f64::from_bits(1);
+    assert_eq!(ulps_apart(-tiny, tiny), 2);
+    assert!(ulps_apart(0.5, 1.0) > 1);
 }
 
 macro_rules! golden_tests {
@@ -128,11 +208,11 @@ macro_rules! golden_tests {
 
             #[test]
             fn an_episode_from_the_recorded_state_matches_dm_control_to_the_bit() {
-                an_episode_from_the_recorded_state_reproduces_every_reward_and_the_final_state($task);
+                an_episode_from_the_recorded_state_reproduces_every_reward_observation_and_the_final_state($task);
             }
 
             #[test]
-            fn golden_rewards_are_within_an_ulp_of_numpys_default_dispatch() {
+            fn our_rewards_are_within_an_ulp_of_numpys_default_dispatch() {
                 rewards_are_within_an_ulp_of_numpys_default_dispatch($task);
             }
         }
