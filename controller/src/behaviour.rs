@@ -6,6 +6,7 @@
 //! The plants are reached through small traits the coordinator implements for the simulator's
 //! environments, so this crate does not depend on `sim`.
 
+use auc_ipc::{SettingError, setting};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -93,6 +94,12 @@ impl CommandProfile {
             return Err(ControllerError::Config(
                 "command profile entries must be finite".into(),
             ));
+        }
+        if self.0[0].0 != 0.0 {
+            return Err(ControllerError::Config(format!(
+                "a command profile starts at t = 0, this one at t = {}",
+                self.0[0].0
+            )));
         }
         if self.0.windows(2).any(|w| w[1].0 <= w[0].0) {
             return Err(ControllerError::Config(
@@ -233,6 +240,24 @@ impl Default for SafetyReward {
 }
 
 impl SafetyReward {
+    /// Checks every weight and minimum (keys relative to the reward's section): each a finite
+    /// number ≥ 0.
+    ///
+    /// # Errors
+    /// The first that cannot be used.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        for (key, value) in [
+            ("min_agent_distance", self.min_agent_distance),
+            ("min_obstacle_distance", self.min_obstacle_distance),
+            ("shortfall_weight", self.shortfall_weight),
+            ("collision_weight", self.collision_weight),
+            ("progress_weight", self.progress_weight),
+        ] {
+            setting::non_negative(key, value)?;
+        }
+        Ok(())
+    }
+
     /// The reward of one step.
     pub fn reward(&self, progress: f64, min_agent: f64, min_obstacle: f64, collisions: u32) -> f64 {
         let shortfall = (self.min_agent_distance - min_agent).max(0.0)

@@ -245,20 +245,38 @@ impl Mrac {
     }
 
     /// One RK4 step of length `dt` with the reference held at `r`.
-    pub fn step(&mut self, r: &DVector<f64>, dt: f64) {
+    ///
+    /// # Errors
+    /// [`ControllerError::Shape`] for a reference of the wrong length,
+    /// [`ControllerError::Config`] for non-finite entries or a step that is not positive,
+    /// [`ControllerError::Diverged`] when the state leaves the finite numbers (nothing is
+    /// changed then).
+    pub fn step(&mut self, r: &DVector<f64>, dt: f64) -> Result<(), ControllerError> {
+        check_input("the reference r", r, self.model.b.ncols())?;
+        check_interval(dt)?;
         let x = &self.state;
         let k1 = self.derivative(x, r);
         let k2 = self.derivative(&Self::shifted(x, &k1, dt / 2.0), r);
         let k3 = self.derivative(&Self::shifted(x, &k2, dt / 2.0), r);
         let k4 = self.derivative(&Self::shifted(x, &k3, dt), r);
         let w = dt / 6.0;
-        self.state = MracState {
+        let next = MracState {
             t: x.t + dt,
             s: &x.s + (&k1.s + &k2.s * 2.0 + &k3.s * 2.0 + &k4.s) * w,
             sm: &x.sm + (&k1.sm + &k2.sm * 2.0 + &k3.sm * 2.0 + &k4.sm) * w,
             phi1: &x.phi1 + (&k1.phi1 + &k2.phi1 * 2.0 + &k3.phi1 * 2.0 + &k4.phi1) * w,
             phi2: &x.phi2 + (&k1.phi2 + &k2.phi2 * 2.0 + &k3.phi2 * 2.0 + &k4.phi2) * w,
         };
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !(finite(next.s.as_slice())
+            && finite(next.sm.as_slice())
+            && finite(next.phi1.as_slice())
+            && finite(next.phi2.as_slice()))
+        {
+            return Err(ControllerError::Diverged(format!("at t = {} s", x.t)));
+        }
+        self.state = next;
+        Ok(())
     }
 
     /// The gains that make the closed loop the reference model (least squares where `B` is not
@@ -387,7 +405,7 @@ pub fn simulate_scalar(
     record(mrac, &mut trace);
     for _ in 0..steps {
         let r = DVector::from_element(1, input.at(mrac.state.t));
-        mrac.step(&r, dt);
+        mrac.step(&r, dt)?;
         record(mrac, &mut trace);
     }
     Ok(trace)
@@ -442,7 +460,21 @@ impl AdaptiveController {
 
     /// The control `u = Φ1 r − Φ2 S` for the next interval, after advancing the reference model
     /// and the gains by `dt` with the measured `s` and the reference `r` held.
-    pub fn update(&mut self, s: &DVector<f64>, r: &DVector<f64>, dt: f64) -> DVector<f64> {
+    ///
+    /// # Errors
+    /// [`ControllerError::Shape`] for a measurement or reference of the wrong length,
+    /// [`ControllerError::Config`] for non-finite entries or an interval that is not positive,
+    /// [`ControllerError::Diverged`] when the gains leave the finite numbers (nothing is changed
+    /// then).
+    pub fn update(
+        &mut self,
+        s: &DVector<f64>,
+        r: &DVector<f64>,
+        dt: f64,
+    ) -> Result<DVector<f64>, ControllerError> {
+        check_input("the measured state s", s, self.sm.len())?;
+        check_input("the reference r", r, self.model.b.ncols())?;
+        check_interval(dt)?;
         // With `s` and `r` held, the gains' rates depend on the interval's state only through
         // the reference model's `sm`: RK4 on `sm`, the gains integrated with the same weights.
         let derivative = |sm: &DVector<f64>| {
@@ -459,9 +491,45 @@ impl AdaptiveController {
         let k3 = derivative(&(&sm + &k2.0 * (dt / 2.0)));
         let k4 = derivative(&(&sm + &k3.0 * dt));
         let w = dt / 6.0;
-        self.sm = &sm + (&k1.0 + &k2.0 * 2.0 + &k3.0 * 2.0 + &k4.0) * w;
-        self.phi1 += (&k1.1 + &k2.1 * 2.0 + &k3.1 * 2.0 + &k4.1) * w;
-        self.phi2 += (&k1.2 + &k2.2 * 2.0 + &k3.2 * 2.0 + &k4.2) * w;
-        &self.phi1 * r - &self.phi2 * s
+        let next_sm = &sm + (&k1.0 + &k2.0 * 2.0 + &k3.0 * 2.0 + &k4.0) * w;
+        let next_phi1 = &self.phi1 + (&k1.1 + &k2.1 * 2.0 + &k3.1 * 2.0 + &k4.1) * w;
+        let next_phi2 = &self.phi2 + (&k1.2 + &k2.2 * 2.0 + &k3.2 * 2.0 + &k4.2) * w;
+        let u = &next_phi1 * r - &next_phi2 * s;
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !(finite(next_sm.as_slice()) && finite(u.as_slice())) {
+            return Err(ControllerError::Diverged("in a control interval".into()));
+        }
+        self.sm = next_sm;
+        self.phi1 = next_phi1;
+        self.phi2 = next_phi2;
+        Ok(u)
+    }
+}
+
+/// `v` has `len` entries, all finite.
+fn check_input(what: &str, v: &DVector<f64>, len: usize) -> Result<(), ControllerError> {
+    if v.len() != len {
+        return Err(ControllerError::Shape(format!(
+            "{what} has {} entries, expected {len}",
+            v.len()
+        )));
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(ControllerError::Config(format!(
+            "{what}[{i}] = {} is not finite",
+            v[i]
+        )));
+    }
+    Ok(())
+}
+
+/// A time step that is positive and finite.
+fn check_interval(dt: f64) -> Result<(), ControllerError> {
+    if dt.is_finite() && dt > 0.0 {
+        Ok(())
+    } else {
+        Err(ControllerError::Config(format!(
+            "the time step dt = {dt} must be a positive finite number"
+        )))
     }
 }

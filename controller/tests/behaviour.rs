@@ -27,6 +27,23 @@ fn a_random_profile_stays_in_range_and_switches_at_random_times() {
         "about one switch per 5 s over 100 s: {}",
         sut.0.len()
     );
+    // The holds are exponential with mean 5 s: over a long profile their mean is near 5 and
+    // their spread is the mean's (an exponential's standard deviation equals its mean). (Short
+    // profiles would not do: the hold that crosses the end is cut off, and it is the longest.)
+    let long = CommandProfile::random(&RANGE, 40_000.0, &mut rng);
+    let holds: Vec<f64> = long.0.windows(2).map(|w| w[1].0 - w[0].0).collect();
+    let n = holds.len() as f64;
+    let mean = holds.iter().sum::<f64>() / n;
+    let sd = (holds.iter().map(|h| (h - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    // ~8000 holds: the mean's standard error is ~0.06 s.
+    assert!(
+        (mean - 5.0).abs() < 0.25,
+        "mean hold {mean} s over {n} holds"
+    );
+    assert!(
+        (sd / mean - 1.0).abs() < 0.1,
+        "sd {sd} s against mean {mean} s"
+    );
     assert_eq!(sut.0[0].0, 0.0);
     assert!(sut.0.iter().all(|&(_, v)| (0.0..=2.0).contains(&v)));
     let (t1, v1) = sut.0[1];
@@ -43,6 +60,13 @@ fn bad_profiles_are_refused() {
             .is_err()
     );
     assert!(CommandProfile(vec![(0.0, f64::NAN)]).validate().is_err());
+    let late = CommandProfile(vec![(1.5, 1.0), (3.0, 2.0)]).validate();
+    assert!(
+        late.unwrap_err()
+            .to_string()
+            .contains("starts at t = 0, this one at t = 1.5")
+    );
+    assert!(CommandProfile(vec![(0.0, 1.0)]).validate().is_ok());
 }
 
 #[test]
@@ -124,7 +148,19 @@ fn the_safety_reward_charges_shortfalls_and_collisions() {
     let sut = SafetyReward::default();
     let safe = sut.reward(0.1, 1.0, 1.0, 0);
     assert_eq!(safe, 0.1);
-    assert!(sut.reward(0.1, 0.05, 1.0, 0) < safe);
-    assert!(sut.reward(0.1, 1.0, 0.0, 0) < safe);
-    assert!(sut.reward(0.1, -0.01, 1.0, 1) < sut.reward(0.1, 0.05, 1.0, 0));
+    // 10 per metre below 0.1 m between drones and below 0.3 m to an obstacle, 1 per collision.
+    let close = |got: f64, expected: f64| (got - expected).abs() < 1e-12;
+    assert!(close(sut.reward(0.1, 0.05, 1.0, 0), 0.1 - 10.0 * 0.05));
+    assert!(close(sut.reward(0.1, 1.0, 0.2, 0), 0.1 - 10.0 * 0.1));
+    assert!(close(
+        sut.reward(0.1, 0.0, 0.0, 0),
+        0.1 - 10.0 * (0.1 + 0.3)
+    ));
+    assert!(close(
+        sut.reward(0.1, -0.01, 1.0, 2),
+        0.1 - 10.0 * 0.11 - 2.0
+    ));
+    // At the minima nothing is charged.
+    assert_eq!(sut.reward(0.1, 0.1, 0.3, 0), safe);
+    assert!(close(sut.reward(-0.2, 1.0, 1.0, 0), -0.2));
 }

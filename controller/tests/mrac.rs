@@ -74,7 +74,8 @@ fn the_lyapunov_function_never_increases_along_a_trajectory() {
     let mut v = sut.lyapunov_value().unwrap();
     for k in 0..20_000 {
         let t = k as f64 * 0.005;
-        sut.step(&DVector::from_element(1, SQUARE.at(t)), 0.005);
+        sut.step(&DVector::from_element(1, SQUARE.at(t)), 0.005)
+            .unwrap();
         let next = sut.lyapunov_value().unwrap();
         assert!(next <= v + 1e-9, "V rose from {v} to {next} at t = {t}");
         v = next;
@@ -118,7 +119,7 @@ fn the_lyapunov_law_of_a_vector_plant_keeps_v_falling_and_tracks() {
             }
             .at(t),
         ]);
-        sut.step(&r, 0.005);
+        sut.step(&r, 0.005).unwrap();
         let next = sut.lyapunov_value().unwrap();
         assert!(next <= v + 1e-9, "V rose from {v} to {next} at t = {t}");
         v = next;
@@ -200,7 +201,8 @@ fn a_switching_reference_is_tracked_on_every_segment_after_its_transient() {
                 .at(t),
             ),
             dt,
-        );
+        )
+        .unwrap();
         let e = (sut.state.s[0] - sut.state.sm[0]).abs();
         let segment = &segments[index];
         if t - segment.start < 3.0 {
@@ -253,11 +255,13 @@ fn the_measured_plant_controller_tracks_a_plant_whose_gains_it_does_not_know() {
         } else {
             -0.5
         };
-        let u = sut.update(
-            &DVector::from_element(1, y),
-            &DVector::from_element(1, r),
-            dt,
-        )[0];
+        let u = sut
+            .update(
+                &DVector::from_element(1, y),
+                &DVector::from_element(1, r),
+                dt,
+            )
+            .unwrap()[0];
         y = plant(y, u);
         errors.push((y - sut.sm[0]).abs());
     }
@@ -309,4 +313,64 @@ fn the_measured_plant_controller_refuses_an_unstable_model_and_wrong_sizes() {
         DVector::from_element(2, 0.0),
     );
     assert!(wrong.is_err());
+}
+
+#[test]
+fn a_step_refuses_vectors_of_the_wrong_length_nan_and_bad_intervals_and_keeps_its_state() {
+    let mut sut = example_5_7(1.0);
+    sut.step(&DVector::from_element(1, 1.0), 0.01).unwrap();
+    let before = sut.state.clone();
+    let message = |e: auc_controller::ControllerError| e.to_string();
+    assert_eq!(
+        message(sut.step(&DVector::from_element(2, 1.0), 0.01).unwrap_err()),
+        "shape mismatch: the reference r has 2 entries, expected 1"
+    );
+    assert!(
+        message(
+            sut.step(&DVector::from_element(1, f64::NAN), 0.01)
+                .unwrap_err()
+        )
+        .contains("the reference r[0] = NaN is not finite")
+    );
+    for dt in [0.0, -0.01, f64::NAN, f64::INFINITY] {
+        assert!(
+            message(sut.step(&DVector::from_element(1, 1.0), dt).unwrap_err())
+                .contains("must be a positive finite number"),
+            "dt = {dt}"
+        );
+    }
+    // A reference so large the state overflows: refused as divergence, the state kept.
+    assert!(matches!(
+        sut.step(&DVector::from_element(1, 1e308), 0.01),
+        Err(auc_controller::ControllerError::Diverged(_))
+    ));
+    assert_eq!(sut.state, before, "refused steps leave the loop as it was");
+}
+
+#[test]
+fn the_measured_plant_controller_refuses_vectors_of_the_wrong_length_and_nan() {
+    let mut sut = AdaptiveController::new(
+        ReferenceModel::scalar(1.0, 1.0),
+        AdaptationLaw::scalar(1.0, 1.0),
+        DVector::from_element(1, 0.0),
+    )
+    .unwrap();
+    let one = DVector::from_element(1, 0.5);
+    let u = sut.update(&one, &one, 0.05).unwrap();
+    assert!(u[0].is_finite());
+    let (phi1, phi2) = (sut.phi1.clone(), sut.phi2.clone());
+    let two = DVector::from_element(2, 0.5);
+    let nan = DVector::from_element(1, f64::NAN);
+    let text =
+        |r: Result<DVector<f64>, auc_controller::ControllerError>| r.unwrap_err().to_string();
+    assert!(text(sut.update(&two, &one, 0.05)).contains("the measured state s has 2 entries"));
+    assert!(text(sut.update(&one, &two, 0.05)).contains("the reference r has 2 entries"));
+    assert!(text(sut.update(&nan, &one, 0.05)).contains("s[0] = NaN is not finite"));
+    assert!(text(sut.update(&one, &nan, 0.05)).contains("r[0] = NaN is not finite"));
+    assert!(text(sut.update(&one, &one, f64::NAN)).contains("dt = NaN"));
+    assert_eq!(
+        (sut.phi1, sut.phi2),
+        (phi1, phi2),
+        "refused updates change no gain"
+    );
 }

@@ -229,7 +229,7 @@ fn the_exported_policy_acts_as_the_agent_does_and_stays_put_while_training_goes_
     let json = dir.join("policy.json");
     let text = std::fs::read_to_string(&json)
         .unwrap()
-        .replace("\"obs_dim\": 4", "\"obs_dim\": 5");
+        .replace("\"act_dim\": 2", "\"act_dim\": 3");
     std::fs::write(&json, text).unwrap();
     let refused = Policy::load(&dir).unwrap_err().to_string();
     assert!(refused.contains("the actor maps"), "{refused}");

@@ -12,6 +12,9 @@ pub struct Cli {
     /// A TOML configuration (see `auc config` for every field and its default).
     #[arg(long, global = true)]
     pub config: Option<PathBuf>,
+    /// Say more: MuJoCo's warnings, and per-episode rows in the tables of `policy eval`.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
@@ -79,7 +82,8 @@ pub struct MracArgs {
     /// Integration step (s).
     #[arg(long, default_value_t = 0.01)]
     pub dt: f64,
-    /// End time (s).
+    /// End time (s). The trace is held in memory and printed at the end, so `--t-end / --dt`
+    /// may be at most 1 000 000 steps.
     #[arg(long = "t-end")]
     pub t_end: f64,
 }
@@ -127,6 +131,9 @@ pub enum PolicyCommand {
         /// Episodes to fly (the drone swarm; seeds 0, 1, ...).
         #[arg(long, default_value_t = 5)]
         episodes: u64,
+        /// Also write every figure, per episode too, as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
     /// Writes the deterministic policy of a training checkpoint on its own (`policy.safetensors`
     /// and `policy.json`, a few hundred kB) into `--out`.

@@ -4,6 +4,7 @@ use std::path::Path;
 
 use anyhow::Context as _;
 use auc_controller::sac::SacConfig;
+use auc_ipc::SettingError;
 use auc_learner::GplvmConfig;
 use auc_sim::swarm::SwarmConfig;
 use serde::{Deserialize, Serialize};
@@ -39,14 +40,31 @@ impl AucConfig {
         };
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading configuration {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("configuration {}", path.display()))
+    }
+
+    /// Parses and checks a configuration's TOML text.
+    ///
+    /// # Errors
+    /// Malformed TOML or an unknown key (with its line and column), or a setting that cannot
+    /// be used (with its full key).
+    pub fn parse(text: &str) -> anyhow::Result<Self> {
         let config: Self =
-            toml::from_str(&text).with_context(|| format!("configuration {}", path.display()))?;
-        config
-            .swarm
-            .layout
-            .validate()
-            .with_context(|| format!("configuration {}", path.display()))?;
+            toml::from_str(text).map_err(|e| anyhow::anyhow!(one_line_toml_error(text, &e)))?;
+        config.validate()?;
         Ok(config)
+    }
+
+    /// Checks every section once, each error naming the setting's full key
+    /// (`learner.learning_rate = NaN: must be a positive finite number`).
+    ///
+    /// # Errors
+    /// The first setting that cannot be used.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        self.swarm.validate().map_err(|e| e.within("swarm"))?;
+        self.learner.validate().map_err(|e| e.within("learner"))?;
+        self.sac.validate().map_err(|e| e.within("sac"))?;
+        self.safety.validate().map_err(|e| e.within("safety"))
     }
 
     /// The configuration as TOML.
@@ -55,5 +73,20 @@ impl AucConfig {
     /// Never in practice (every field is representable).
     pub fn to_toml(&self) -> anyhow::Result<String> {
         Ok(toml::to_string_pretty(self)?)
+    }
+}
+
+/// toml's message on one line, with the line and column where the problem starts (its own
+/// Display draws the offending line over several).
+fn one_line_toml_error(text: &str, error: &toml::de::Error) -> String {
+    let message = error.message().trim().replace('\n', "; ");
+    match error.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            format!("line {line} column {column}: {message}")
+        }
+        None => message,
     }
 }

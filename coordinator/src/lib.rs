@@ -17,22 +17,33 @@ pub use config::AucConfig;
 
 /// Parses the process arguments, runs, and turns an error into a message and exit status 1.
 pub fn main() -> ExitCode {
-    // SAFETY: first thing in the process; no thread exists yet, nothing has used MuJoCo.
-    unsafe { auc_sim::physics::keep_mujoco_log_on_console() };
+    // Parsing starts no thread and touches no MuJoCo.
+    let cli = Cli::parse();
+    // SAFETY: no thread exists yet, nothing has used MuJoCo.
+    unsafe { auc_sim::physics::route_mujoco_log(cli.verbose > 0) };
     // The learner's tensors are small: candle's thread pool costs more than it saves. One
     // thread unless the user says otherwise (RAYON_NUM_THREADS is read when the pool starts).
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         // SAFETY: no other thread exists yet to read the environment concurrently.
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
-    let cli = Cli::parse();
     match run(cli, &mut std::io::stdout().lock()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("auc: {e:#}");
+            eprintln!("auc: {}", one_line(&format!("{e:#}")));
             ExitCode::FAILURE
         }
     }
+}
+
+/// A message on one line: the lines of a message that spans several, trimmed and joined.
+fn one_line(message: &str) -> String {
+    message
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Runs a parsed command, writing its report to `out`.
@@ -41,5 +52,5 @@ pub fn main() -> ExitCode {
 /// Whatever the command reports, with context naming the file or value at fault.
 pub fn run(cli: Cli, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
     let config = AucConfig::load(cli.config.as_deref())?;
-    commands::dispatch(cli.command, &config, out)
+    commands::dispatch(cli.command, &config, cli.verbose > 0, out)
 }

@@ -5,6 +5,7 @@ use auc_controller::ControllerError;
 use auc_controller::behaviour::{CommandRange, SafetyReward, VelocityPlant};
 use auc_controller::sac::{ControlEnv, EnvStep};
 use auc_dm_assets::{DmcTask, SwarmLayout};
+use auc_ipc::{SettingError, setting};
 use auc_sim::dmc::DmcEnv;
 use auc_sim::swarm::SwarmEnv;
 use auc_sim::{Env, Step};
@@ -92,6 +93,17 @@ impl Default for SafetyTask {
             action_repeat: 10,
             reward: SafetyReward::default(),
         }
+    }
+}
+
+impl SafetyTask {
+    /// Checks the section (keys relative to `[safety]`).
+    ///
+    /// # Errors
+    /// The first setting that cannot be used.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        setting::at_least("action_repeat", self.action_repeat, 1)?;
+        self.reward.validate().map_err(|e| e.within("reward"))
     }
 }
 

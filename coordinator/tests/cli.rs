@@ -4,24 +4,26 @@
 // Helpers here are test code too: a panic is the failure report.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::time::Duration;
 
+use common::{auc, stderr};
 use serde::Deserialize;
 
-fn auc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_auc"))
-        .args(args)
-        .output()
-        .expect("the auc binary runs")
+#[test]
+#[should_panic(expected = "watchdog")]
+fn the_watchdog_kills_a_run_that_hangs_and_fails_its_test() {
+    let mut sut = Command::new("sleep");
+    sut.arg("30");
+    common::output_within(sut, Duration::from_millis(300));
 }
 
-fn stderr(output: &Output) -> String {
-    String::from_utf8_lossy(&output.stderr).into_owned()
-}
-
-/// `auc policy eval` of a walker checkpoint on a command profile.
-fn eval_walker(checkpoint: &str, profile: &str) -> Output {
+/// `auc policy eval` of a walker checkpoint on a command profile, the figures also written to
+/// `json`.
+fn eval_walker(checkpoint: &str, profile: &str, json: &Path) -> Output {
     auc(&[
         "policy",
         "eval",
@@ -31,7 +33,13 @@ fn eval_walker(checkpoint: &str, profile: &str) -> Output {
         checkpoint,
         "--command-profile",
         profile,
+        "--json",
+        json.to_str().unwrap(),
     ])
+}
+
+fn read_figures(json: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
 }
 
 fn replay(task: &str, state: &str, actions: &str) -> Output {
@@ -182,19 +190,41 @@ fn a_state_of_the_wrong_size_is_refused_with_both_sizes() {
     );
 }
 
+const NOT_FINITE: &str = "is not a number JSON can hold";
+
 #[test]
-fn nan_in_an_actions_file_is_refused_as_not_json() {
-    let message = replay_error("walker-walk", &walker_state(), "[[0,0,NaN,0,0,0]]");
+fn nan_in_an_actions_file_is_refused_by_place_and_other_bad_json_otherwise() {
+    let message = replay_error(
+        "walker-walk",
+        &walker_state(),
+        "[[0,0,0,0,0,0],\n[0,NaN,0,0,0,0]]",
+    );
     assert!(
-        message.contains("actions.json") && message.contains("NaN"),
+        message.contains("actions.json: line 2 column 4: NaN is not a number JSON can hold"),
+        "{message}"
+    );
+    let message = replay_error(
+        "walker-walk",
+        &walker_state(),
+        "[[0,0,0,0,0,0],\n[0,0,0,0,0,0]",
+    );
+    assert!(
+        message.contains("actions.json")
+            && message.contains("EOF")
+            && !message.contains(NOT_FINITE),
         "{message}"
     );
 }
 
 #[test]
 fn a_state_file_with_an_unexpected_key_is_refused() {
-    let message = replay_error("walker-walk", r#"{"state": [0.0]}"#, "[[0,0,0,0,0,0]]");
-    assert!(message.contains("state.json"), "{message}");
+    let mut state: serde_json::Value = serde_json::from_str(&walker_state()).unwrap();
+    state["extra"] = 1.into();
+    let message = replay_error("walker-walk", &state.to_string(), "[[0,0,0,0,0,0]]");
+    assert!(
+        message.contains("state.json") && message.contains("unknown field `extra`"),
+        "{message}"
+    );
 }
 
 #[test]
@@ -256,6 +286,166 @@ fn the_printed_config_reads_back_and_unknown_keys_are_refused() {
     );
 }
 
+#[test]
+fn every_setting_is_checked_once_and_named_by_its_full_key() {
+    let scratch = Scratch::new("config-values");
+    let cases = [
+        (
+            "[learner]\nlearning_rate = nan\n",
+            "learner.learning_rate = NaN: must be a positive finite number",
+        ),
+        (
+            "[learner]\ninducing = 0\n",
+            "learner.inducing = 0: must be at least 1",
+        ),
+        (
+            "[learner]\nfinal_learning_rate_fraction = 2.0\n",
+            "learner.final_learning_rate_fraction = 2: must lie in (0, 1]",
+        ),
+        (
+            "[sac]\ngamma = inf\n",
+            "sac.gamma = inf: must lie in [0, 1]",
+        ),
+        (
+            "[sac]\nhidden = [64, 0]\n",
+            "sac.hidden[1] = 0: must be at least 1",
+        ),
+        (
+            "[sac]\nbatch_size = 512\nbuffer_capacity = 100\n",
+            "sac.buffer_capacity = 100: must be at least 512",
+        ),
+        (
+            "[swarm]\nepisode_steps = 0\n",
+            "swarm.episode_steps = 0: must be at least 1",
+        ),
+        (
+            "[swarm]\nstart_jitter = -inf\n",
+            "swarm.start_jitter = -inf: must be a finite number ≥ 0",
+        ),
+        (
+            "[swarm.gains]\ncentroid_length = 0.0\n",
+            "swarm.gains.centroid_length = 0: must be a positive finite number",
+        ),
+        (
+            "[swarm.layout]\nn_drones = 0\n",
+            "swarm.layout.n_drones = 0: must be at least 1",
+        ),
+        (
+            "[swarm.layout]\ngoal = [8.0, nan]\n",
+            "swarm.layout.goal[1] = NaN: must be a finite number",
+        ),
+        (
+            "[safety]\naction_repeat = 0\n",
+            "safety.action_repeat = 0: must be at least 1",
+        ),
+        (
+            "[safety.reward]\nshortfall_weight = nan\n",
+            "safety.reward.shortfall_weight = NaN: must be a finite number ≥ 0",
+        ),
+    ];
+    for (i, (text, expected)) in cases.iter().enumerate() {
+        let file = scratch.file(&format!("c{i}.toml"), text);
+        let output = auc(&["--config", &file, "config"]);
+        assert!(!output.status.success(), "case {i} was accepted");
+        let message = stderr(&output);
+        assert!(
+            message.contains(&format!("c{i}.toml")) && message.contains(expected),
+            "case {i}: {message}"
+        );
+    }
+}
+
+#[test]
+fn mujocos_compiler_warnings_show_only_when_asked_for() {
+    // dm_control's cheetah XML sets `settotalmass`, which MuJoCo 3.17's compiler calls
+    // deprecated.
+    let quiet = auc(&["sim", "info", "--domain", "cheetah-run"]);
+    assert!(quiet.status.success());
+    assert_eq!(stderr(&quiet), "", "normal output is clean");
+    let verbose = auc(&["-v", "sim", "info", "--domain", "cheetah-run"]);
+    assert!(verbose.status.success());
+    let message = stderr(&verbose);
+    assert!(
+        message.starts_with("auc: MuJoCo warning: ") && message.contains("settotalmass"),
+        "{message}"
+    );
+    assert_eq!(verbose.stdout, quiet.stdout);
+}
+
+#[test]
+fn every_error_a_user_can_cause_is_one_line_naming_what_and_why() {
+    let scratch = Scratch::new("one-line");
+    let unknown_key = scratch.file("unknown.toml", "seed = 1\n[swarm]\nn_sub_step = 3\n");
+    let bad_toml = scratch.file("broken.toml", "[swarm\nseed = 1\n");
+    let nan_actions = scratch.file("actions.json", "[[0,0,NaN,0,0,0]]");
+    let state = scratch.file("state.json", &walker_state());
+    let runs: [&[&str]; 5] = [
+        &["--config", &unknown_key, "config"],
+        &["--config", &bad_toml, "config"],
+        &["sim", "info", "--domain", "humanoid-run"],
+        &[
+            "sim",
+            "replay",
+            "--domain",
+            "walker-walk",
+            "--state",
+            &state,
+            "--actions",
+            &nan_actions,
+        ],
+        &[
+            "policy",
+            "eval",
+            "--domain",
+            "walker-walk",
+            "--checkpoint",
+            "/nonexistent",
+            "--command-profile",
+            &nan_actions,
+        ],
+    ];
+    for args in runs {
+        let output = auc(args);
+        assert_eq!(output.status.code(), Some(1), "{args:?}");
+        let message = stderr(&output);
+        assert!(
+            message.starts_with("auc: ") && message.ends_with('\n') && message.lines().count() == 1,
+            "{args:?}: {message:?}"
+        );
+    }
+    let message = stderr(&auc(&["--config", &unknown_key, "config"]));
+    assert!(
+        message.contains("unknown.toml: line 3 column 1: unknown field `n_sub_step`"),
+        "{message}"
+    );
+}
+
+#[test]
+fn a_policy_file_whose_sizes_do_not_fit_is_refused_not_a_crash() {
+    let scratch = Scratch::new("short-norm");
+    let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/walker-walk");
+    for file in ["policy.json", "policy.safetensors", "config.toml"] {
+        std::fs::copy(committed.join(file), scratch.0.join(file)).unwrap();
+    }
+    let json = scratch.0.join("policy.json");
+    let mut policy: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    policy["norm"]["m2"].as_array_mut().unwrap().truncate(3);
+    std::fs::write(&json, policy.to_string()).unwrap();
+    let profile = scratch.file("profile.json", "[[0, 1.0]]");
+    let output = eval_walker(
+        scratch.0.to_str().unwrap(),
+        &profile,
+        &scratch.0.join("eval.json"),
+    );
+    assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
+    let message = stderr(&output);
+    assert!(
+        message.contains("policy.json: norm.m2 has 3 entries, expected 25"),
+        "{message}"
+    );
+}
+
 fn learn(args: &[&str]) -> Output {
     let mut all = vec!["learn"];
     all.extend_from_slice(args);
@@ -304,12 +494,19 @@ fn learn_predicts_every_pdp_at_every_requested_time() {
             .all(|row| row.len() == 4 && row.iter().all(|v| v.is_finite()))
     );
     assert!(sut.var.iter().flatten().all(|&v| v >= 0.0));
-    // The PDP the feedback named follows it.
-    assert!(
-        (sut.mean[2][0] - (1.0 + 0.5 * 1.1f64.sin())).abs() < 0.3,
-        "{:?}",
-        sut.mean[2]
-    );
+    // The PDPs the feedback named follow it in time (measured here: within 0.007 at every
+    // requested time; a model that ignored time would sit near the feedback's mean, 1.35, and
+    // be 0.35 off at t = 0).
+    for (row, t) in [0.0, 5.5, 11.0, 20.25].iter().enumerate() {
+        let a = 1.0 + 0.5 * (t / 10.0f64).sin();
+        for (d, truth) in [(0, a), (2, 1.5 - 0.3 * a)] {
+            assert!(
+                (sut.mean[row][d] - truth).abs() < 0.02,
+                "PDP {d} at {t} s: {} against {truth}",
+                sut.mean[row][d]
+            );
+        }
+    }
 
     let again = learn(&args);
     assert_eq!(
@@ -349,7 +546,16 @@ fn bad_feedback_is_refused_by_line_and_field() {
             "line 1",
             "outside the episode [0, 30]",
         ),
-        ("{\"t\": 1, \"observed\": {\"0\": NaN}}\n", "line 1", "NaN"),
+        (
+            "{\"t\": 1, \"observed\": {\"0\": NaN}}\n",
+            "line 1",
+            "line 1 column 28: NaN is not a number JSON can hold",
+        ),
+        (
+            "{\"t\": 1, \"observed\": {\"0\": 1.0}\n",
+            "line 1",
+            "EOF while parsing",
+        ),
         (
             "{\"t\": 1, \"observed\": {\"0\": \"increase\"}}\n",
             "line 1",
@@ -371,6 +577,11 @@ fn bad_feedback_is_refused_by_line_and_field() {
         assert!(
             message.contains(line) && message.contains(field),
             "case {i}: {message}"
+        );
+        assert_eq!(
+            message.contains(NOT_FINITE),
+            text.contains("NaN"),
+            "case {i}: only a NaN is called one: {message}"
         );
     }
     let output = learn(&["--feedback", "x", "--times", &times]);
@@ -448,6 +659,31 @@ fn mrac_refuses_malformed_options_by_name() {
     assert!(run("1,0", "2,2", "square:1:20").contains("uncontrollable"));
 }
 
+#[test]
+fn mrac_refuses_more_steps_than_it_can_hold_instead_of_running_out_of_memory() {
+    let output = auc(&[
+        "mrac",
+        "--plant",
+        "1,0.5",
+        "--reference-model",
+        "2,2",
+        "--gamma",
+        "1",
+        "--input",
+        "square:1:20",
+        "--dt",
+        "1e-3",
+        "--t-end",
+        "1e9",
+    ]);
+    assert!(!output.status.success());
+    let message = stderr(&output);
+    assert!(
+        message.contains("is 1e12 steps; auc mrac records at most 1e6"),
+        "{message}"
+    );
+}
+
 const TINY_SAC: &str =
     "[sac]\nhidden = [16, 16]\nbatch_size = 16\nbuffer_capacity = 5000\nlearning_starts = 50\n";
 
@@ -500,10 +736,42 @@ fn train_checkpoints_resumes_and_the_policy_can_be_evaluated() {
     );
     assert!(text.contains("to step 2000 (2 episodes)"), "{text}");
 
+    // Retraining from nothing, uninterrupted, writes the same policy to the byte as the run
+    // that was stopped and resumed (what the README claims of the committed policies).
+    let fresh = scratch.0.join("walker-fresh");
+    let retrain = auc(&[
+        "--config",
+        &config,
+        "train",
+        "--domain",
+        "walker-walk",
+        "--steps",
+        "1500",
+        "--out",
+        fresh.to_str().unwrap(),
+    ]);
+    assert!(retrain.status.success(), "{}", stderr(&retrain));
+    for file in ["policy.safetensors", "policy.json"] {
+        let a = std::fs::read(Path::new(out).join(file)).unwrap();
+        let b = std::fs::read(fresh.join(file)).unwrap();
+        assert!(
+            a == b,
+            "{file} differs between the resumed run and a fresh one"
+        );
+    }
+
     let profile = scratch.file("profile.json", "[[0, 0.5], [12.5, 1.5]]");
-    let eval = eval_walker(out, &profile);
+    let figures = scratch.0.join("eval.json");
+    let eval = eval_walker(out, &profile, &figures);
     assert!(eval.status.success(), "{}", stderr(&eval));
-    let result: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let table = String::from_utf8_lossy(&eval.stdout);
+    assert!(
+        table.contains("walker-walk: one 1000-step episode following")
+            && table.contains("  mean |tracking error|")
+            && table.contains("figures written to"),
+        "{table}"
+    );
+    let result = read_figures(&figures);
     assert_eq!(result["steps"], 1000);
     assert!(
         result["mean_abs_tracking_error"]
@@ -534,8 +802,10 @@ fn train_checkpoints_resumes_and_the_policy_can_be_evaluated() {
         stderr(&export)
     );
     assert!(!exported.join("agent.safetensors").exists());
-    let again = eval_walker(exported.to_str().unwrap(), &profile);
-    assert_eq!(again.stdout, eval.stdout, "{}", stderr(&again));
+    let again_figures = scratch.0.join("again.json");
+    let again = eval_walker(exported.to_str().unwrap(), &profile, &again_figures);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert_eq!(read_figures(&again_figures), result);
 
     let wrong = auc(&[
         "--config",
@@ -550,7 +820,7 @@ fn train_checkpoints_resumes_and_the_policy_can_be_evaluated() {
     ]);
     assert!(!wrong.status.success() && stderr(&wrong).contains("holds a walker-walk checkpoint"));
     let bad_profile = scratch.file("bad.json", "[[0, 0.5], [0, 1.5]]");
-    let eval = eval_walker(out, &bad_profile);
+    let eval = eval_walker(out, &bad_profile, &figures);
     assert!(!eval.status.success() && stderr(&eval).contains("start times must increase"));
 }
 
@@ -575,18 +845,45 @@ fn the_swarm_safety_model_trains_on_pdp_actions() {
 
     // The evaluation flies the model and the default PDPs over the same seeds, on the swarm the
     // checkpoint was trained with.
-    let eval = auc(&[
-        "policy",
-        "eval",
-        "--domain",
-        "drone-swarm",
-        "--checkpoint",
-        out.to_str().unwrap(),
-        "--episodes",
-        "2",
-    ]);
-    assert!(eval.status.success(), "{}", stderr(&eval));
-    let result: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let figures = scratch.0.join("eval.json");
+    let eval_swarm = |verbose: bool| {
+        let mut args = vec![
+            "policy",
+            "eval",
+            "--domain",
+            "drone-swarm",
+            "--checkpoint",
+            out.to_str().unwrap(),
+            "--episodes",
+            "2",
+            "--json",
+            figures.to_str().unwrap(),
+        ];
+        if verbose {
+            args.push("-v");
+        }
+        let eval = auc(&args);
+        assert!(eval.status.success(), "{}", stderr(&eval));
+        String::from_utf8(eval.stdout).unwrap()
+    };
+    // A person reads a short table; per-episode rows only with -v.
+    let table = eval_swarm(false);
+    assert!(
+        table.contains("drone-swarm: 2 episodes (seeds 0 to 1), mean per episode")
+            && table.contains("safety model")
+            && table.contains("  steps under a minimum clearance")
+            && !table.contains("per episode:"),
+        "{table}"
+    );
+    assert!(table.lines().count() <= 10, "{table}");
+    let verbose = eval_swarm(true);
+    assert!(
+        verbose.starts_with(&table[..table.find("figures written").unwrap()])
+            && verbose.contains("safety model, per episode:")
+            && verbose.contains("default PDPs, per episode:"),
+        "{verbose}"
+    );
+    let result = read_figures(&figures);
     assert_eq!(result["per_episode"]["seeds"], serde_json::json!([0, 1]));
     for who in ["safety_model", "default_pdps"] {
         let episodes = result["per_episode"][who].as_array().unwrap();
@@ -606,7 +903,7 @@ fn the_swarm_safety_model_trains_on_pdp_actions() {
     ]);
     assert!(!walker.status.success() && stderr(&walker).contains("needs --command-profile"));
     let profile = scratch.file("profile.json", "[[0, 1.0]]");
-    let walker = eval_walker(out.to_str().unwrap(), &profile);
+    let walker = eval_walker(out.to_str().unwrap(), &profile, &figures);
     assert!(
         !walker.status.success() && stderr(&walker).contains("holds a drone-swarm policy"),
         "{}",

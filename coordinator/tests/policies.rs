@@ -5,25 +5,30 @@
 // Test code: a panic is the failure report.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// `auc ARGS --json FILE` from the repository root: the figures it wrote.
 fn auc_json(args: &[&str]) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_auc"))
-        .current_dir(root())
-        .args(args)
-        .output()
-        .expect("the auc binary runs");
+    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let json = std::env::temp_dir().join(format!("auc-policies-{}-{n}.json", std::process::id()));
+    let mut all = args.to_vec();
+    all.extend(["--json", json.to_str().unwrap()]);
+    let out = common::auc_in(Some(&root()), &all);
     assert!(
         out.status.success(),
         "auc {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
+        common::stderr(&out)
     );
-    serde_json::from_slice(&out.stdout).unwrap()
+    let text = std::fs::read_to_string(&json).unwrap();
+    let _ = std::fs::remove_file(&json);
+    serde_json::from_str(&text).unwrap()
 }
 
 fn check_behaviour(domain: &str, profile_prefix: &str) {

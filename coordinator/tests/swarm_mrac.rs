@@ -25,7 +25,7 @@ fn spacing(positions: &[[f64; 2]]) -> f64 {
 }
 
 #[test]
-fn mrac_makes_the_swarms_spacing_follow_a_switching_reference_without_overshoot() {
+fn mrac_makes_the_swarms_spacing_follow_a_switching_reference_with_bounded_overshoot() {
     let gains = FieldGains {
         goal: 0.0,
         ..FieldGains::default()
@@ -84,12 +84,14 @@ fn mrac_makes_the_swarms_spacing_follow_a_switching_reference_without_overshoot(
         }
         let r = segments[index].pdps[0];
         let s = spacing(env.positions());
-        let u = controller.update(
-            &DVector::from_element(1, s),
-            &DVector::from_element(1, r),
-            dt,
-        )[0]
-        .clamp(range.low, range.high);
+        let u = controller
+            .update(
+                &DVector::from_element(1, s),
+                &DVector::from_element(1, r),
+                dt,
+            )
+            .unwrap()[0]
+            .clamp(range.low, range.high);
         env.step(&[t_ca, u, t_or, 4.0]).unwrap();
         log.push((t, r, s, u));
     }
@@ -111,8 +113,11 @@ fn mrac_makes_the_swarms_spacing_follow_a_switching_reference_without_overshoot(
             worst < 0.01,
             "segment {i}: spacing off the reference {r} by {worst}"
         );
-        // Without overshoot past a quarter of the step, and with the applied threshold inside
-        // the PDP's range and not pinned at a bound at the end.
+        // Overshoot, measured here: 0.0008 and 0.0004 m on the two 0.3 m widening steps
+        // (0.3 %, bounded at 1 %), 0.085 m on the 0.4 m tightening step (21 %, bounded at 25 %:
+        // the drones coast inward past the new spacing before the lowered repulsion threshold
+        // catches them). The applied threshold stays inside the PDP's range and is not pinned at
+        // a bound at the end.
         if i > 0 {
             let previous = segments[i - 1].pdps[0];
             let step = r - previous;
@@ -120,8 +125,9 @@ fn mrac_makes_the_swarms_spacing_follow_a_switching_reference_without_overshoot(
                 .iter()
                 .map(|p| (p.2 - r) * step.signum())
                 .fold(0.0, f64::max);
+            let bound = if step > 0.0 { 0.01 } else { 0.25 };
             assert!(
-                overshoot <= 0.25 * step.abs(),
+                overshoot <= bound * step.abs(),
                 "segment {i}: overshoot {overshoot} on a step of {step}"
             );
         }

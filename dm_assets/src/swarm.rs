@@ -9,6 +9,7 @@
 
 use std::fmt::Write as _;
 
+use auc_ipc::{SettingError, setting};
 use serde::{Deserialize, Serialize};
 
 use crate::AssetError;
@@ -110,8 +111,8 @@ impl SwarmLayout {
     /// Checks that the layout can be built and simulated.
     ///
     /// # Errors
-    /// [`AssetError::Layout`] naming the offending field.
-    pub fn validate(&self) -> Result<(), AssetError> {
+    /// The first setting that cannot be used, its key relative to the layout.
+    pub fn validate(&self) -> Result<(), SettingError> {
         let positive = [
             ("drone_radius", self.drone_radius),
             ("drone_mass", self.drone_mass),
@@ -125,25 +126,18 @@ impl SwarmLayout {
             ("max_speed", self.max_speed),
         ];
         for (name, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(AssetError::Layout(format!(
-                    "{name} must be a positive number, got {value}"
-                )));
+            setting::positive(name, value)?;
+        }
+        setting::at_least("n_drones", self.n_drones, 1)?;
+        for (name, point) in [("start", self.start), ("goal", self.goal)] {
+            for (i, c) in point.iter().enumerate() {
+                setting::finite(&format!("{name}[{i}]"), *c)?;
             }
-        }
-        if self.n_drones == 0 {
-            return Err(AssetError::Layout("n_drones must be at least 1".into()));
-        }
-        let finite2 = |v: [f64; 2]| v.iter().all(|c| c.is_finite());
-        if !finite2(self.start) || !finite2(self.goal) {
-            return Err(AssetError::Layout("start and goal must be finite".into()));
         }
         for (i, o) in self.obstacles.iter().enumerate() {
-            if !(o.x.is_finite() && o.y.is_finite() && o.radius.is_finite() && o.radius > 0.0) {
-                return Err(AssetError::Layout(format!(
-                    "obstacle {i} needs finite x, y and a positive radius, got {o:?}"
-                )));
-            }
+            setting::finite(&format!("obstacles[{i}].x"), o.x)?;
+            setting::finite(&format!("obstacles[{i}].y"), o.y)?;
+            setting::positive(&format!("obstacles[{i}].radius"), o.radius)?;
         }
         Ok(())
     }
@@ -165,7 +159,8 @@ impl SwarmLayout {
     /// # Errors
     /// [`AssetError::Layout`] when [`Self::validate`] refuses the layout.
     pub fn mjcf(&self) -> Result<String, AssetError> {
-        self.validate()?;
+        self.validate()
+            .map_err(|e| AssetError::Layout(e.to_string()))?;
         let mut xml = String::new();
         // Writing into a String cannot fail.
         let _ = self.write_mjcf(&mut xml);

@@ -68,11 +68,8 @@ impl FeedbackItem {
     /// [`LearnerError::Parse`] for malformed JSON or fields, [`FeedbackError::UnknownPdp`] for a
     /// key that is not a PDP index of `space`.
     pub fn from_json(text: &str, space: &PdpSpace) -> Result<Self, LearnerError> {
-        let value: Value = serde_json::from_str(text).map_err(|e| {
-            LearnerError::Parse(format!(
-                "invalid JSON (NaN and Infinity are not JSON numbers): {e}"
-            ))
-        })?;
+        let value: Value = auc_ipc::json::from_str(text)
+            .map_err(|e| LearnerError::Parse(format!("invalid JSON: {e}")))?;
         Self::from_value(&value, space)
     }
 
@@ -396,7 +393,7 @@ fn parse_record(
     space: &PdpSpace,
     expected_seq: u64,
 ) -> Result<LogRecord, LearnerError> {
-    let value: Value = serde_json::from_str(line)
+    let value: Value = auc_ipc::json::from_str(line)
         .map_err(|e| LearnerError::Parse(format!("invalid JSON: {e}")))?;
     let seq = value.get("seq").and_then(Value::as_u64);
     if seq != Some(expected_seq) {

@@ -32,6 +32,7 @@
 //! Units: targets are standardised per PDP ([`crate::data::Standardizer`]), times scaled to
 //! `[0, 1]` by the episode duration.
 
+use auc_ipc::{SettingError, setting};
 use candle_core::{D, DType, Device, Tensor, Var};
 use nalgebra::{DMatrix, SymmetricEigen};
 use rand::{Rng, SeedableRng};
@@ -109,6 +110,41 @@ impl Default for GplvmConfig {
             signal_variance: 1.0,
             seed: 0,
         }
+    }
+}
+
+impl GplvmConfig {
+    /// Checks every setting (keys relative to the `[learner]` section).
+    ///
+    /// # Errors
+    /// The first setting that cannot be used.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        for (key, value) in [
+            ("latent_dims", self.latent_dims),
+            ("inducing", self.inducing),
+            ("batch_size", self.batch_size),
+            ("latent_samples", self.latent_samples),
+            ("initial_iterations", self.initial_iterations),
+            ("prior_refresh", self.prior_refresh),
+            ("quadrature_points", self.quadrature_points),
+        ] {
+            setting::at_least(key, value, 1)?;
+        }
+        for (key, value) in [
+            ("learning_rate", self.learning_rate),
+            ("time_lengthscale", self.time_lengthscale),
+            ("latent_white_noise", self.latent_white_noise),
+            ("noise", self.noise),
+            ("jitter", self.jitter),
+            ("signal_variance", self.signal_variance),
+        ] {
+            setting::positive(key, value)?;
+        }
+        setting::fraction(
+            "final_learning_rate_fraction",
+            self.final_learning_rate_fraction,
+        )?;
+        Ok(())
     }
 }
 
@@ -238,16 +274,9 @@ impl Gplvm {
                 dims.saturating_sub(1).max(1)
             )));
         }
-        if config.inducing == 0 || config.batch_size == 0 || config.latent_samples == 0 {
-            return Err(model_error(
-                "inducing, batch_size and latent_samples must be at least 1",
-            ));
-        }
-        if config.quadrature_points == 0 || config.prior_refresh == 0 {
-            return Err(model_error(
-                "quadrature_points and prior_refresh must be at least 1",
-            ));
-        }
+        config
+            .validate()
+            .map_err(|e| model_error(e.within("learner").to_string()))?;
         for s in samples {
             s.validate(space)?;
         }

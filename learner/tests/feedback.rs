@@ -96,7 +96,15 @@ fn bad_items_are_refused_by_field() {
     assert!(err(r#"{"t": 1, "observed": {"2": 9.0}}"#).contains(
         "observed[\"2\"] (repulsive obstacle threshold) = 9 is outside its range [0.1, 3]"
     ));
-    assert!(err(r#"{"t": 1, "observed": {"0": NaN}}"#).contains("NaN"));
+    assert!(
+        err(r#"{"t": 1, "observed": {"0": NaN}}"#)
+            .contains("line 1 column 28: NaN is not a number JSON can hold")
+    );
+    let malformed = err(r#"{"t": 1, "observed": {"0": 1.0}"#);
+    assert!(
+        malformed.contains("EOF while parsing") && !malformed.contains("JSON can hold"),
+        "{malformed}"
+    );
     assert!(err(r#"{"t": 1, "observed": {"0": "more"}}"#).contains("\"more\""));
     assert!(err(r#"{"t": 1, "observed": {}}"#).contains("names no PDP"));
     assert!(err(r#"{"observed": {"0": 1.0}}"#).contains("missing field \"t\""));

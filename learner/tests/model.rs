@@ -107,8 +107,18 @@ fn a_warm_start_keeps_what_was_learned_and_takes_in_the_new_item() {
     // Where feedback already was, the prediction stays put.
     assert!((after.mean[0][1] - before.mean[0][1]).abs() < 0.1);
     // Where the new item is, the named PDP moved to it and the others followed.
-    assert!((after.mean[1][0] - truth(far)[0]).abs() < (before.mean[1][0] - truth(far)[0]).abs());
+    let gap = |p: &auc_learner::Prediction, d: usize| (p.mean[1][d] - truth(far)[d]).abs();
+    assert!(gap(&after, 0) < gap(&before, 0));
     assert!(after.var[1][0] < before.var[1][0]);
+    for d in 1..3 {
+        assert!(
+            gap(&after, d) < gap(&before, d),
+            "PDP {d}, not named, at {far} s: {} → {} against the truth {}",
+            before.mean[1][d],
+            after.mean[1][d],
+            truth(far)[d]
+        );
+    }
     samples.push(new);
     assert!(sut.iterations() > sut.config().initial_iterations);
 }

@@ -3,7 +3,9 @@
 
 use auc_dm_assets::ModelFiles;
 use mujoco_rs::mujoco_c::{mjtDisableBit, mjtState, mjtWarning};
-use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use mujoco_rs::prelude::{MjData, MjLogMessage, MjModel, MjtLogLevel, MjtObjBase};
 use mujoco_rs::wrappers::mj_auxiliary::MjVfs;
 
 use crate::SimError;
@@ -24,15 +26,46 @@ const WARNING_NAMES: [&str; mjtWarning::mjNWARNING as usize] = [
     "mjWARN_BADCTRL",
 ];
 
-/// Stops MuJoCo from appending its messages to `MUJOCO_LOG.TXT` in the working directory; they
-/// still reach the console (standard error).
+/// Whether MuJoCo's warnings are printed (`auc -v`); see [`route_mujoco_log`].
+static SHOW_MUJOCO_WARNINGS: AtomicBool = AtomicBool::new(false);
+/// MuJoCo warnings held back since the process started.
+static HELD_MUJOCO_WARNINGS: AtomicUsize = AtomicUsize::new(0);
+
+/// Routes MuJoCo's messages through the program: nothing goes to `MUJOCO_LOG.TXT` in the
+/// working directory; errors are always printed to standard error (`auc: MuJoCo error: ..`);
+/// warnings — the dm_control cheetah's "settotalmass is deprecated" from the compiler, say —
+/// only when `show_warnings` is set, and otherwise counted ([`held_mujoco_warnings`]); info
+/// messages are dropped.
 ///
 /// # Safety
 /// No other thread may use MuJoCo during the call: call it first thing in `main`.
-pub unsafe fn keep_mujoco_log_on_console() {
+pub unsafe fn route_mujoco_log(show_warnings: bool) {
+    use mujoco_rs::prelude::set_log_handler;
     use mujoco_rs::wrappers::mj_logging::{log_config, set_log_config};
+    SHOW_MUJOCO_WARNINGS.store(show_warnings, Ordering::Relaxed);
     // SAFETY: the caller guarantees no other thread uses MuJoCo.
-    unsafe { set_log_config(log_config().with_logto_file(false)) };
+    unsafe {
+        set_log_config(log_config().with_logto_file(false));
+        set_log_handler(mujoco_message);
+    }
+}
+
+/// MuJoCo warnings held back so far (those [`route_mujoco_log`] did not print).
+pub fn held_mujoco_warnings() -> usize {
+    HELD_MUJOCO_WARNINGS.load(Ordering::Relaxed)
+}
+
+fn mujoco_message(message: &MjLogMessage) {
+    let level = match message.level() {
+        MjtLogLevel::mjLOG_ERROR => "error",
+        MjtLogLevel::mjLOG_WARNING if SHOW_MUJOCO_WARNINGS.load(Ordering::Relaxed) => "warning",
+        MjtLogLevel::mjLOG_WARNING => {
+            HELD_MUJOCO_WARNINGS.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        MjtLogLevel::mjLOG_INFO | MjtLogLevel::mjLOG_DEBUG => return,
+    };
+    eprintln!("auc: MuJoCo {level}: {}", message.subject().trim());
 }
 
 /// A compiled model with one data instance.

@@ -33,6 +33,7 @@
 //! ends when every drone is within the goal radius, or after `episode_steps` control steps.
 
 use auc_dm_assets::SwarmLayout;
+use auc_ipc::{SettingError, setting};
 use mujoco_rs::prelude::MjtObjBase;
 use serde::{Deserialize, Serialize};
 
@@ -118,6 +119,43 @@ impl Default for SwarmConfig {
             collision_penalty: 1.0,
             start_jitter: 0.15,
         }
+    }
+}
+
+impl FieldGains {
+    /// Checks every gain and length (keys relative to `[swarm.gains]`).
+    ///
+    /// # Errors
+    /// The first that cannot be used: every one must be a positive finite number.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        for (key, value) in [
+            ("goal", self.goal),
+            ("goal_speed", self.goal_speed),
+            ("obstacle", self.obstacle),
+            ("obstacle_length", self.obstacle_length),
+            ("centroid_attraction", self.centroid_attraction),
+            ("centroid_repulsion", self.centroid_repulsion),
+            ("centroid_length", self.centroid_length),
+        ] {
+            setting::positive(key, value)?;
+        }
+        Ok(())
+    }
+}
+
+impl SwarmConfig {
+    /// Checks the whole section (keys relative to `[swarm]`).
+    ///
+    /// # Errors
+    /// The first setting that cannot be used.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        self.layout.validate().map_err(|e| e.within("layout"))?;
+        self.gains.validate().map_err(|e| e.within("gains"))?;
+        setting::at_least("n_sub_steps", self.n_sub_steps, 1)?;
+        setting::at_least("episode_steps", self.episode_steps, 1)?;
+        setting::non_negative("collision_penalty", self.collision_penalty)?;
+        setting::non_negative("start_jitter", self.start_jitter)?;
+        Ok(())
     }
 }
 

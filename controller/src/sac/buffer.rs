@@ -104,8 +104,49 @@ impl RunningNorm {
         }
     }
 
+    /// Checks statistics read from a file against the observation width `dim`: one mean and one
+    /// sum of squares per entry, finite, a count and a clip that can be used.
+    ///
+    /// # Errors
+    /// A message naming the field (`norm.m2 has 3 entries, expected 25`).
+    pub fn check(&self, dim: usize) -> Result<(), String> {
+        for (field, values) in [("mean", &self.mean), ("m2", &self.m2)] {
+            if values.len() != dim {
+                return Err(format!(
+                    "norm.{field} has {} entries, expected {dim}",
+                    values.len()
+                ));
+            }
+            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                return Err(format!("norm.{field}[{i}] = {} is not finite", values[i]));
+            }
+        }
+        if let Some(i) = self.m2.iter().position(|&v| v < 0.0) {
+            return Err(format!("norm.m2[{i}] = {} is negative", self.m2[i]));
+        }
+        if !(self.count.is_finite() && self.count >= 0.0) {
+            return Err(format!(
+                "norm.count = {} must be a finite number ≥ 0",
+                self.count
+            ));
+        }
+        if !(self.clip.is_finite() && self.clip > 0.0) {
+            return Err(format!(
+                "norm.clip = {} must be a positive finite number",
+                self.clip
+            ));
+        }
+        Ok(())
+    }
+
     /// `(x − mean) / std`, clipped; identity-scaled while fewer than two observations are in.
+    /// Statistics of no entries (which [`Self::check`] refuses for a positive width) leave
+    /// `x` as it is.
     pub fn normalize_into(&self, x: &[f32], out: &mut Vec<f32>) {
+        if self.mean.is_empty() || self.m2.len() != self.mean.len() {
+            out.extend_from_slice(x);
+            return;
+        }
         for (i, &v) in x.iter().enumerate() {
             let d = i % self.mean.len();
             let var = if self.count > 1.0 {

@@ -14,6 +14,8 @@ pub mod policy;
 use std::collections::HashMap;
 use std::path::Path;
 
+use auc_ipc::SettingError;
+use auc_ipc::setting;
 use candle_core::{Device, Tensor, Var};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -110,6 +112,37 @@ impl Default for SacConfig {
     }
 }
 
+impl SacConfig {
+    /// Checks every setting (keys relative to the `[sac]` section).
+    ///
+    /// # Errors
+    /// The first setting that cannot be used.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        for (i, &width) in self.hidden.iter().enumerate() {
+            let key = format!("hidden[{i}]");
+            setting::at_least(&key, width, 1)?;
+            if width > MAX_HIDDEN_WIDTH {
+                return Err(SettingError::new(
+                    key,
+                    width,
+                    format!("must be at most {MAX_HIDDEN_WIDTH}"),
+                ));
+            }
+        }
+        setting::at_least("batch_size", self.batch_size, 1)?;
+        setting::at_least("buffer_capacity", self.buffer_capacity, self.batch_size)?;
+        setting::within("gamma", self.gamma, 0.0, 1.0)?;
+        setting::fraction("tau", self.tau)?;
+        setting::positive("learning_rate", self.learning_rate)?;
+        setting::positive("initial_alpha", self.initial_alpha)?;
+        if let Some(entropy) = self.target_entropy {
+            setting::finite("target_entropy", entropy)?;
+        }
+        setting::positive("observation_clip", self.observation_clip)?;
+        Ok(())
+    }
+}
+
 /// Losses and temperature of one update.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct UpdateStats {
@@ -143,6 +176,12 @@ pub struct Sac {
     device: Device,
 }
 
+const GIB: f64 = (1u64 << 30) as f64;
+/// The most memory a replay buffer may take (`buffer_capacity` × the transition's size).
+pub const MAX_REPLAY_BYTES: f64 = 16.0 * GIB;
+/// The widest hidden layer the settings accept.
+pub const MAX_HIDDEN_WIDTH: usize = 16_384;
+
 const LOG_STD_MIN: f64 = -20.0;
 const LOG_STD_MAX: f64 = 2.0;
 
@@ -160,20 +199,67 @@ struct State {
     extra: serde_json::Value,
 }
 
+impl State {
+    /// Checks the sizes and counts of a state read from `agent.json` against each other.
+    fn check(&self) -> Result<(), String> {
+        self.config
+            .validate()
+            .map_err(|e| e.within("config").to_string())?;
+        if self.obs_dim == 0 || self.act_dim == 0 {
+            return Err(format!(
+                "obs_dim = {} and act_dim = {} must both be positive",
+                self.obs_dim, self.act_dim
+            ));
+        }
+        self.norm.check(self.obs_dim)?;
+        let capacity = self.config.buffer_capacity;
+        if self.buffer_len > capacity {
+            return Err(format!(
+                "buffer_len = {} exceeds config.buffer_capacity = {capacity}",
+                self.buffer_len
+            ));
+        }
+        // The ring fills from 0 and wraps only once full.
+        let pos_fits = if self.buffer_len < capacity {
+            self.buffer_pos == self.buffer_len
+        } else {
+            self.buffer_pos < capacity
+        };
+        if !pos_fits {
+            return Err(format!(
+                "buffer_pos = {} does not fit buffer_len = {} in a buffer of {capacity}",
+                self.buffer_pos, self.buffer_len
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Sac {
     /// A fresh agent.
     ///
     /// # Errors
     /// [`ControllerError::Config`] for zero sizes or a batch larger than the buffer.
     pub fn new(obs_dim: usize, act_dim: usize, config: SacConfig) -> Result<Self, ControllerError> {
-        if obs_dim == 0
-            || act_dim == 0
-            || config.batch_size == 0
-            || config.buffer_capacity < config.batch_size
-        {
-            return Err(ControllerError::Config(
-                "observation and action widths must be positive and the buffer hold a batch".into(),
-            ));
+        if obs_dim == 0 || act_dim == 0 {
+            return Err(ControllerError::Config(format!(
+                "observation ({obs_dim}) and action ({act_dim}) widths must be positive"
+            )));
+        }
+        config
+            .validate()
+            .map_err(|e| ControllerError::Config(e.within("sac").to_string()))?;
+        let transition = 2 * obs_dim + act_dim + 2;
+        let replay_bytes = (config.buffer_capacity as f64) * (transition as f64) * 4.0;
+        if replay_bytes > MAX_REPLAY_BYTES {
+            return Err(ControllerError::Config(format!(
+                "sac.buffer_capacity = {}: {} transitions of {transition} numbers need {:.1} GiB; \
+                 the replay buffer may take at most {:.0} GiB",
+                config.buffer_capacity,
+                config.buffer_capacity,
+                replay_bytes / GIB,
+                MAX_REPLAY_BYTES / GIB
+            )));
         }
         let device = Device::Cpu;
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
@@ -488,9 +574,32 @@ impl Sac {
     /// [`ControllerError::Io`] for missing files, [`ControllerError::Config`] for a malformed
     /// state, tensor failures for missing or mis-shaped tensors.
     pub fn load(dir: &Path) -> Result<(Self, serde_json::Value), ControllerError> {
-        let state: State = read_json(&dir.join("agent.json"))?;
+        let path = dir.join("agent.json");
+        let state: State = read_json(&path)?;
+        let bad = |problem: String| ControllerError::BadFile {
+            path: path.clone(),
+            problem,
+        };
+        state.check().map_err(bad)?;
+        let word_pos: u128 = state
+            .rng_word_pos
+            .parse()
+            .map_err(|e| bad(format!("rng_word_pos = {:?}: {e}", state.rng_word_pos)))?;
+        // The actor's shapes must be the ones agent.json describes before anything of that
+        // size is allocated.
+        let tensors = candle_core::safetensors::load(dir.join("agent.safetensors"), &Device::Cpu)?;
+        let stored = Mlp::from_named("actor", &tensors)?.layer_widths();
+        let mut described = vec![state.obs_dim];
+        described.extend(&state.config.hidden);
+        described.push(2 * state.act_dim);
+        if stored != described {
+            return Err(bad(format!(
+                "obs_dim = {}, config.hidden = {:?} and act_dim = {} describe an actor of widths \
+                 {described:?}; agent.safetensors holds one of {stored:?}",
+                state.obs_dim, state.config.hidden, state.act_dim
+            )));
+        }
         let mut agent = Self::new(state.obs_dim, state.act_dim, state.config)?;
-        let tensors = candle_core::safetensors::load(dir.join("agent.safetensors"), &agent.device)?;
         for (name, net) in [
             ("actor", &agent.actor),
             ("q1", &agent.q1),
@@ -509,28 +618,40 @@ impl Sac {
         agent.alpha_opt.load("adam.alpha", &tensors)?;
         let (n, o, a) = (state.buffer_len, agent.obs_dim, agent.act_dim);
         if n > 0 {
-            let get = |name: &str| -> Result<Vec<f32>, ControllerError> {
-                Ok(tensors
+            let tensor_file = dir.join("agent.safetensors");
+            let fill = |name: &str, dst: &mut [f32]| -> Result<(), ControllerError> {
+                let values = tensors
                     .get(name)
-                    .ok_or_else(|| ControllerError::Config(format!("checkpoint lacks {name}")))?
+                    .ok_or_else(|| ControllerError::BadFile {
+                        path: tensor_file.clone(),
+                        problem: format!("lacks {name}, which buffer_len = {n} needs"),
+                    })?
                     .flatten_all()?
-                    .to_vec1::<f32>()?)
+                    .to_vec1::<f32>()?;
+                if values.len() != dst.len() {
+                    return Err(ControllerError::BadFile {
+                        path: tensor_file.clone(),
+                        problem: format!(
+                            "{name} has {} values, buffer_len = {n} needs {}",
+                            values.len(),
+                            dst.len()
+                        ),
+                    });
+                }
+                dst.copy_from_slice(&values);
+                Ok(())
             };
-            agent.buffer.obs[..n * o].copy_from_slice(&get("replay.obs")?);
-            agent.buffer.act[..n * a].copy_from_slice(&get("replay.act")?);
-            agent.buffer.reward[..n].copy_from_slice(&get("replay.reward")?);
-            agent.buffer.next_obs[..n * o].copy_from_slice(&get("replay.next_obs")?);
-            agent.buffer.terminal[..n].copy_from_slice(&get("replay.terminal")?);
+            fill("replay.obs", &mut agent.buffer.obs[..n * o])?;
+            fill("replay.act", &mut agent.buffer.act[..n * a])?;
+            fill("replay.reward", &mut agent.buffer.reward[..n])?;
+            fill("replay.next_obs", &mut agent.buffer.next_obs[..n * o])?;
+            fill("replay.terminal", &mut agent.buffer.terminal[..n])?;
         }
         agent.buffer.len = n;
         agent.buffer.pos = state.buffer_pos;
         agent.norm = state.norm;
         agent.updates = state.updates;
         agent.rng = ChaCha8Rng::from_seed(state.rng_seed);
-        let word_pos: u128 = state
-            .rng_word_pos
-            .parse()
-            .map_err(|e| ControllerError::Config(format!("bad generator position: {e}")))?;
         agent.rng.set_word_pos(word_pos);
         Ok((agent, state.extra))
     }
@@ -679,6 +800,8 @@ pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T
         path: path.into(),
         source,
     })?;
-    serde_json::from_str(&text)
-        .map_err(|e| ControllerError::Config(format!("{}: {e}", path.display())))
+    auc_ipc::json::from_str(&text).map_err(|e| ControllerError::BadFile {
+        path: path.into(),
+        problem: e.to_string(),
+    })
 }

@@ -309,14 +309,21 @@ impl Mlp {
     ) -> candle_core::Result<Self> {
         let mut layers: Vec<Var> = Vec::new();
         while let Some(t) = tensors.get(&format!("{prefix}.{}", layers.len())) {
-            let (rows, _) = t.dims2()?;
+            let (rows, cols) = t.dims2()?;
+            if rows < 2 || cols == 0 {
+                return Err(candle_core::Error::Msg(format!(
+                    "{prefix}.{} has shape [{rows}, {cols}]: a layer needs at least one input \
+                     row, its bias row, and one output",
+                    layers.len()
+                )));
+            }
             if let Some(previous) = layers.last() {
                 let width = previous.dims()[1];
                 if rows != width + 1 {
                     return Err(candle_core::Error::Msg(format!(
-                        "{prefix}.{} takes {} inputs, the layer before gives {width}",
+                        "{prefix}.{} has {rows} rows (inputs and a bias), the layer before gives \
+                         {width} outputs",
                         layers.len(),
-                        rows - 1
                     )));
                 }
             }
@@ -329,11 +336,26 @@ impl Mlp {
         Ok(Self { layers })
     }
 
-    /// Input and output widths.
+    /// Every width from the input to the output (`[in, hidden.., out]`; empty for a network of
+    /// no layers, which neither constructor makes).
+    pub fn layer_widths(&self) -> Vec<usize> {
+        let mut widths: Vec<usize> = self
+            .layers
+            .first()
+            .map(|l| l.dims()[0].saturating_sub(1))
+            .into_iter()
+            .collect();
+        widths.extend(self.layers.iter().map(|l| l.dims()[1]));
+        widths
+    }
+
+    /// Input and output widths (`(0, 0)` for a network of no layers, which neither constructor
+    /// makes).
     pub fn widths(&self) -> (usize, usize) {
-        let first = self.layers[0].dims();
-        let last = self.layers[self.layers.len() - 1].dims();
-        (first[0] - 1, last[1])
+        match (self.layers.first(), self.layers.last()) {
+            (Some(first), Some(last)) => (first.dims()[0].saturating_sub(1), last.dims()[1]),
+            _ => (0, 0),
+        }
     }
 
     /// Loads parameters saved by [`Self::named`].
@@ -452,7 +474,19 @@ impl Adam {
                 .ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks {name}")))
                 .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
         };
-        self.steps = get(format!("{prefix}.steps"))?[0] as i32;
+        let steps = get(format!("{prefix}.steps"))?;
+        let [steps] = steps.as_slice() else {
+            return Err(candle_core::Error::Msg(format!(
+                "{prefix}.steps has {} entries, expected 1",
+                steps.len()
+            )));
+        };
+        if !(steps.is_finite() && *steps >= 0.0 && *steps <= i32::MAX as f32) {
+            return Err(candle_core::Error::Msg(format!(
+                "{prefix}.steps = {steps} is not a step count"
+            )));
+        }
+        self.steps = *steps as i32;
         for i in 0..self.m.len() {
             let m = get(format!("{prefix}.{i}.m"))?;
             let v = get(format!("{prefix}.{i}.v"))?;

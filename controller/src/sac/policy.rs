@@ -110,15 +110,24 @@ impl Policy {
     /// [`ControllerError::Io`] for missing files, [`ControllerError::Config`] for a malformed
     /// file or an actor whose widths do not match it.
     pub fn load(dir: &Path) -> Result<(Self, serde_json::Value), ControllerError> {
-        let file: PolicyFile = read_json(&dir.join(STATE))?;
+        let path = dir.join(STATE);
+        let file: PolicyFile = read_json(&path)?;
+        let bad = |problem: String| ControllerError::BadFile {
+            path: path.clone(),
+            problem,
+        };
+        if file.obs_dim == 0 || file.act_dim == 0 {
+            return Err(bad(format!(
+                "obs_dim = {} and act_dim = {} must both be positive",
+                file.obs_dim, file.act_dim
+            )));
+        }
+        if let Some(norm) = &file.norm {
+            norm.check(file.obs_dim).map_err(bad)?;
+        }
         let tensors = candle_core::safetensors::load(dir.join(TENSORS), &Device::Cpu)?;
         let actor = Mlp::from_named("actor", &tensors)?;
-        if actor.widths() != (file.obs_dim, 2 * file.act_dim)
-            || file
-                .norm
-                .as_ref()
-                .is_some_and(|n| n.mean.len() != file.obs_dim)
-        {
+        if actor.widths() != (file.obs_dim, 2 * file.act_dim) {
             return Err(ControllerError::Config(format!(
                 "{}: the actor maps {:?}, the policy file says ({}, 2 × {})",
                 dir.display(),

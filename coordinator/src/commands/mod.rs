@@ -21,6 +21,7 @@ use crate::config::AucConfig;
 pub fn dispatch(
     command: Command,
     config: &AucConfig,
+    verbose: bool,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
     match command {
@@ -66,12 +67,17 @@ pub fn dispatch(
             checkpoint,
             command_profile,
             episodes,
+            json,
         }) => train::eval(
             config,
-            &domain,
-            &checkpoint,
-            command_profile.as_deref(),
-            episodes,
+            &train::EvalArgs {
+                domain: &domain,
+                checkpoint: &checkpoint,
+                profile: command_profile.as_deref(),
+                episodes,
+                json: json.as_deref(),
+                verbose,
+            },
             out,
         ),
         Command::Policy(PolicyCommand::Export {

@@ -48,6 +48,10 @@ fn input(text: &str) -> anyhow::Result<Input> {
     }
 }
 
+/// The most integration steps one `auc mrac` records (each a line's worth of numbers in memory
+/// and in the output).
+pub const MAX_STEPS: f64 = 1_000_000.0;
+
 /// Runs `auc mrac`.
 ///
 /// # Errors
@@ -63,6 +67,20 @@ pub fn run(args: &MracArgs, out: &mut dyn std::io::Write) -> anyhow::Result<()> 
     anyhow::ensure!(
         args.gamma > 0.0 && args.gamma.is_finite(),
         "--gamma must be positive"
+    );
+    anyhow::ensure!(
+        args.dt > 0.0 && args.dt.is_finite() && args.t_end > 0.0 && args.t_end.is_finite(),
+        "--dt {} and --t-end {} must be positive finite numbers",
+        args.dt,
+        args.t_end
+    );
+    let steps = (args.t_end / args.dt).round();
+    anyhow::ensure!(
+        steps <= MAX_STEPS,
+        "--t-end {} / --dt {} is {steps:e} steps; auc mrac records at most {MAX_STEPS:e} \
+         (raise --dt or lower --t-end)",
+        args.t_end,
+        args.dt
     );
     let input = input(&args.input)?;
     let mut mrac = Mrac::new(

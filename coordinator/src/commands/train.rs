@@ -223,33 +223,87 @@ pub fn export(checkpoint: &Path, out: &Path, log: &mut dyn std::io::Write) -> an
     Ok(())
 }
 
+/// What `auc policy eval` is asked.
+#[derive(Debug, Clone, Copy)]
+pub struct EvalArgs<'a> {
+    /// The domain the checkpoint was trained on.
+    pub domain: &'a str,
+    /// The checkpoint or exported policy folder.
+    pub checkpoint: &'a Path,
+    /// The command profile (DeepMind Control domains).
+    pub profile: Option<&'a Path>,
+    /// Episodes to fly (the drone swarm).
+    pub episodes: u64,
+    /// Where to write the figures as JSON, if anywhere.
+    pub json: Option<&'a Path>,
+    /// Print per-episode rows too.
+    pub verbose: bool,
+}
+
 /// Runs `auc policy eval`. A DeepMind Control domain: one episode with the checkpoint's
-/// deterministic policy following the command profile in `profile` (`[[t, command], ...]`),
-/// printing the mean absolute velocity-tracking error. The drone swarm: `episodes` episodes
-/// flown by the safety model and the same episodes on the default PDPs, with the swarm the
-/// checkpoint was trained on (its `config.toml`).
+/// deterministic policy following the command profile (`[[t, command], ...]`), printing the
+/// mean absolute velocity-tracking error beside standing still's. The drone swarm: `episodes`
+/// episodes flown by the safety model and the same episodes on the default PDPs, with the swarm
+/// the checkpoint was trained on (its `config.toml`). A short table goes to `out`; every figure
+/// goes to `args.json` as JSON where asked.
 ///
 /// # Errors
-/// An unknown domain, a missing or bad profile file, or a checkpoint of another domain.
+/// An unknown domain, a missing or bad profile file, a checkpoint of another domain, or a JSON
+/// file that cannot be written.
 pub fn eval(
     config: &AucConfig,
-    domain: &str,
-    checkpoint: &Path,
-    profile: Option<&Path>,
-    episodes: u64,
+    args: &EvalArgs<'_>,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
-    let domain: Domain = domain.parse()?;
-    let dmc = match domain {
-        Domain::Dmc(dmc) => dmc,
-        Domain::DroneSwarm => return eval_safety(config, checkpoint, episodes, out),
+    let domain: Domain = args.domain.parse()?;
+    let result = match domain {
+        Domain::Dmc(dmc) => {
+            let Some(profile) = args.profile else {
+                bail!("policy eval of {dmc} needs --command-profile FILE");
+            };
+            let result = eval_behaviour(dmc, args.checkpoint, profile)?;
+            let figure = |key: &str| result[key].as_f64().unwrap_or(f64::NAN);
+            writeln!(
+                out,
+                "{dmc}: one {}-step episode following {}",
+                result["steps"],
+                profile.display()
+            )?;
+            for (label, key) in [
+                ("mean |tracking error|", "mean_abs_tracking_error"),
+                ("standing still's error", "standing_still_error"),
+                ("mean command", "mean_command"),
+                ("mean speed", "mean_speed"),
+            ] {
+                writeln!(out, "  {label:<24} {:>8.3} m/s", figure(key))?;
+            }
+            result
+        }
+        Domain::DroneSwarm => {
+            let (result, comparison) = eval_safety(config, args.checkpoint, args.episodes)?;
+            write_safety_table(&result, &comparison, args.verbose, out)?;
+            result
+        }
     };
-    let Some(profile) = profile else {
-        bail!("policy eval of {dmc} needs --command-profile FILE");
-    };
-    let profile: CommandProfile = super::sim::read_json(profile)?;
-    profile.validate()?;
-    let policy = load_policy(checkpoint, domain)?;
+    if let Some(path) = args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&result)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        writeln!(out, "figures written to {}", path.display())?;
+    }
+    Ok(())
+}
+
+fn eval_behaviour(
+    dmc: auc_dm_assets::DmcTask,
+    checkpoint: &Path,
+    profile: &Path,
+) -> anyhow::Result<serde_json::Value> {
+    let path = profile;
+    let profile: CommandProfile = super::sim::read_json(path)?;
+    profile
+        .validate()
+        .with_context(|| format!("command profile {}", path.display()))?;
+    let policy = load_policy(checkpoint, Domain::Dmc(dmc))?;
     let env = DmcEnv::new(dmc, &Layout::from_env())?;
     let duration = env_duration(&env);
     let mut task =
@@ -271,15 +325,91 @@ pub fn eval(
     }
     // Standing still scores the mean |command|: the reference a tracking error is read against.
     let standing: Vec<f64> = commands.iter().map(|c| c.abs()).collect();
-    let result = serde_json::json!({
+    Ok(serde_json::json!({
         "domain": dmc.name(),
         "steps": task.errors.len(),
         "mean_abs_tracking_error": mean(&task.errors),
         "standing_still_error": mean(&standing),
         "mean_command": mean(&commands),
         "mean_speed": mean(&speeds),
-    });
-    writeln!(out, "{result}")?;
+    }))
+}
+
+/// The swarm's per-episode figures: JSON key, the table's label, how to read an episode.
+type SafetyFigure = (&'static str, &'static str, fn(&SafetyEpisode) -> f64);
+
+const SAFETY_FIGURES: [SafetyFigure; 6] = [
+    ("collisions", "colliding pair-steps", |e| {
+        f64::from(e.collisions)
+    }),
+    ("unsafe_steps", "steps under a minimum clearance", |e| {
+        f64::from(e.unsafe_steps)
+    }),
+    (
+        "min_agent_clearance",
+        "closest drone–drone clearance (m)",
+        |e| e.min_agent_clearance,
+    ),
+    (
+        "min_obstacle_clearance",
+        "closest drone–obstacle clearance (m)",
+        |e| e.min_obstacle_clearance,
+    ),
+    ("final_goal_distance", "final mean goal distance (m)", |e| {
+        e.final_goal_distance
+    }),
+    ("safety_return", "return under the safety reward", |e| {
+        e.safety_return
+    }),
+];
+
+fn write_safety_table(
+    result: &serde_json::Value,
+    comparison: &crate::safety::SafetyComparison,
+    verbose: bool,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    let episodes = comparison.seeds.len();
+    writeln!(
+        out,
+        "drone-swarm: {episodes} episodes (seeds 0 to {}), mean per episode",
+        episodes.saturating_sub(1)
+    )?;
+    writeln!(
+        out,
+        "  {:<38} {:>12} {:>12}",
+        "", "safety model", "default PDPs"
+    )?;
+    for (key, label, _) in SAFETY_FIGURES {
+        let of = |who: &str| result[who][key].as_f64().unwrap_or(f64::NAN);
+        writeln!(
+            out,
+            "  {label:<38} {:>12.3} {:>12.3}",
+            of("safety_model"),
+            of("default_pdps")
+        )?;
+    }
+    if !verbose {
+        return Ok(());
+    }
+    for (who, list) in [
+        ("safety model", &comparison.safety_model),
+        ("default PDPs", &comparison.default_pdps),
+    ] {
+        writeln!(out, "{who}, per episode:")?;
+        write!(out, "  {:>4}", "seed")?;
+        for (key, ..) in SAFETY_FIGURES {
+            write!(out, " {key:>22}")?;
+        }
+        writeln!(out)?;
+        for (seed, episode) in comparison.seeds.iter().zip(list) {
+            write!(out, "  {seed:>4}")?;
+            for (_, _, read) in SAFETY_FIGURES {
+                write!(out, " {:>22.3}", read(episode))?;
+            }
+            writeln!(out)?;
+        }
+    }
     Ok(())
 }
 
@@ -287,8 +417,7 @@ fn eval_safety(
     config: &AucConfig,
     checkpoint: &Path,
     episodes: u64,
-    out: &mut dyn std::io::Write,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<(serde_json::Value, crate::safety::SafetyComparison)> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -305,15 +434,14 @@ fn eval_safety(
     let model = SafetyModel::new(load_policy(checkpoint, Domain::DroneSwarm)?, &config.swarm)?;
     let comparison = crate::safety::compare(&mut task, &model, episodes)?;
     let summary = |episodes: &[SafetyEpisode]| {
-        let of = |f: fn(&SafetyEpisode) -> f64| mean(&episodes.iter().map(f).collect::<Vec<_>>());
-        serde_json::json!({
-            "collisions": of(|e| f64::from(e.collisions)),
-            "unsafe_steps": of(|e| f64::from(e.unsafe_steps)),
-            "min_agent_clearance": of(|e| e.min_agent_clearance),
-            "min_obstacle_clearance": of(|e| e.min_obstacle_clearance),
-            "final_goal_distance": of(|e| e.final_goal_distance),
-            "safety_return": of(|e| e.safety_return),
-        })
+        let mut figures = serde_json::Map::new();
+        for (key, _, read) in SAFETY_FIGURES {
+            figures.insert(
+                key.into(),
+                mean(&episodes.iter().map(read).collect::<Vec<_>>()).into(),
+            );
+        }
+        serde_json::Value::Object(figures)
     };
     let result = serde_json::json!({
         "domain": "drone-swarm",
@@ -322,6 +450,5 @@ fn eval_safety(
         "default_pdps": summary(&comparison.default_pdps),
         "per_episode": comparison,
     });
-    writeln!(out, "{result}")?;
-    Ok(())
+    Ok((result, comparison))
 }

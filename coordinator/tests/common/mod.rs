@@ -1,0 +1,93 @@
+//! What the end-to-end tests share: running `auc` under a watchdog, so a hang fails its test
+//! instead of holding up the suite.
+
+// Each test binary uses a part of this module.
+#![allow(dead_code)]
+
+use std::io::Read;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// How long one `auc` run may take before the watchdog kills it: far above what any test's run
+/// needs (a few seconds to a minute or two here). `AUC_TEST_WATCHDOG_S` sets another limit.
+pub fn watchdog_limit() -> Duration {
+    let seconds = std::env::var("AUC_TEST_WATCHDOG_S")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(900);
+    Duration::from_secs(seconds)
+}
+
+/// Collects a pipe on a thread of its own, so a child that writes much cannot block on it.
+fn collect(pipe: Option<impl Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+    std::thread::spawn(move || {
+        let mut buffer = Vec::new();
+        if let Some(mut pipe) = pipe {
+            let _ = pipe.read_to_end(&mut buffer);
+        }
+        buffer
+    })
+}
+
+fn kill(child: &mut Child) {
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// Runs `command` to its end with stdin closed, its output collected; a run still going after
+/// `limit` is killed and the test fails naming it.
+///
+/// # Panics
+/// When the command cannot be started or ran past `limit`.
+pub fn output_within(mut command: Command, limit: Duration) -> Output {
+    let mut child = command
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{command:?} did not start: {e}"));
+    let stdout = collect(child.stdout.take());
+    let stderr = collect(child.stderr.take());
+    let deadline = Instant::now() + limit;
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(status)) => break status,
+            Ok(None) if Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Ok(None) => {
+                kill(&mut child);
+                panic!("watchdog: {command:?} ran past {limit:?} and was killed");
+            }
+            Err(e) => {
+                kill(&mut child);
+                panic!("waiting for {command:?}: {e}");
+            }
+        }
+    };
+    Output {
+        status,
+        stdout: stdout.join().unwrap_or_default(),
+        stderr: stderr.join().unwrap_or_default(),
+    }
+}
+
+/// `auc ARGS` run from `dir` (the test's own folder when `None`) under the watchdog.
+pub fn auc_in(dir: Option<&std::path::Path>, args: &[&str]) -> Output {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_auc"));
+    command.args(args);
+    if let Some(dir) = dir {
+        command.current_dir(dir);
+    }
+    output_within(command, watchdog_limit())
+}
+
+/// `auc ARGS` under the watchdog.
+pub fn auc(args: &[&str]) -> Output {
+    auc_in(None, args)
+}
+
+/// The standard error of a run, as text.
+pub fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
