@@ -74,7 +74,17 @@ pub struct LearnerBench {
     pub update_ms: f64,
     /// Warm-start iterations per update.
     pub update_iterations: usize,
+    /// The same item taken in by refitting from scratch instead (the model built anew with all
+    /// `N` samples, the first fit's iterations, the prediction), ms, one run.
+    pub cold_refit_ms: f64,
+    /// `update_ms / cold_refit_ms`.
+    pub warm_to_cold: f64,
+    /// `update_ms` over the 250 ms target.
+    pub of_target: f64,
 }
+
+/// The time within which a new feedback item should show in the prediction (ms).
+pub const UPDATE_TARGET_MS: f64 = 250.0;
 
 /// Runs `auc bench learner`.
 ///
@@ -139,6 +149,13 @@ pub fn learner(
         latencies.push(started.elapsed().as_secs_f64() * 1e3);
     }
     latencies.sort_by(f64::total_cmp);
+    let update_ms = latencies[latencies.len() / 2];
+    // The peer a warm start competes with: taking the first item in by refitting from scratch.
+    let started = Instant::now();
+    let mut cold = Gplvm::new(&space, &data.samples, learner.clone())?;
+    cold.fit(iterations)?;
+    let _ = cold.predict(&grid)?;
+    let cold_refit_ms = started.elapsed().as_secs_f64() * 1e3;
     let result = LearnerBench {
         samples,
         iterations,
@@ -153,8 +170,11 @@ pub fn learner(
         hidden_rmse,
         trajectory_rmse,
         independent_gps,
-        update_ms: latencies[latencies.len() / 2],
+        update_ms,
         update_iterations: learner.update_iterations,
+        cold_refit_ms,
+        warm_to_cold: update_ms / cold_refit_ms,
+        of_target: update_ms / UPDATE_TARGET_MS,
     };
     writeln!(
         out,
@@ -182,6 +202,12 @@ pub fn learner(
         result.update_ms,
         result.update_iterations,
         grid.len()
+    )?;
+    writeln!(
+        out,
+        "                            {:.2}× a refit from scratch ({:.0} ms, {iterations} iterations); \
+         {:.2} of the {UPDATE_TARGET_MS:.0} ms target",
+        result.warm_to_cold, result.cold_refit_ms, result.of_target
     )?;
     if let Some(dir) = dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
