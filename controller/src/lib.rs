@@ -13,6 +13,7 @@ pub mod behaviour;
 pub mod error;
 pub mod mrac;
 pub mod sac;
+pub mod safety;
 pub mod schedule;
 pub mod swarm_model;
 

@@ -19,6 +19,7 @@
 //! (the swarm's own speed there); the plant's actual `A` and gain (the fields interact, the goal
 //! attraction compresses the swarm) are what the adaptive law does not need to know.
 
+use auc_ipc::pdp::swarm;
 use nalgebra::{DMatrix, DVector};
 
 use crate::mrac::ReferenceModel;
@@ -27,11 +28,23 @@ use crate::mrac::ReferenceModel;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Channel {
     /// `T_CA`: distance of each drone to its local centroid.
-    CentroidAttraction = 0,
+    CentroidAttraction,
     /// `T_CR`: spacing between neighbouring drones.
-    CentroidRepulsion = 1,
+    CentroidRepulsion,
     /// `T_OR`: clearance to the nearest obstacle.
-    ObstacleRepulsion = 2,
+    ObstacleRepulsion,
+}
+
+impl Channel {
+    /// The channel's threshold: its index in the swarm's PDP vector (and in the `[T_CA, T_CR,
+    /// T_OR]` arrays here, which are that vector's first three entries).
+    pub fn pdp(self) -> usize {
+        match self {
+            Self::CentroidAttraction => swarm::ATTRACTIVE_CENTROID,
+            Self::CentroidRepulsion => swarm::REPULSIVE_CENTROID,
+            Self::ObstacleRepulsion => swarm::REPULSIVE_OBSTACLE,
+        }
+    }
 }
 
 /// The gains and length scales of the potential fields that the rates depend on.
@@ -70,7 +83,7 @@ impl FieldSlopes {
     /// The reference model of one threshold channel at its reference value: `ẏm = −a ym + a r`
     /// (unit gain, the swarm's own rate there).
     pub fn reference_model(&self, channel: Channel, thresholds: [f64; 3]) -> ReferenceModel {
-        let a = self.rates(thresholds)[channel as usize];
+        let a = self.rates(thresholds)[channel.pdp()];
         ReferenceModel::scalar(a, a)
     }
 }

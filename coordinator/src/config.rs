@@ -9,7 +9,7 @@ use auc_learner::GplvmConfig;
 use auc_sim::swarm::SwarmConfig;
 use serde::{Deserialize, Serialize};
 
-use crate::plants::SafetyTask;
+use auc_controller::safety::SafetyTask;
 
 /// Everything `auc` can be configured with; every field has a default, unknown fields are
 /// refused.

@@ -5,6 +5,7 @@
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod evaluation;
 pub mod plants;
 pub mod safety;
 

@@ -7,8 +7,9 @@
 use std::collections::BTreeMap;
 
 use auc_controller::sac::{Sac, SacConfig};
+use auc_controller::safety::SafetyModel;
 use auc_coordinator::commands::learn::pdp_space;
-use auc_coordinator::safety::SafetyModel;
+use auc_coordinator::safety::safety_term;
 use auc_learner::{Gplvm, GplvmConfig, Sample};
 use auc_sim::Env;
 use auc_sim::swarm::{SwarmConfig, SwarmEnv};
@@ -25,10 +26,10 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
     // The safety model's input: the swarm's observation and two clearances per drone.
     let n = env.config().layout.n_drones;
     let agent = Sac::new(spec.observation_dim + 2 * n, spec.pdps.len(), config).unwrap();
-    let model = SafetyModel::new(agent.policy().unwrap(), env.config()).unwrap();
+    let model = SafetyModel::new(agent.policy().unwrap(), &env.config().layout).unwrap();
     let mut other = env.config().clone();
     other.layout.n_drones = 5;
-    let refused = SafetyModel::new(agent.policy().unwrap(), &other)
+    let refused = SafetyModel::new(agent.policy().unwrap(), &other.layout)
         .unwrap_err()
         .to_string();
     assert!(refused.contains("a swarm of 5 drones"), "{refused}");
@@ -44,7 +45,7 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
         }
         observation = env.step(&defaults).unwrap().observation;
     }
-    let term = model.term(&states, 5.0, 0.02).unwrap();
+    let term = safety_term(&model, &states, 5.0, 0.02).unwrap();
     assert_eq!(term.anchors.len(), states.len());
     for (t, safe) in &term.anchors {
         assert!(states.iter().any(|s| s.0 == *t));

@@ -25,8 +25,9 @@ pub mod space;
 pub mod svgp;
 pub mod synthetic;
 
+pub use auc_ipc::PdpSpec;
 pub use error::{FeedbackError, LearnerError};
 pub use feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Preference, Sample};
 pub use learner::Learner;
 pub use model::{ElboTerms, Gplvm, GplvmConfig, GplvmParams, Prediction, SafetyTerm};
-pub use space::{PdpAxis, PdpSpace};
+pub use space::PdpSpace;

@@ -1,30 +1,15 @@
 //! The plant dynamic parameters of a domain, as the learner sees them.
 
+use auc_ipc::PdpSpec;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnerError;
-
-/// One PDP: name, allowed range, the value a run starts from, and the step an "increase" or
-/// "decrease" moves it by.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PdpAxis {
-    /// Name, in the thesis's words.
-    pub name: String,
-    /// Smallest allowed value (may be −∞).
-    pub low: f64,
-    /// Largest allowed value (may be +∞).
-    pub high: f64,
-    /// The value a run starts from.
-    pub default: f64,
-    /// How far one "increase" or "decrease" moves the PDP from the run's value.
-    pub step: f64,
-}
 
 /// The PDPs of a domain and the episode feedback refers to.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PdpSpace {
     /// The PDPs, by index.
-    pub axes: Vec<PdpAxis>,
+    pub axes: Vec<PdpSpec>,
     /// Length of the episode (s); feedback times lie in `[0, duration]`.
     pub episode_duration: f64,
 }
@@ -33,15 +18,7 @@ impl PdpSpace {
     /// A space of `dims` unnamed, unbounded PDPs (`pdp0`, `pdp1`, ...) with unit steps.
     pub fn unbounded(dims: usize, episode_duration: f64) -> Self {
         Self {
-            axes: (0..dims)
-                .map(|i| PdpAxis {
-                    name: format!("pdp{i}"),
-                    low: f64::NEG_INFINITY,
-                    high: f64::INFINITY,
-                    default: 0.0,
-                    step: 1.0,
-                })
-                .collect(),
+            axes: (0..dims).map(PdpSpec::unbounded).collect(),
             episode_duration,
         }
     }

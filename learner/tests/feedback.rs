@@ -7,16 +7,18 @@ use std::path::PathBuf;
 
 use auc_learner::{
     Direction, FeedbackError, FeedbackItem, FeedbackLog, GplvmConfig, Learner, LearnerError,
-    PdpAxis, PdpSpace, Preference,
+    PdpSpace, PdpSpec, Preference,
 };
 
 fn space() -> PdpSpace {
-    let axis = |name: &str, low, high, default, step| PdpAxis {
+    let axis = |name: &str, low, high, default, step| PdpSpec {
         name: name.into(),
         low,
         high,
         default,
         step,
+        integer: false,
+        unit: String::new(),
     };
     PdpSpace {
         axes: vec![

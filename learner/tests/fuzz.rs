@@ -4,16 +4,18 @@
 #![allow(clippy::unwrap_used)]
 
 use auc_ipc::fuzz;
-use auc_learner::{FeedbackItem, FeedbackLog, PdpAxis, PdpSpace};
+use auc_learner::{FeedbackItem, FeedbackLog, PdpSpace, PdpSpec};
 use proptest::prelude::*;
 
 fn space() -> PdpSpace {
-    let axis = |name: &str, low, high, default, step| PdpAxis {
+    let axis = |name: &str, low, high, default, step| PdpSpec {
         name: name.into(),
         low,
         high,
         default,
         step,
+        integer: false,
+        unit: String::new(),
     };
     PdpSpace {
         axes: vec![

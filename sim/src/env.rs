@@ -5,22 +5,9 @@ use serde::Serialize;
 use crate::SimError;
 use crate::physics::Physics;
 
-/// One plant dynamic parameter: the quantity a user asks to increase or decrease.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct PdpSpec {
-    /// Its name, in the thesis's words.
-    pub name: &'static str,
-    /// Smallest allowed value.
-    pub low: f64,
-    /// Largest allowed value.
-    pub high: f64,
-    /// The value a run starts from.
-    pub default: f64,
-    /// Whether only integers are meaningful (values are rounded).
-    pub integer: bool,
-    /// Unit, in words.
-    pub unit: &'static str,
-}
+/// One plant dynamic parameter: the quantity a user asks to increase or decrease (the shared
+/// vocabulary's description).
+pub use auc_ipc::PdpSpec;
 
 /// Sizes and timing of an environment.
 #[derive(Debug, Clone, PartialEq, Serialize)]

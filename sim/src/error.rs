@@ -59,7 +59,7 @@ pub enum SimError {
     #[error("PDP '{name}' = {value} is outside its range [{low}, {high}]")]
     PdpOutOfRange {
         /// The PDP's name.
-        name: &'static str,
+        name: String,
         /// The value given.
         value: f64,
         /// Lower bound.

@@ -45,17 +45,8 @@ use crate::{Env, SimError};
 /// The domain's name.
 pub const DOMAIN: &str = "drone-swarm";
 
-/// Indices of the PDPs in the action and PDP vectors.
-pub mod pdp {
-    /// Attractive centroid threshold `T_CA` (m).
-    pub const ATTRACTIVE_CENTROID: usize = 0;
-    /// Repulsive centroid threshold `T_CR` (m).
-    pub const REPULSIVE_CENTROID: usize = 1;
-    /// Repulsive obstacle threshold `T_OR` (m).
-    pub const REPULSIVE_OBSTACLE: usize = 2;
-    /// Local cluster size (drones per local cluster, the drone included; an integer).
-    pub const CLUSTER_SIZE: usize = 3;
-}
+/// Indices of the PDPs in the action and PDP vectors (the shared vocabulary's).
+pub use auc_ipc::pdp::swarm as pdp;
 
 /// Gains and length scales of the potential fields.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -161,27 +152,7 @@ impl SwarmConfig {
 
 /// The PDP specs of a swarm of `n` drones.
 pub fn pdp_specs(n_drones: usize) -> Vec<PdpSpec> {
-    let threshold = |name, low, high, default| PdpSpec {
-        name,
-        low,
-        high,
-        default,
-        integer: false,
-        unit: "m",
-    };
-    vec![
-        threshold("attractive centroid threshold", 0.2, 4.0, 1.2),
-        threshold("repulsive centroid threshold", 0.1, 2.0, 0.7),
-        threshold("repulsive obstacle threshold", 0.1, 3.0, 1.0),
-        PdpSpec {
-            name: "local cluster size",
-            low: 1.0,
-            high: n_drones as f64,
-            default: 4.0_f64.min(n_drones as f64),
-            integer: true,
-            unit: "drones",
-        },
-    ]
+    pdp::specs(n_drones)
 }
 
 /// The PDPs the plant runs with, validated.
@@ -214,7 +185,7 @@ impl SwarmPdps {
         for (value, spec) in values.iter().zip(specs) {
             if *value < spec.low || *value > spec.high {
                 return Err(SimError::PdpOutOfRange {
-                    name: spec.name,
+                    name: spec.name.clone(),
                     value: *value,
                     low: spec.low,
                     high: spec.high,

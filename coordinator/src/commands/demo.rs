@@ -2,10 +2,11 @@
 
 use std::time::Instant;
 
-use auc_sim::Env;
+use auc_sim::Env as _;
 use auc_sim::swarm::SwarmEnv;
 
 use crate::config::AucConfig;
+use crate::evaluation::fly;
 
 /// Runs the episode and prints its summary.
 ///
@@ -14,25 +15,14 @@ use crate::config::AucConfig;
 pub fn run(config: &AucConfig, seed: u64, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
     let mut env = SwarmEnv::new(config.swarm.clone())?;
     let spec = env.spec().clone();
-    let pdps: Vec<f64> = spec.pdps.iter().map(|p| p.default).collect();
+    let pdps = auc_ipc::pdp::defaults(&spec.pdps);
     let started = Instant::now();
-    env.reset(seed)?;
-    let (mut total_reward, mut collisions, mut steps) = (0.0, 0u64, 0usize);
-    let (mut min_agent, mut min_obstacle) = (f64::INFINITY, f64::INFINITY);
-    loop {
-        let step = env.step(&pdps)?;
-        steps += 1;
-        total_reward += step.reward;
-        collisions += u64::from(step.safety.collisions);
-        min_agent = min_agent.min(step.safety.min_agent_distance);
-        min_obstacle = min_obstacle.min(step.safety.min_obstacle_distance);
-        if step.done {
-            break;
-        }
-    }
+    let episode = fly(&mut env, &config.safety.reward, seed, 1, |_| {
+        Ok(pdps.clone())
+    })?;
     let elapsed = started.elapsed();
     let layout = &env.config().layout;
-    let arrived = env.drones_at_goal();
+    let steps = episode.steps;
     writeln!(
         out,
         "AUC demo: drone-swarm, {} drones, {} obstacles, seed {seed}",
@@ -55,13 +45,18 @@ pub fn run(config: &AucConfig, seed: u64, out: &mut dyn std::io::Write) -> anyho
         steps * spec.n_sub_steps,
         spec.timestep
     )?;
-    writeln!(out, "drones at the goal: {arrived} of {}", layout.n_drones)?;
-    writeln!(out, "return: {total_reward:.3}")?;
     writeln!(
         out,
-        "closest approach: drone-drone {min_agent:.3} m, drone-obstacle {min_obstacle:.3} m"
+        "drones at the goal: {} of {}",
+        episode.arrived, layout.n_drones
     )?;
-    writeln!(out, "collision pair-steps: {collisions}")?;
+    writeln!(out, "return: {:.3}", episode.swarm_return)?;
+    writeln!(
+        out,
+        "closest approach: drone-drone {:.3} m, drone-obstacle {:.3} m",
+        episode.min_agent_clearance, episode.min_obstacle_clearance
+    )?;
+    writeln!(out, "collision pair-steps: {}", episode.collisions)?;
     writeln!(out, "wall time: {:.1} ms", elapsed.as_secs_f64() * 1e3)?;
     Ok(())
 }

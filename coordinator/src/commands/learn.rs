@@ -1,27 +1,16 @@
 //! `auc learn`: fit the GPLVM to a feedback file, print the predicted trajectory.
 
 use anyhow::{Context as _, bail};
-use auc_learner::{Gplvm, GplvmConfig, PdpAxis, PdpSpace};
+use auc_learner::{Gplvm, GplvmConfig, PdpSpace};
 use auc_sim::EnvSpec;
 
 use crate::cli::LearnArgs;
 use crate::config::AucConfig;
 
-/// The learner's view of a domain's PDPs: names, ranges, defaults, a step of a tenth of the
-/// range for "increase"/"decrease", and the episode's duration.
+/// The learner's view of a domain: its PDPs and the episode's duration.
 pub fn pdp_space(spec: &EnvSpec) -> PdpSpace {
     PdpSpace {
-        axes: spec
-            .pdps
-            .iter()
-            .map(|p| PdpAxis {
-                name: p.name.into(),
-                low: p.low,
-                high: p.high,
-                default: p.default,
-                step: (p.high - p.low) / 10.0,
-            })
-            .collect(),
+        axes: spec.pdps.clone(),
         episode_duration: spec.episode_steps as f64 * spec.control_timestep,
     }
 }

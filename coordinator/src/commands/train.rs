@@ -16,8 +16,9 @@ use auc_sim::{Domain, Env as _};
 use serde::{Deserialize, Serialize};
 
 use crate::config::AucConfig;
+use crate::evaluation::{SafetyComparison, SwarmEpisode};
 use crate::plants::{DmcPlant, SafetyEnv, command_range};
-use crate::safety::{SafetyEpisode, SafetyModel};
+use auc_controller::safety::SafetyModel;
 
 /// What a training run keeps beside the agent.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -336,7 +337,7 @@ fn eval_behaviour(
 }
 
 /// The swarm's per-episode figures: JSON key, the table's label, how to read an episode.
-type SafetyFigure = (&'static str, &'static str, fn(&SafetyEpisode) -> f64);
+type SafetyFigure = (&'static str, &'static str, fn(&SwarmEpisode) -> f64);
 
 const SAFETY_FIGURES: [SafetyFigure; 6] = [
     ("collisions", "colliding pair-steps", |e| {
@@ -365,7 +366,7 @@ const SAFETY_FIGURES: [SafetyFigure; 6] = [
 
 fn write_safety_table(
     result: &serde_json::Value,
-    comparison: &crate::safety::SafetyComparison,
+    comparison: &SafetyComparison,
     verbose: bool,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
@@ -417,7 +418,7 @@ fn eval_safety(
     config: &AucConfig,
     checkpoint: &Path,
     episodes: u64,
-) -> anyhow::Result<(serde_json::Value, crate::safety::SafetyComparison)> {
+) -> anyhow::Result<(serde_json::Value, SafetyComparison)> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -431,9 +432,12 @@ fn eval_safety(
         env: SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?,
         task: config.safety,
     };
-    let model = SafetyModel::new(load_policy(checkpoint, Domain::DroneSwarm)?, &config.swarm)?;
-    let comparison = crate::safety::compare(&mut task, &model, episodes)?;
-    let summary = |episodes: &[SafetyEpisode]| {
+    let model = SafetyModel::new(
+        load_policy(checkpoint, Domain::DroneSwarm)?,
+        &config.swarm.layout,
+    )?;
+    let comparison = crate::evaluation::compare(&mut task, &model, episodes)?;
+    let summary = |episodes: &[SwarmEpisode]| {
         let mut figures = serde_json::Map::new();
         for (key, _, read) in SAFETY_FIGURES {
             figures.insert(
