@@ -9,13 +9,13 @@
 //! * [`query`]: the times where feedback would help most.
 //! * [`ops`]: Cholesky and triangular-solve custom ops for candle, with analytic backward passes.
 //! * [`synthetic`]: feedback from a known correlated ground truth, for tests and benchmarks.
-//! * [`baseline`]: independent per-PDP GP regression on time, the reference the model must beat.
+//! * [`independent`]: independent per-PDP GP regression on time, the reference the model must beat.
 
 pub mod adam;
-pub mod baseline;
 pub mod data;
 pub mod error;
 pub mod feedback;
+pub mod independent;
 pub mod learner;
 pub mod model;
 pub mod ops;

@@ -5,7 +5,7 @@
 
 #![allow(clippy::unwrap_used)]
 
-use auc_learner::baseline::IndependentGps;
+use auc_learner::independent::IndependentGps;
 use auc_learner::synthetic::{Synthetic, space};
 use auc_learner::{Gplvm, GplvmConfig};
 

@@ -98,7 +98,7 @@ pub fn learner(
     dir: Option<&Path>,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
-    use auc_learner::baseline::IndependentGps;
+    use auc_learner::independent::IndependentGps;
     use auc_learner::synthetic::{DURATION, Synthetic, space, truth};
     use auc_learner::{Gplvm, GplvmConfig};
     use std::time::Instant;

@@ -1,0 +1,103 @@
+//! The model's settings.
+
+use auc_ipc::{SettingError, setting};
+use serde::{Deserialize, Serialize};
+
+/// Settings of the model and its training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GplvmConfig {
+    /// Latent dimensions `Q` (fewer than the PDPs, or 1 for a single PDP).
+    pub latent_dims: usize,
+    /// Inducing points `M`.
+    pub inducing: usize,
+    /// Minibatch size `B` of feedback samples per iteration.
+    pub batch_size: usize,
+    /// Reparameterised samples `J` of `q(X)` per iteration.
+    pub latent_samples: usize,
+    /// Adam's step size.
+    pub learning_rate: f64,
+    /// Iterations of the first fit.
+    pub initial_iterations: usize,
+    /// Iterations after each new feedback item (warm start).
+    pub update_iterations: usize,
+    /// `K_t`'s factor is recomputed (and `ℓ_t` learned) every this many iterations.
+    pub prior_refresh: usize,
+    /// Initial time lengthscale `ℓ_t`, as a fraction of the episode.
+    pub time_lengthscale: f64,
+    /// Variance `σ_w²` of the white part of the time prior.
+    pub latent_white_noise: f64,
+    /// Initial likelihood noise variance (standardised units).
+    pub noise: f64,
+    /// Jitter on kernel diagonals.
+    pub jitter: f64,
+    /// Gauss–Hermite points per latent dimension for predictions.
+    pub quadrature_points: usize,
+    /// Each fit's step size decays geometrically from `learning_rate` to this fraction of it.
+    pub final_learning_rate_fraction: f64,
+    /// Whether the GPs from latent space to the PDPs have a linear mean function.
+    pub linear_mean: bool,
+    /// Initial signal variance of the latent → PDP kernel (standardised units).
+    pub signal_variance: f64,
+    /// Seed of every random draw (minibatches, ε, initial inducing points).
+    pub seed: u64,
+}
+
+impl Default for GplvmConfig {
+    fn default() -> Self {
+        Self {
+            latent_dims: 2,
+            inducing: 32,
+            batch_size: 100,
+            latent_samples: 1,
+            learning_rate: 0.05,
+            initial_iterations: 1500,
+            update_iterations: 100,
+            prior_refresh: 100,
+            time_lengthscale: 0.1,
+            latent_white_noise: 1e-4,
+            noise: 0.01,
+            jitter: 1e-6,
+            quadrature_points: 5,
+            final_learning_rate_fraction: 0.1,
+            linear_mean: false,
+            signal_variance: 1.0,
+            seed: 0,
+        }
+    }
+}
+
+impl GplvmConfig {
+    /// Checks every setting (keys relative to the `[learner]` section).
+    ///
+    /// # Errors
+    /// The first setting that cannot be used.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        for (key, value) in [
+            ("latent_dims", self.latent_dims),
+            ("inducing", self.inducing),
+            ("batch_size", self.batch_size),
+            ("latent_samples", self.latent_samples),
+            ("initial_iterations", self.initial_iterations),
+            ("prior_refresh", self.prior_refresh),
+            ("quadrature_points", self.quadrature_points),
+        ] {
+            setting::at_least(key, value, 1)?;
+        }
+        for (key, value) in [
+            ("learning_rate", self.learning_rate),
+            ("time_lengthscale", self.time_lengthscale),
+            ("latent_white_noise", self.latent_white_noise),
+            ("noise", self.noise),
+            ("jitter", self.jitter),
+            ("signal_variance", self.signal_variance),
+        ] {
+            setting::positive(key, value)?;
+        }
+        setting::fraction(
+            "final_learning_rate_fraction",
+            self.final_learning_rate_fraction,
+        )?;
+        Ok(())
+    }
+}
