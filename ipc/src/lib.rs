@@ -6,6 +6,8 @@
 #[cfg(feature = "fuzz")]
 pub mod fuzz;
 pub mod json;
+pub mod link;
+pub mod message;
 pub mod pdp;
 pub mod setting;
 

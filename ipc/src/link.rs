@@ -1,0 +1,349 @@
+//! The transport: iceoryx2 publish-subscribe topics, each with an event service beside it so a
+//! receiver sleeps in a WaitSet until something arrives (no busy loops). Every service of a run
+//! lives under the run's own config prefix, so concurrent runs and tests never see each other.
+//!
+//! Nodes are generic over iceoryx2's [`Service`]: `ipc::Service` between processes,
+//! `local::Service` inside one (`auc single`); nothing else differs. Shared memory stays
+//! owner-only, iceoryx2's default (its `dev_permissions` feature is never enabled).
+
+use std::fmt::Debug;
+use std::marker::PhantomData;
+
+use iceoryx2::config::Config;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections as _;
+use iceoryx2::prelude::{
+    FileName, Node, NodeBuilder, NodeName, SemanticString as _, ServiceName, ZeroCopySend,
+};
+use iceoryx2::service::Service;
+
+use crate::message::{Command, Control, Feedback, Hello, Reference, SimState};
+
+/// A transport failure: what was being done and iceoryx2's reason.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{action}: {reason}")]
+pub struct LinkError {
+    /// What was being done (`opening topic auc/sim-state`).
+    pub action: String,
+    /// Why it failed.
+    pub reason: String,
+}
+
+fn link_error(action: impl Into<String>) -> impl FnOnce(&dyn Debug) -> LinkError {
+    let action = action.into();
+    move |reason| LinkError {
+        action,
+        reason: format!("{reason:?}"),
+    }
+}
+
+/// One topic: its service name and the settings every participant opens it with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Topic<T> {
+    /// The service name (under the run's prefix).
+    pub name: &'static str,
+    /// Samples a late subscriber receives on connecting.
+    pub history: usize,
+    /// Samples a subscriber holds before the oldest is overwritten.
+    pub buffer: usize,
+    /// Publishers at most.
+    pub max_publishers: usize,
+    /// Subscribers at most.
+    pub max_subscribers: usize,
+    payload: PhantomData<fn() -> T>,
+}
+
+impl<T> Topic<T> {
+    const fn new(name: &'static str, history: usize, buffer: usize, publishers: usize) -> Self {
+        Self {
+            name,
+            history,
+            buffer,
+            max_publishers: publishers,
+            max_subscribers: 16,
+            payload: PhantomData,
+        }
+    }
+}
+
+/// Greetings of every node.
+pub const HELLO: Topic<Hello> = Topic::new("auc/hello", 16, 64, 16);
+/// The simulator's state, every control step (the latest for late joiners).
+pub const SIM_STATE: Topic<SimState> = Topic::new("auc/sim-state", 1, 64, 1);
+/// The controller's commands.
+pub const COMMAND: Topic<Command> = Topic::new("auc/command", 0, 8, 1);
+/// The learner's references (the latest for late joiners).
+pub const REFERENCE: Topic<Reference> = Topic::new("auc/reference", 1, 8, 1);
+/// Feedback from users and clients.
+pub const FEEDBACK: Topic<Feedback> = Topic::new("auc/feedback", 0, 256, 8);
+/// Run-level instructions (the latest for late joiners).
+pub const CONTROL: Topic<Control> = Topic::new("auc/control", 1, 16, 4);
+
+/// The iceoryx2 configuration of a run: the defaults with `auc_<run>_` as the prefix of every
+/// file it creates.
+///
+/// # Errors
+/// A run name that cannot be part of a file name (letters, digits, `-` and `_` only).
+pub fn run_config(run: &str) -> Result<Config, LinkError> {
+    let bad = || LinkError {
+        action: format!("naming the run {run:?}"),
+        reason: "a run name is letters, digits, '-' and '_'".into(),
+    };
+    if run.is_empty()
+        || !run
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(bad());
+    }
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(format!("auc_{run}_").as_bytes()).map_err(|_| bad())?;
+    Ok(config)
+}
+
+/// iceoryx2 0.10 creates each prefix's node-management segment (`<prefix>…​.global_mgmt` in
+/// /dev/shm: node bookkeeping, no payload) readable and writable by every user, by design
+/// (`GlobalManagementSegment::open_or_create` asks for global access); every other segment is
+/// owner-only. A run's processes are one user's, so the run takes that segment back to 0600:
+/// another user could otherwise corrupt the run's node bookkeeping.
+fn restrict_global_management_segment(config: &Config) -> Result<(), LinkError> {
+    use std::os::unix::fs::PermissionsExt as _;
+    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return Ok(());
+    };
+    for entry in entries.filter_map(Result::ok) {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with(&prefix) && name.ends_with(".global_mgmt") {
+            std::fs::set_permissions(entry.path(), std::fs::Permissions::from_mode(0o600))
+                .map_err(|e| LinkError {
+                    action: format!("making /dev/shm/{name} owner-only"),
+                    reason: e.to_string(),
+                })?;
+        }
+    }
+    Ok(())
+}
+
+/// Removes what a run leaves behind once all its nodes are gone: the prefix's node-management
+/// segment, which iceoryx2 keeps for the next node of the prefix (every other segment goes with
+/// the last port or node that used it). Returns whether there was one.
+///
+/// # Safety
+/// No node of the run may exist, in this process or another (iceoryx2's condition for removing
+/// the segment): call it when the run has ended and its processes have exited.
+///
+/// # Errors
+/// A bad run name, or a segment iceoryx2 cannot remove.
+pub unsafe fn remove_run_leftovers<S: Service>(run: &str) -> Result<bool, LinkError> {
+    let config = run_config(run)?;
+    // SAFETY: the caller guarantees that no node of this run's prefix exists.
+    unsafe { iceoryx2::testing::remove_global_mgmt_segment::<S>(&config) }
+        .map_err(|e| link_error(format!("removing the leftovers of run {run}"))(&e))
+}
+
+/// A topic's data service and the event service beside it.
+type TopicServices<S, T> = (
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, T, ()>,
+    iceoryx2::service::port_factory::event::PortFactory<S>,
+);
+
+/// A node of a run: where its topics are opened.
+#[derive(Debug)]
+pub struct Link<S: Service> {
+    node: Node<S>,
+    config: Config,
+}
+
+impl<S: Service> Link<S> {
+    /// Joins run `run` as the node `name`.
+    ///
+    /// # Errors
+    /// A bad run or node name, or a node iceoryx2 cannot create.
+    pub fn join(run: &str, name: &str) -> Result<Self, LinkError> {
+        let config = run_config(run)?;
+        let node_name =
+            NodeName::new(name).map_err(|e| link_error(format!("naming node {name}"))(&e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .create::<S>()
+            .map_err(|e| link_error(format!("creating node {name} of run {run}"))(&e))?;
+        restrict_global_management_segment(&config)?;
+        Ok(Self { node, config })
+    }
+
+    /// The iceoryx2 node.
+    pub fn node(&self) -> &Node<S> {
+        &self.node
+    }
+
+    /// The run's configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    fn services<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<TopicServices<S, T>, LinkError> {
+        let name = |suffix: &str| -> Result<ServiceName, LinkError> {
+            let full = format!("{}{suffix}", topic.name);
+            ServiceName::new(&full).map_err(|e| link_error(format!("naming topic {full}"))(&e))
+        };
+        let data = self
+            .node
+            .service_builder(&name("")?)
+            .publish_subscribe::<T>()
+            .history_size(topic.history)
+            .subscriber_max_buffer_size(topic.buffer.max(topic.history))
+            .max_publishers(topic.max_publishers)
+            .max_subscribers(topic.max_subscribers)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| link_error(format!("opening topic {}", topic.name))(&e))?;
+        let event = self
+            .node
+            .service_builder(&name("/event")?)
+            .event()
+            .open_or_create()
+            .map_err(|e| link_error(format!("opening the event of topic {}", topic.name))(&e))?;
+        Ok((data, event))
+    }
+
+    /// A sending end of `topic`.
+    ///
+    /// # Errors
+    /// A topic iceoryx2 cannot open, or no room for another publisher.
+    pub fn outbox<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Outbox<S, T>, LinkError> {
+        let (data, event) = self.services(topic)?;
+        Ok(Outbox {
+            publisher: data
+                .publisher_builder()
+                .create()
+                .map_err(|e| link_error(format!("publishing on {}", topic.name))(&e))?,
+            notifier: event
+                .notifier_builder()
+                .create()
+                .map_err(|e| link_error(format!("notifying on {}", topic.name))(&e))?,
+            topic: topic.name,
+        })
+    }
+
+    /// A receiving end of `topic`.
+    ///
+    /// # Errors
+    /// A topic iceoryx2 cannot open, or no room for another subscriber.
+    pub fn inbox<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Inbox<S, T>, LinkError> {
+        let (data, event) = self.services(topic)?;
+        Ok(Inbox {
+            subscriber: data
+                .subscriber_builder()
+                .create()
+                .map_err(|e| link_error(format!("subscribing to {}", topic.name))(&e))?,
+            listener: event
+                .listener_builder()
+                .create()
+                .map_err(|e| link_error(format!("listening on {}", topic.name))(&e))?,
+            topic: topic.name,
+        })
+    }
+}
+
+/// The sending end of a topic.
+#[derive(Debug)]
+pub struct Outbox<S: Service, T: Debug + ZeroCopySend + 'static> {
+    publisher: Publisher<S, T, ()>,
+    notifier: Notifier<S>,
+    topic: &'static str,
+}
+
+impl<S: Service, T: Debug + ZeroCopySend + Copy + 'static> Outbox<S, T> {
+    /// Sends `value` and wakes the receivers. Returns how many subscribers it reached.
+    ///
+    /// # Errors
+    /// A failed send or notification.
+    pub fn send(&self, value: T) -> Result<usize, LinkError> {
+        let reached = self
+            .publisher
+            .send_copy(value)
+            .map_err(|e| link_error(format!("sending on {}", self.topic))(&e))?;
+        self.notifier
+            .notify()
+            .map_err(|e| link_error(format!("waking the receivers of {}", self.topic))(&e))?;
+        Ok(reached)
+    }
+
+    /// Connects subscribers that joined since the last send, delivering them the history (an
+    /// idle publisher calls this now and then so late joiners get the latest sample).
+    ///
+    /// # Errors
+    /// A connection failure.
+    pub fn update_connections(&self) -> Result<(), LinkError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| link_error(format!("connecting new subscribers of {}", self.topic))(&e))?;
+        self.notifier
+            .notify()
+            .map_err(|e| link_error(format!("waking the receivers of {}", self.topic))(&e))?;
+        Ok(())
+    }
+}
+
+/// The receiving end of a topic.
+#[derive(Debug)]
+pub struct Inbox<S: Service, T: Debug + ZeroCopySend + 'static> {
+    subscriber: Subscriber<S, T, ()>,
+    listener: Listener<S>,
+    topic: &'static str,
+}
+
+impl<S: Service, T: Debug + ZeroCopySend + Copy + 'static> Inbox<S, T> {
+    /// The next sample, if one has arrived (a copy: the payloads are small and `Copy`).
+    ///
+    /// # Errors
+    /// A receive failure.
+    pub fn receive(&self) -> Result<Option<T>, LinkError> {
+        Ok(self
+            .subscriber
+            .receive()
+            .map_err(|e| link_error(format!("receiving on {}", self.topic))(&e))?
+            .map(|sample| *sample.payload()))
+    }
+
+    /// The listener to attach to a WaitSet; wake-ups are drained by [`Self::clear_wakeups`].
+    pub fn listener(&self) -> &Listener<S> {
+        &self.listener
+    }
+
+    /// Takes the pending wake-ups off the listener (without waiting); returns how many there
+    /// were.
+    ///
+    /// # Errors
+    /// A listener failure.
+    pub fn clear_wakeups(&self) -> Result<u64, LinkError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(|e| link_error(format!("reading the wake-ups of {}", self.topic))(&e))
+    }
+
+    /// Waits up to `timeout` for a wake-up (for tests and simple loops; nodes use a WaitSet);
+    /// returns how many wake-ups it took off.
+    ///
+    /// # Errors
+    /// A listener failure.
+    pub fn wait(&self, timeout: std::time::Duration) -> Result<u64, LinkError> {
+        self.listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(|e| link_error(format!("waiting on {}", self.topic))(&e))
+    }
+}

@@ -1,0 +1,196 @@
+//! The transport over real shared memory: a message crosses between nodes bit for bit and wakes
+//! the receiver, in both iceoryx2 service kinds; a late joiner gets the history once the
+//! publisher updates its connections; runs do not see each other; the files a run creates are
+//! owner-only and gone when its nodes are.
+
+#![allow(clippy::unwrap_used)]
+
+use std::time::Duration;
+
+use auc_ipc::link::{Link, REFERENCE, SIM_STATE, remove_run_leftovers};
+use auc_ipc::message::{MAX_KNOTS, MAX_OBSERVATION, MAX_PDPS, Reference, SimState};
+use iceoryx2::prelude::{ipc, local};
+use iceoryx2::service::Service;
+
+/// A run name of its own for each test (tests run in parallel, and so may other test runs).
+fn run(name: &str) -> String {
+    format!("test-{name}-{}", std::process::id())
+}
+
+/// Removes a run's leftovers when dropped: declare it before the run's links, so it drops after
+/// them.
+struct Leftovers<S: Service>(String, std::marker::PhantomData<S>);
+
+impl<S: Service> Leftovers<S> {
+    fn of(run: &str) -> Self {
+        Self(run.into(), std::marker::PhantomData)
+    }
+}
+
+impl<S: Service> Drop for Leftovers<S> {
+    fn drop(&mut self) {
+        // SAFETY: declared before the run's links, so they are gone when this runs.
+        let _ = unsafe { remove_run_leftovers::<S>(&self.0) };
+    }
+}
+
+fn state(step: u32) -> SimState {
+    let mut observation = [0.0; MAX_OBSERVATION];
+    for (i, o) in observation.iter_mut().take(48).enumerate() {
+        *o = (i as f64).sin() * 1e-3 + f64::EPSILON;
+    }
+    SimState {
+        run_id: 7,
+        episode: 1,
+        step,
+        time: 0.05 * f64::from(step),
+        observation_len: 48,
+        pdp_len: 4,
+        observation,
+        measured_pdps: [1.2, 0.7, 1.0, 4.0, 0.0, 0.0, 0.0, 0.0],
+        applied_pdps: [1.25, 0.7, 1.0, 4.0, 0.0, 0.0, 0.0, 0.0],
+        reward: -0.125,
+        min_agent_distance: 0.31,
+        min_obstacle_distance: 1.5,
+        collisions: 0,
+        done: 0,
+    }
+}
+
+fn a_state_crosses_bit_for_bit_and_wakes_the_receiver<S: Service>(run: &str) {
+    let _leftovers = Leftovers::<S>::of(run);
+    let simulator = Link::<S>::join(run, "sim").unwrap();
+    let controller = Link::<S>::join(run, "controller").unwrap();
+    let sut = simulator.outbox(&SIM_STATE).unwrap();
+    let inbox = controller.inbox(&SIM_STATE).unwrap();
+    assert!(inbox.receive().unwrap().is_none());
+    for step in 0..3 {
+        assert_eq!(sut.send(state(step)).unwrap(), 1, "one subscriber reached");
+    }
+    assert!(inbox.wait(Duration::from_secs(10)).unwrap() >= 1, "woken");
+    for step in 0..3 {
+        let got = inbox.receive().unwrap().unwrap();
+        assert_eq!(got, state(step));
+        assert_eq!(got.observation().len(), 48);
+    }
+    assert!(inbox.receive().unwrap().is_none());
+}
+
+#[test]
+fn between_processes_a_state_crosses_bit_for_bit_and_wakes_the_receiver() {
+    a_state_crosses_bit_for_bit_and_wakes_the_receiver::<ipc::Service>(&run("ipc"));
+}
+
+#[test]
+fn inside_one_process_a_state_crosses_bit_for_bit_and_wakes_the_receiver() {
+    a_state_crosses_bit_for_bit_and_wakes_the_receiver::<local::Service>(&run("local"));
+}
+
+fn reference(version: u64) -> Reference {
+    let mut times = [0.0; MAX_KNOTS];
+    let mut mean = [[0.0; MAX_PDPS]; MAX_KNOTS];
+    for k in 0..10 {
+        times[k] = k as f64;
+        mean[k][0] = 1.0 + 0.1 * k as f64;
+    }
+    Reference {
+        run_id: 7,
+        version,
+        knot_len: 10,
+        pdp_len: 1,
+        times,
+        mean,
+        var: [[0.01; MAX_PDPS]; MAX_KNOTS],
+    }
+}
+
+#[test]
+fn a_late_joiner_gets_the_latest_reference_once_the_publisher_updates_its_connections() {
+    let run = run("late");
+    let _leftovers = Leftovers::<ipc::Service>::of(&run);
+    let learner = Link::<ipc::Service>::join(&run, "learner").unwrap();
+    let sut = learner.outbox(&REFERENCE).unwrap();
+    sut.send(reference(1)).unwrap();
+    sut.send(reference(2)).unwrap();
+    let client = Link::<ipc::Service>::join(&run, "client").unwrap();
+    let inbox = client.inbox(&REFERENCE).unwrap();
+    sut.update_connections().unwrap();
+    inbox.wait(Duration::from_secs(10)).unwrap();
+    let got = inbox.receive().unwrap().unwrap();
+    assert_eq!(got.version, 2, "the history holds the latest only");
+    assert_eq!(got, reference(2));
+    assert!(inbox.receive().unwrap().is_none());
+}
+
+#[test]
+fn two_runs_do_not_see_each_others_messages() {
+    let (a, b) = (run("iso-a"), run("iso-b"));
+    let _leftovers = (
+        Leftovers::<ipc::Service>::of(&a),
+        Leftovers::<ipc::Service>::of(&b),
+    );
+    let sender = Link::<ipc::Service>::join(&a, "sim").unwrap();
+    let other = Link::<ipc::Service>::join(&b, "controller").unwrap();
+    let outbox = sender.outbox(&SIM_STATE).unwrap();
+    let inbox = other.inbox(&SIM_STATE).unwrap();
+    assert_eq!(outbox.send(state(0)).unwrap(), 0, "no subscriber in run a");
+    assert!(inbox.receive().unwrap().is_none());
+}
+
+/// The shared-memory files of run `run` under /dev/shm: (name, mode).
+fn shm_files(run: &str) -> Vec<(String, u32)> {
+    use std::os::unix::fs::PermissionsExt as _;
+    let prefix = format!("auc_{run}_");
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| {
+            let mode = e.metadata().unwrap().permissions().mode() & 0o777;
+            (e.file_name().to_string_lossy().into_owned(), mode)
+        })
+        .collect()
+}
+
+#[test]
+fn a_runs_shared_memory_is_owner_only_and_gone_with_its_nodes() {
+    let run = run("shm");
+    {
+        let learner = Link::<ipc::Service>::join(&run, "learner").unwrap();
+        let controller = Link::<ipc::Service>::join(&run, "controller").unwrap();
+        let outbox = learner.outbox(&REFERENCE).unwrap();
+        let inbox = controller.inbox(&REFERENCE).unwrap();
+        outbox.send(reference(1)).unwrap();
+        inbox.wait(Duration::from_secs(10)).unwrap();
+        assert!(inbox.receive().unwrap().is_some());
+        let files = shm_files(&run);
+        assert!(!files.is_empty(), "the run's segments live in /dev/shm");
+        for (name, mode) in &files {
+            assert_eq!(mode & 0o077, 0, "{name} has mode {mode:o}");
+        }
+    }
+    // iceoryx2 keeps the prefix's node-management segment for the next node; the run's end
+    // removes it.
+    // SAFETY: every node of this test's run is gone.
+    assert!(unsafe { remove_run_leftovers::<ipc::Service>(&run) }.unwrap());
+    assert_eq!(shm_files(&run), Vec::<(String, u32)>::new());
+    let root: Vec<String> = ["/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"]
+        .iter()
+        .filter_map(|d| std::fs::read_dir(d).ok())
+        .flatten()
+        .filter_map(Result::ok)
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&format!("auc_{run}_")))
+        .collect();
+    assert_eq!(
+        root,
+        Vec::<String>::new(),
+        "nothing of the run in iceoryx2's folders"
+    );
+}
+
+#[test]
+fn a_run_name_that_cannot_be_part_of_a_file_name_is_refused() {
+    let error = Link::<ipc::Service>::join("a/b", "sim").unwrap_err();
+    assert!(error.to_string().contains("letters, digits"), "{error}");
+}
