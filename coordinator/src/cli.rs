@@ -202,6 +202,27 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 500)]
         updates: usize,
     },
+    /// Round trips SimState → Command between two processes over iceoryx2's shared memory, next
+    /// to a Unix-socket ping-pong of the same sizes in the same run: median and 99th percentile.
+    Ipc {
+        /// Timed round trips per transport (after 200 untimed ones).
+        #[arg(long, default_value_t = 5000)]
+        round_trips: usize,
+        /// Also write the results as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// The far end of `auc bench ipc` (started by it): echoes each state as a command, first
+    /// over iceoryx2 in run `--run`, then over the Unix socket `--socket`.
+    #[command(hide = true)]
+    IpcEcho {
+        /// The benchmark's run.
+        #[arg(long)]
+        run: String,
+        /// The socket to connect to.
+        #[arg(long)]
+        socket: PathBuf,
+    },
     /// The GPLVM: time per SVI iteration, hidden-PDP and trajectory error on synthetic partial
     /// feedback, and the time from a new feedback item to an updated prediction. Writes the
     /// data and the results as JSON for `scripts/bench_gplvm.py`, which runs the GPyTorch peers

@@ -446,6 +446,40 @@ fn a_policy_file_whose_sizes_do_not_fit_is_refused_not_a_crash() {
     );
 }
 
+#[test]
+fn the_ipc_benchmark_runs_both_transports_between_two_processes_and_cleans_up() {
+    let scratch = Scratch::new("bench-ipc");
+    let json = scratch.0.join("ipc.json");
+    let output = auc(&[
+        "bench",
+        "ipc",
+        "--round-trips",
+        "50",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        text.contains("iceoryx2 (shared memory)") && text.contains("Unix stream socket"),
+        "{text}"
+    );
+    let figures: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for r in figures.as_array().unwrap() {
+        assert_eq!(r["round_trips"], 50);
+        assert!(r["median_us"].as_f64().unwrap() > 0.0);
+        assert!(r["p99_us"].as_f64().unwrap() >= r["median_us"].as_f64().unwrap());
+    }
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(Result::ok)
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("auc_bench-ipc-"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
 fn learn(args: &[&str]) -> Output {
     let mut all = vec!["learn"];
     all.extend_from_slice(args);

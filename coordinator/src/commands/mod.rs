@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_ipc;
 pub mod demo;
 pub mod learn;
 pub mod mrac;
@@ -54,6 +55,10 @@ pub fn dispatch(
         Command::Bench(BenchCommand::Sac { obs, act, updates }) => {
             bench::sac(config, obs, act, updates, out)
         }
+        Command::Bench(BenchCommand::Ipc { round_trips, json }) => {
+            bench_ipc::run(round_trips, json.as_deref(), out)
+        }
+        Command::Bench(BenchCommand::IpcEcho { run, socket }) => bench_ipc::echo(&run, &socket),
         Command::Learn(args) => learn::run(config, &args, out),
         Command::Mrac(args) => mrac::run(&args, out),
         Command::Train {

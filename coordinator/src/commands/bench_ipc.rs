@@ -1,0 +1,249 @@
+//! `auc bench ipc`: the pipeline's hot path, a simulator state out and a controller command
+//! back, between two processes — over iceoryx2 shared memory (what the pipeline uses) and over a
+//! Unix stream socket (what one would write without it), the same payload sizes, one run.
+
+use std::io::{Read as _, Write as _};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::Path;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, bail};
+use auc_ipc::link::{COMMAND, Inbox, Link, SIM_STATE, remove_run_leftovers};
+use auc_ipc::message::{Command, MAX_ACTION, MAX_OBSERVATION, MAX_PDPS, SimState};
+use iceoryx2::prelude::ipc;
+use serde::Serialize;
+
+/// Untimed round trips before the timed ones.
+const WARM_UP: usize = 200;
+/// How long either end waits for the other before giving up.
+const PATIENCE: Duration = Duration::from_secs(10);
+
+/// One transport's round-trip times.
+#[derive(Debug, Clone, Serialize)]
+pub struct RoundTrips {
+    /// The transport.
+    pub transport: &'static str,
+    /// Timed round trips.
+    pub round_trips: usize,
+    /// Bytes out and back per round trip.
+    pub bytes: [usize; 2],
+    /// Median (µs).
+    pub median_us: f64,
+    /// 99th percentile (µs).
+    pub p99_us: f64,
+}
+
+fn state(step: u32, done: bool) -> SimState {
+    SimState {
+        run_id: 0,
+        episode: 0,
+        step,
+        time: 0.0,
+        observation_len: 48,
+        pdp_len: 4,
+        observation: [0.25; MAX_OBSERVATION],
+        measured_pdps: [1.0; MAX_PDPS],
+        applied_pdps: [1.0; MAX_PDPS],
+        reward: 0.0,
+        min_agent_distance: 1.0,
+        min_obstacle_distance: 1.0,
+        collisions: 0,
+        done: u32::from(done),
+    }
+}
+
+fn command(step: u32) -> Command {
+    Command {
+        run_id: 0,
+        episode: 0,
+        step,
+        action_len: 4,
+        reserved: 0,
+        action: [0.5; MAX_ACTION],
+    }
+}
+
+/// Waits for the next sample on `inbox`: a short spin, then asleep on its event.
+fn next<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
+    inbox: &Inbox<ipc::Service, T>,
+) -> anyhow::Result<T> {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        for _ in 0..64 {
+            if let Some(value) = inbox.receive()? {
+                return Ok(value);
+            }
+            std::hint::spin_loop();
+        }
+        if Instant::now() > deadline {
+            bail!("no message within {PATIENCE:?}");
+        }
+        inbox.wait(Duration::from_millis(100))?;
+    }
+}
+
+fn summary(transport: &'static str, bytes: [usize; 2], mut times: Vec<f64>) -> RoundTrips {
+    times.sort_by(f64::total_cmp);
+    let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
+    RoundTrips {
+        transport,
+        round_trips: times.len(),
+        bytes,
+        median_us: at(0.5),
+        p99_us: at(0.99),
+    }
+}
+
+/// Runs `auc bench ipc`.
+///
+/// # Errors
+/// A transport failure, or an echo process that does not start or answer.
+pub fn run(
+    round_trips: usize,
+    json: Option<&Path>,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(round_trips >= 10, "--round-trips must be at least 10");
+    let run = format!("bench-ipc-{}", std::process::id());
+    let socket = std::env::temp_dir().join(format!("auc-{run}.sock"));
+    let _ = std::fs::remove_file(&socket);
+    let listener =
+        UnixListener::bind(&socket).with_context(|| format!("binding {}", socket.display()))?;
+    let link = Link::<ipc::Service>::join(&run, "bench")?;
+    let states = link.outbox(&SIM_STATE)?;
+    let commands = link.inbox(&COMMAND)?;
+    let mut echo = std::process::Command::new(std::env::current_exe()?)
+        .args(["bench", "ipc-echo", "--run", &run, "--socket"])
+        .arg(&socket)
+        .stdin(Stdio::null())
+        .spawn()
+        .context("starting the echo process")?;
+
+    // iceoryx2: wait until the echo's subscriber is connected, then time.
+    let started = Instant::now();
+    while states.send(state(u32::MAX, false))? == 0 {
+        anyhow::ensure!(
+            started.elapsed() < PATIENCE,
+            "the echo process never subscribed"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _ = next(&commands)?;
+    let mut times = Vec::with_capacity(round_trips);
+    for k in 0..WARM_UP + round_trips {
+        let step = k as u32;
+        let t0 = Instant::now();
+        states.send(state(step, false))?;
+        let mut reply = next(&commands)?;
+        // A handshake state can reach the echo twice (once more from the topic's history).
+        while reply.step == u32::MAX {
+            reply = next(&commands)?;
+        }
+        let elapsed = t0.elapsed();
+        anyhow::ensure!(
+            reply.step == step,
+            "the echo answered step {} to {step}",
+            reply.step
+        );
+        if k >= WARM_UP {
+            times.push(elapsed.as_secs_f64() * 1e6);
+        }
+    }
+    states.send(state(0, true))?;
+    let sizes = [size_of::<SimState>(), size_of::<Command>()];
+    let shared = summary("iceoryx2 (shared memory)", sizes, times);
+
+    // The same sizes over a Unix stream socket.
+    let (mut stream, _) = listener
+        .accept()
+        .context("accepting the echo's connection")?;
+    let mut sent = vec![0u8; sizes[0]];
+    let mut back = vec![0u8; sizes[1]];
+    let mut times = Vec::with_capacity(round_trips);
+    for k in 0..WARM_UP + round_trips {
+        sent[..8].copy_from_slice(&(k as u64).to_le_bytes());
+        let t0 = Instant::now();
+        stream.write_all(&sent)?;
+        stream.read_exact(&mut back)?;
+        let elapsed = t0.elapsed();
+        anyhow::ensure!(back[..8] == sent[..8], "the echo answered another message");
+        if k >= WARM_UP {
+            times.push(elapsed.as_secs_f64() * 1e6);
+        }
+    }
+    drop(stream);
+    let socket_figures = summary("Unix stream socket", sizes, times);
+    let status = echo.wait()?;
+    let _ = std::fs::remove_file(&socket);
+    drop((states, commands, link));
+    // SAFETY: the echo process has exited and this process's nodes of the run are dropped.
+    unsafe { remove_run_leftovers::<ipc::Service>(&run) }?;
+    anyhow::ensure!(status.success(), "the echo process failed: {status}");
+
+    writeln!(
+        out,
+        "SimState ({} B) → Command ({} B) round trips between two processes, {round_trips} timed",
+        sizes[0], sizes[1]
+    )?;
+    writeln!(
+        out,
+        "{:<26} {:>12} {:>12}",
+        "transport", "median µs", "p99 µs"
+    )?;
+    for r in [&shared, &socket_figures] {
+        writeln!(
+            out,
+            "{:<26} {:>12.1} {:>12.1}",
+            r.transport, r.median_us, r.p99_us
+        )?;
+    }
+    writeln!(
+        out,
+        "iceoryx2 / socket: median {:.2}, p99 {:.2}",
+        shared.median_us / socket_figures.median_us,
+        shared.p99_us / socket_figures.p99_us
+    )?;
+    if let Some(path) = json {
+        std::fs::write(
+            path,
+            serde_json::to_string_pretty(&[shared, socket_figures])?,
+        )
+        .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// Runs the echo end: every state back as a command over iceoryx2 until a state says done, then
+/// every socket message back until the socket closes.
+///
+/// # Errors
+/// A transport failure or a silent peer.
+pub fn echo(run: &str, socket: &Path) -> anyhow::Result<()> {
+    {
+        let link = Link::<ipc::Service>::join(run, "echo")?;
+        let states = link.inbox(&SIM_STATE)?;
+        let commands = link.outbox(&COMMAND)?;
+        loop {
+            let s = next(&states)?;
+            if s.done == 1 {
+                break;
+            }
+            // The first commands may go out before the benchmark's subscriber is connected.
+            let deadline = Instant::now() + PATIENCE;
+            while commands.send(command(s.step))? == 0 {
+                anyhow::ensure!(Instant::now() < deadline, "nobody takes the commands");
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+    }
+    let mut stream =
+        UnixStream::connect(socket).with_context(|| format!("connecting {}", socket.display()))?;
+    let mut incoming = vec![0u8; size_of::<SimState>()];
+    let mut reply = vec![0u8; size_of::<Command>()];
+    while stream.read_exact(&mut incoming).is_ok() {
+        reply[..8].copy_from_slice(&incoming[..8]);
+        stream.write_all(&reply)?;
+    }
+    Ok(())
+}
