@@ -8,6 +8,7 @@ pub mod fuzz;
 pub mod json;
 pub mod link;
 pub mod message;
+pub mod node;
 pub mod pdp;
 pub mod setting;
 

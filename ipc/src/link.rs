@@ -2,6 +2,9 @@
 //! receiver sleeps in a WaitSet until something arrives (no busy loops). Every service of a run
 //! lives under the run's own config prefix, so concurrent runs and tests never see each other.
 //!
+//! Receiving is split in two: an [`Inbox`] takes the samples, a [`Wakeup`] is woken when one is
+//! sent — so a node's driver can sleep on the topics while the node is busy.
+//!
 //! Nodes are generic over iceoryx2's [`Service`]: `ipc::Service` between processes,
 //! `local::Service` inside one (`auc single`); nothing else differs. Shared memory stays
 //! owner-only, iceoryx2's default (its `dev_permissions` feature is never enabled).
@@ -18,7 +21,8 @@ use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::{
     FileName, Node, NodeBuilder, NodeName, SemanticString as _, ServiceName, ZeroCopySend,
 };
-use iceoryx2::service::Service;
+pub use iceoryx2::prelude::{ipc, local};
+pub use iceoryx2::service::Service;
 
 use crate::message::{Command, Control, Feedback, Hello, Reference, SimState};
 
@@ -244,12 +248,28 @@ impl<S: Service> Link<S> {
         &self,
         topic: &Topic<T>,
     ) -> Result<Inbox<S, T>, LinkError> {
-        let (data, event) = self.services(topic)?;
+        let (data, _) = self.services(topic)?;
         Ok(Inbox {
             subscriber: data
                 .subscriber_builder()
                 .create()
                 .map_err(|e| link_error(format!("subscribing to {}", topic.name))(&e))?,
+            topic: topic.name,
+        })
+    }
+
+    /// A wake-up for `topic`: woken whenever something is sent on it (attach it to a WaitSet,
+    /// or wait on it). Kept apart from the [`Inbox`] so a node's driver can sleep on its
+    /// node's topics while the node itself is borrowed to work.
+    ///
+    /// # Errors
+    /// An event service iceoryx2 cannot open, or no room for another listener.
+    pub fn wakeup<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Wakeup<S>, LinkError> {
+        let (_, event) = self.services(topic)?;
+        Ok(Wakeup {
             listener: event
                 .listener_builder()
                 .create()
@@ -303,7 +323,6 @@ impl<S: Service, T: Debug + ZeroCopySend + Copy + 'static> Outbox<S, T> {
 #[derive(Debug)]
 pub struct Inbox<S: Service, T: Debug + ZeroCopySend + 'static> {
     subscriber: Subscriber<S, T, ()>,
-    listener: Listener<S>,
     topic: &'static str,
 }
 
@@ -319,25 +338,32 @@ impl<S: Service, T: Debug + ZeroCopySend + Copy + 'static> Inbox<S, T> {
             .map_err(|e| link_error(format!("receiving on {}", self.topic))(&e))?
             .map(|sample| *sample.payload()))
     }
+}
 
-    /// The listener to attach to a WaitSet; wake-ups are drained by [`Self::clear_wakeups`].
+/// Woken when something is sent on a topic.
+#[derive(Debug)]
+pub struct Wakeup<S: Service> {
+    listener: Listener<S>,
+    topic: &'static str,
+}
+
+impl<S: Service> Wakeup<S> {
+    /// The listener, to attach to a WaitSet.
     pub fn listener(&self) -> &Listener<S> {
         &self.listener
     }
 
-    /// Takes the pending wake-ups off the listener (without waiting); returns how many there
-    /// were.
+    /// Takes the pending wake-ups off (without waiting); returns how many there were.
     ///
     /// # Errors
     /// A listener failure.
-    pub fn clear_wakeups(&self) -> Result<u64, LinkError> {
+    pub fn clear(&self) -> Result<u64, LinkError> {
         self.listener
             .try_wait(|_| {})
             .map_err(|e| link_error(format!("reading the wake-ups of {}", self.topic))(&e))
     }
 
-    /// Waits up to `timeout` for a wake-up (for tests and simple loops; nodes use a WaitSet);
-    /// returns how many wake-ups it took off.
+    /// Waits up to `timeout` for a wake-up; returns how many it took off.
     ///
     /// # Errors
     /// A listener failure.

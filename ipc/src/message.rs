@@ -374,10 +374,13 @@ pub struct Command {
     pub step: u32,
     /// Entries of `action` in use.
     pub action_len: u32,
-    /// Padding (zero).
-    pub reserved: u32,
+    /// Entries of `pdps` in use.
+    pub pdp_len: u32,
     /// The action (the drone swarm: the PDPs to apply; the DMC tasks: joint torques).
     pub action: [f64; MAX_ACTION],
+    /// The PDPs this action applies (the drone swarm: the action itself; the DMC tasks: the
+    /// commanded forward velocity), which the simulator reports back as applied.
+    pub pdps: [f64; MAX_PDPS],
 }
 
 impl Command {
@@ -386,14 +389,21 @@ impl Command {
         &self.action[..(self.action_len as usize).min(MAX_ACTION)]
     }
 
-    /// Checks the run, the width and that every entry is finite.
+    /// The applied PDPs in use.
+    pub fn pdps(&self) -> &[f64] {
+        &self.pdps[..(self.pdp_len as usize).min(MAX_PDPS)]
+    }
+
+    /// Checks the run, the widths and that every entry is finite.
     ///
     /// # Errors
     /// The first [`MessageError`] found.
     pub fn validate(&self, expect: &Expect<'_>) -> Result<(), MessageError> {
         same_run(self.run_id, expect)?;
         length("action_len", self.action_len, expect.action_dim)?;
-        finite("action", self.action())
+        length("pdp_len", self.pdp_len, expect.pdps.len())?;
+        finite("action", self.action())?;
+        finite("pdps", self.pdps())
     }
 }
 

@@ -63,11 +63,12 @@ fn a_state_crosses_bit_for_bit_and_wakes_the_receiver<S: Service>(run: &str) {
     let controller = Link::<S>::join(run, "controller").unwrap();
     let sut = simulator.outbox(&SIM_STATE).unwrap();
     let inbox = controller.inbox(&SIM_STATE).unwrap();
+    let wakeup = controller.wakeup(&SIM_STATE).unwrap();
     assert!(inbox.receive().unwrap().is_none());
     for step in 0..3 {
         assert_eq!(sut.send(state(step)).unwrap(), 1, "one subscriber reached");
     }
-    assert!(inbox.wait(Duration::from_secs(10)).unwrap() >= 1, "woken");
+    assert!(wakeup.wait(Duration::from_secs(10)).unwrap() >= 1, "woken");
     for step in 0..3 {
         let got = inbox.receive().unwrap().unwrap();
         assert_eq!(got, state(step));
@@ -114,8 +115,9 @@ fn a_late_joiner_gets_the_latest_reference_once_the_publisher_updates_its_connec
     sut.send(reference(2)).unwrap();
     let client = Link::<ipc::Service>::join(&run, "client").unwrap();
     let inbox = client.inbox(&REFERENCE).unwrap();
+    let wakeup = client.wakeup(&REFERENCE).unwrap();
     sut.update_connections().unwrap();
-    inbox.wait(Duration::from_secs(10)).unwrap();
+    wakeup.wait(Duration::from_secs(10)).unwrap();
     let got = inbox.receive().unwrap().unwrap();
     assert_eq!(got.version, 2, "the history holds the latest only");
     assert_eq!(got, reference(2));
@@ -160,8 +162,9 @@ fn a_runs_shared_memory_is_owner_only_and_gone_with_its_nodes() {
         let controller = Link::<ipc::Service>::join(&run, "controller").unwrap();
         let outbox = learner.outbox(&REFERENCE).unwrap();
         let inbox = controller.inbox(&REFERENCE).unwrap();
+        let wakeup = controller.wakeup(&REFERENCE).unwrap();
         outbox.send(reference(1)).unwrap();
-        inbox.wait(Duration::from_secs(10)).unwrap();
+        wakeup.wait(Duration::from_secs(10)).unwrap();
         assert!(inbox.receive().unwrap().is_some());
         let files = shm_files(&run);
         assert!(!files.is_empty(), "the run's segments live in /dev/shm");

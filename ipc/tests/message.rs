@@ -88,8 +88,9 @@ fn a_command_of_the_wrong_width_or_with_infinity_is_refused() {
         episode: 0,
         step: 3,
         action_len: 4,
-        reserved: 0,
+        pdp_len: 4,
         action: fill::<MAX_ACTION>("action", &[1.0, 0.5, 1.0, 3.0]).unwrap(),
+        pdps: fill::<MAX_PDPS>("pdps", &[1.0, 0.5, 1.0, 3.0]).unwrap(),
     };
     assert_eq!(command.validate(&sut), Ok(()));
     command.action[2] = f64::INFINITY;
@@ -97,6 +98,15 @@ fn a_command_of_the_wrong_width_or_with_infinity_is_refused() {
         command.validate(&sut),
         Err(MessageError::NotFinite { index: 2, .. })
     ));
+    command.action[2] = 1.0;
+    command.pdps[1] = f64::NAN;
+    assert!(
+        command
+            .validate(&sut)
+            .unwrap_err()
+            .to_string()
+            .contains("pdps[1] = NaN")
+    );
     command.action_len = 40;
     assert!(
         command

@@ -15,6 +15,7 @@ pub mod dmc;
 pub mod domain;
 pub mod env;
 pub mod error;
+pub mod node;
 pub mod numpy;
 pub mod physics;
 pub mod replay;

@@ -11,6 +11,7 @@
 //! Plain structs and functions, seeded and deterministic; the user node that moves their
 //! feedback over the pipeline is a thin adapter elsewhere.
 
+pub mod node;
 pub mod target;
 pub mod teacher;
 

@@ -9,7 +9,7 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
-use auc_ipc::link::{COMMAND, Inbox, Link, SIM_STATE, remove_run_leftovers};
+use auc_ipc::link::{COMMAND, Inbox, Link, SIM_STATE, Wakeup, remove_run_leftovers};
 use auc_ipc::message::{Command, MAX_ACTION, MAX_OBSERVATION, MAX_PDPS, SimState};
 use iceoryx2::prelude::ipc;
 use serde::Serialize;
@@ -59,14 +59,15 @@ fn command(step: u32) -> Command {
         episode: 0,
         step,
         action_len: 4,
-        reserved: 0,
+        pdp_len: 4,
         action: [0.5; MAX_ACTION],
+        pdps: [0.5; MAX_PDPS],
     }
 }
 
 /// Waits for the next sample on `inbox`: a short spin, then asleep on its event.
 fn next<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
-    inbox: &Inbox<ipc::Service, T>,
+    (inbox, wakeup): (&Inbox<ipc::Service, T>, &Wakeup<ipc::Service>),
 ) -> anyhow::Result<T> {
     let deadline = Instant::now() + PATIENCE;
     loop {
@@ -79,7 +80,7 @@ fn next<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
         if Instant::now() > deadline {
             bail!("no message within {PATIENCE:?}");
         }
-        inbox.wait(Duration::from_millis(100))?;
+        wakeup.wait(Duration::from_millis(100))?;
     }
 }
 
@@ -110,49 +111,53 @@ pub fn run(
     let _ = std::fs::remove_file(&socket);
     let listener =
         UnixListener::bind(&socket).with_context(|| format!("binding {}", socket.display()))?;
-    let link = Link::<ipc::Service>::join(&run, "bench")?;
-    let states = link.outbox(&SIM_STATE)?;
-    let commands = link.inbox(&COMMAND)?;
-    let mut echo = std::process::Command::new(std::env::current_exe()?)
-        .args(["bench", "ipc-echo", "--run", &run, "--socket"])
-        .arg(&socket)
-        .stdin(Stdio::null())
-        .spawn()
-        .context("starting the echo process")?;
-
-    // iceoryx2: wait until the echo's subscriber is connected, then time.
-    let started = Instant::now();
-    while states.send(state(u32::MAX, false))? == 0 {
-        anyhow::ensure!(
-            started.elapsed() < PATIENCE,
-            "the echo process never subscribed"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let _ = next(&commands)?;
-    let mut times = Vec::with_capacity(round_trips);
-    for k in 0..WARM_UP + round_trips {
-        let step = k as u32;
-        let t0 = Instant::now();
-        states.send(state(step, false))?;
-        let mut reply = next(&commands)?;
-        // A handshake state can reach the echo twice (once more from the topic's history).
-        while reply.step == u32::MAX {
-            reply = next(&commands)?;
-        }
-        let elapsed = t0.elapsed();
-        anyhow::ensure!(
-            reply.step == step,
-            "the echo answered step {} to {step}",
-            reply.step
-        );
-        if k >= WARM_UP {
-            times.push(elapsed.as_secs_f64() * 1e6);
-        }
-    }
-    states.send(state(0, true))?;
     let sizes = [size_of::<SimState>(), size_of::<Command>()];
-    let shared = summary("iceoryx2 (shared memory)", sizes, times);
+    let (shared, mut echo) = {
+        let link = Link::<ipc::Service>::join(&run, "bench")?;
+        let states = link.outbox(&SIM_STATE)?;
+        let inbox = link.inbox(&COMMAND)?;
+        let wakeup = link.wakeup(&COMMAND)?;
+        let commands = (&inbox, &wakeup);
+        let echo = std::process::Command::new(std::env::current_exe()?)
+            .args(["bench", "ipc-echo", "--run", &run, "--socket"])
+            .arg(&socket)
+            .stdin(Stdio::null())
+            .spawn()
+            .context("starting the echo process")?;
+
+        // Wait until the echo's subscriber is connected, then time.
+        let started = Instant::now();
+        while states.send(state(u32::MAX, false))? == 0 {
+            anyhow::ensure!(
+                started.elapsed() < PATIENCE,
+                "the echo process never subscribed"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = next(commands)?;
+        let mut times = Vec::with_capacity(round_trips);
+        for k in 0..WARM_UP + round_trips {
+            let step = k as u32;
+            let t0 = Instant::now();
+            states.send(state(step, false))?;
+            let mut reply = next(commands)?;
+            // A handshake state can reach the echo twice (once more from the topic's history).
+            while reply.step == u32::MAX {
+                reply = next(commands)?;
+            }
+            let elapsed = t0.elapsed();
+            anyhow::ensure!(
+                reply.step == step,
+                "the echo answered step {} to {step}",
+                reply.step
+            );
+            if k >= WARM_UP {
+                times.push(elapsed.as_secs_f64() * 1e6);
+            }
+        }
+        states.send(state(0, true))?;
+        (summary("iceoryx2 (shared memory)", sizes, times), echo)
+    };
 
     // The same sizes over a Unix stream socket.
     let (mut stream, _) = listener
@@ -176,7 +181,6 @@ pub fn run(
     let socket_figures = summary("Unix stream socket", sizes, times);
     let status = echo.wait()?;
     let _ = std::fs::remove_file(&socket);
-    drop((states, commands, link));
     // SAFETY: the echo process has exited and this process's nodes of the run are dropped.
     unsafe { remove_run_leftovers::<ipc::Service>(&run) }?;
     anyhow::ensure!(status.success(), "the echo process failed: {status}");
@@ -222,10 +226,11 @@ pub fn run(
 pub fn echo(run: &str, socket: &Path) -> anyhow::Result<()> {
     {
         let link = Link::<ipc::Service>::join(run, "echo")?;
-        let states = link.inbox(&SIM_STATE)?;
+        let states = (link.inbox(&SIM_STATE)?, link.wakeup(&SIM_STATE)?);
+        let states = (&states.0, &states.1);
         let commands = link.outbox(&COMMAND)?;
         loop {
-            let s = next(&states)?;
+            let s = next(states)?;
             if s.done == 1 {
                 break;
             }

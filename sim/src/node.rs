@@ -1,0 +1,268 @@
+//! The simulator node: the environment on the pipeline. The simulator owns time — it publishes
+//! the state of step `k` and steps only when the command for step `k` has arrived — so a run is
+//! the same in one process and in three.
+//!
+//! It answers [`Control`] messages (start an episode from a seed, pause, resume, stop) and
+//! [`Command`]s; every received message is checked first, and a bad one is counted and never
+//! acted on (a refused command gets the same state again, so the controller can answer anew).
+
+use auc_ipc::PdpSpec;
+use auc_ipc::link::{COMMAND, CONTROL, Inbox, Link, LinkError, Outbox, SIM_STATE, Service, Wakeup};
+use auc_ipc::message::{
+    Command, Control, ControlKind, Expect, MAX_OBSERVATION, MAX_PDPS, MessageError, SimState, fill,
+};
+use auc_ipc::node::{NodeError, PipelineNode, Progress};
+
+use crate::{Env, Step};
+
+/// What the simulator reports as a clearance before it has measured one.
+pub const NO_CLEARANCE: f64 = 1e9;
+
+/// Messages the simulator refused, by kind.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Refusals {
+    /// Control messages.
+    pub control: u64,
+    /// Commands that failed their checks or the environment's.
+    pub command: u64,
+    /// Commands for another step or episode than the one awaited (stale or early).
+    pub out_of_step: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// No episode running.
+    Idle,
+    /// State `step` of `episode` published; waiting for its command.
+    Awaiting { episode: u32, step: u32 },
+}
+
+/// The simulator node.
+pub struct SimNode<S: Service> {
+    env: Box<dyn Env>,
+    run_id: u64,
+    specs: Vec<PdpSpec>,
+    duration: f64,
+    states: Outbox<S, SimState>,
+    commands: Inbox<S, Command>,
+    control: Inbox<S, Control>,
+    wakeups: Vec<Wakeup<S>>,
+    phase: Phase,
+    paused: bool,
+    last: Option<SimState>,
+    control_sequence: u64,
+    refusals: Refusals,
+}
+
+impl<S: Service> std::fmt::Debug for SimNode<S> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimNode")
+            .field("domain", &self.env.spec().domain)
+            .field("run_id", &self.run_id)
+            .field("phase", &self.phase)
+            .field("refusals", &self.refusals)
+            .finish_non_exhaustive()
+    }
+}
+
+fn link_error(e: LinkError) -> NodeError {
+    NodeError::new("sim", e)
+}
+
+impl<S: Service> SimNode<S> {
+    /// The node for `env` in run `run_id`, its topics opened on `link`.
+    ///
+    /// # Errors
+    /// A topic that cannot be opened.
+    pub fn new(env: Box<dyn Env>, run_id: u64, link: &Link<S>) -> Result<Self, NodeError> {
+        let spec = env.spec();
+        let specs = spec.pdps.clone();
+        let duration = spec.episode_steps as f64 * spec.control_timestep;
+        Ok(Self {
+            states: link.outbox(&SIM_STATE).map_err(link_error)?,
+            commands: link.inbox(&COMMAND).map_err(link_error)?,
+            control: link.inbox(&CONTROL).map_err(link_error)?,
+            wakeups: vec![
+                link.wakeup(&COMMAND).map_err(link_error)?,
+                link.wakeup(&CONTROL).map_err(link_error)?,
+            ],
+            env,
+            run_id,
+            specs,
+            duration,
+            phase: Phase::Idle,
+            paused: false,
+            last: None,
+            control_sequence: 0,
+            refusals: Refusals::default(),
+        })
+    }
+
+    /// The topics' wake-ups, for [`auc_ipc::node::run_process`].
+    pub fn wakeups(&self) -> &[Wakeup<S>] {
+        &self.wakeups
+    }
+
+    /// Messages refused so far.
+    pub fn refusals(&self) -> Refusals {
+        self.refusals
+    }
+
+    fn expect(&self) -> Expect<'_> {
+        let spec = self.env.spec();
+        Expect {
+            run_id: self.run_id,
+            pdps: &self.specs,
+            observation_dim: spec.observation_dim,
+            action_dim: spec.action_dim,
+            episode_duration: self.duration,
+        }
+    }
+
+    fn state(
+        &self,
+        (episode, step): (u32, u32),
+        observation: &[f64],
+        applied: &[f64],
+        outcome: Option<&Step>,
+    ) -> Result<SimState, MessageError> {
+        let spec = self.env.spec();
+        let (reward, min_agent, min_obstacle, collisions, done) = match outcome {
+            Some(s) => (
+                s.reward,
+                s.safety.min_agent_distance.min(NO_CLEARANCE),
+                s.safety.min_obstacle_distance.min(NO_CLEARANCE),
+                s.safety.collisions,
+                s.done,
+            ),
+            None => (0.0, NO_CLEARANCE, NO_CLEARANCE, 0, false),
+        };
+        Ok(SimState {
+            run_id: self.run_id,
+            episode,
+            step,
+            time: f64::from(step) * spec.control_timestep,
+            observation_len: observation.len() as u32,
+            pdp_len: self.specs.len() as u32,
+            observation: fill::<MAX_OBSERVATION>("observation", observation)?,
+            measured_pdps: fill::<MAX_PDPS>("measured_pdps", &self.env.pdps())?,
+            applied_pdps: fill::<MAX_PDPS>("applied_pdps", applied)?,
+            reward,
+            min_agent_distance: min_agent,
+            min_obstacle_distance: min_obstacle,
+            collisions,
+            done: u32::from(done),
+        })
+    }
+
+    fn publish(&mut self, state: SimState) -> Result<(), NodeError> {
+        self.states.send(state).map_err(link_error)?;
+        self.last = Some(state);
+        self.phase = if state.done == 1 {
+            Phase::Idle
+        } else {
+            Phase::Awaiting {
+                episode: state.episode,
+                step: state.step,
+            }
+        };
+        Ok(())
+    }
+
+    fn start(&mut self, episode: u32, seed: u64) -> Result<(), NodeError> {
+        let observation = self
+            .env
+            .reset(seed)
+            .map_err(|e| NodeError::new("sim", format!("resetting episode {episode}: {e}")))?;
+        let applied = auc_ipc::pdp::defaults(&self.specs);
+        let state = self
+            .state((episode, 0), &observation, &applied, None)
+            .map_err(|e| NodeError::new("sim", e))?;
+        self.publish(state)
+    }
+
+    fn handle_control(&mut self, control: Control) -> Result<Option<Progress>, NodeError> {
+        let kind = match control.validate(self.run_id) {
+            Ok(kind) if control.sequence >= self.control_sequence => kind,
+            _ => {
+                self.refusals.control += 1;
+                return Ok(None);
+            }
+        };
+        self.control_sequence = control.sequence + 1;
+        match kind {
+            ControlKind::Start | ControlKind::Reset => self.start(control.episode, control.seed)?,
+            ControlKind::Pause => self.paused = true,
+            ControlKind::Resume => self.paused = false,
+            ControlKind::Stop => return Ok(Some(Progress::Finished)),
+        }
+        Ok(None)
+    }
+
+    fn handle_command(&mut self, command: Command) -> Result<(), NodeError> {
+        let Phase::Awaiting { episode, step } = self.phase else {
+            self.refusals.out_of_step += 1;
+            return Ok(());
+        };
+        if command.validate(&self.expect()).is_err() {
+            self.refusals.command += 1;
+            return self.republish();
+        }
+        if command.episode != episode || command.step != step {
+            self.refusals.out_of_step += 1;
+            return Ok(());
+        }
+        match self.env.step(command.action()) {
+            Ok(outcome) => {
+                let state = self
+                    .state(
+                        (episode, step + 1),
+                        &outcome.observation,
+                        command.pdps(),
+                        Some(&outcome),
+                    )
+                    .map_err(|e| NodeError::new("sim", e))?;
+                self.publish(state)
+            }
+            // An action the plant refuses (a PDP out of range, say): nothing was applied.
+            Err(_) => {
+                self.refusals.command += 1;
+                self.republish()
+            }
+        }
+    }
+
+    fn republish(&mut self) -> Result<(), NodeError> {
+        match self.last {
+            Some(state) => self.publish(state),
+            None => Ok(()),
+        }
+    }
+}
+
+impl<S: Service> PipelineNode for SimNode<S> {
+    fn name(&self) -> &str {
+        "sim"
+    }
+
+    fn step(&mut self) -> Result<Progress, NodeError> {
+        let mut worked = false;
+        while let Some(control) = self.control.receive().map_err(link_error)? {
+            worked = true;
+            if let Some(progress) = self.handle_control(control)? {
+                return Ok(progress);
+            }
+        }
+        if !self.paused
+            && let Some(command) = self.commands.receive().map_err(link_error)?
+        {
+            worked = true;
+            self.handle_command(command)?;
+        }
+        Ok(if worked {
+            Progress::Worked
+        } else {
+            Progress::Waiting
+        })
+    }
+}

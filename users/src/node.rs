@@ -1,0 +1,176 @@
+//! The simulated user on the pipeline: it watches the simulator's states and sends its
+//! teacher's answers as [`Feedback`].
+
+use auc_ipc::PdpSpec;
+use auc_ipc::link::{
+    CONTROL, FEEDBACK, Inbox, Link, LinkError, Outbox, SIM_STATE, Service, Wakeup,
+};
+use auc_ipc::message::{Control, ControlKind, Expect, Feedback, SimState};
+use auc_ipc::node::{NodeError, PipelineNode, Progress};
+
+use crate::teacher::{PartialTeacher, TeacherCounts};
+
+/// Which PDPs of a state the user judges.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Watches {
+    /// The PDPs the plant ran with (the drone swarm's thresholds and cluster size).
+    Applied,
+    /// The PDPs measured from the state (the DMC tasks' forward velocity).
+    Measured,
+}
+
+/// The simulated user's node.
+pub struct UserNode<S: Service> {
+    teacher: PartialTeacher,
+    watches: Watches,
+    run_id: u64,
+    source: u64,
+    specs: Vec<PdpSpec>,
+    observation_dim: usize,
+    action_dim: usize,
+    duration: f64,
+    states: Inbox<S, SimState>,
+    control: Inbox<S, Control>,
+    feedback: Outbox<S, Feedback>,
+    wakeups: Vec<Wakeup<S>>,
+    episode: Option<u32>,
+    sequence: u64,
+    refused: u64,
+}
+
+impl<S: Service> std::fmt::Debug for UserNode<S> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("UserNode")
+            .field("run_id", &self.run_id)
+            .field("source", &self.source)
+            .field("sent", &self.sequence)
+            .finish_non_exhaustive()
+    }
+}
+
+fn link_error(e: LinkError) -> NodeError {
+    NodeError::new("user", e)
+}
+
+/// What the user node needs to know of the run's domain.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Domain {
+    /// The PDPs.
+    pub specs: Vec<PdpSpec>,
+    /// Observation width.
+    pub observation_dim: usize,
+    /// Action width.
+    pub action_dim: usize,
+    /// Episode length (s).
+    pub duration: f64,
+}
+
+impl<S: Service> UserNode<S> {
+    /// The user `teacher` of run `run_id`, sending as `source`, judging `watches`.
+    ///
+    /// # Errors
+    /// A topic that cannot be opened.
+    pub fn new(
+        teacher: PartialTeacher,
+        watches: Watches,
+        (run_id, source): (u64, u64),
+        domain: Domain,
+        link: &Link<S>,
+    ) -> Result<Self, NodeError> {
+        Ok(Self {
+            states: link.inbox(&SIM_STATE).map_err(link_error)?,
+            control: link.inbox(&CONTROL).map_err(link_error)?,
+            feedback: link.outbox(&FEEDBACK).map_err(link_error)?,
+            wakeups: vec![
+                link.wakeup(&SIM_STATE).map_err(link_error)?,
+                link.wakeup(&CONTROL).map_err(link_error)?,
+            ],
+            teacher,
+            watches,
+            run_id,
+            source,
+            specs: domain.specs,
+            observation_dim: domain.observation_dim,
+            action_dim: domain.action_dim,
+            duration: domain.duration,
+            episode: None,
+            sequence: 0,
+            refused: 0,
+        })
+    }
+
+    /// The topics' wake-ups, for [`auc_ipc::node::run_process`].
+    pub fn wakeups(&self) -> &[Wakeup<S>] {
+        &self.wakeups
+    }
+
+    /// Feedback messages sent so far.
+    pub fn sent(&self) -> u64 {
+        self.sequence
+    }
+
+    /// States refused so far.
+    pub fn refused(&self) -> u64 {
+        self.refused
+    }
+
+    /// The teacher's counts.
+    pub fn counts(&self) -> TeacherCounts {
+        self.teacher.counts()
+    }
+
+    fn watch(&mut self, state: &SimState) -> Result<(), NodeError> {
+        let expect = Expect {
+            run_id: self.run_id,
+            pdps: &self.specs,
+            observation_dim: self.observation_dim,
+            action_dim: self.action_dim,
+            episode_duration: self.duration,
+        };
+        if state.validate(&expect).is_err() {
+            self.refused += 1;
+            return Ok(());
+        }
+        if self.episode != Some(state.episode) {
+            self.episode = Some(state.episode);
+            self.teacher.start_episode();
+        }
+        let shown = match self.watches {
+            Watches::Applied => state.applied_pdps(),
+            Watches::Measured => state.measured_pdps(),
+        };
+        if let Some(said) = self.teacher.observe(state.time, shown) {
+            let feedback =
+                Feedback::new(self.run_id, (self.source, self.sequence), state.time, &said)
+                    .map_err(|e| NodeError::new("user", e))?;
+            self.feedback.send(feedback).map_err(link_error)?;
+            self.sequence += 1;
+        }
+        Ok(())
+    }
+}
+
+impl<S: Service> PipelineNode for UserNode<S> {
+    fn name(&self) -> &str {
+        "user"
+    }
+
+    fn step(&mut self) -> Result<Progress, NodeError> {
+        let mut worked = false;
+        while let Some(control) = self.control.receive().map_err(link_error)? {
+            worked = true;
+            if control.validate(self.run_id) == Ok(ControlKind::Stop) {
+                return Ok(Progress::Finished);
+            }
+        }
+        while let Some(state) = self.states.receive().map_err(link_error)? {
+            worked = true;
+            self.watch(&state)?;
+        }
+        Ok(if worked {
+            Progress::Worked
+        } else {
+            Progress::Waiting
+        })
+    }
+}
