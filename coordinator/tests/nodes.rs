@@ -6,30 +6,38 @@
 #![allow(clippy::unwrap_used)]
 
 use auc_ipc::link::{
-    COMMAND, CONTROL, FEEDBACK, Inbox, Link, Outbox, SIM_STATE, Service, ipc, local,
+    COMMAND, CONTROL, FEEDBACK, Inbox, Link, Outbox, REFERENCE, SIM_STATE, Service, ipc, local,
     remove_run_leftovers,
 };
 use auc_ipc::message::{
-    Command, Control, ControlKind, Expect, Feedback, MAX_ACTION, MAX_PDPS, SimState, fill,
+    Command, Control, ControlKind, Expect, Feedback, MAX_ACTION, MAX_PDPS, Reference, Said,
+    SimState, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, run_round_robin};
+use auc_learner::node::LearnerNode;
+use auc_learner::{GplvmConfig, Learner, PdpSpace};
 use auc_sim::Env as _;
 use auc_sim::node::SimNode;
 use auc_sim::swarm::{SwarmConfig, SwarmEnv};
 use auc_users::node::{Domain, UserNode, Watches};
 use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig, Wish};
 
-/// Starts episodes, records what the simulator publishes and what the user says, and stops the
-/// run after `episodes`.
+/// Starts episodes, records what the simulator publishes, what the user says and what the
+/// learner predicts, and stops the run after `episodes`. Each episode after the first starts
+/// once the reference fitted to the one before has arrived (version `episode + 1`: version 1 is
+/// the learner's first, before any feedback).
 struct Driver<S: Service> {
     control: Outbox<S, Control>,
     states: Inbox<S, SimState>,
     feedback: Inbox<S, Feedback>,
+    references: Inbox<S, Reference>,
     episodes: u32,
     started: Option<u32>,
+    pending: Option<u32>,
     sequence: u64,
     seen: Vec<SimState>,
     heard: Vec<Feedback>,
+    predicted: Vec<Reference>,
 }
 
 impl<S: Service> Driver<S> {
@@ -56,18 +64,29 @@ impl<S: Service> PipelineNode for Driver<S> {
             self.heard.push(f);
             worked = true;
         }
+        while let Some(r) = self.references.receive().unwrap() {
+            self.predicted.push(r);
+            worked = true;
+        }
         while let Some(s) = self.states.receive().unwrap() {
             worked = true;
             self.seen.push(s);
             if s.done == 1 {
-                let next = s.episode + 1;
-                if next < self.episodes {
-                    self.started = Some(next);
-                    self.send(ControlKind::Start, next);
-                } else {
-                    self.send(ControlKind::Stop, 0);
-                    return Ok(Progress::Finished);
-                }
+                self.pending = Some(s.episode + 1);
+            }
+        }
+        let latest = self.predicted.last().map_or(0, |r| r.version);
+        if let Some(next) = self.pending
+            && latest > u64::from(next)
+        {
+            self.pending = None;
+            worked = true;
+            if next < self.episodes {
+                self.started = Some(next);
+                self.send(ControlKind::Start, next);
+            } else {
+                self.send(ControlKind::Stop, 0);
+                return Ok(Progress::Finished);
             }
         }
         Ok(if worked {
@@ -138,17 +157,23 @@ fn swarm() -> SwarmConfig {
     config
 }
 
-/// Two episodes of the 4-drone swarm: what the driver saw and heard.
-fn run<S: Service>(run: &str) -> (Vec<SimState>, Vec<Feedback>) {
-    let (states, feedback, refusals) = run_with::<S>(run, None);
-    assert_eq!(refusals, auc_sim::node::Refusals::default());
-    (states, feedback)
+/// What a run gave: the states, the feedback and the references, as the driver saw them.
+struct Outcome {
+    states: Vec<SimState>,
+    feedback: Vec<Feedback>,
+    references: Vec<Reference>,
+    refusals: auc_sim::node::Refusals,
+    log: Vec<auc_learner::LogRecord>,
 }
 
-fn run_with<S: Service>(
-    run: &str,
-    poison: Option<u32>,
-) -> (Vec<SimState>, Vec<Feedback>, auc_sim::node::Refusals) {
+/// Two episodes of the 4-drone swarm: what the driver saw and heard.
+fn run<S: Service>(run: &str) -> (Vec<SimState>, Vec<Feedback>) {
+    let outcome = run_with::<S>(run, None);
+    assert_eq!(outcome.refusals, auc_sim::node::Refusals::default());
+    (outcome.states, outcome.feedback)
+}
+
+fn run_with<S: Service>(run: &str, poison: Option<u32>) -> Outcome {
     let env = SwarmEnv::new(swarm()).unwrap();
     let spec = env.spec().clone();
     let duration = spec.episode_steps as f64 * spec.control_timestep;
@@ -181,24 +206,73 @@ fn run_with<S: Service>(
         pdps: auc_ipc::pdp::defaults(&spec.pdps),
         poison,
     };
+    let log = std::env::temp_dir().join(format!("auc-nodes-{run}.jsonl"));
+    let _ = std::fs::remove_file(&log);
+    let learner_config = GplvmConfig {
+        latent_dims: 2,
+        initial_iterations: 1500,
+        update_iterations: 100,
+        ..GplvmConfig::default()
+    };
+    let space = PdpSpace {
+        axes: spec.pdps.clone(),
+        episode_duration: duration,
+    };
+    let learner_domain = auc_learner::node::Domain {
+        specs: spec.pdps.clone(),
+        observation_dim: spec.observation_dim,
+        action_dim: spec.action_dim,
+        duration,
+    };
+    let mut learner = LearnerNode::<S>::new(
+        Learner::open(&log, space, learner_config).unwrap(),
+        1,
+        learner_domain,
+        (31, false),
+        &link,
+    )
+    .unwrap();
     let mut driver = Driver {
         control: link.outbox(&CONTROL).unwrap(),
         states: link.inbox(&SIM_STATE).unwrap(),
         feedback: link.inbox(&FEEDBACK).unwrap(),
+        references: link.inbox(&REFERENCE).unwrap(),
         episodes: 2,
         started: None,
+        pending: None,
         sequence: 0,
         seen: Vec::new(),
         heard: Vec::new(),
+        predicted: Vec::new(),
     };
-    run_round_robin(&mut [&mut driver, &mut sim, &mut controller, &mut user]).unwrap();
+    run_round_robin(&mut [
+        &mut driver,
+        &mut sim,
+        &mut controller,
+        &mut user,
+        &mut learner,
+    ])
+    .unwrap();
     // The user may still have feedback on its way when the driver stops: take it too.
     while let Some(f) = driver.feedback.receive().unwrap() {
         driver.heard.push(f);
     }
     assert_eq!(user.sent() as usize, driver.heard.len());
-    assert_eq!(user.counts().answered, user.sent());
-    (driver.seen, driver.heard, sim.refusals())
+    // Every answer, and one end-of-episode word per episode.
+    assert_eq!(user.counts().answered + 2, user.sent());
+    let counts = learner.counts();
+    assert_eq!(counts.accepted, user.counts().answered, "{counts:?}");
+    assert_eq!((counts.refused_feedback, counts.refused_states), (0, 0));
+    let log_records = learner.learner().log().records().to_vec();
+    drop(learner);
+    let _ = std::fs::remove_file(&log);
+    Outcome {
+        states: driver.seen,
+        feedback: driver.heard,
+        references: driver.predicted,
+        refusals: sim.refusals(),
+        log: log_records,
+    }
 }
 
 fn check(states: &[SimState], feedback: &[Feedback]) {
@@ -234,12 +308,20 @@ fn check(states: &[SimState], feedback: &[Feedback]) {
     }
     // Asked every half second of the two 6 s episodes (24 queries), the user answered most
     // (measured: 16; ε_skip = 0.1 and some draws name no PDP), about some PDPs each time, validly.
-    assert!(feedback.len() >= 10, "{} feedback messages", feedback.len());
+    assert!(feedback.len() >= 12, "{} feedback messages", feedback.len());
     for (k, f) in feedback.iter().enumerate() {
         f.validate(&expect).unwrap();
         assert_eq!((f.source, f.sequence), (42, k as u64));
-        assert!(!f.said().unwrap().is_empty());
+        assert_eq!(f.said().unwrap().is_empty(), f.is_end_of_episode());
     }
+    // Each episode's feedback ends with the user's end-of-episode word for it.
+    let ends: Vec<u32> = feedback
+        .iter()
+        .filter(|f| f.is_end_of_episode())
+        .map(|f| f.episode)
+        .collect();
+    assert_eq!(ends, [0, 1]);
+    assert!(feedback.last().unwrap().is_end_of_episode());
 }
 
 #[test]
@@ -269,7 +351,9 @@ fn the_same_nodes_over_shared_memory_give_the_same_run_as_in_one_process() {
 fn a_command_with_nan_is_refused_counted_and_answered_with_the_same_state_again() {
     let name = format!("nodes-nan-{}", std::process::id());
     let (clean, _) = run::<local::Service>(&format!("nodes-clean-{}", std::process::id()));
-    let (states, _, refusals) = run_with::<local::Service>(&name, Some(3));
+    let Outcome {
+        states, refusals, ..
+    } = run_with::<local::Service>(&name, Some(3));
     assert_eq!(refusals.command, 1, "{refusals:?}");
     // Step 3 was published twice (the refusal's answer); apart from that, the same run.
     let step3 = states
@@ -280,4 +364,56 @@ fn a_command_with_nan_is_refused_counted_and_answered_with_the_same_state_again(
     let mut deduplicated = states.clone();
     deduplicated.dedup();
     assert_eq!(deduplicated, clean);
+}
+
+#[test]
+fn the_learner_logs_every_item_and_its_next_reference_moves_the_way_the_user_said() {
+    let name = format!("nodes-learner-{}", std::process::id());
+    let outcome = run_with::<local::Service>(&name, None);
+    // Version 1 before any feedback, then one per finished episode.
+    let versions: Vec<u64> = outcome.references.iter().map(|r| r.version).collect();
+    assert_eq!(versions, [1, 2, 3]);
+    let answers: Vec<&Feedback> = outcome
+        .feedback
+        .iter()
+        .filter(|f| !f.is_end_of_episode())
+        .collect();
+    assert_eq!(outcome.log.len(), answers.len(), "every item logged");
+    // Where the user said "increase" (or "decrease") about a PDP in episode 0, the reference
+    // fitted after it is above (below) the defaults the swarm flew there, on balance (measured:
+    // 16 of 19; the teacher says the wrong way round one time in ten).
+    let env = SwarmEnv::new(swarm()).unwrap();
+    let defaults = auc_ipc::pdp::defaults(&env.spec().pdps);
+    let after = &outcome.references[1];
+    let (mut agree, mut total) = (0, 0);
+    for f in answers.iter().filter(|f| f.episode == 0) {
+        let k = after
+            .times()
+            .iter()
+            .position(|&t| t >= f.time)
+            .unwrap_or(after.knot_len as usize - 1);
+        for (i, said) in f.said().unwrap() {
+            let moved = after.knot(k).0[i] - defaults[i];
+            match said {
+                Said::Increase => {
+                    total += 1;
+                    agree += i32::from(moved > 0.0);
+                }
+                Said::Decrease => {
+                    total += 1;
+                    agree += i32::from(moved < 0.0);
+                }
+                _ => {}
+            }
+        }
+    }
+    assert!(total >= 5, "{total} directions said");
+    assert!(
+        f64::from(agree) >= 0.7 * f64::from(total),
+        "{agree} of {total} directions followed"
+    );
+    // And the whole run, learner included, is the same twice.
+    let again = run_with::<local::Service>(&name, None);
+    assert_eq!(again.references, outcome.references);
+    assert_eq!(again.log, outcome.log);
 }

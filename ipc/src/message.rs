@@ -510,7 +510,10 @@ const KIND_INCREASE: u8 = 1;
 const KIND_KEEP: u8 = 2;
 const KIND_DECREASE: u8 = 3;
 
-/// A partial preference: at a time of the episode, something about some of the PDPs.
+/// A partial preference: at a time of an episode, something about some of the PDPs — or, with
+/// `end_of_episode` set, a source's word that it has said all it will about that episode (the
+/// learner's cue, in deterministic mode, that every earlier message of the source is in: one
+/// publisher's messages arrive in order).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("auc::Feedback")]
@@ -525,6 +528,10 @@ pub struct Feedback {
     pub time: f64,
     /// Bit `i` set: PDP `i` is named.
     pub mask: u32,
+    /// The episode it is about.
+    pub episode: u32,
+    /// 1: the end-of-episode word (names no PDP); 0: feedback.
+    pub end_of_episode: u32,
     /// Padding (zero).
     pub reserved: u32,
     /// Per PDP: 0 a value, 1 increase, 2 keep, 3 decrease.
@@ -541,19 +548,12 @@ impl Feedback {
     pub fn new(
         run_id: u64,
         (source, sequence): (u64, u64),
-        time: f64,
+        (episode, time): (u32, f64),
         said: &[(usize, Said)],
     ) -> Result<Self, MessageError> {
-        let mut out = Self {
-            run_id,
-            source,
-            sequence,
-            time,
-            mask: 0,
-            reserved: 0,
-            kind: [0; MAX_PDPS],
-            value: [0.0; MAX_PDPS],
-        };
+        let mut out = Self::end_of_episode(run_id, (source, sequence), episode);
+        out.end_of_episode = 0;
+        out.time = time;
         for &(index, what) in said {
             if index >= MAX_PDPS {
                 return Err(MessageError::UnknownPdp {
@@ -570,6 +570,27 @@ impl Feedback {
             };
         }
         Ok(out)
+    }
+
+    /// Source `source`'s word that it has said all it will about `episode`.
+    pub fn end_of_episode(run_id: u64, (source, sequence): (u64, u64), episode: u32) -> Self {
+        Self {
+            run_id,
+            source,
+            sequence,
+            time: 0.0,
+            mask: 0,
+            episode,
+            end_of_episode: 1,
+            reserved: 0,
+            kind: [0; MAX_PDPS],
+            value: [0.0; MAX_PDPS],
+        }
+    }
+
+    /// Whether this is the end-of-episode word.
+    pub fn is_end_of_episode(&self) -> bool {
+        self.end_of_episode == 1
     }
 
     /// What it says, PDP by PDP, after [`Self::validate`].
@@ -606,6 +627,23 @@ impl Feedback {
     /// The first [`MessageError`] found.
     pub fn validate(&self, expect: &Expect<'_>) -> Result<(), MessageError> {
         same_run(self.run_id, expect)?;
+        match self.end_of_episode {
+            0 => {}
+            1 if self.mask == 0 => return Ok(()),
+            1 => {
+                return Err(MessageError::Length {
+                    field: "named PDPs of an end-of-episode word",
+                    got: u64::from(self.mask.count_ones()),
+                    expected: 0,
+                });
+            }
+            code => {
+                return Err(MessageError::UnknownCode {
+                    field: "end_of_episode",
+                    code,
+                });
+            }
+        }
         time("time", self.time, expect)?;
         let pdps = expect.pdps.len();
         if self.mask == 0 {

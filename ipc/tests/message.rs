@@ -122,23 +122,23 @@ fn feedback_round_trips_what_was_said_and_refuses_unknown_pdps_codes_and_ranges(
     let specs = swarm::specs(4);
     let sut = expect(&specs);
     let said = [(0, Said::Increase), (2, Said::Value(1.5)), (3, Said::Keep)];
-    let feedback = Feedback::new(9, (1, 0), 4.2, &said).unwrap();
+    let feedback = Feedback::new(9, (1, 0), (0, 4.2), &said).unwrap();
     assert_eq!(feedback.validate(&sut), Ok(()));
     assert_eq!(feedback.said().unwrap(), said);
 
-    let unknown = Feedback::new(9, (1, 1), 4.2, &[(5, Said::Decrease)]).unwrap();
+    let unknown = Feedback::new(9, (1, 1), (0, 4.2), &[(5, Said::Decrease)]).unwrap();
     assert_eq!(
         unknown.validate(&sut),
         Err(MessageError::UnknownPdp { index: 5, pdps: 4 })
     );
-    let far = Feedback::new(9, (1, 2), 4.2, &[(2, Said::Value(30.0))]).unwrap();
+    let far = Feedback::new(9, (1, 2), (0, 4.2), &[(2, Said::Value(30.0))]).unwrap();
     assert!(
         far.validate(&sut)
             .unwrap_err()
             .to_string()
             .contains("value[2] (repulsive obstacle threshold) = 30 is outside [0.1, 3]")
     );
-    let nan = Feedback::new(9, (1, 3), 4.2, &[(1, Said::Value(f64::NAN))]).unwrap();
+    let nan = Feedback::new(9, (1, 3), (0, 4.2), &[(1, Said::Value(f64::NAN))]).unwrap();
     assert!(matches!(
         nan.validate(&sut),
         Err(MessageError::NotFinite { index: 1, .. })
@@ -161,7 +161,18 @@ fn feedback_round_trips_what_was_said_and_refuses_unknown_pdps_codes_and_ranges(
         high_bit.validate(&sut),
         Err(MessageError::UnknownPdp { index: 31, .. })
     ));
-    assert!(Feedback::new(9, (1, 4), 1.0, &[(MAX_PDPS, Said::Keep)]).is_err());
+    assert!(Feedback::new(9, (1, 4), (0, 1.0), &[(MAX_PDPS, Said::Keep)]).is_err());
+    let end = Feedback::end_of_episode(9, (1, 5), 2);
+    assert!(end.is_end_of_episode() && end.validate(&sut).is_ok());
+    let mut named_end = end;
+    named_end.mask = 1;
+    assert!(
+        named_end.validate(&sut).is_err(),
+        "an end word names nothing"
+    );
+    let mut odd = feedback;
+    odd.end_of_episode = 7;
+    assert!(odd.validate(&sut).is_err());
 }
 
 #[test]

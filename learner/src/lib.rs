@@ -18,6 +18,7 @@ pub mod feedback;
 pub mod independent;
 pub mod learner;
 pub mod model;
+pub mod node;
 pub mod ops;
 pub mod quadrature;
 pub mod query;

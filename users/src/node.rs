@@ -104,7 +104,7 @@ impl<S: Service> UserNode<S> {
         &self.wakeups
     }
 
-    /// Feedback messages sent so far.
+    /// Messages sent so far (feedback and end-of-episode words).
     pub fn sent(&self) -> u64 {
         self.sequence
     }
@@ -135,14 +135,25 @@ impl<S: Service> UserNode<S> {
             self.episode = Some(state.episode);
             self.teacher.start_episode();
         }
+        if state.done == 1 {
+            let end =
+                Feedback::end_of_episode(self.run_id, (self.source, self.sequence), state.episode);
+            self.feedback.send(end).map_err(link_error)?;
+            self.sequence += 1;
+            return Ok(());
+        }
         let shown = match self.watches {
             Watches::Applied => state.applied_pdps(),
             Watches::Measured => state.measured_pdps(),
         };
         if let Some(said) = self.teacher.observe(state.time, shown) {
-            let feedback =
-                Feedback::new(self.run_id, (self.source, self.sequence), state.time, &said)
-                    .map_err(|e| NodeError::new("user", e))?;
+            let feedback = Feedback::new(
+                self.run_id,
+                (self.source, self.sequence),
+                (state.episode, state.time),
+                &said,
+            )
+            .map_err(|e| NodeError::new("user", e))?;
             self.feedback.send(feedback).map_err(link_error)?;
             self.sequence += 1;
         }

@@ -1,0 +1,290 @@
+//! The learner on the pipeline: partial feedback in, through the durable log and the GPLVM, the
+//! predicted PDP trajectory out as a [`Reference`].
+//!
+//! Every message is checked first; a bad one is counted and never acted on. In deterministic
+//! mode a new reference goes out when a source says it has finished an episode (its
+//! end-of-episode word, which arrives after all its feedback about it), so a run is the same
+//! however the processes are scheduled; in interactive mode, after every item the model takes
+//! in. Before any feedback the reference is every PDP at its default.
+
+use auc_ipc::PdpSpec;
+use auc_ipc::link::{
+    CONTROL, FEEDBACK, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, Wakeup,
+};
+use auc_ipc::message::{
+    Control, ControlKind, Expect, Feedback, MAX_KNOTS, MAX_PDPS, Reference, Said, Sequences,
+    SimState, fill,
+};
+use auc_ipc::node::{NodeError, PipelineNode, Progress};
+
+use crate::feedback::{Direction, FeedbackItem, Preference};
+use crate::learner::Learner;
+
+/// What the learner node has refused and taken in.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LearnerCounts {
+    /// Feedback items learned from.
+    pub accepted: u64,
+    /// Feedback messages refused (failed checks, repeats, items the learner refused).
+    pub refused_feedback: u64,
+    /// States refused.
+    pub refused_states: u64,
+    /// References published.
+    pub references: u64,
+}
+
+/// What the learner node needs to know of the run's domain.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Domain {
+    /// The PDPs.
+    pub specs: Vec<PdpSpec>,
+    /// Observation width.
+    pub observation_dim: usize,
+    /// Action width.
+    pub action_dim: usize,
+    /// Episode length (s).
+    pub duration: f64,
+}
+
+/// The learner node.
+pub struct LearnerNode<S: Service> {
+    learner: Learner,
+    run_id: u64,
+    domain: Domain,
+    interactive: bool,
+    knots: usize,
+    feedback: Inbox<S, Feedback>,
+    states: Inbox<S, SimState>,
+    control: Inbox<S, Control>,
+    references: Outbox<S, Reference>,
+    wakeups: Vec<Wakeup<S>>,
+    sequences: Sequences,
+    /// `(time, applied PDPs)` of the episode under way, in time order.
+    history: Vec<(f64, Vec<f64>)>,
+    episode: Option<u32>,
+    version: u64,
+    counts: LearnerCounts,
+}
+
+impl<S: Service> std::fmt::Debug for LearnerNode<S> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LearnerNode")
+            .field("run_id", &self.run_id)
+            .field("version", &self.version)
+            .field("counts", &self.counts)
+            .finish_non_exhaustive()
+    }
+}
+
+fn link_error(e: LinkError) -> NodeError {
+    NodeError::new("learner", e)
+}
+
+impl<S: Service> LearnerNode<S> {
+    /// The node for `learner` (its log already read back) in run `run_id`, publishing
+    /// references of `knots` knots (at most [`MAX_KNOTS`]); publishes the current reference at
+    /// once.
+    ///
+    /// # Errors
+    /// A topic that cannot be opened, or a first reference that cannot be predicted.
+    pub fn new(
+        learner: Learner,
+        run_id: u64,
+        domain: Domain,
+        (knots, interactive): (usize, bool),
+        link: &Link<S>,
+    ) -> Result<Self, NodeError> {
+        let mut node = Self {
+            feedback: link.inbox(&FEEDBACK).map_err(link_error)?,
+            states: link.inbox(&SIM_STATE).map_err(link_error)?,
+            control: link.inbox(&CONTROL).map_err(link_error)?,
+            references: link.outbox(&REFERENCE).map_err(link_error)?,
+            wakeups: vec![
+                link.wakeup(&FEEDBACK).map_err(link_error)?,
+                link.wakeup(&SIM_STATE).map_err(link_error)?,
+                link.wakeup(&CONTROL).map_err(link_error)?,
+            ],
+            learner,
+            run_id,
+            domain,
+            interactive,
+            knots: knots.clamp(2, MAX_KNOTS),
+            sequences: Sequences::default(),
+            history: Vec::new(),
+            episode: None,
+            version: 0,
+            counts: LearnerCounts::default(),
+        };
+        node.publish()?;
+        Ok(node)
+    }
+
+    /// The topics' wake-ups, for [`auc_ipc::node::run_process`].
+    pub fn wakeups(&self) -> &[Wakeup<S>] {
+        &self.wakeups
+    }
+
+    /// What the node has refused and taken in.
+    pub fn counts(&self) -> LearnerCounts {
+        self.counts
+    }
+
+    /// The learner (log and model).
+    pub fn learner(&self) -> &Learner {
+        &self.learner
+    }
+
+    /// The reference's knot times.
+    pub fn knot_times(&self) -> Vec<f64> {
+        let d = self.domain.duration;
+        (0..self.knots)
+            .map(|k| d * k as f64 / (self.knots - 1) as f64)
+            .collect()
+    }
+
+    fn expect(&self) -> Expect<'_> {
+        Expect {
+            run_id: self.run_id,
+            pdps: &self.domain.specs,
+            observation_dim: self.domain.observation_dim,
+            action_dim: self.domain.action_dim,
+            episode_duration: self.domain.duration,
+        }
+    }
+
+    /// Predicts at the knots and publishes the result as the next version.
+    fn publish(&mut self) -> Result<(), NodeError> {
+        let times = self.knot_times();
+        let prediction = self
+            .learner
+            .predict(&times)
+            .map_err(|e| NodeError::new("learner", format!("predicting the reference: {e}")))?;
+        let mut mean = [[0.0; MAX_PDPS]; MAX_KNOTS];
+        let mut var = [[0.0; MAX_PDPS]; MAX_KNOTS];
+        for (k, (m, v)) in prediction.mean.iter().zip(&prediction.var).enumerate() {
+            for (i, spec) in self.domain.specs.iter().enumerate() {
+                // The GP's mean may stray a little past a bound; the reference may not.
+                mean[k][i] = m[i].clamp(spec.low, spec.high);
+                var[k][i] = v[i].max(0.0);
+            }
+        }
+        self.version += 1;
+        let reference = Reference {
+            run_id: self.run_id,
+            version: self.version,
+            knot_len: times.len() as u32,
+            pdp_len: self.domain.specs.len() as u32,
+            times: fill::<MAX_KNOTS>("times", &times).map_err(|e| NodeError::new("learner", e))?,
+            mean,
+            var,
+        };
+        reference
+            .validate(&self.expect())
+            .map_err(|e| NodeError::new("learner", format!("its own reference: {e}")))?;
+        self.references.send(reference).map_err(link_error)?;
+        self.counts.references += 1;
+        Ok(())
+    }
+
+    fn watch(&mut self, state: &SimState) {
+        if state.validate(&self.expect()).is_err() {
+            self.counts.refused_states += 1;
+            return;
+        }
+        if self.episode != Some(state.episode) {
+            self.episode = Some(state.episode);
+            self.history.clear();
+        }
+        self.history
+            .push((state.time, state.applied_pdps().to_vec()));
+    }
+
+    /// The PDPs the run applied at time `t` of the episode under way.
+    fn run_at(&self, t: f64) -> Option<&[f64]> {
+        let i = self.history.partition_point(|(time, _)| *time <= t);
+        self.history
+            .get(i.checked_sub(1)?)
+            .map(|(_, pdps)| pdps.as_slice())
+    }
+
+    fn take(&mut self, feedback: &Feedback) -> Result<(), NodeError> {
+        let checked = feedback
+            .validate(&self.expect())
+            .and_then(|()| self.sequences.accept(feedback.source, feedback.sequence));
+        if checked.is_err() {
+            self.counts.refused_feedback += 1;
+            return Ok(());
+        }
+        if feedback.is_end_of_episode() {
+            return if self.interactive {
+                Ok(())
+            } else {
+                self.publish()
+            };
+        }
+        let said = feedback.said().map_err(|e| NodeError::new("learner", e))?;
+        let observed = said
+            .into_iter()
+            .map(|(i, what)| {
+                let preference = match what {
+                    Said::Increase => Preference::Direction(Direction::Increase),
+                    Said::Keep => Preference::Direction(Direction::Keep),
+                    Said::Decrease => Preference::Direction(Direction::Decrease),
+                    Said::Value(v) => Preference::Value(v),
+                };
+                (i, preference)
+            })
+            .collect();
+        let item = FeedbackItem {
+            t: feedback.time,
+            observed,
+        };
+        let run_at = self.run_at(feedback.time).map(<[f64]>::to_vec);
+        match self.learner.receive(item, run_at.as_deref()) {
+            Ok(_) => {
+                self.counts.accepted += 1;
+                if self.interactive {
+                    self.publish()?;
+                }
+                Ok(())
+            }
+            Err(crate::LearnerError::Feedback(_)) => {
+                self.counts.refused_feedback += 1;
+                Ok(())
+            }
+            Err(e) => Err(NodeError::new("learner", e)),
+        }
+    }
+}
+
+impl<S: Service> PipelineNode for LearnerNode<S> {
+    fn name(&self) -> &str {
+        "learner"
+    }
+
+    fn step(&mut self) -> Result<Progress, NodeError> {
+        let mut worked = false;
+        while let Some(control) = self.control.receive().map_err(link_error)? {
+            worked = true;
+            if control.validate(self.run_id) == Ok(ControlKind::Stop) {
+                return Ok(Progress::Finished);
+            }
+        }
+        // States first: a feedback item refers to a state that was sent before it.
+        while let Some(state) = self.states.receive().map_err(link_error)? {
+            worked = true;
+            self.watch(&state);
+        }
+        while let Some(feedback) = self.feedback.receive().map_err(link_error)? {
+            worked = true;
+            self.take(&feedback)?;
+        }
+        if worked {
+            Ok(Progress::Worked)
+        } else {
+            // Idle: let subscribers that joined late have the latest reference.
+            self.references.update_connections().map_err(link_error)?;
+            Ok(Progress::Waiting)
+        }
+    }
+}
