@@ -12,6 +12,7 @@
 pub mod behaviour;
 pub mod error;
 pub mod mrac;
+pub mod node;
 pub mod sac;
 pub mod safety;
 pub mod schedule;

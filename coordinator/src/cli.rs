@@ -29,6 +29,10 @@ pub enum Command {
         #[arg(long)]
         seed: Option<u64>,
     },
+    /// The method end to end in one process: simulator, controller, learner and a simulated
+    /// user as pipeline nodes over iceoryx2's in-process service, stepped in turn; writes the
+    /// run directory (configuration, feedback log, final reference, results.json).
+    Single(RunArgs),
     /// Simulator tools.
     #[command(subcommand)]
     Sim(SimCommand),
@@ -86,6 +90,23 @@ pub struct MracArgs {
     /// may be at most 1 000 000 steps.
     #[arg(long = "t-end")]
     pub t_end: f64,
+}
+
+/// `auc single` (and, with the pipeline, `auc run`).
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// The domain (the drone swarm for now).
+    #[arg(long, default_value = "drone-swarm")]
+    pub domain: String,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 3)]
+    pub episodes: u32,
+    /// The run seed: the user, the teacher's draws, the episodes' initial states, the model.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// The run directory (created; an existing one is refused, so no run overwrites another).
+    #[arg(long, default_value = "runs/single")]
+    pub out: PathBuf,
 }
 
 /// `auc learn`.

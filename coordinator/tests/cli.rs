@@ -480,6 +480,77 @@ fn the_ipc_benchmark_runs_both_transports_between_two_processes_and_cleans_up() 
     assert!(left.is_empty(), "{left:?}");
 }
 
+#[test]
+fn single_runs_the_swarm_pipeline_and_the_same_seed_gives_the_same_results_to_the_byte() {
+    let scratch = Scratch::new("single");
+    let run = |name: &str| {
+        let dir = scratch.0.join(name);
+        let output = auc(&[
+            "single",
+            "--episodes",
+            "2",
+            "--seed",
+            "4",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        let text = String::from_utf8_lossy(&output.stdout).into_owned();
+        assert!(
+            text.contains("episode 1:") && text.contains("results in"),
+            "{text}"
+        );
+        dir
+    };
+    let (a, b) = (run("a"), run("b"));
+    for file in [
+        "results.json",
+        "reference.json",
+        "feedback.jsonl",
+        "config.toml",
+    ] {
+        let (x, y) = (
+            std::fs::read(a.join(file)).unwrap(),
+            std::fs::read(b.join(file)).unwrap(),
+        );
+        assert!(x == y, "{file} differs between two runs of one seed");
+    }
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("results.json")).unwrap()).unwrap();
+    let episodes = results["episodes"].as_array().unwrap();
+    assert_eq!(episodes.len(), 2);
+    assert_eq!(episodes[0]["reference_version"], 1);
+    assert_eq!(episodes[1]["reference_version"], 2);
+    let total: u64 = episodes
+        .iter()
+        .map(|e| e["feedback"].as_u64().unwrap())
+        .sum();
+    assert_eq!(results["feedback_total"], total);
+    assert!(total > 0);
+    assert_eq!(results["refused"], serde_json::json!([0, 0, 0, 0]));
+    // The log holds every feedback item the episodes counted.
+    let logged = std::fs::read_to_string(a.join("feedback.jsonl"))
+        .unwrap()
+        .lines()
+        .count();
+    assert_eq!(logged as u64, total);
+    // A run never overwrites another; a domain the pipeline does not serve yet says so.
+    let again = auc(&["single", "--out", a.to_str().unwrap()]);
+    assert!(!again.status.success() && stderr(&again).contains("exists"));
+    let walker = auc(&[
+        "single",
+        "--domain",
+        "walker-walk",
+        "--out",
+        scratch.0.join("w").to_str().unwrap(),
+    ]);
+    assert!(
+        !walker.status.success() && stderr(&walker).contains("behaviour-policy controller"),
+        "{}",
+        stderr(&walker)
+    );
+}
+
 fn learn(args: &[&str]) -> Output {
     let mut all = vec!["learn"];
     all.extend_from_slice(args);

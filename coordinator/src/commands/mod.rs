@@ -6,6 +6,7 @@ pub mod demo;
 pub mod learn;
 pub mod mrac;
 pub mod sim;
+pub mod single;
 pub mod train;
 
 use anyhow::Context as _;
@@ -27,6 +28,7 @@ pub fn dispatch(
 ) -> anyhow::Result<()> {
     match command {
         Command::Demo { seed } => demo::run(config, seed.unwrap_or(config.seed), out),
+        Command::Single(args) => single::run(config, &args, out),
         Command::Sim(SimCommand::Info { domain }) => sim::info(config, &domain, out),
         Command::Sim(SimCommand::Replay {
             domain,

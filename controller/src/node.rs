@@ -1,0 +1,270 @@
+//! The controller on the pipeline: the learner's reference in, one command per simulator state
+//! out. The reference an episode is flown with is the latest one at the episode's start (in
+//! deterministic mode the coordinator starts an episode only once the reference fitted to the
+//! last has arrived), cut into piecewise-constant segments ([`crate::schedule`]).
+//!
+//! What turns a segment into a command is a [`Tracking`]: [`ReferenceFollower`] applies the
+//! segment's PDPs as they are (the drone swarm, whose action is its PDP vector). The
+//! adaptive versions — MRAC on the swarm's measured geometry, the behaviour policy with an
+//! MRAC-adapted velocity command for the DMC tasks — plug in here.
+
+use auc_ipc::PdpSpec;
+use auc_ipc::link::{
+    COMMAND, CONTROL, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, Wakeup,
+};
+use auc_ipc::message::{
+    Command, Control, ControlKind, Expect, MAX_ACTION, MAX_PDPS, Reference, SimState, fill,
+};
+use auc_ipc::node::{NodeError, PipelineNode, Progress};
+
+use crate::ControllerError;
+use crate::schedule::{Segment, piecewise_constant, segment_at};
+
+/// Turns the reference segment under way into a command.
+pub trait Tracking {
+    /// A new episode starts.
+    fn start_episode(&mut self) {}
+
+    /// The action and the PDPs it applies, for `state`, following `segment`.
+    ///
+    /// # Errors
+    /// Whatever the tracking cannot do with the state.
+    fn act(
+        &mut self,
+        state: &SimState,
+        segment: &Segment,
+    ) -> Result<(Vec<f64>, Vec<f64>), ControllerError>;
+}
+
+/// Applies the segment's PDPs as the action (clamped into each PDP's range, integer PDPs
+/// rounded): the drone swarm's action is its PDP vector.
+#[derive(Debug, Clone)]
+pub struct ReferenceFollower {
+    specs: Vec<PdpSpec>,
+}
+
+impl ReferenceFollower {
+    /// A follower for PDPs `specs`.
+    pub fn new(specs: Vec<PdpSpec>) -> Self {
+        Self { specs }
+    }
+}
+
+impl Tracking for ReferenceFollower {
+    fn act(
+        &mut self,
+        _state: &SimState,
+        segment: &Segment,
+    ) -> Result<(Vec<f64>, Vec<f64>), ControllerError> {
+        let pdps: Vec<f64> = segment
+            .pdps
+            .iter()
+            .zip(&self.specs)
+            .map(|(v, spec)| {
+                let v = v.clamp(spec.low, spec.high);
+                if spec.integer { v.round() } else { v }
+            })
+            .collect();
+        Ok((pdps.clone(), pdps))
+    }
+}
+
+/// How the reference is cut into segments.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segmenting {
+    /// The shortest segment (s).
+    pub min_duration: f64,
+    /// How far the reference must move (in any PDP) before a new segment starts.
+    pub tolerance: f64,
+}
+
+/// What the controller node needs to know of the run's domain.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Domain {
+    /// The PDPs.
+    pub specs: Vec<PdpSpec>,
+    /// Observation width.
+    pub observation_dim: usize,
+    /// Action width.
+    pub action_dim: usize,
+    /// Episode length (s).
+    pub duration: f64,
+}
+
+/// The controller node.
+pub struct ControllerNode<S: Service> {
+    tracking: Box<dyn Tracking>,
+    run_id: u64,
+    domain: Domain,
+    segmenting: Segmenting,
+    states: Inbox<S, SimState>,
+    references: Inbox<S, Reference>,
+    control: Inbox<S, Control>,
+    commands: Outbox<S, Command>,
+    wakeups: Vec<Wakeup<S>>,
+    latest: Option<Reference>,
+    episode: Option<(u32, Vec<Segment>, u64)>,
+    refused: u64,
+}
+
+impl<S: Service> std::fmt::Debug for ControllerNode<S> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ControllerNode")
+            .field("run_id", &self.run_id)
+            .field("refused", &self.refused)
+            .finish_non_exhaustive()
+    }
+}
+
+fn link_error(e: LinkError) -> NodeError {
+    NodeError::new("controller", e)
+}
+
+impl<S: Service> ControllerNode<S> {
+    /// The node for run `run_id`, commanding through `tracking`.
+    ///
+    /// # Errors
+    /// A topic that cannot be opened.
+    pub fn new(
+        tracking: Box<dyn Tracking>,
+        run_id: u64,
+        domain: Domain,
+        segmenting: Segmenting,
+        link: &Link<S>,
+    ) -> Result<Self, NodeError> {
+        Ok(Self {
+            states: link.inbox(&SIM_STATE).map_err(link_error)?,
+            references: link.inbox(&REFERENCE).map_err(link_error)?,
+            control: link.inbox(&CONTROL).map_err(link_error)?,
+            commands: link.outbox(&COMMAND).map_err(link_error)?,
+            wakeups: vec![
+                link.wakeup(&SIM_STATE).map_err(link_error)?,
+                link.wakeup(&REFERENCE).map_err(link_error)?,
+                link.wakeup(&CONTROL).map_err(link_error)?,
+            ],
+            tracking,
+            run_id,
+            domain,
+            segmenting,
+            latest: None,
+            episode: None,
+            refused: 0,
+        })
+    }
+
+    /// The topics' wake-ups, for [`auc_ipc::node::run_process`].
+    pub fn wakeups(&self) -> &[Wakeup<S>] {
+        &self.wakeups
+    }
+
+    /// Messages refused so far.
+    pub fn refused(&self) -> u64 {
+        self.refused
+    }
+
+    /// The reference version the episode under way is flown with.
+    pub fn flying_version(&self) -> Option<u64> {
+        self.episode.as_ref().map(|(_, _, v)| *v)
+    }
+
+    fn expect(&self) -> Expect<'_> {
+        Expect {
+            run_id: self.run_id,
+            pdps: &self.domain.specs,
+            observation_dim: self.domain.observation_dim,
+            action_dim: self.domain.action_dim,
+            episode_duration: self.domain.duration,
+        }
+    }
+
+    fn segments(&self, reference: &Reference) -> Result<Vec<Segment>, NodeError> {
+        let values: Vec<Vec<f64>> = (0..reference.knot_len as usize)
+            .map(|k| reference.knot(k).0.to_vec())
+            .collect();
+        piecewise_constant(
+            reference.times(),
+            &values,
+            self.segmenting.min_duration,
+            self.segmenting.tolerance,
+        )
+        .map_err(|e| NodeError::new("controller", format!("cutting the reference: {e}")))
+    }
+
+    fn command(&mut self, state: &SimState) -> Result<(), NodeError> {
+        if state.validate(&self.expect()).is_err() {
+            self.refused += 1;
+            return Ok(());
+        }
+        if state.done == 1 {
+            return Ok(());
+        }
+        if self.episode.as_ref().map(|e| e.0) != Some(state.episode) {
+            let Some(reference) = self.latest else {
+                return Err(NodeError::new(
+                    "controller",
+                    "an episode started before any reference arrived",
+                ));
+            };
+            let segments = self.segments(&reference)?;
+            self.episode = Some((state.episode, segments, reference.version));
+            self.tracking.start_episode();
+        }
+        let Some((_, segments, _)) = &self.episode else {
+            return Ok(());
+        };
+        let segment = segment_at(segments, state.time)
+            .or(segments.last())
+            .cloned()
+            .ok_or_else(|| NodeError::new("controller", "the reference has no segment"))?;
+        let (action, pdps) = self
+            .tracking
+            .act(state, &segment)
+            .map_err(|e| NodeError::new("controller", e))?;
+        let command = Command {
+            run_id: self.run_id,
+            episode: state.episode,
+            step: state.step,
+            action_len: action.len() as u32,
+            pdp_len: pdps.len() as u32,
+            action: fill::<MAX_ACTION>("action", &action)
+                .map_err(|e| NodeError::new("controller", e))?,
+            pdps: fill::<MAX_PDPS>("pdps", &pdps).map_err(|e| NodeError::new("controller", e))?,
+        };
+        self.commands.send(command).map_err(link_error)?;
+        Ok(())
+    }
+}
+
+impl<S: Service> PipelineNode for ControllerNode<S> {
+    fn name(&self) -> &str {
+        "controller"
+    }
+
+    fn step(&mut self) -> Result<Progress, NodeError> {
+        let mut worked = false;
+        while let Some(control) = self.control.receive().map_err(link_error)? {
+            worked = true;
+            if control.validate(self.run_id) == Ok(ControlKind::Stop) {
+                return Ok(Progress::Finished);
+            }
+        }
+        while let Some(reference) = self.references.receive().map_err(link_error)? {
+            worked = true;
+            let newer = self.latest.is_none_or(|l| reference.version > l.version);
+            if reference.validate(&self.expect()).is_ok() && newer {
+                self.latest = Some(reference);
+            } else {
+                self.refused += 1;
+            }
+        }
+        while let Some(state) = self.states.receive().map_err(link_error)? {
+            worked = true;
+            self.command(&state)?;
+        }
+        Ok(if worked {
+            Progress::Worked
+        } else {
+            Progress::Waiting
+        })
+    }
+}
