@@ -1,8 +1,8 @@
 //! The partial-preference teacher: a simulated user's feedback.
 //!
 //! It watches the episode — at every control step, the PDPs the behaviour shows (the applied
-//! PDPs for the drone swarm, the measured forward velocity for the DMC tasks) — and every
-//! `interval` seconds of episode time it is asked (a query). It names each PDP `i` with
+//! PDPs for the drone swarm, the measured forward velocity for the DMC tasks) — and about every
+//! `interval` seconds of episode time (0.5 to 1.5 intervals apart, drawn) it is asked (a query). It names each PDP `i` with
 //! probability `name_probability[i]`, independently (a query that names none goes unanswered);
 //! for a named PDP it says the direction from what it sees toward its target at that moment,
 //! or "keep" when the gap is within `tolerance` of the PDP's range. B-Pref's irrationalities
@@ -143,9 +143,10 @@ impl PartialTeacher {
         })
     }
 
-    /// Starts a new episode: the next query is `interval` into it; the draws go on.
+    /// Starts a new episode: the first query comes 0.5 to 1.5 intervals into it; the draws go
+    /// on.
     pub fn start_episode(&mut self) {
-        self.next_query = self.config.interval;
+        self.next_query = self.config.interval * self.rng.random_range(0.5..1.5);
     }
 
     /// The user being simulated.
@@ -165,7 +166,8 @@ impl PartialTeacher {
         if t + 1e-9 < self.next_query {
             return None;
         }
-        self.next_query += self.config.interval;
+        // A person does not answer on a grid: the next query comes after 0.5 to 1.5 intervals.
+        self.next_query += self.config.interval * self.rng.random_range(0.5..1.5);
         self.answer(t, shown)
     }
 

@@ -131,12 +131,21 @@ fn a_rational_teacher_points_toward_its_target_and_keeps_inside_the_tolerance() 
     );
     // The tolerance is 2 % of the 8 m/s range: 0.16 m/s.
     assert_eq!(sut.answer(t, &[goal + 0.1]), Some(vec![(0, Said::Keep)]));
-    // Queries come every `interval` seconds of episode time, not more often.
+    // Queries come 0.5 to 1.5 intervals apart (a person does not answer on a grid): watched
+    // every 0.1 s, the gaps between answers lie in [0.5, 1.6] s and average about 1 s.
     let mut sut = PartialTeacher::new(user, rational(), 0).unwrap();
-    let answers = (0..250)
-        .filter(|k| sut.observe(f64::from(*k) * 0.1, &[0.0]).is_some())
-        .count();
-    assert_eq!(answers, 24, "one per second after the first");
+    let times: Vec<f64> = (0..2500)
+        .map(|k| f64::from(k) * 0.1)
+        .filter(|&t| sut.observe(t, &[0.0]).is_some())
+        .collect();
+    let gaps: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    assert!(
+        gaps.iter().all(|g| (0.5 - 1e-9..=1.6 + 1e-9).contains(g)),
+        "{gaps:?}"
+    );
+    let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+    assert!((mean - 1.05).abs() < 0.1, "mean gap {mean}");
+    assert!(gaps.iter().any(|g| (g - 1.0).abs() > 0.2), "not a grid");
 }
 
 #[test]
