@@ -104,6 +104,9 @@ pub struct ControllerNode<S: Service> {
     wakeups: Vec<Wakeup<S>>,
     latest: Option<Reference>,
     episode: Option<(u32, Vec<Segment>, u64)>,
+    /// A state that came before any reference (between processes, the learner's first may
+    /// still be on its way): answered once one is in.
+    early: Option<SimState>,
     refused: u64,
 }
 
@@ -148,13 +151,15 @@ impl<S: Service> ControllerNode<S> {
             segmenting,
             latest: None,
             episode: None,
+            early: None,
             refused: 0,
         })
     }
 
-    /// The topics' wake-ups, for [`auc_ipc::node::run_process`].
-    pub fn wakeups(&self) -> &[Wakeup<S>] {
-        &self.wakeups
+    /// Takes the topics' wake-ups out, for [`auc_ipc::node::run_process`] to sleep on while it
+    /// steps the node.
+    pub fn take_wakeups(&mut self) -> Vec<Wakeup<S>> {
+        std::mem::take(&mut self.wakeups)
     }
 
     /// Messages refused so far.
@@ -200,10 +205,8 @@ impl<S: Service> ControllerNode<S> {
         }
         if self.episode.as_ref().map(|e| e.0) != Some(state.episode) {
             let Some(reference) = self.latest else {
-                return Err(NodeError::new(
-                    "controller",
-                    "an episode started before any reference arrived",
-                ));
+                self.early = Some(*state);
+                return Ok(());
             };
             let segments = self.segments(&reference)?;
             self.episode = Some((state.episode, segments, reference.version));
@@ -256,6 +259,12 @@ impl<S: Service> PipelineNode for ControllerNode<S> {
             } else {
                 self.refused += 1;
             }
+        }
+        if self.latest.is_some()
+            && let Some(state) = self.early.take()
+        {
+            worked = true;
+            self.command(&state)?;
         }
         while let Some(state) = self.states.receive().map_err(link_error)? {
             worked = true;

@@ -33,6 +33,17 @@ pub enum Command {
     /// user as pipeline nodes over iceoryx2's in-process service, stepped in turn; writes the
     /// run directory (configuration, feedback log, final reference, results.json).
     Single(RunArgs),
+    /// The method end to end as the pipeline: the simulator, controller and learner as child
+    /// processes (`auc sim run`, `auc controller`, `auc learner`) plus a simulated user
+    /// (`auc user`), over iceoryx2 shared memory; the same run directory as `auc single`, and
+    /// for the same seed the same `results.json`.
+    Run(RunArgs),
+    /// One node of a running pipeline: the controller (started by `auc run`).
+    Controller(NodeArgs),
+    /// One node of a running pipeline: the learner (started by `auc run`).
+    Learner(NodeArgs),
+    /// One node of a running pipeline: a simulated user (started by `auc run`).
+    User(NodeArgs),
     /// Simulator tools.
     #[command(subcommand)]
     Sim(SimCommand),
@@ -105,7 +116,22 @@ pub struct RunArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// The run directory (created; an existing one is refused, so no run overwrites another).
-    #[arg(long, default_value = "runs/single")]
+    /// Default: `runs/<domain>-seed<S>-<k>`, the first `k` not yet taken.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// A node of run `--run`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct NodeArgs {
+    /// The run's name (its iceoryx2 prefix).
+    #[arg(long)]
+    pub run: String,
+    /// The run seed.
+    #[arg(long)]
+    pub seed: u64,
+    /// The run directory.
+    #[arg(long)]
     pub out: PathBuf,
 }
 
@@ -177,6 +203,8 @@ pub enum SimCommand {
         #[arg(long)]
         domain: String,
     },
+    /// One node of a running pipeline: the simulator (started by `auc run`).
+    Run(NodeArgs),
     /// Restores a recorded MuJoCo integration state, applies each row of ACTIONS.json for one
     /// control step and prints `{"rewards": [..], "final_qpos": [..], "final_qvel": [..]}`.
     Replay {

@@ -6,6 +6,7 @@ pub mod cli;
 pub mod commands;
 pub mod config;
 pub mod evaluation;
+pub mod pipeline;
 pub mod plants;
 pub mod safety;
 

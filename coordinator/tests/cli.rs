@@ -551,6 +551,60 @@ fn single_runs_the_swarm_pipeline_and_the_same_seed_gives_the_same_results_to_th
     );
 }
 
+#[test]
+fn run_as_processes_gives_the_same_results_as_single_to_the_byte_and_leaves_no_shared_memory() {
+    let scratch = Scratch::new("run");
+    let go = |command: &str, name: &str| {
+        let dir = scratch.0.join(name);
+        let output = auc(&[
+            command,
+            "--episodes",
+            "2",
+            "--seed",
+            "6",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert!(output.status.success(), "{command}: {}", stderr(&output));
+        (dir, String::from_utf8_lossy(&output.stdout).into_owned())
+    };
+    let (processes, text) = go("run", "processes");
+    let (one, _) = go("single", "one");
+    assert!(
+        text.starts_with("run run-") && text.contains("results in"),
+        "{text}"
+    );
+    for file in [
+        "results.json",
+        "reference.json",
+        "feedback.jsonl",
+        "config.toml",
+    ] {
+        let (x, y) = (
+            std::fs::read(processes.join(file)).unwrap(),
+            std::fs::read(one.join(file)).unwrap(),
+        );
+        assert!(x == y, "{file} differs between auc run and auc single");
+    }
+    assert!(
+        !processes.join("nodes").exists(),
+        "the nodes' scratch files are removed"
+    );
+    let run_id = text
+        .split_whitespace()
+        .nth(1)
+        .unwrap()
+        .trim_end_matches(':');
+    let prefix = format!("auc_{run_id}_");
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(Result::ok)
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&prefix))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
 fn learn(args: &[&str]) -> Output {
     let mut all = vec!["learn"];
     all.extend_from_slice(args);

@@ -75,14 +75,15 @@ impl<T> Topic<T> {
 
 /// Greetings of every node.
 pub const HELLO: Topic<Hello> = Topic::new("auc/hello", 16, 64, 16);
-/// The simulator's state, every control step (the latest for late joiners).
-pub const SIM_STATE: Topic<SimState> = Topic::new("auc/sim-state", 1, 64, 1);
+/// The simulator's state, every control step (the latest for late joiners). A subscriber holds
+/// a few episodes' worth, so a process that falls behind for a while loses none.
+pub const SIM_STATE: Topic<SimState> = Topic::new("auc/sim-state", 1, 4096, 1);
 /// The controller's commands.
 pub const COMMAND: Topic<Command> = Topic::new("auc/command", 0, 8, 1);
 /// The learner's references (the latest for late joiners).
 pub const REFERENCE: Topic<Reference> = Topic::new("auc/reference", 1, 8, 1);
 /// Feedback from users and clients.
-pub const FEEDBACK: Topic<Feedback> = Topic::new("auc/feedback", 0, 256, 8);
+pub const FEEDBACK: Topic<Feedback> = Topic::new("auc/feedback", 0, 1024, 8);
 /// Run-level instructions (the latest for late joiners).
 pub const CONTROL: Topic<Control> = Topic::new("auc/control", 1, 16, 4);
 

@@ -119,9 +119,10 @@ impl<S: Service> LearnerNode<S> {
         Ok(node)
     }
 
-    /// The topics' wake-ups, for [`auc_ipc::node::run_process`].
-    pub fn wakeups(&self) -> &[Wakeup<S>] {
-        &self.wakeups
+    /// Takes the topics' wake-ups out, for [`auc_ipc::node::run_process`] to sleep on while it
+    /// steps the node.
+    pub fn take_wakeups(&mut self) -> Vec<Wakeup<S>> {
+        std::mem::take(&mut self.wakeups)
     }
 
     /// What the node has refused and taken in.
@@ -270,12 +271,16 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
                 return Ok(Progress::Finished);
             }
         }
-        // States first: a feedback item refers to a state that was sent before it.
-        while let Some(state) = self.states.receive().map_err(link_error)? {
-            worked = true;
-            self.watch(&state);
-        }
-        while let Some(feedback) = self.feedback.receive().map_err(link_error)? {
+        // A feedback item refers to a state that was sent before it: take in every state that
+        // has arrived before each item (between processes, more may come in the meantime).
+        loop {
+            while let Some(state) = self.states.receive().map_err(link_error)? {
+                worked = true;
+                self.watch(&state);
+            }
+            let Some(feedback) = self.feedback.receive().map_err(link_error)? else {
+                break;
+            };
             worked = true;
             self.take(&feedback)?;
         }

@@ -98,9 +98,10 @@ impl<S: Service> SimNode<S> {
         })
     }
 
-    /// The topics' wake-ups, for [`auc_ipc::node::run_process`].
-    pub fn wakeups(&self) -> &[Wakeup<S>] {
-        &self.wakeups
+    /// Takes the topics' wake-ups out, for [`auc_ipc::node::run_process`] to sleep on while it
+    /// steps the node.
+    pub fn take_wakeups(&mut self) -> Vec<Wakeup<S>> {
+        std::mem::take(&mut self.wakeups)
     }
 
     /// Messages refused so far.

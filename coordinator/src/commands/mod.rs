@@ -5,6 +5,7 @@ pub mod bench_ipc;
 pub mod demo;
 pub mod learn;
 pub mod mrac;
+pub mod run;
 pub mod sim;
 pub mod single;
 pub mod train;
@@ -29,6 +30,11 @@ pub fn dispatch(
     match command {
         Command::Demo { seed } => demo::run(config, seed.unwrap_or(config.seed), out),
         Command::Single(args) => single::run(config, &args, out),
+        Command::Run(args) => run::run(config, &args, out),
+        Command::Controller(args) => run::node(config, run::NodeRole::Controller, &args),
+        Command::Learner(args) => run::node(config, run::NodeRole::Learner, &args),
+        Command::User(args) => run::node(config, run::NodeRole::User, &args),
+        Command::Sim(SimCommand::Run(args)) => run::node(config, run::NodeRole::Sim, &args),
         Command::Sim(SimCommand::Info { domain }) => sim::info(config, &domain, out),
         Command::Sim(SimCommand::Replay {
             domain,

@@ -1,0 +1,290 @@
+//! `auc run`: the pipeline as processes — the simulator, the controller, the learner and a
+//! simulated user each in a child process (`auc sim run`, `auc controller`, `auc learner`,
+//! `auc user`, so `ps` shows which is which), over iceoryx2 shared memory, and the
+//! coordinator's episode driver in this one. Each node sleeps in a WaitSet while it waits. The
+//! coordinator starts the first episode once every node has greeted it, watches the children
+//! (one that dies ends the run with an error naming it), and removes the run's leftovers in
+//! /dev/shm at the end.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use auc_ipc::link::{FEEDBACK, HELLO, Link, REFERENCE, SIM_STATE, ipc, remove_run_leftovers};
+use auc_ipc::message::{Hello, Role};
+use auc_ipc::node::run_process;
+
+use crate::cli::{NodeArgs, RunArgs};
+use crate::config::AucConfig;
+use crate::pipeline::{self, RUN_ID, Setup};
+
+/// How often a sleeping node looks again whatever woke it (late joiners, failed peers).
+const TICK: Duration = Duration::from_millis(100);
+/// How long the children may take to exit once the run has stopped.
+const EXIT_PATIENCE: Duration = Duration::from_secs(20);
+
+/// Which node a child process runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NodeRole {
+    /// `auc sim run`.
+    Sim,
+    /// `auc controller`.
+    Controller,
+    /// `auc learner`.
+    Learner,
+    /// `auc user`.
+    User,
+}
+
+impl NodeRole {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::Controller => "controller",
+            Self::Learner => "learner",
+            Self::User => "user",
+        }
+    }
+
+    fn role(self) -> Role {
+        match self {
+            Self::Sim => Role::Simulator,
+            Self::Controller => Role::Controller,
+            Self::Learner => Role::Learner,
+            Self::User => Role::Client,
+        }
+    }
+
+    fn args(self) -> &'static [&'static str] {
+        match self {
+            Self::Sim => &["sim", "run"],
+            Self::Controller => &["controller"],
+            Self::Learner => &["learner"],
+            Self::User => &["user"],
+        }
+    }
+
+    const ALL: [Self; 4] = [Self::Sim, Self::Controller, Self::Learner, Self::User];
+}
+
+/// The file a node writes its refusal count to when it ends.
+fn refusals_file(dir: &Path, role: NodeRole) -> PathBuf {
+    dir.join("nodes").join(format!("{}.refused", role.name()))
+}
+
+/// Runs one node until the run stops.
+///
+/// # Errors
+/// A node that cannot be built, or its failure.
+pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Result<()> {
+    let setup = Setup::drone_swarm(config, args.seed)?;
+    let link = Link::<ipc::Service>::join(&args.run, role.name())?;
+    let hello = link.outbox(&HELLO)?;
+    let refused = match role {
+        NodeRole::Sim => {
+            let mut node = pipeline::sim_node(config, &link)?;
+            let wakeups = node.take_wakeups();
+            hello.send(Hello::new(role.role(), RUN_ID))?;
+            run_process(&mut node, &wakeups, TICK)?;
+            let r = node.refusals();
+            r.control + r.command + r.out_of_step
+        }
+        NodeRole::Controller => {
+            let mut node = pipeline::controller_node(&setup, &link)?;
+            let wakeups = node.take_wakeups();
+            hello.send(Hello::new(role.role(), RUN_ID))?;
+            run_process(&mut node, &wakeups, TICK)?;
+            node.refused()
+        }
+        NodeRole::Learner => {
+            let mut node = pipeline::learner_node(config, &setup, &args.out, &link)?;
+            let wakeups = node.take_wakeups();
+            hello.send(Hello::new(role.role(), RUN_ID))?;
+            run_process(&mut node, &wakeups, TICK)?;
+            let c = node.counts();
+            c.refused_feedback + c.refused_states
+        }
+        NodeRole::User => {
+            let mut node = pipeline::user_node(&setup, &link)?;
+            let wakeups = node.take_wakeups();
+            hello.send(Hello::new(role.role(), RUN_ID))?;
+            run_process(&mut node, &wakeups, TICK)?;
+            node.refused()
+        }
+    };
+    let file = refusals_file(&args.out, role);
+    std::fs::create_dir_all(file.parent().unwrap_or(&args.out))?;
+    std::fs::write(&file, refused.to_string())
+        .with_context(|| format!("writing {}", file.display()))?;
+    Ok(())
+}
+
+/// The children and what became of them.
+struct Children {
+    children: Vec<(NodeRole, Child)>,
+}
+
+impl Children {
+    fn spawn(config: &Path, run: &str, seed: u64, dir: &Path) -> anyhow::Result<Self> {
+        let exe = std::env::current_exe().context("finding the auc executable")?;
+        let mut children = Vec::new();
+        for role in NodeRole::ALL {
+            let child = std::process::Command::new(&exe)
+                .arg("--config")
+                .arg(config)
+                .args(role.args())
+                .args(["--run", run, "--seed", &seed.to_string(), "--out"])
+                .arg(dir)
+                .stdin(Stdio::null())
+                .spawn()
+                .with_context(|| format!("starting the {} process", role.name()));
+            match child {
+                Ok(child) => children.push((role, child)),
+                Err(e) => {
+                    let mut started = Self { children };
+                    started.kill();
+                    return Err(e);
+                }
+            }
+        }
+        Ok(Self { children })
+    }
+
+    /// The first child that has exited with a failure, by name and status.
+    fn failed(&mut self) -> Option<String> {
+        self.children
+            .iter_mut()
+            .find_map(|(role, child)| match child.try_wait() {
+                Ok(Some(status)) if !status.success() => {
+                    Some(format!("the {} process failed ({status})", role.name()))
+                }
+                _ => None,
+            })
+    }
+
+    /// Waits for every child to exit; after `patience` the rest are killed.
+    fn wait(&mut self, patience: Duration) -> anyhow::Result<()> {
+        let deadline = Instant::now() + patience;
+        for (role, child) in &mut self.children {
+            loop {
+                match child.try_wait()? {
+                    Some(status) if status.success() => break,
+                    Some(status) => anyhow::bail!("the {} process failed ({status})", role.name()),
+                    None if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(20))
+                    }
+                    None => {
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        anyhow::bail!("the {} process did not stop; killed", role.name());
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn kill(&mut self) {
+        for (_, child) in &mut self.children {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// Runs `auc run`.
+///
+/// # Errors
+/// As `auc single`'s preparation, a child that cannot start or fails, or a node's failure.
+pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
+    let seed = args.seed.unwrap_or(config.seed);
+    let dir = super::single::prepare(args, seed)?;
+    let setup = Setup::drone_swarm(config, seed)?;
+    // The children read the run's configuration from its directory.
+    let config_file = dir.join("config.toml");
+    std::fs::write(&config_file, config.to_toml()?).context("writing config.toml")?;
+    let run = format!("run-{}", std::process::id());
+    writeln!(
+        out,
+        "run {run}: drone-swarm, {} episodes, seed {seed}",
+        args.episodes
+    )?;
+    let outcome = {
+        let link = Link::<ipc::Service>::join(&run, "coordinator")?;
+        let awaiting = NodeRole::ALL.iter().map(|r| r.role()).collect();
+        let mut driver = pipeline::driver(&setup, args.episodes, awaiting, &link)?;
+        let wakeups = vec![
+            link.wakeup(&HELLO)?,
+            link.wakeup(&SIM_STATE)?,
+            link.wakeup(&FEEDBACK)?,
+            link.wakeup(&REFERENCE)?,
+        ];
+        let children = Arc::new(Mutex::new(Children::spawn(
+            &config_file,
+            &run,
+            seed,
+            &dir,
+        )?));
+        // A watcher reports a child that fails to the driver, which wakes on its tick.
+        let failure = driver.failure();
+        let watching = Arc::new(std::sync::atomic::AtomicBool::new(true));
+        let watcher = {
+            let (children, watching) = (children.clone(), watching.clone());
+            std::thread::spawn(move || {
+                while watching.load(std::sync::atomic::Ordering::Relaxed) {
+                    let failed = children.lock().ok().and_then(|mut c| c.failed());
+                    if let Some(message) = failed {
+                        if let Ok(mut f) = failure.lock() {
+                            *f = Some(message);
+                        }
+                        return;
+                    }
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+            })
+        };
+        let driven = run_process(&mut driver, &wakeups, TICK);
+        watching.store(false, std::sync::atomic::Ordering::Relaxed);
+        let _ = watcher.join();
+        let mut children = children
+            .lock()
+            .map_err(|_| anyhow::anyhow!("the process watcher panicked"))?;
+        match driven {
+            Ok(()) => children
+                .wait(EXIT_PATIENCE)
+                .and_then(|()| finish(&driver, &dir)),
+            Err(e) => {
+                children.kill();
+                Err(e.into())
+            }
+        }
+        // The driver's ports and the link go here, before the leftovers are removed.
+    };
+    // SAFETY: every child has exited and this process's nodes of the run are dropped.
+    let cleaned = unsafe { remove_run_leftovers::<ipc::Service>(&run) };
+    let (results, reference, progress) = outcome?;
+    cleaned?;
+    pipeline::write_run(config, &dir, &results, &reference)?;
+    super::single::report(&results, &progress, &dir, out)
+}
+
+/// The run's results from the driver and the refusal counts the nodes wrote as they ended.
+fn finish(
+    driver: &pipeline::EpisodeDriver<ipc::Service>,
+    dir: &Path,
+) -> anyhow::Result<(pipeline::RunResults, serde_json::Value, Vec<String>)> {
+    let mut refused = [0u64; 4];
+    for (slot, role) in refused.iter_mut().zip(NodeRole::ALL) {
+        let file = refusals_file(dir, role);
+        *slot = std::fs::read_to_string(&file)
+            .with_context(|| format!("reading {}", file.display()))?
+            .trim()
+            .parse()
+            .with_context(|| format!("{} holds no count", file.display()))?;
+    }
+    let _ = std::fs::remove_dir_all(dir.join("nodes"));
+    let (results, reference) = driver.finish(refused)?;
+    Ok((results, reference, driver.progress().to_vec()))
+}

@@ -1,0 +1,475 @@
+//! The pipeline of one run: its nodes built from the configuration and the run seed, the same
+//! for `auc single` (every node in one thread) and `auc run` (a process per node), and the
+//! coordinator's episode driver.
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use auc_controller::node::{ControllerNode, ReferenceFollower, Segmenting};
+use auc_ipc::link::{CONTROL, FEEDBACK, HELLO, Inbox, Link, Outbox, REFERENCE, SIM_STATE, Service};
+use auc_ipc::message::{Control, ControlKind, Feedback, Hello, Reference, Role, SimState};
+use auc_ipc::node::{NodeError, PipelineNode, Progress};
+use auc_learner::node::LearnerNode;
+use auc_learner::{GplvmConfig, Learner};
+use auc_sim::EnvSpec;
+use auc_sim::node::SimNode;
+use auc_users::node::{UserNode, Watches};
+use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig, Wish};
+use serde::Serialize;
+
+use crate::config::AucConfig;
+
+/// The run's id on the wire.
+pub const RUN_ID: u64 = 1;
+/// The simulated user's source id.
+const USER_SOURCE: u64 = 1;
+/// Knots of a reference.
+const KNOTS: usize = 61;
+
+/// What one episode gave, every figure fixed by the seed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EpisodeResult {
+    /// Episode index.
+    pub episode: u32,
+    /// The reference version it was flown with.
+    pub reference_version: u64,
+    /// Feedback messages the user sent during it.
+    pub feedback: u64,
+    /// RMS gap between the PDPs the user judged and its target over the episode, each PDP in
+    /// units of its range.
+    pub pdp_error: f64,
+    /// Return under the domain's reward.
+    pub episode_return: f64,
+    /// Control steps.
+    pub steps: u32,
+    /// Colliding pair-steps.
+    pub collisions: u64,
+    /// Closest drone–drone clearance (m).
+    pub min_agent_clearance: f64,
+    /// Closest drone–obstacle clearance (m).
+    pub min_obstacle_clearance: f64,
+}
+
+/// `results.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunResults {
+    /// The domain.
+    pub domain: String,
+    /// The run seed.
+    pub seed: u64,
+    /// Per episode.
+    pub episodes: Vec<EpisodeResult>,
+    /// Feedback messages over the run.
+    pub feedback_total: u64,
+    /// The last episode's PDP error.
+    pub final_pdp_error: f64,
+    /// Messages the nodes refused (simulator, controller, learner, user).
+    pub refused: [u64; 4],
+}
+
+/// The coordinator's part of the run: waits for every node's greeting (between processes),
+/// starts each episode once the reference fitted to the last one is in, accumulates the
+/// figures, stops the run after the last episode.
+pub struct EpisodeDriver<S: Service> {
+    hellos: Inbox<S, Hello>,
+    /// Roles still to greet before the first episode.
+    awaiting: Vec<Role>,
+    /// Set by whoever watches the node processes: a message when one of them failed.
+    failure: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+    control: Outbox<S, Control>,
+    states: Inbox<S, SimState>,
+    feedback: Inbox<S, Feedback>,
+    references: Inbox<S, Reference>,
+    user: TargetTrajectory,
+    watches: Watches,
+    episodes: u32,
+    seed: u64,
+    sequence: u64,
+    started: bool,
+    pending: Option<u32>,
+    latest: Option<Reference>,
+    flown_with: u64,
+    /// `(time, judged PDPs)` of the episode under way.
+    trace: Vec<(f64, Vec<f64>)>,
+    current: Option<EpisodeResult>,
+    results: Vec<EpisodeResult>,
+    progress: Vec<String>,
+}
+
+impl<S: Service> EpisodeDriver<S> {
+    fn send(&mut self, kind: ControlKind, episode: u32) -> Result<(), NodeError> {
+        let seed = self
+            .seed
+            .wrapping_mul(1000)
+            .wrapping_add(u64::from(episode))
+            % (1 << 32);
+        let control = Control::new(RUN_ID, self.sequence, kind, episode, seed);
+        self.sequence += 1;
+        self.control
+            .send(control)
+            .map(|_| ())
+            .map_err(|e| NodeError::new("coordinator", e))
+    }
+
+    fn start(&mut self, episode: u32) -> Result<(), NodeError> {
+        self.flown_with = self.latest.map_or(0, |r| r.version);
+        self.current = Some(EpisodeResult {
+            episode,
+            reference_version: self.flown_with,
+            feedback: 0,
+            pdp_error: 0.0,
+            episode_return: 0.0,
+            steps: 0,
+            collisions: 0,
+            min_agent_clearance: f64::INFINITY,
+            min_obstacle_clearance: f64::INFINITY,
+        });
+        self.trace.clear();
+        self.send(ControlKind::Start, episode)
+    }
+
+    fn watch(&mut self, s: &SimState) {
+        let Some(current) = &mut self.current else {
+            return;
+        };
+        if s.episode != current.episode {
+            return;
+        }
+        let judged = match self.watches {
+            Watches::Applied => s.applied_pdps(),
+            Watches::Measured => s.measured_pdps(),
+        };
+        self.trace.push((s.time, judged.to_vec()));
+        if s.step > 0 {
+            current.steps = s.step;
+            current.episode_return += s.reward;
+            current.collisions += u64::from(s.collisions);
+            current.min_agent_clearance = current.min_agent_clearance.min(s.min_agent_distance);
+            current.min_obstacle_clearance =
+                current.min_obstacle_clearance.min(s.min_obstacle_distance);
+        }
+        if s.done == 1 {
+            let times: Vec<f64> = self.trace.iter().map(|(t, _)| *t).collect();
+            let rows: Vec<Vec<f64>> = self.trace.iter().map(|(_, p)| p.clone()).collect();
+            current.pdp_error = self.user.error(&times, &rows);
+            self.pending = Some(s.episode + 1);
+        }
+    }
+}
+
+impl<S: Service> PipelineNode for EpisodeDriver<S> {
+    fn name(&self) -> &str {
+        "coordinator"
+    }
+
+    fn step(&mut self) -> Result<Progress, NodeError> {
+        let fail = |e| NodeError::new("coordinator", e);
+        if let Some(message) = self.failure.lock().ok().and_then(|f| f.clone()) {
+            return Err(NodeError::new("coordinator", message));
+        }
+        while let Some(hello) = self.hellos.receive().map_err(fail)? {
+            match hello.validate(RUN_ID) {
+                Ok(role) => self.awaiting.retain(|r| *r != role),
+                Err(e) => {
+                    return Err(NodeError::new(
+                        "coordinator",
+                        format!("a node's greeting: {e}"),
+                    ));
+                }
+            }
+        }
+        if !self.awaiting.is_empty() {
+            return Ok(Progress::Waiting);
+        }
+        if !self.started {
+            self.started = true;
+            // The learner's first reference (before any feedback) flies episode 0.
+            self.pending = Some(0);
+        }
+        let mut worked = false;
+        while let Some(r) = self.references.receive().map_err(fail)? {
+            worked = true;
+            self.latest = Some(r);
+        }
+        while let Some(f) = self.feedback.receive().map_err(fail)? {
+            worked = true;
+            if let Some(current) = &mut self.current
+                && !f.is_end_of_episode()
+                && f.episode == current.episode
+            {
+                current.feedback += 1;
+            }
+        }
+        while let Some(s) = self.states.receive().map_err(fail)? {
+            worked = true;
+            self.watch(&s);
+        }
+        let latest = self.latest.map_or(0, |r| r.version);
+        if let Some(next) = self.pending
+            && latest > u64::from(next)
+        {
+            self.pending = None;
+            worked = true;
+            if let Some(done) = self.current.take() {
+                self.progress.push(format!(
+                    "episode {}: {} steps, {} feedback, PDP error {:.4}, return {:.3}",
+                    done.episode, done.steps, done.feedback, done.pdp_error, done.episode_return
+                ));
+                self.results.push(done);
+            }
+            if next < self.episodes {
+                self.start(next)?;
+            } else {
+                self.send(ControlKind::Stop, next)?;
+                return Ok(Progress::Finished);
+            }
+        }
+        Ok(if worked {
+            Progress::Worked
+        } else {
+            Progress::Waiting
+        })
+    }
+}
+
+/// What every node of a run derives from the configuration and the seed.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// The domain's spec.
+    pub spec: EnvSpec,
+    /// The episode's length (s).
+    pub duration: f64,
+    /// The run seed.
+    pub seed: u64,
+    /// The simulated user.
+    pub target: TargetTrajectory,
+}
+
+impl Setup {
+    /// The drone swarm's run of `seed`.
+    ///
+    /// # Errors
+    /// A swarm that cannot be built, or a user that cannot be drawn.
+    pub fn drone_swarm(config: &AucConfig, seed: u64) -> anyhow::Result<Self> {
+        let (_, env) = crate::commands::make_env(config, "drone-swarm")?;
+        let spec = env.spec().clone();
+        let duration = spec.episode_steps as f64 * spec.control_timestep;
+        let target =
+            TargetTrajectory::generate(seed, &spec.pdps, &Wish::drone_swarm(&spec.pdps), duration)?;
+        Ok(Self {
+            spec,
+            duration,
+            seed,
+            target,
+        })
+    }
+
+    fn parts(&self) -> (Vec<auc_ipc::PdpSpec>, usize, usize, f64) {
+        (
+            self.spec.pdps.clone(),
+            self.spec.observation_dim,
+            self.spec.action_dim,
+            self.duration,
+        )
+    }
+}
+
+/// The simulator node.
+///
+/// # Errors
+/// An environment or a topic that cannot be made.
+pub fn sim_node<S: Service>(config: &AucConfig, link: &Link<S>) -> anyhow::Result<SimNode<S>> {
+    let (_, env) = crate::commands::make_env(config, "drone-swarm")?;
+    Ok(SimNode::new(env, RUN_ID, link)?)
+}
+
+/// The simulated user's node.
+///
+/// # Errors
+/// A teacher or a topic that cannot be made.
+pub fn user_node<S: Service>(setup: &Setup, link: &Link<S>) -> anyhow::Result<UserNode<S>> {
+    let teacher = PartialTeacher::new(
+        setup.target.clone(),
+        TeacherConfig::default(),
+        setup.seed ^ 0x7eac_4e55,
+    )?;
+    let (specs, observation_dim, action_dim, duration) = setup.parts();
+    let domain = auc_users::node::Domain {
+        specs,
+        observation_dim,
+        action_dim,
+        duration,
+    };
+    Ok(UserNode::new(
+        teacher,
+        Watches::Applied,
+        (RUN_ID, USER_SOURCE),
+        domain,
+        link,
+    )?)
+}
+
+/// The controller node.
+///
+/// # Errors
+/// A topic that cannot be opened.
+pub fn controller_node<S: Service>(
+    setup: &Setup,
+    link: &Link<S>,
+) -> anyhow::Result<ControllerNode<S>> {
+    let (specs, observation_dim, action_dim, duration) = setup.parts();
+    let domain = auc_controller::node::Domain {
+        specs: specs.clone(),
+        observation_dim,
+        action_dim,
+        duration,
+    };
+    Ok(ControllerNode::new(
+        Box::new(ReferenceFollower::new(specs)),
+        RUN_ID,
+        domain,
+        Segmenting {
+            min_duration: 1.0,
+            tolerance: 0.05,
+        },
+        link,
+    )?)
+}
+
+/// The learner node, its log `feedback.jsonl` in `dir` (read back if it exists); it publishes
+/// its first reference as it starts.
+///
+/// # Errors
+/// A log that cannot be read, or a topic that cannot be opened.
+pub fn learner_node<S: Service>(
+    config: &AucConfig,
+    setup: &Setup,
+    dir: &Path,
+    link: &Link<S>,
+) -> anyhow::Result<LearnerNode<S>> {
+    let learner_config = GplvmConfig {
+        latent_dims: crate::commands::learn::latent_dims(&config.learner, setup.spec.pdps.len()),
+        seed: setup.seed,
+        ..config.learner.clone()
+    };
+    let space = crate::commands::learn::pdp_space(&setup.spec);
+    let learner = Learner::open(&dir.join("feedback.jsonl"), space, learner_config)?;
+    let (specs, observation_dim, action_dim, duration) = setup.parts();
+    let domain = auc_learner::node::Domain {
+        specs,
+        observation_dim,
+        action_dim,
+        duration,
+    };
+    Ok(LearnerNode::new(
+        learner,
+        RUN_ID,
+        domain,
+        (KNOTS, false),
+        link,
+    )?)
+}
+
+/// The coordinator's driver for `episodes` episodes, first waiting for the greetings of
+/// `awaiting` (none in one process).
+///
+/// # Errors
+/// A topic that cannot be opened.
+pub fn driver<S: Service>(
+    setup: &Setup,
+    episodes: u32,
+    awaiting: Vec<Role>,
+    link: &Link<S>,
+) -> anyhow::Result<EpisodeDriver<S>> {
+    Ok(EpisodeDriver {
+        hellos: link.inbox(&HELLO)?,
+        awaiting,
+        failure: std::sync::Arc::default(),
+        control: link.outbox(&CONTROL)?,
+        states: link.inbox(&SIM_STATE)?,
+        feedback: link.inbox(&FEEDBACK)?,
+        references: link.inbox(&REFERENCE)?,
+        user: setup.target.clone(),
+        watches: Watches::Applied,
+        episodes,
+        seed: setup.seed,
+        sequence: 0,
+        started: false,
+        pending: None,
+        latest: None,
+        flown_with: 0,
+        trace: Vec::new(),
+        current: None,
+        results: Vec::new(),
+        progress: Vec::new(),
+    })
+}
+
+impl<S: Service> EpisodeDriver<S> {
+    /// Where the process watcher reports a failed node.
+    pub fn failure(&self) -> std::sync::Arc<std::sync::Mutex<Option<String>>> {
+        self.failure.clone()
+    }
+
+    /// One line per finished episode.
+    pub fn progress(&self) -> &[String] {
+        &self.progress
+    }
+
+    /// The results of the finished run, and its last reference; `refused` counts each node's
+    /// refusals (simulator, controller, learner, user).
+    ///
+    /// # Errors
+    /// A run that published no reference.
+    pub fn finish(&self, refused: [u64; 4]) -> anyhow::Result<(RunResults, serde_json::Value)> {
+        let reference = self
+            .latest
+            .ok_or_else(|| anyhow::anyhow!("no reference was published"))?;
+        let knots: Vec<(Vec<f64>, Vec<f64>)> = (0..reference.knot_len as usize)
+            .map(|k| {
+                let (m, v) = reference.knot(k);
+                (m.to_vec(), v.to_vec())
+            })
+            .collect();
+        let final_reference = serde_json::json!({
+            "version": reference.version,
+            "times": reference.times(),
+            "mean": knots.iter().map(|k| k.0.clone()).collect::<Vec<_>>(),
+            "var": knots.iter().map(|k| k.1.clone()).collect::<Vec<_>>(),
+        });
+        let results = RunResults {
+            domain: "drone-swarm".into(),
+            seed: self.seed,
+            episodes: self.results.clone(),
+            feedback_total: self.results.iter().map(|e| e.feedback).sum(),
+            final_pdp_error: self.results.last().map_or(f64::NAN, |e| e.pdp_error),
+            refused,
+        };
+        Ok((results, final_reference))
+    }
+}
+
+/// Writes the run directory's files: the configuration, `results.json`, `reference.json`.
+///
+/// # Errors
+/// A file that cannot be written.
+pub fn write_run(
+    config: &AucConfig,
+    dir: &Path,
+    results: &RunResults,
+    reference: &serde_json::Value,
+) -> anyhow::Result<()> {
+    let write = |name: &str, text: String| {
+        std::fs::write(dir.join(name), text).with_context(|| format!("writing {name}"))
+    };
+    write("config.toml", config.to_toml()?)?;
+    write(
+        "results.json",
+        serde_json::to_string_pretty(results)? + "\n",
+    )?;
+    write(
+        "reference.json",
+        serde_json::to_string_pretty(reference)? + "\n",
+    )?;
+    Ok(())
+}
