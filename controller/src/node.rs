@@ -13,9 +13,9 @@ use auc_ipc::link::{
     COMMAND, CONTROL, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, Wakeup,
 };
 use auc_ipc::message::{
-    Command, Control, ControlKind, Expect, MAX_ACTION, MAX_PDPS, Reference, SimState, fill,
+    Command, Control, Expect, MAX_ACTION, MAX_PDPS, Reference, RunDomain, SimState, fill,
 };
-use auc_ipc::node::{NodeError, PipelineNode, Progress};
+use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
 use crate::ControllerError;
 use crate::schedule::{Segment, piecewise_constant, segment_at};
@@ -78,24 +78,11 @@ pub struct Segmenting {
     pub tolerance: f64,
 }
 
-/// What the controller node needs to know of the run's domain.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Domain {
-    /// The PDPs.
-    pub specs: Vec<PdpSpec>,
-    /// Observation width.
-    pub observation_dim: usize,
-    /// Action width.
-    pub action_dim: usize,
-    /// Episode length (s).
-    pub duration: f64,
-}
-
 /// The controller node.
 pub struct ControllerNode<S: Service> {
     tracking: Box<dyn Tracking>,
     run_id: u64,
-    domain: Domain,
+    domain: RunDomain,
     segmenting: Segmenting,
     states: Inbox<S, SimState>,
     references: Inbox<S, Reference>,
@@ -131,7 +118,7 @@ impl<S: Service> ControllerNode<S> {
     pub fn new(
         tracking: Box<dyn Tracking>,
         run_id: u64,
-        domain: Domain,
+        domain: RunDomain,
         segmenting: Segmenting,
         link: &Link<S>,
     ) -> Result<Self, NodeError> {
@@ -173,13 +160,7 @@ impl<S: Service> ControllerNode<S> {
     }
 
     fn expect(&self) -> Expect<'_> {
-        Expect {
-            run_id: self.run_id,
-            pdps: &self.domain.specs,
-            observation_dim: self.domain.observation_dim,
-            action_dim: self.domain.action_dim,
-            episode_duration: self.domain.duration,
-        }
+        self.domain.expect(self.run_id)
     }
 
     fn segments(&self, reference: &Reference) -> Result<Vec<Segment>, NodeError> {
@@ -245,12 +226,11 @@ impl<S: Service> PipelineNode for ControllerNode<S> {
 
     fn step(&mut self) -> Result<Progress, NodeError> {
         let mut worked = false;
-        while let Some(control) = self.control.receive().map_err(link_error)? {
-            worked = true;
-            if control.validate(self.run_id) == Ok(ControlKind::Stop) {
-                return Ok(Progress::Finished);
-            }
+        let (controlled, stop) = stop_requested(&self.control, self.run_id).map_err(link_error)?;
+        if stop {
+            return Ok(Progress::Finished);
         }
+        worked |= controlled;
         while let Some(reference) = self.references.receive().map_err(link_error)? {
             worked = true;
             let newer = self.latest.is_none_or(|l| reference.version > l.version);

@@ -7,7 +7,9 @@ use std::path::Path;
 use anyhow::Context as _;
 use auc_controller::node::{ControllerNode, ReferenceFollower, Segmenting};
 use auc_ipc::link::{CONTROL, FEEDBACK, HELLO, Inbox, Link, Outbox, REFERENCE, SIM_STATE, Service};
-use auc_ipc::message::{Control, ControlKind, Feedback, Hello, Reference, Role, SimState};
+use auc_ipc::message::{
+    Control, ControlKind, Feedback, Hello, Reference, Role, RunDomain, SimState,
+};
 use auc_ipc::node::{NodeError, PipelineNode, Progress};
 use auc_learner::node::LearnerNode;
 use auc_learner::{GplvmConfig, Learner};
@@ -264,13 +266,14 @@ impl Setup {
         })
     }
 
-    fn parts(&self) -> (Vec<auc_ipc::PdpSpec>, usize, usize, f64) {
-        (
-            self.spec.pdps.clone(),
-            self.spec.observation_dim,
-            self.spec.action_dim,
-            self.duration,
-        )
+    /// What every node knows of the domain.
+    pub fn domain(&self) -> RunDomain {
+        RunDomain {
+            specs: self.spec.pdps.clone(),
+            observation_dim: self.spec.observation_dim,
+            action_dim: self.spec.action_dim,
+            duration: self.duration,
+        }
     }
 }
 
@@ -293,18 +296,11 @@ pub fn user_node<S: Service>(setup: &Setup, link: &Link<S>) -> anyhow::Result<Us
         TeacherConfig::default(),
         setup.seed ^ 0x7eac_4e55,
     )?;
-    let (specs, observation_dim, action_dim, duration) = setup.parts();
-    let domain = auc_users::node::Domain {
-        specs,
-        observation_dim,
-        action_dim,
-        duration,
-    };
     Ok(UserNode::new(
         teacher,
         Watches::Applied,
         (RUN_ID, USER_SOURCE),
-        domain,
+        setup.domain(),
         link,
     )?)
 }
@@ -317,17 +313,10 @@ pub fn controller_node<S: Service>(
     setup: &Setup,
     link: &Link<S>,
 ) -> anyhow::Result<ControllerNode<S>> {
-    let (specs, observation_dim, action_dim, duration) = setup.parts();
-    let domain = auc_controller::node::Domain {
-        specs: specs.clone(),
-        observation_dim,
-        action_dim,
-        duration,
-    };
     Ok(ControllerNode::new(
-        Box::new(ReferenceFollower::new(specs)),
+        Box::new(ReferenceFollower::new(setup.spec.pdps.clone())),
         RUN_ID,
-        domain,
+        setup.domain(),
         Segmenting {
             min_duration: 1.0,
             tolerance: 0.05,
@@ -354,17 +343,10 @@ pub fn learner_node<S: Service>(
     };
     let space = crate::commands::learn::pdp_space(&setup.spec);
     let learner = Learner::open(&dir.join("feedback.jsonl"), space, learner_config)?;
-    let (specs, observation_dim, action_dim, duration) = setup.parts();
-    let domain = auc_learner::node::Domain {
-        specs,
-        observation_dim,
-        action_dim,
-        duration,
-    };
     Ok(LearnerNode::new(
         learner,
         RUN_ID,
-        domain,
+        setup.domain(),
         (KNOTS, false),
         link,
     )?)

@@ -446,6 +446,16 @@ fn a_policy_file_whose_sizes_do_not_fit_is_refused_not_a_crash() {
     );
 }
 
+/// The files under /dev/shm whose names start with `prefix`.
+fn shm_files_starting(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(Result::ok)
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(prefix))
+        .collect()
+}
+
 #[test]
 fn the_ipc_benchmark_runs_both_transports_between_two_processes_and_cleans_up() {
     let scratch = Scratch::new("bench-ipc");
@@ -471,12 +481,7 @@ fn the_ipc_benchmark_runs_both_transports_between_two_processes_and_cleans_up() 
         assert!(r["median_us"].as_f64().unwrap() > 0.0);
         assert!(r["p99_us"].as_f64().unwrap() >= r["median_us"].as_f64().unwrap());
     }
-    let left: Vec<String> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .filter_map(Result::ok)
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with("auc_bench-ipc-"))
-        .collect();
+    let left = shm_files_starting("auc_bench-ipc-");
     assert!(left.is_empty(), "{left:?}");
 }
 
@@ -595,13 +600,7 @@ fn run_as_processes_gives_the_same_results_as_single_to_the_byte_and_leaves_no_s
         .nth(1)
         .unwrap()
         .trim_end_matches(':');
-    let prefix = format!("auc_{run_id}_");
-    let left: Vec<String> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .filter_map(Result::ok)
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&prefix))
-        .collect();
+    let left = shm_files_starting(&format!("auc_{run_id}_"));
     assert!(left.is_empty(), "{left:?}");
 }
 

@@ -10,8 +10,8 @@ use auc_ipc::link::{
     remove_run_leftovers,
 };
 use auc_ipc::message::{
-    Command, Control, ControlKind, Expect, Feedback, MAX_ACTION, MAX_PDPS, Reference, Said,
-    SimState, fill,
+    Command, Control, ControlKind, Expect, Feedback, MAX_ACTION, MAX_PDPS, Reference, RunDomain,
+    Said, SimState, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, run_round_robin};
 use auc_learner::node::LearnerNode;
@@ -19,7 +19,7 @@ use auc_learner::{GplvmConfig, Learner, PdpSpace};
 use auc_sim::Env as _;
 use auc_sim::node::SimNode;
 use auc_sim::swarm::{SwarmConfig, SwarmEnv};
-use auc_users::node::{Domain, UserNode, Watches};
+use auc_users::node::{UserNode, Watches};
 use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig, Wish};
 
 /// Starts episodes, records what the simulator publishes, what the user says and what the
@@ -185,7 +185,7 @@ fn run_with<S: Service>(run: &str, poison: Option<u32>) -> Outcome {
         interval: 0.5,
         ..TeacherConfig::default()
     };
-    let domain = Domain {
+    let domain = RunDomain {
         specs: spec.pdps.clone(),
         observation_dim: spec.observation_dim,
         action_dim: spec.action_dim,
@@ -195,7 +195,7 @@ fn run_with<S: Service>(run: &str, poison: Option<u32>) -> Outcome {
         PartialTeacher::new(user, teacher, 77).unwrap(),
         Watches::Applied,
         (1, 42),
-        domain,
+        domain.clone(),
         &link,
     )
     .unwrap();
@@ -218,12 +218,7 @@ fn run_with<S: Service>(run: &str, poison: Option<u32>) -> Outcome {
         axes: spec.pdps.clone(),
         episode_duration: duration,
     };
-    let learner_domain = auc_learner::node::Domain {
-        specs: spec.pdps.clone(),
-        observation_dim: spec.observation_dim,
-        action_dim: spec.action_dim,
-        duration,
-    };
+    let learner_domain = domain.clone();
     let mut learner = LearnerNode::<S>::new(
         Learner::open(&log, space, learner_config).unwrap(),
         1,

@@ -108,6 +108,32 @@ pub enum MessageError {
     },
 }
 
+/// What a node knows of its run's domain: enough to check every message it receives.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunDomain {
+    /// The PDPs.
+    pub specs: Vec<crate::PdpSpec>,
+    /// Observation width.
+    pub observation_dim: usize,
+    /// Action width.
+    pub action_dim: usize,
+    /// Episode length (s).
+    pub duration: f64,
+}
+
+impl RunDomain {
+    /// What a receiver of run `run_id` expects.
+    pub fn expect(&self, run_id: u64) -> Expect<'_> {
+        Expect {
+            run_id,
+            pdps: &self.specs,
+            observation_dim: self.observation_dim,
+            action_dim: self.action_dim,
+            episode_duration: self.duration,
+        }
+    }
+}
+
 /// What a receiver expects of the messages of its run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Expect<'a> {

@@ -58,6 +58,25 @@ pub trait PipelineNode {
     fn step(&mut self) -> Result<Progress, NodeError>;
 }
 
+/// Takes every control message that has arrived: `(whether any did, whether one of them stops
+/// run `run_id`)` — the check each node makes first in its step.
+///
+/// # Errors
+/// A receive failure.
+pub fn stop_requested<S: iceoryx2::service::Service>(
+    control: &crate::link::Inbox<S, crate::message::Control>,
+    run_id: u64,
+) -> Result<(bool, bool), LinkError> {
+    let mut any = false;
+    while let Some(c) = control.receive()? {
+        any = true;
+        if c.validate(run_id) == Ok(crate::message::ControlKind::Stop) {
+            return Ok((true, true));
+        }
+    }
+    Ok((any, false))
+}
+
 /// Runs `node` until it finishes, asleep on `wakeups` (and waking at least every `tick` to look
 /// again) whenever it is waiting. Process mode is `ipc::Service`'s: its wake-ups are file
 /// descriptors a WaitSet can sleep on.

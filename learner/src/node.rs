@@ -7,15 +7,14 @@
 //! however the processes are scheduled; in interactive mode, after every item the model takes
 //! in. Before any feedback the reference is every PDP at its default.
 
-use auc_ipc::PdpSpec;
 use auc_ipc::link::{
     CONTROL, FEEDBACK, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, Wakeup,
 };
 use auc_ipc::message::{
-    Control, ControlKind, Expect, Feedback, MAX_KNOTS, MAX_PDPS, Reference, Said, Sequences,
+    Control, Expect, Feedback, MAX_KNOTS, MAX_PDPS, Reference, RunDomain, Said, Sequences,
     SimState, fill,
 };
-use auc_ipc::node::{NodeError, PipelineNode, Progress};
+use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
 use crate::feedback::{Direction, FeedbackItem, Preference};
 use crate::learner::Learner;
@@ -33,24 +32,11 @@ pub struct LearnerCounts {
     pub references: u64,
 }
 
-/// What the learner node needs to know of the run's domain.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Domain {
-    /// The PDPs.
-    pub specs: Vec<PdpSpec>,
-    /// Observation width.
-    pub observation_dim: usize,
-    /// Action width.
-    pub action_dim: usize,
-    /// Episode length (s).
-    pub duration: f64,
-}
-
 /// The learner node.
 pub struct LearnerNode<S: Service> {
     learner: Learner,
     run_id: u64,
-    domain: Domain,
+    domain: RunDomain,
     interactive: bool,
     knots: usize,
     feedback: Inbox<S, Feedback>,
@@ -90,7 +76,7 @@ impl<S: Service> LearnerNode<S> {
     pub fn new(
         learner: Learner,
         run_id: u64,
-        domain: Domain,
+        domain: RunDomain,
         (knots, interactive): (usize, bool),
         link: &Link<S>,
     ) -> Result<Self, NodeError> {
@@ -144,13 +130,7 @@ impl<S: Service> LearnerNode<S> {
     }
 
     fn expect(&self) -> Expect<'_> {
-        Expect {
-            run_id: self.run_id,
-            pdps: &self.domain.specs,
-            observation_dim: self.domain.observation_dim,
-            action_dim: self.domain.action_dim,
-            episode_duration: self.domain.duration,
-        }
+        self.domain.expect(self.run_id)
     }
 
     /// Predicts at the knots and publishes the result as the next version.
@@ -265,12 +245,11 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
 
     fn step(&mut self) -> Result<Progress, NodeError> {
         let mut worked = false;
-        while let Some(control) = self.control.receive().map_err(link_error)? {
-            worked = true;
-            if control.validate(self.run_id) == Ok(ControlKind::Stop) {
-                return Ok(Progress::Finished);
-            }
+        let (controlled, stop) = stop_requested(&self.control, self.run_id).map_err(link_error)?;
+        if stop {
+            return Ok(Progress::Finished);
         }
+        worked |= controlled;
         // A feedback item refers to a state that was sent before it: take in every state that
         // has arrived before each item (between processes, more may come in the meantime).
         loop {

@@ -1,12 +1,11 @@
 //! The simulated user on the pipeline: it watches the simulator's states and sends its
 //! teacher's answers as [`Feedback`].
 
-use auc_ipc::PdpSpec;
 use auc_ipc::link::{
     CONTROL, FEEDBACK, Inbox, Link, LinkError, Outbox, SIM_STATE, Service, Wakeup,
 };
-use auc_ipc::message::{Control, ControlKind, Expect, Feedback, SimState};
-use auc_ipc::node::{NodeError, PipelineNode, Progress};
+use auc_ipc::message::{Control, Feedback, RunDomain, SimState};
+use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
 use crate::teacher::{PartialTeacher, TeacherCounts};
 
@@ -25,10 +24,7 @@ pub struct UserNode<S: Service> {
     watches: Watches,
     run_id: u64,
     source: u64,
-    specs: Vec<PdpSpec>,
-    observation_dim: usize,
-    action_dim: usize,
-    duration: f64,
+    domain: RunDomain,
     states: Inbox<S, SimState>,
     control: Inbox<S, Control>,
     feedback: Outbox<S, Feedback>,
@@ -52,19 +48,6 @@ fn link_error(e: LinkError) -> NodeError {
     NodeError::new("user", e)
 }
 
-/// What the user node needs to know of the run's domain.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Domain {
-    /// The PDPs.
-    pub specs: Vec<PdpSpec>,
-    /// Observation width.
-    pub observation_dim: usize,
-    /// Action width.
-    pub action_dim: usize,
-    /// Episode length (s).
-    pub duration: f64,
-}
-
 impl<S: Service> UserNode<S> {
     /// The user `teacher` of run `run_id`, sending as `source`, judging `watches`.
     ///
@@ -74,7 +57,7 @@ impl<S: Service> UserNode<S> {
         teacher: PartialTeacher,
         watches: Watches,
         (run_id, source): (u64, u64),
-        domain: Domain,
+        domain: RunDomain,
         link: &Link<S>,
     ) -> Result<Self, NodeError> {
         Ok(Self {
@@ -89,10 +72,7 @@ impl<S: Service> UserNode<S> {
             watches,
             run_id,
             source,
-            specs: domain.specs,
-            observation_dim: domain.observation_dim,
-            action_dim: domain.action_dim,
-            duration: domain.duration,
+            domain,
             episode: None,
             sequence: 0,
             refused: 0,
@@ -121,14 +101,7 @@ impl<S: Service> UserNode<S> {
     }
 
     fn watch(&mut self, state: &SimState) -> Result<(), NodeError> {
-        let expect = Expect {
-            run_id: self.run_id,
-            pdps: &self.specs,
-            observation_dim: self.observation_dim,
-            action_dim: self.action_dim,
-            episode_duration: self.duration,
-        };
-        if state.validate(&expect).is_err() {
+        if state.validate(&self.domain.expect(self.run_id)).is_err() {
             self.refused += 1;
             return Ok(());
         }
@@ -169,12 +142,11 @@ impl<S: Service> PipelineNode for UserNode<S> {
 
     fn step(&mut self) -> Result<Progress, NodeError> {
         let mut worked = false;
-        while let Some(control) = self.control.receive().map_err(link_error)? {
-            worked = true;
-            if control.validate(self.run_id) == Ok(ControlKind::Stop) {
-                return Ok(Progress::Finished);
-            }
+        let (controlled, stop) = stop_requested(&self.control, self.run_id).map_err(link_error)?;
+        if stop {
+            return Ok(Progress::Finished);
         }
+        worked |= controlled;
         while let Some(state) = self.states.receive().map_err(link_error)? {
             worked = true;
             self.watch(&state)?;

@@ -221,12 +221,7 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
             link.wakeup(&FEEDBACK)?,
             link.wakeup(&REFERENCE)?,
         ];
-        let children = Arc::new(Mutex::new(Children::spawn(
-            &config_file,
-            &run,
-            seed,
-            &dir,
-        )?));
+        let children = Arc::new(Mutex::new(Children::spawn(&config_file, &run, seed, &dir)?));
         // A watcher reports a child that fails to the driver, which wakes on its tick.
         let failure = driver.failure();
         let watching = Arc::new(std::sync::atomic::AtomicBool::new(true));
