@@ -261,6 +261,19 @@ pub enum BenchCommand {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Control steps per second of `auc run` (a process per node, shared memory) against
+    /// `auc single` (one thread) on the same work, alternating passes.
+    Pipeline {
+        /// Episodes per pass.
+        #[arg(long, default_value_t = 3)]
+        episodes: u32,
+        /// Passes per mode.
+        #[arg(long, default_value_t = 3)]
+        passes: usize,
+        /// Also write the results as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// The far end of `auc bench ipc` (started by it): echoes each state as a command, first
     /// over iceoryx2 in run `--run`, then over the Unix socket `--socket`.
     #[command(hide = true)]

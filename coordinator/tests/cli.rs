@@ -604,6 +604,34 @@ fn run_as_processes_gives_the_same_results_as_single_to_the_byte_and_leaves_no_s
     assert!(left.is_empty(), "{left:?}");
 }
 
+#[test]
+fn the_pipeline_benchmark_times_both_modes_on_the_same_work() {
+    let scratch = Scratch::new("bench-pipeline");
+    let json = scratch.0.join("pipeline.json");
+    let output = auc(&[
+        "bench",
+        "pipeline",
+        "--episodes",
+        "1",
+        "--passes",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let figures: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let modes = figures.as_array().unwrap();
+    assert_eq!(modes[0]["mode"], "run");
+    assert_eq!(modes[1]["mode"], "single");
+    assert_eq!(modes[0]["steps"], modes[1]["steps"], "the same work");
+    assert!(
+        modes
+            .iter()
+            .all(|m| m["median_steps_per_s"].as_f64().unwrap() > 0.0)
+    );
+}
+
 fn learn(args: &[&str]) -> Output {
     let mut all = vec!["learn"];
     all.extend_from_slice(args);

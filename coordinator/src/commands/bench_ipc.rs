@@ -252,3 +252,96 @@ pub fn echo(run: &str, socket: &Path) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// One mode's passes in `auc bench pipeline`.
+#[derive(Debug, Clone, Serialize)]
+pub struct PipelineSpeed {
+    /// `run` or `single`.
+    pub mode: &'static str,
+    /// Control steps per pass.
+    pub steps: u64,
+    /// Control steps per second, each pass.
+    pub steps_per_s: Vec<f64>,
+    /// The median of those.
+    pub median_steps_per_s: f64,
+}
+
+/// Runs `auc bench pipeline`: `auc run` and `auc single` on the same seed and episodes,
+/// alternating, each pass timed whole (from the first node's start to the run directory
+/// written).
+///
+/// # Errors
+/// A run that fails, or a results file that cannot be read.
+pub fn pipeline(
+    config: &crate::config::AucConfig,
+    episodes: u32,
+    passes: usize,
+    json: Option<&Path>,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(passes >= 1, "--passes must be at least 1");
+    let scratch = std::env::temp_dir().join(format!("auc-bench-pipeline-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    let mut speeds = [("run", Vec::new(), 0u64), ("single", Vec::new(), 0u64)];
+    for pass in 0..passes {
+        for (mode, times, steps) in &mut speeds {
+            let dir = scratch.join(format!("{mode}-{pass}"));
+            let args = crate::cli::RunArgs {
+                domain: "drone-swarm".into(),
+                episodes,
+                seed: Some(config.seed),
+                out: Some(dir.clone()),
+            };
+            let mut sink = Vec::new();
+            let started = Instant::now();
+            if *mode == "run" {
+                super::run::run(config, &args, &mut sink)?;
+            } else {
+                super::single::run(config, &args, &mut sink)?;
+            }
+            let elapsed = started.elapsed().as_secs_f64();
+            let results: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(dir.join("results.json"))?)?;
+            *steps = results["episodes"]
+                .as_array()
+                .map_or(0, |e| e.iter().filter_map(|x| x["steps"].as_u64()).sum());
+            times.push(*steps as f64 / elapsed);
+        }
+    }
+    let _ = std::fs::remove_dir_all(&scratch);
+    let summary: Vec<PipelineSpeed> = speeds
+        .into_iter()
+        .map(|(mode, per_pass, steps)| {
+            let mut sorted = per_pass.clone();
+            sorted.sort_by(f64::total_cmp);
+            PipelineSpeed {
+                mode,
+                steps,
+                steps_per_s: per_pass,
+                median_steps_per_s: sorted[sorted.len() / 2],
+            }
+        })
+        .collect();
+    writeln!(
+        out,
+        "drone swarm, {episodes} episodes per pass, {passes} passes per mode, alternating"
+    )?;
+    writeln!(out, "{:<8} {:>8} {:>18}", "mode", "steps", "median steps/s")?;
+    for s in &summary {
+        writeln!(
+            out,
+            "{:<8} {:>8} {:>18.0}",
+            s.mode, s.steps, s.median_steps_per_s
+        )?;
+    }
+    writeln!(
+        out,
+        "auc run / auc single: {:.2}",
+        summary[0].median_steps_per_s / summary[1].median_steps_per_s
+    )?;
+    if let Some(path) = json {
+        std::fs::write(path, serde_json::to_string_pretty(&summary)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}

@@ -67,6 +67,11 @@ pub fn dispatch(
             bench_ipc::run(round_trips, json.as_deref(), out)
         }
         Command::Bench(BenchCommand::IpcEcho { run, socket }) => bench_ipc::echo(&run, &socket),
+        Command::Bench(BenchCommand::Pipeline {
+            episodes,
+            passes,
+            json,
+        }) => bench_ipc::pipeline(config, episodes, passes, json.as_deref(), out),
         Command::Learn(args) => learn::run(config, &args, out),
         Command::Mrac(args) => mrac::run(&args, out),
         Command::Train {
