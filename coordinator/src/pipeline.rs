@@ -72,7 +72,9 @@ pub struct RunResults {
 /// The coordinator's part of the run: waits for every node's greeting (between processes),
 /// starts each episode once the reference fitted to the last one is in, accumulates the
 /// figures, stops the run after the last episode.
-pub struct EpisodeDriver<S: Service> {
+pub struct EpisodeDriver<'a, S: Service> {
+    /// Where each finished episode's line is written as it finishes.
+    live: Option<&'a mut dyn std::io::Write>,
     hellos: Inbox<S, Hello>,
     /// Roles still to greet before the first episode.
     awaiting: Vec<Role>,
@@ -98,7 +100,7 @@ pub struct EpisodeDriver<S: Service> {
     progress: Vec<String>,
 }
 
-impl<S: Service> EpisodeDriver<S> {
+impl<S: Service> EpisodeDriver<'_, S> {
     fn send(&mut self, kind: ControlKind, episode: u32) -> Result<(), NodeError> {
         let seed = self
             .seed
@@ -159,7 +161,7 @@ impl<S: Service> EpisodeDriver<S> {
     }
 }
 
-impl<S: Service> PipelineNode for EpisodeDriver<S> {
+impl<S: Service> PipelineNode for EpisodeDriver<'_, S> {
     fn name(&self) -> &str {
         "coordinator"
     }
@@ -213,10 +215,16 @@ impl<S: Service> PipelineNode for EpisodeDriver<S> {
             self.pending = None;
             worked = true;
             if let Some(done) = self.current.take() {
-                self.progress.push(format!(
+                let line = format!(
                     "episode {}: {} steps, {} feedback, PDP error {:.4}, return {:.3}",
                     done.episode, done.steps, done.feedback, done.pdp_error, done.episode_return
-                ));
+                );
+                if let Some(w) = &mut self.live {
+                    writeln!(w, "{line}")
+                        .and_then(|()| w.flush())
+                        .map_err(|e| NodeError::new("coordinator", e))?;
+                }
+                self.progress.push(line);
                 self.results.push(done);
             }
             if next < self.episodes {
@@ -353,17 +361,19 @@ pub fn learner_node<S: Service>(
 }
 
 /// The coordinator's driver for `episodes` episodes, first waiting for the greetings of
-/// `awaiting` (none in one process).
+/// `awaiting` (none in one process), writing each finished episode's line to `live`.
 ///
 /// # Errors
 /// A topic that cannot be opened.
-pub fn driver<S: Service>(
+pub fn driver<'a, S: Service>(
     setup: &Setup,
     episodes: u32,
     awaiting: Vec<Role>,
     link: &Link<S>,
-) -> anyhow::Result<EpisodeDriver<S>> {
+    live: Option<&'a mut dyn std::io::Write>,
+) -> anyhow::Result<EpisodeDriver<'a, S>> {
     Ok(EpisodeDriver {
+        live,
         hellos: link.inbox(&HELLO)?,
         awaiting,
         failure: std::sync::Arc::default(),
@@ -387,7 +397,7 @@ pub fn driver<S: Service>(
     })
 }
 
-impl<S: Service> EpisodeDriver<S> {
+impl<S: Service> EpisodeDriver<'_, S> {
     /// Where the process watcher reports a failed node.
     pub fn failure(&self) -> std::sync::Arc<std::sync::Mutex<Option<String>>> {
         self.failure.clone()

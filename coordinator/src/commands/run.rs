@@ -214,7 +214,7 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
     let outcome = {
         let link = Link::<ipc::Service>::join(&run, "coordinator")?;
         let awaiting = NodeRole::ALL.iter().map(|r| r.role()).collect();
-        let mut driver = pipeline::driver(&setup, args.episodes, awaiting, &link)?;
+        let mut driver = pipeline::driver(&setup, args.episodes, awaiting, &link, Some(&mut *out))?;
         let wakeups = vec![
             link.wakeup(&HELLO)?,
             link.wakeup(&SIM_STATE)?,
@@ -259,17 +259,17 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
     };
     // SAFETY: every child has exited and this process's nodes of the run are dropped.
     let cleaned = unsafe { remove_run_leftovers::<ipc::Service>(&run) };
-    let (results, reference, progress) = outcome?;
+    let (results, reference) = outcome?;
     cleaned?;
     pipeline::write_run(config, &dir, &results, &reference)?;
-    super::single::report(&results, &progress, &dir, out)
+    super::single::report(&results, &dir, out)
 }
 
 /// The run's results from the driver and the refusal counts the nodes wrote as they ended.
 fn finish(
-    driver: &pipeline::EpisodeDriver<ipc::Service>,
+    driver: &pipeline::EpisodeDriver<'_, ipc::Service>,
     dir: &Path,
-) -> anyhow::Result<(pipeline::RunResults, serde_json::Value, Vec<String>)> {
+) -> anyhow::Result<(pipeline::RunResults, serde_json::Value)> {
     let mut refused = [0u64; 4];
     for (slot, role) in refused.iter_mut().zip(NodeRole::ALL) {
         let file = refusals_file(dir, role);
@@ -280,6 +280,5 @@ fn finish(
             .with_context(|| format!("{} holds no count", file.display()))?;
     }
     let _ = std::fs::remove_dir_all(dir.join("nodes"));
-    let (results, reference) = driver.finish(refused)?;
-    Ok((results, reference, driver.progress().to_vec()))
+    driver.finish(refused)
 }

@@ -43,19 +43,15 @@ pub fn prepare(args: &RunArgs, seed: u64) -> anyhow::Result<PathBuf> {
     Ok(dir)
 }
 
-/// Prints the run's summary lines.
+/// Prints the run's summary (each episode's line was printed as it finished).
 ///
 /// # Errors
 /// A failed write.
 pub fn report(
     results: &pipeline::RunResults,
-    progress: &[String],
     dir: &Path,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
-    for line in progress {
-        writeln!(out, "{line}")?;
-    }
     writeln!(
         out,
         "feedback {} over {} episodes; PDP error {:.4} → {:.4}",
@@ -80,7 +76,7 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
     let mut sim = pipeline::sim_node(config, &link)?;
     let mut user = pipeline::user_node(&setup, &link)?;
     let mut controller = pipeline::controller_node(&setup, &link)?;
-    let mut driver = pipeline::driver(&setup, args.episodes, Vec::new(), &link)?;
+    let mut driver = pipeline::driver(&setup, args.episodes, Vec::new(), &link, Some(&mut *out))?;
     // The learner publishes its first reference as it starts: every subscriber is in place by
     // then.
     let mut learner = pipeline::learner_node(config, &setup, &dir, &link)?;
@@ -99,6 +95,7 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         l.refused_feedback + l.refused_states,
         user.refused(),
     ])?;
+    drop(driver);
     pipeline::write_run(config, &dir, &results, &reference)?;
-    report(&results, driver.progress(), &dir, out)
+    report(&results, &dir, out)
 }
