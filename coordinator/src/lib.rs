@@ -8,6 +8,7 @@ pub mod config;
 pub mod evaluation;
 pub mod pipeline;
 pub mod plants;
+pub mod report;
 pub mod safety;
 
 use std::process::ExitCode;

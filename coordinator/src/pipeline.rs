@@ -93,6 +93,13 @@ pub struct EpisodeDriver<'a, S: Service> {
     pending: Option<u32>,
     latest: Option<Reference>,
     flown_with: u64,
+    /// The reference the episode under way is flown with.
+    flying: Option<Reference>,
+    /// The last finished episode: the reference it flew with and, per state, time, applied
+    /// and measured PDPs.
+    last_episode: Option<(Reference, Vec<crate::report::Shown>)>,
+    /// What the episode under way showed, state by state.
+    shown: Vec<crate::report::Shown>,
     /// `(time, judged PDPs)` of the episode under way.
     trace: Vec<(f64, Vec<f64>)>,
     current: Option<EpisodeResult>,
@@ -117,6 +124,8 @@ impl<S: Service> EpisodeDriver<'_, S> {
 
     fn start(&mut self, episode: u32) -> Result<(), NodeError> {
         self.flown_with = self.latest.map_or(0, |r| r.version);
+        self.flying = self.latest;
+        self.shown.clear();
         self.current = Some(EpisodeResult {
             episode,
             reference_version: self.flown_with,
@@ -144,6 +153,11 @@ impl<S: Service> EpisodeDriver<'_, S> {
             Watches::Measured => s.measured_pdps(),
         };
         self.trace.push((s.time, judged.to_vec()));
+        self.shown.push((
+            s.time,
+            s.applied_pdps().to_vec(),
+            s.measured_pdps().to_vec(),
+        ));
         if s.step > 0 {
             current.steps = s.step;
             current.episode_return += s.reward;
@@ -156,6 +170,9 @@ impl<S: Service> EpisodeDriver<'_, S> {
             let times: Vec<f64> = self.trace.iter().map(|(t, _)| *t).collect();
             let rows: Vec<Vec<f64>> = self.trace.iter().map(|(_, p)| p.clone()).collect();
             current.pdp_error = self.user.error(&times, &rows);
+            if let Some(reference) = self.flying {
+                self.last_episode = Some((reference, std::mem::take(&mut self.shown)));
+            }
             self.pending = Some(s.episode + 1);
         }
     }
@@ -390,6 +407,9 @@ pub fn driver<'a, S: Service>(
         pending: None,
         latest: None,
         flown_with: 0,
+        flying: None,
+        last_episode: None,
+        shown: Vec::new(),
         trace: Vec::new(),
         current: None,
         results: Vec::new(),
@@ -438,6 +458,64 @@ impl<S: Service> EpisodeDriver<'_, S> {
             refused,
         };
         Ok((results, final_reference))
+    }
+}
+
+impl<S: Service> EpisodeDriver<'_, S> {
+    /// Writes `report.md` into `dir`: the episodes' table and, for each PDP, a plot of the last
+    /// episode (`pdp-<i>.svg`): the user's target, the reference flown with (mean ± 2σ), the
+    /// applied and the measured PDP.
+    ///
+    /// # Errors
+    /// A file that cannot be written.
+    pub fn write_report(&self, dir: &Path, results: &RunResults) -> anyhow::Result<()> {
+        let mut md = format!(
+            "# AUC run: {}, seed {}\n\n{} episodes, {} feedback messages; PDP error against the \
+             user's target (RMS, in units of each PDP's range) {:.4} in the first episode, {:.4} \
+             in the last.\n\n",
+            results.domain,
+            results.seed,
+            results.episodes.len(),
+            results.feedback_total,
+            results.episodes.first().map_or(f64::NAN, |e| e.pdp_error),
+            results.final_pdp_error,
+        );
+        md.push_str(
+            "| episode | reference | feedback | PDP error | return | steps | collisions | \
+             closest drone–drone (m) | closest drone–obstacle (m) |\n|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for e in &results.episodes {
+            md.push_str(&format!(
+                "| {} | v{} | {} | {:.4} | {:.3} | {} | {} | {:.3} | {:.3} |\n",
+                e.episode,
+                e.reference_version,
+                e.feedback,
+                e.pdp_error,
+                e.episode_return,
+                e.steps,
+                e.collisions,
+                e.min_agent_clearance,
+                e.min_obstacle_clearance
+            ));
+        }
+        md.push_str(&format!(
+            "\nMessages refused (simulator, controller, learner, user): {:?}.\n",
+            results.refused
+        ));
+        if let Some((reference, shown)) = &self.last_episode {
+            md.push_str("\n## The last episode, PDP by PDP\n\n");
+            for (i, spec) in self.user.specs().iter().enumerate() {
+                let name = format!("pdp-{i}.svg");
+                let svg = crate::report::pdp_plot(spec, i, &self.user, reference, shown);
+                std::fs::write(dir.join(&name), svg).with_context(|| format!("writing {name}"))?;
+                md.push_str(&format!("![{}]({name})\n\n", spec.name));
+            }
+            md.push_str(
+                "Black: the user's target. Blue: the reference the episode flew with, mean and \
+                 ± 2σ. Orange: the applied PDP. Grey: the measured PDP.\n",
+            );
+        }
+        std::fs::write(dir.join("report.md"), md).context("writing report.md")
     }
 }
 

@@ -533,6 +533,21 @@ fn single_runs_the_swarm_pipeline_and_the_same_seed_gives_the_same_results_to_th
     assert_eq!(results["feedback_total"], total);
     assert!(total > 0);
     assert_eq!(results["refused"], serde_json::json!([0, 0, 0, 0]));
+    // The report: the episodes' table and a plot per PDP of the last episode.
+    let report = std::fs::read_to_string(a.join("report.md")).unwrap();
+    assert!(report.contains("| 1 | v2 |"), "{report}");
+    for i in 0..4 {
+        let svg = std::fs::read_to_string(a.join(format!("pdp-{i}.svg"))).unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.matches("<polyline").count() == 4,
+            "pdp {i}"
+        );
+        assert!(report.contains(&format!("(pdp-{i}.svg)")));
+    }
+    assert_eq!(
+        report,
+        std::fs::read_to_string(b.join("report.md")).unwrap()
+    );
     // The log holds every feedback item the episodes counted.
     let logged = std::fs::read_to_string(a.join("feedback.jsonl"))
         .unwrap()

@@ -280,5 +280,7 @@ fn finish(
             .with_context(|| format!("{} holds no count", file.display()))?;
     }
     let _ = std::fs::remove_dir_all(dir.join("nodes"));
-    driver.finish(refused)
+    let (results, reference) = driver.finish(refused)?;
+    driver.write_report(dir, &results)?;
+    Ok((results, reference))
 }

@@ -95,6 +95,7 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         l.refused_feedback + l.refused_states,
         user.refused(),
     ])?;
+    driver.write_report(&dir, &results)?;
     drop(driver);
     pipeline::write_run(config, &dir, &results, &reference)?;
     report(&results, &dir, out)
