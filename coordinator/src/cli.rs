@@ -119,6 +119,10 @@ pub struct RunArgs {
     /// Default: `runs/<domain>-seed<S>-<k>`, the first `k` not yet taken.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Publish a new reference as soon as each feedback item is fitted, not at episode ends
+    /// (for a person watching; the run is then not reproducible to the byte).
+    #[arg(long)]
+    pub interactive: bool,
 }
 
 /// A node of run `--run`.
@@ -133,6 +137,9 @@ pub struct NodeArgs {
     /// The run directory.
     #[arg(long)]
     pub out: PathBuf,
+    /// The learner publishes a reference after every item (the run's `--interactive`).
+    #[arg(long)]
+    pub interactive: bool,
 }
 
 /// `auc learn`.

@@ -350,15 +350,16 @@ pub fn controller_node<S: Service>(
     )?)
 }
 
-/// The learner node, its log `feedback.jsonl` in `dir` (read back if it exists); it publishes
-/// its first reference as it starts.
+/// The learner node, its log `feedback.jsonl` in `dir` (read back if it exists), publishing a
+/// reference after every item when `interactive`; it publishes its first reference as it
+/// starts.
 ///
 /// # Errors
 /// A log that cannot be read, or a topic that cannot be opened.
 pub fn learner_node<S: Service>(
     config: &AucConfig,
     setup: &Setup,
-    dir: &Path,
+    (dir, interactive): (&Path, bool),
     link: &Link<S>,
 ) -> anyhow::Result<LearnerNode<S>> {
     let learner_config = GplvmConfig {
@@ -372,7 +373,7 @@ pub fn learner_node<S: Service>(
         learner,
         RUN_ID,
         setup.domain(),
-        (KNOTS, false),
+        (KNOTS, interactive),
         link,
     )?)
 }

@@ -291,6 +291,7 @@ pub fn pipeline(
                 episodes,
                 seed: Some(config.seed),
                 out: Some(dir.clone()),
+                interactive: false,
             };
             let mut sink = Vec::new();
             let started = Instant::now();

@@ -99,7 +99,8 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
             node.refused()
         }
         NodeRole::Learner => {
-            let mut node = pipeline::learner_node(config, &setup, &args.out, &link)?;
+            let mut node =
+                pipeline::learner_node(config, &setup, (&args.out, args.interactive), &link)?;
             let wakeups = node.take_wakeups();
             hello.send(Hello::new(role.role(), RUN_ID))?;
             run_process(&mut node, &wakeups, TICK)?;
@@ -127,7 +128,12 @@ struct Children {
 }
 
 impl Children {
-    fn spawn(config: &Path, run: &str, seed: u64, dir: &Path) -> anyhow::Result<Self> {
+    fn spawn(
+        config: &Path,
+        run: &str,
+        (seed, interactive): (u64, bool),
+        dir: &Path,
+    ) -> anyhow::Result<Self> {
         let exe = std::env::current_exe().context("finding the auc executable")?;
         let mut children = Vec::new();
         for role in NodeRole::ALL {
@@ -137,6 +143,7 @@ impl Children {
                 .args(role.args())
                 .args(["--run", run, "--seed", &seed.to_string(), "--out"])
                 .arg(dir)
+                .args(interactive.then_some("--interactive"))
                 .stdin(Stdio::null())
                 .spawn()
                 .with_context(|| format!("starting the {} process", role.name()));
@@ -221,7 +228,12 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
             link.wakeup(&FEEDBACK)?,
             link.wakeup(&REFERENCE)?,
         ];
-        let children = Arc::new(Mutex::new(Children::spawn(&config_file, &run, seed, &dir)?));
+        let children = Arc::new(Mutex::new(Children::spawn(
+            &config_file,
+            &run,
+            (seed, args.interactive),
+            &dir,
+        )?));
         // A watcher reports a child that fails to the driver, which wakes on its tick.
         let failure = driver.failure();
         let watching = Arc::new(std::sync::atomic::AtomicBool::new(true));

@@ -79,7 +79,7 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
     let mut driver = pipeline::driver(&setup, args.episodes, Vec::new(), &link, Some(&mut *out))?;
     // The learner publishes its first reference as it starts: every subscriber is in place by
     // then.
-    let mut learner = pipeline::learner_node(config, &setup, &dir, &link)?;
+    let mut learner = pipeline::learner_node(config, &setup, (&dir, args.interactive), &link)?;
     run_round_robin(&mut [
         &mut driver,
         &mut sim,
