@@ -1,7 +1,8 @@
 //! The controller on the pipeline: the learner's reference in, one command per simulator state
-//! out. The reference an episode is flown with is the latest one at the episode's start (in
-//! deterministic mode the coordinator starts an episode only once the reference fitted to the
-//! last has arrived), cut into piecewise-constant segments ([`crate::schedule`]).
+//! out. The reference flown is the latest that has arrived (in deterministic mode one per
+//! episode: the coordinator starts an episode only once the reference fitted to the last has
+//! arrived; in interactive mode a newer one is taken up at the next state), cut into
+//! piecewise-constant segments ([`crate::schedule`]).
 //!
 //! What turns a segment into a command is a [`Tracking`]: [`ReferenceFollower`] applies the
 //! segment's PDPs as they are (the drone swarm, whose action is its PDP vector). The
@@ -192,6 +193,15 @@ impl<S: Service> ControllerNode<S> {
             let segments = self.segments(&reference)?;
             self.episode = Some((state.episode, segments, reference.version));
             self.tracking.start_episode();
+        }
+        // A newer reference during the episode (interactive mode: one after every item) is
+        // flown from the next state on. In deterministic mode none comes mid-episode: the
+        // learner publishes after the user's end-of-episode word, sent on the last state.
+        if let (Some(latest), Some((_, _, flying))) = (self.latest, &self.episode)
+            && latest.version > *flying
+        {
+            let segments = self.segments(&latest)?;
+            self.episode = Some((state.episode, segments, latest.version));
         }
         let Some((_, segments, _)) = &self.episode else {
             return Ok(());
