@@ -155,11 +155,6 @@ impl<S: Service> ControllerNode<S> {
         self.refused
     }
 
-    /// The reference version the episode under way is flown with.
-    pub fn flying_version(&self) -> Option<u64> {
-        self.episode.as_ref().map(|(_, _, v)| *v)
-    }
-
     fn expect(&self) -> Expect<'_> {
         self.domain.expect(self.run_id)
     }

@@ -100,11 +100,8 @@ pub struct EpisodeDriver<'a, S: Service> {
     last_episode: Option<(Reference, Vec<crate::report::Shown>)>,
     /// What the episode under way showed, state by state.
     shown: Vec<crate::report::Shown>,
-    /// `(time, judged PDPs)` of the episode under way.
-    trace: Vec<(f64, Vec<f64>)>,
     current: Option<EpisodeResult>,
     results: Vec<EpisodeResult>,
-    progress: Vec<String>,
 }
 
 impl<S: Service> EpisodeDriver<'_, S> {
@@ -137,7 +134,6 @@ impl<S: Service> EpisodeDriver<'_, S> {
             min_agent_clearance: f64::INFINITY,
             min_obstacle_clearance: f64::INFINITY,
         });
-        self.trace.clear();
         self.send(ControlKind::Start, episode)
     }
 
@@ -148,11 +144,6 @@ impl<S: Service> EpisodeDriver<'_, S> {
         if s.episode != current.episode {
             return;
         }
-        let judged = match self.watches {
-            Watches::Applied => s.applied_pdps(),
-            Watches::Measured => s.measured_pdps(),
-        };
-        self.trace.push((s.time, judged.to_vec()));
         self.shown.push((
             s.time,
             s.applied_pdps().to_vec(),
@@ -167,9 +158,17 @@ impl<S: Service> EpisodeDriver<'_, S> {
                 current.min_obstacle_clearance.min(s.min_obstacle_distance);
         }
         if s.done == 1 {
-            let times: Vec<f64> = self.trace.iter().map(|(t, _)| *t).collect();
-            let rows: Vec<Vec<f64>> = self.trace.iter().map(|(_, p)| p.clone()).collect();
-            current.pdp_error = self.user.error(&times, &rows);
+            // The error is over what the user judges: the applied or the measured PDPs.
+            let times: Vec<f64> = self.shown.iter().map(|(t, ..)| *t).collect();
+            let judged: Vec<Vec<f64>> = self
+                .shown
+                .iter()
+                .map(|(_, applied, measured)| match self.watches {
+                    Watches::Applied => applied.clone(),
+                    Watches::Measured => measured.clone(),
+                })
+                .collect();
+            current.pdp_error = self.user.error(&times, &judged);
             if let Some(reference) = self.flying {
                 self.last_episode = Some((reference, std::mem::take(&mut self.shown)));
             }
@@ -241,7 +240,6 @@ impl<S: Service> PipelineNode for EpisodeDriver<'_, S> {
                         .and_then(|()| w.flush())
                         .map_err(|e| NodeError::new("coordinator", e))?;
                 }
-                self.progress.push(line);
                 self.results.push(done);
             }
             if next < self.episodes {
@@ -411,10 +409,8 @@ pub fn driver<'a, S: Service>(
         flying: None,
         last_episode: None,
         shown: Vec::new(),
-        trace: Vec::new(),
         current: None,
         results: Vec::new(),
-        progress: Vec::new(),
     })
 }
 
@@ -422,11 +418,6 @@ impl<S: Service> EpisodeDriver<'_, S> {
     /// Where the process watcher reports a failed node.
     pub fn failure(&self) -> std::sync::Arc<std::sync::Mutex<Option<String>>> {
         self.failure.clone()
-    }
-
-    /// One line per finished episode.
-    pub fn progress(&self) -> &[String] {
-        &self.progress
     }
 
     /// The results of the finished run, and its last reference; `refused` counts each node's
