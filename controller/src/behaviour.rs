@@ -110,6 +110,15 @@ impl CommandProfile {
     }
 }
 
+/// A policy's action in `[-1, 1]` (clamped) mapped onto the actuators' `bounds`.
+pub fn scale_action(action: &[f64], bounds: &[(f64, f64)]) -> Vec<f64> {
+    action
+        .iter()
+        .zip(bounds)
+        .map(|(a, (lo, hi))| lo + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo))
+        .collect()
+}
+
 /// The tracking reward: `posture · exp(−½ ((v − command)/margin)²)`.
 pub fn tracking_reward(posture: f64, speed: f64, command: f64, margin: f64) -> f64 {
     posture * (-0.5 * ((speed - command) / margin).powi(2)).exp()
@@ -186,11 +195,7 @@ impl<P: VelocityPlant> ControlEnv for PdpConditioned<P> {
     }
 
     fn step(&mut self, action: &[f64]) -> Result<EnvStep, ControllerError> {
-        let scaled: Vec<f64> = action
-            .iter()
-            .zip(self.plant.action_bounds())
-            .map(|(a, (lo, hi))| lo + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo))
-            .collect();
+        let scaled = scale_action(action, &self.plant.action_bounds());
         let command = self.command();
         let (obs, done) = self.plant.step(&scaled)?;
         let speed = self.plant.forward_speed();

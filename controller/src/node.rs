@@ -4,12 +4,10 @@
 //! arrived; in interactive mode a newer one is taken up at the next state), cut into
 //! piecewise-constant segments ([`crate::schedule`]).
 //!
-//! What turns a segment into a command is a [`Tracking`]: [`ReferenceFollower`] applies the
-//! segment's PDPs as they are (the drone swarm, whose action is its PDP vector). The
-//! adaptive versions — MRAC on the swarm's measured geometry, the behaviour policy with an
-//! MRAC-adapted velocity command for the DMC tasks — plug in here.
+//! What turns a segment into a command is a [`Tracking`] ([`crate::tracking`]): MRAC on the
+//! swarm's measured geometry, the behaviour policy with an MRAC-adapted velocity command for
+//! the DMC tasks.
 
-use auc_ipc::PdpSpec;
 use auc_ipc::link::{
     COMMAND, CONTROL, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, Wakeup,
 };
@@ -18,57 +16,8 @@ use auc_ipc::message::{
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
-use crate::ControllerError;
 use crate::schedule::{Segment, piecewise_constant, segment_at};
-
-/// Turns the reference segment under way into a command.
-pub trait Tracking {
-    /// A new episode starts.
-    fn start_episode(&mut self) {}
-
-    /// The action and the PDPs it applies, for `state`, following `segment`.
-    ///
-    /// # Errors
-    /// Whatever the tracking cannot do with the state.
-    fn act(
-        &mut self,
-        state: &SimState,
-        segment: &Segment,
-    ) -> Result<(Vec<f64>, Vec<f64>), ControllerError>;
-}
-
-/// Applies the segment's PDPs as the action (clamped into each PDP's range, integer PDPs
-/// rounded): the drone swarm's action is its PDP vector.
-#[derive(Debug, Clone)]
-pub struct ReferenceFollower {
-    specs: Vec<PdpSpec>,
-}
-
-impl ReferenceFollower {
-    /// A follower for PDPs `specs`.
-    pub fn new(specs: Vec<PdpSpec>) -> Self {
-        Self { specs }
-    }
-}
-
-impl Tracking for ReferenceFollower {
-    fn act(
-        &mut self,
-        _state: &SimState,
-        segment: &Segment,
-    ) -> Result<(Vec<f64>, Vec<f64>), ControllerError> {
-        let pdps: Vec<f64> = segment
-            .pdps
-            .iter()
-            .zip(&self.specs)
-            .map(|(v, spec)| {
-                let v = v.clamp(spec.low, spec.high);
-                if spec.integer { v.round() } else { v }
-            })
-            .collect();
-        Ok((pdps.clone(), pdps))
-    }
-}
+pub use crate::tracking::{ReferenceFollower, Tracking};
 
 /// How the reference is cut into segments.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -106,7 +106,7 @@ pub struct MracArgs {
 /// `auc single` (and, with the pipeline, `auc run`).
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
-    /// The domain (the drone swarm for now).
+    /// The domain: drone-swarm, walker-walk, cheetah-run or quadruped-walk.
     #[arg(long, default_value = "drone-swarm")]
     pub domain: String,
     /// Episodes to run.
@@ -123,6 +123,10 @@ pub struct RunArgs {
     /// (for a person watching; the run is then not reproducible to the byte).
     #[arg(long)]
     pub interactive: bool,
+    /// Where the DMC tasks' behaviour policies are: `<DIR>/<domain>` (the committed ones by
+    /// default, from the repository's root).
+    #[arg(long, default_value = "policies")]
+    pub policies: PathBuf,
 }
 
 /// A node of run `--run`.
@@ -131,6 +135,12 @@ pub struct NodeArgs {
     /// The run's name (its iceoryx2 prefix).
     #[arg(long)]
     pub run: String,
+    /// The domain.
+    #[arg(long)]
+    pub domain: String,
+    /// Where the DMC tasks' behaviour policies are.
+    #[arg(long)]
+    pub policies: PathBuf,
     /// The run seed.
     #[arg(long)]
     pub seed: u64,

@@ -10,6 +10,7 @@ use auc_sim::swarm::SwarmConfig;
 use serde::{Deserialize, Serialize};
 
 use auc_controller::safety::SafetyTask;
+use auc_controller::tracking::TrackingConfig;
 
 /// Everything `auc` can be configured with; every field has a default, unknown fields are
 /// refused.
@@ -26,6 +27,8 @@ pub struct AucConfig {
     pub sac: SacConfig,
     /// The drone swarm's safety model task.
     pub safety: SafetyTask,
+    /// The controller node: how it tracks the reference.
+    pub controller: TrackingConfig,
 }
 
 impl AucConfig {
@@ -64,7 +67,10 @@ impl AucConfig {
         self.swarm.validate().map_err(|e| e.within("swarm"))?;
         self.learner.validate().map_err(|e| e.within("learner"))?;
         self.sac.validate().map_err(|e| e.within("sac"))?;
-        self.safety.validate().map_err(|e| e.within("safety"))
+        self.safety.validate().map_err(|e| e.within("safety"))?;
+        self.controller
+            .validate()
+            .map_err(|e| e.within("controller"))
     }
 
     /// The configuration as TOML.

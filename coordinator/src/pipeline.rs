@@ -2,10 +2,15 @@
 //! for `auc single` (every node in one thread) and `auc run` (a process per node), and the
 //! coordinator's episode driver.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
-use auc_controller::node::{ControllerNode, ReferenceFollower, Segmenting};
+use auc_controller::node::{ControllerNode, Segmenting};
+use auc_controller::swarm_model::FieldSlopes;
+use auc_controller::tracking::{
+    ReferenceFollower, SwarmMrac, SwarmMracSettings, Tracking, TrackingConfig, TrackingKind,
+    VelocityMrac, VelocitySettings,
+};
 use auc_ipc::link::{CONTROL, FEEDBACK, HELLO, Inbox, Link, Outbox, REFERENCE, SIM_STATE, Service};
 use auc_ipc::message::{
     Control, ControlKind, Feedback, Hello, Reference, Role, RunDomain, SimState,
@@ -13,8 +18,9 @@ use auc_ipc::message::{
 use auc_ipc::node::{NodeError, PipelineNode, Progress};
 use auc_learner::node::LearnerNode;
 use auc_learner::{GplvmConfig, Learner};
-use auc_sim::EnvSpec;
 use auc_sim::node::SimNode;
+use auc_sim::swarm::FieldGains;
+use auc_sim::{Domain, EnvSpec};
 use auc_users::node::{UserNode, Watches};
 use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig, Wish};
 use serde::Serialize;
@@ -85,6 +91,7 @@ pub struct EpisodeDriver<'a, S: Service> {
     feedback: Inbox<S, Feedback>,
     references: Inbox<S, Reference>,
     user: TargetTrajectory,
+    domain: &'static str,
     watches: Watches,
     episodes: u32,
     seed: u64,
@@ -260,6 +267,8 @@ impl<S: Service> PipelineNode for EpisodeDriver<'_, S> {
 /// What every node of a run derives from the configuration and the seed.
 #[derive(Debug, Clone)]
 pub struct Setup {
+    /// The domain.
+    pub domain: Domain,
     /// The domain's spec.
     pub spec: EnvSpec,
     /// The episode's length (s).
@@ -268,24 +277,53 @@ pub struct Setup {
     pub seed: u64,
     /// The simulated user.
     pub target: TargetTrajectory,
+    /// What the user judges: the swarm's PDPs as applied, the DMC tasks' velocity as measured.
+    pub watches: Watches,
+    /// Where the DMC tasks' behaviour policies are (`<dir>/<domain>`).
+    pub policies: PathBuf,
+    /// The controller's settings.
+    pub controller: TrackingConfig,
+    /// The swarm's field gains (its MRAC's reference models).
+    pub gains: FieldGains,
 }
 
 impl Setup {
-    /// The drone swarm's run of `seed`.
+    /// The run of `seed` on `domain`, the DMC tasks' behaviour policies under `policies`.
     ///
     /// # Errors
-    /// A swarm that cannot be built, or a user that cannot be drawn.
-    pub fn drone_swarm(config: &AucConfig, seed: u64) -> anyhow::Result<Self> {
-        let (_, env) = crate::commands::make_env(config, "drone-swarm")?;
+    /// An unknown domain, an environment that cannot be built, or a user that cannot be drawn.
+    pub fn new(
+        config: &AucConfig,
+        domain: &str,
+        seed: u64,
+        policies: &Path,
+    ) -> anyhow::Result<Self> {
+        let (domain, env) = crate::commands::make_env(config, domain)?;
         let spec = env.spec().clone();
         let duration = spec.episode_steps as f64 * spec.control_timestep;
-        let target =
-            TargetTrajectory::generate(seed, &spec.pdps, &Wish::drone_swarm(&spec.pdps), duration)?;
+        let (wish, watches) = match domain {
+            Domain::DroneSwarm => (Wish::drone_swarm(&spec.pdps), Watches::Applied),
+            Domain::Dmc(task) => {
+                // Velocities well inside those the behaviour policy was trained to follow.
+                let range = crate::plants::command_range(task);
+                let margin = 0.15 * (range.high - range.low);
+                (
+                    Wish::forward_velocity((range.low + margin, range.high - margin)),
+                    Watches::Measured,
+                )
+            }
+        };
+        let target = TargetTrajectory::generate(seed, &spec.pdps, &wish, duration)?;
         Ok(Self {
+            domain,
             spec,
             duration,
             seed,
             target,
+            watches,
+            policies: policies.to_path_buf(),
+            controller: config.controller,
+            gains: config.swarm.gains.clone(),
         })
     }
 
@@ -304,8 +342,12 @@ impl Setup {
 ///
 /// # Errors
 /// An environment or a topic that cannot be made.
-pub fn sim_node<S: Service>(config: &AucConfig, link: &Link<S>) -> anyhow::Result<SimNode<S>> {
-    let (_, env) = crate::commands::make_env(config, "drone-swarm")?;
+pub fn sim_node<S: Service>(
+    config: &AucConfig,
+    setup: &Setup,
+    link: &Link<S>,
+) -> anyhow::Result<SimNode<S>> {
+    let (_, env) = crate::commands::make_env(config, setup.domain.name())?;
     Ok(SimNode::new(env, RUN_ID, link)?)
 }
 
@@ -321,28 +363,86 @@ pub fn user_node<S: Service>(setup: &Setup, link: &Link<S>) -> anyhow::Result<Us
     )?;
     Ok(UserNode::new(
         teacher,
-        Watches::Applied,
+        setup.watches,
         (RUN_ID, USER_SOURCE),
         setup.domain(),
         link,
     )?)
 }
 
+/// What turns the reference into commands on the run's domain.
+///
+/// # Errors
+/// A behaviour policy that cannot be loaded or does not fit the task.
+pub fn tracking(setup: &Setup) -> anyhow::Result<Box<dyn Tracking>> {
+    let c = &setup.controller;
+    let dt = setup.spec.control_timestep;
+    let adapt = c.tracking == TrackingKind::Mrac;
+    Ok(match setup.domain {
+        Domain::DroneSwarm if !adapt => Box::new(ReferenceFollower::new(setup.spec.pdps.clone())),
+        Domain::DroneSwarm => {
+            let g = &setup.gains;
+            let slopes = FieldSlopes {
+                centroid_attraction: g.centroid_attraction,
+                centroid_repulsion: g.centroid_repulsion,
+                centroid_length: g.centroid_length,
+                obstacle: g.obstacle,
+                obstacle_length: g.obstacle_length,
+            };
+            Box::new(SwarmMrac::new(
+                setup.spec.pdps.clone(),
+                SwarmMracSettings {
+                    slopes,
+                    gamma: c.swarm_gamma,
+                    engage_margin: c.engage_margin,
+                    dt,
+                    adapted: [
+                        c.adapt_attractive_centroid,
+                        c.adapt_repulsive_centroid,
+                        c.adapt_repulsive_obstacle,
+                    ],
+                },
+            )?)
+        }
+        Domain::Dmc(task) => {
+            let dir = setup.policies.join(task.name());
+            let policy = crate::commands::train::load_policy(&dir, setup.domain)?;
+            anyhow::ensure!(
+                policy.dims() == (setup.spec.observation_dim + 1, setup.spec.action_dim),
+                "{} was not trained on {task}",
+                dir.display()
+            );
+            let range = crate::plants::command_range(task);
+            Box::new(VelocityMrac::new(
+                policy,
+                setup.spec.action_bounds.clone(),
+                VelocitySettings {
+                    rate: c.velocity_rate,
+                    gamma: c.velocity_gamma,
+                    command_range: (range.low, range.high),
+                    dt,
+                    adapt,
+                },
+            )?)
+        }
+    })
+}
+
 /// The controller node.
 ///
 /// # Errors
-/// A topic that cannot be opened.
+/// A tracking or a topic that cannot be made.
 pub fn controller_node<S: Service>(
     setup: &Setup,
     link: &Link<S>,
 ) -> anyhow::Result<ControllerNode<S>> {
     Ok(ControllerNode::new(
-        Box::new(ReferenceFollower::new(setup.spec.pdps.clone())),
+        tracking(setup)?,
         RUN_ID,
         setup.domain(),
         Segmenting {
-            min_duration: 1.0,
-            tolerance: 0.05,
+            min_duration: setup.controller.min_segment,
+            tolerance: setup.controller.segment_tolerance,
         },
         link,
     )?)
@@ -398,7 +498,8 @@ pub fn driver<'a, S: Service>(
         feedback: link.inbox(&FEEDBACK)?,
         references: link.inbox(&REFERENCE)?,
         user: setup.target.clone(),
-        watches: Watches::Applied,
+        domain: setup.domain.name(),
+        watches: setup.watches,
         episodes,
         seed: setup.seed,
         sequence: 0,
@@ -442,7 +543,7 @@ impl<S: Service> EpisodeDriver<'_, S> {
             "var": knots.iter().map(|k| k.1.clone()).collect::<Vec<_>>(),
         });
         let results = RunResults {
-            domain: "drone-swarm".into(),
+            domain: self.domain.into(),
             seed: self.seed,
             episodes: self.results.clone(),
             feedback_total: self.results.iter().map(|e| e.feedback).sum(),

@@ -554,34 +554,44 @@ fn single_runs_the_swarm_pipeline_and_the_same_seed_gives_the_same_results_to_th
         .lines()
         .count();
     assert_eq!(logged as u64, total);
-    // A run never overwrites another; a domain the pipeline does not serve yet says so.
+    // A run never overwrites another; an unknown domain is named.
     let again = auc(&["single", "--out", a.to_str().unwrap()]);
     assert!(!again.status.success() && stderr(&again).contains("exists"));
-    let walker = auc(&[
+    let unknown = auc(&[
         "single",
         "--domain",
-        "walker-walk",
+        "walker-run",
         "--out",
         scratch.0.join("w").to_str().unwrap(),
     ]);
     assert!(
-        !walker.status.success() && stderr(&walker).contains("behaviour-policy controller"),
+        !unknown.status.success() && stderr(&unknown).contains("walker-run"),
         "{}",
-        stderr(&walker)
+        stderr(&unknown)
     );
 }
 
-#[test]
-fn run_as_processes_gives_the_same_results_as_single_to_the_byte_and_leaves_no_shared_memory() {
-    let scratch = Scratch::new("run");
+/// The committed behaviour policies, for runs started from this crate's folder.
+fn policies() -> String {
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../policies").to_string()
+}
+
+/// Runs `auc run` and `auc single` on the same work and checks that every file of the run
+/// directory is the same, and that the processes left nothing in /dev/shm.
+fn run_equals_single(domain: &str, episodes: u32, seed: u64) {
+    let scratch = Scratch::new(&format!("run-{domain}"));
     let go = |command: &str, name: &str| {
         let dir = scratch.0.join(name);
         let output = auc(&[
             command,
+            "--domain",
+            domain,
             "--episodes",
-            "2",
+            &episodes.to_string(),
             "--seed",
-            "6",
+            &seed.to_string(),
+            "--policies",
+            &policies(),
             "--out",
             dir.to_str().unwrap(),
         ]);
@@ -594,17 +604,29 @@ fn run_as_processes_gives_the_same_results_as_single_to_the_byte_and_leaves_no_s
         text.starts_with("run run-") && text.contains("results in"),
         "{text}"
     );
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(one.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results["domain"], domain);
+    assert_eq!(
+        results["episodes"].as_array().unwrap().len(),
+        episodes as usize
+    );
     for file in [
         "results.json",
         "reference.json",
         "feedback.jsonl",
         "config.toml",
+        "report.md",
+        "pdp-0.svg",
     ] {
         let (x, y) = (
             std::fs::read(processes.join(file)).unwrap(),
             std::fs::read(one.join(file)).unwrap(),
         );
-        assert!(x == y, "{file} differs between auc run and auc single");
+        assert!(
+            x == y,
+            "{domain}: {file} differs between auc run and auc single"
+        );
     }
     assert!(
         !processes.join("nodes").exists(),
@@ -617,6 +639,16 @@ fn run_as_processes_gives_the_same_results_as_single_to_the_byte_and_leaves_no_s
         .trim_end_matches(':');
     let left = shm_files_starting(&format!("auc_{run_id}_"));
     assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
+fn run_as_processes_gives_the_same_results_as_single_to_the_byte_and_leaves_no_shared_memory() {
+    run_equals_single("drone-swarm", 2, 6);
+}
+
+#[test]
+fn walker_walk_run_as_processes_gives_the_same_results_as_single_to_the_byte() {
+    run_equals_single("walker-walk", 1, 3);
 }
 
 #[test]

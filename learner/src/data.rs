@@ -78,6 +78,15 @@ pub struct Dataset {
 impl Dataset {
     /// Builds the data of `samples` in the units of `standardizer`.
     pub fn new(samples: &[Sample], standardizer: &Standardizer, episode_duration: f64) -> Self {
+        Self::superseding(samples, standardizer, (episode_duration, 0.0))
+    }
+
+    /// [`Self::new`] with [`Self::extend_superseding`]'s rule.
+    pub fn superseding(
+        samples: &[Sample],
+        standardizer: &Standardizer,
+        (episode_duration, window): (f64, f64),
+    ) -> Self {
         let dims = standardizer.center.len();
         let mut data = Self {
             times: Vec::with_capacity(samples.len()),
@@ -85,7 +94,7 @@ impl Dataset {
             mask: Vec::with_capacity(samples.len() * dims),
             dims,
         };
-        data.extend(samples, standardizer, episode_duration);
+        data.extend_superseding(samples, standardizer, (episode_duration, window));
         data
     }
 
@@ -96,8 +105,32 @@ impl Dataset {
         standardizer: &Standardizer,
         episode_duration: f64,
     ) {
+        self.extend_superseding(samples, standardizer, (episode_duration, 0.0));
+    }
+
+    /// Appends samples, each first masking out the earlier samples' targets on the PDPs it
+    /// names within `window` seconds of its time (a user's newer word on a PDP at a moment
+    /// supersedes the older; `window` 0 keeps every word).
+    pub fn extend_superseding(
+        &mut self,
+        samples: &[Sample],
+        standardizer: &Standardizer,
+        (episode_duration, window): (f64, f64),
+    ) {
+        let reach = window / episode_duration;
         for s in samples {
-            self.times.push(s.t / episode_duration);
+            let t = s.t / episode_duration;
+            if reach > 0.0 {
+                for (n, &older) in self.times.iter().enumerate() {
+                    if (older - t).abs() < reach {
+                        for &d in s.targets.keys().filter(|&&d| d < self.dims) {
+                            self.mask[n * self.dims + d] = 0.0;
+                            self.y[n * self.dims + d] = 0.0;
+                        }
+                    }
+                }
+            }
+            self.times.push(t);
             for d in 0..self.dims {
                 match s.targets.get(&d) {
                     Some(&v) => {

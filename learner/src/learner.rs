@@ -1,8 +1,8 @@
 //! The learner as a whole: feedback in, through the durable log, into the model.
 //!
 //! Every accepted item is logged (synced) before the model sees it, and the model's training
-//! schedule is a function of the log alone — the first sample starts a model and a full fit,
-//! each later one adds a sample and runs a warm-started update — so [`Learner::open`] on an
+//! schedule is a function of the log alone — a fresh model and a full fit at the 1st, 2nd, 4th,
+//! 8th, … sample, a warm-started update for each one in between — so [`Learner::open`] on an
 //! existing log rebuilds exactly (bit for bit) the model the live learner had.
 
 use std::path::Path;
@@ -38,8 +38,8 @@ impl Learner {
             model: None,
             safety: None,
         };
-        for sample in samples {
-            learner.absorb(sample)?;
+        for (n, sample) in samples.into_iter().enumerate() {
+            learner.absorb(n, sample)?;
         }
         Ok(learner)
     }
@@ -58,21 +58,28 @@ impl Learner {
     ) -> Result<&LogRecord, LearnerError> {
         let sample = item.resolve(&self.space, run_at_t)?;
         let seq = self.log.append(item, sample.clone())?.seq;
-        self.absorb(sample)?;
+        self.absorb(seq as usize, sample)?;
         Ok(&self.log.records()[seq as usize])
     }
 
-    fn absorb(&mut self, sample: Sample) -> Result<(), LearnerError> {
+    /// Takes in the log's sample `n` (all before it are in): a fresh model and a full fit when
+    /// the count reaches a power of two (1, 2, 4, 8, …), otherwise a warm-started update. A
+    /// model warm-started from very few samples can stay near what those few said (a latent
+    /// space fitted to one item); refitting as the data doubles keeps the total work within
+    /// twice that of the last refit, and the schedule a function of the log alone.
+    fn absorb(&mut self, n: usize, sample: Sample) -> Result<(), LearnerError> {
+        let count = n + 1;
         match &mut self.model {
-            None => {
-                let mut model = Gplvm::new(&self.space, &[sample], self.config.clone())?;
+            Some(model) if !count.is_power_of_two() => {
+                model.add_samples(&[sample])?;
+                model.fit(self.config.update_iterations)?;
+            }
+            _ => {
+                let samples: Vec<Sample> = self.log.samples().into_iter().take(count).collect();
+                let mut model = Gplvm::new(&self.space, &samples, self.config.clone())?;
                 model.set_safety(self.safety.clone())?;
                 model.fit(self.config.initial_iterations)?;
                 self.model = Some(model);
-            }
-            Some(model) => {
-                model.add_samples(&[sample])?;
-                model.fit(self.config.update_iterations)?;
             }
         }
         Ok(())

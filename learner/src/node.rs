@@ -45,9 +45,8 @@ pub struct LearnerNode<S: Service> {
     references: Outbox<S, Reference>,
     wakeups: Vec<Wakeup<S>>,
     sequences: Sequences,
-    /// `(time, applied PDPs)` of the episode under way, in time order.
-    history: Vec<(f64, Vec<f64>)>,
-    episode: Option<u32>,
+    /// The last reference published: knot times and means.
+    published: Option<(Vec<f64>, Vec<Vec<f64>>)>,
     version: u64,
     counts: LearnerCounts,
 }
@@ -96,8 +95,7 @@ impl<S: Service> LearnerNode<S> {
             interactive,
             knots: knots.clamp(2, MAX_KNOTS),
             sequences: Sequences::default(),
-            history: Vec::new(),
-            episode: None,
+            published: None,
             version: 0,
             counts: LearnerCounts::default(),
         };
@@ -163,6 +161,19 @@ impl<S: Service> LearnerNode<S> {
             .validate(&self.expect())
             .map_err(|e| NodeError::new("learner", format!("its own reference: {e}")))?;
         self.references.send(reference).map_err(link_error)?;
+        self.published = Some((
+            times,
+            prediction
+                .mean
+                .iter()
+                .map(|m| {
+                    m.iter()
+                        .zip(&self.domain.specs)
+                        .map(|(v, spec)| v.clamp(spec.low, spec.high))
+                        .collect()
+                })
+                .collect(),
+        ));
         self.counts.references += 1;
         Ok(())
     }
@@ -170,22 +181,27 @@ impl<S: Service> LearnerNode<S> {
     fn watch(&mut self, state: &SimState) {
         if state.validate(&self.expect()).is_err() {
             self.counts.refused_states += 1;
-            return;
         }
-        if self.episode != Some(state.episode) {
-            self.episode = Some(state.episode);
-            self.history.clear();
-        }
-        self.history
-            .push((state.time, state.applied_pdps().to_vec()));
     }
 
-    /// The PDPs the run applied at time `t` of the episode under way.
-    fn run_at(&self, t: f64) -> Option<&[f64]> {
-        let i = self.history.partition_point(|(time, _)| *time <= t);
-        self.history
-            .get(i.checked_sub(1)?)
-            .map(|(_, pdps)| pdps.as_slice())
+    /// The reference's value at time `t` of the episode: what a direction is taken relative
+    /// to ("more than you gave me"), the last reference published, linearly interpolated
+    /// between its knots. It is what the controller is asked to realise: the swarm's PDPs as
+    /// applied, the velocity a DMC task's loop drives its measured velocity to.
+    fn run_at(&self, t: f64) -> Option<Vec<f64>> {
+        let (times, means) = self.published.as_ref()?;
+        let i = times
+            .partition_point(|&time| time <= t)
+            .clamp(1, times.len() - 1);
+        let (t0, t1) = (times[i - 1], times[i]);
+        let w = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
+        Some(
+            means[i - 1]
+                .iter()
+                .zip(&means[i])
+                .map(|(a, b)| a + w * (b - a))
+                .collect(),
+        )
     }
 
     fn take(&mut self, feedback: &Feedback) -> Result<(), NodeError> {
@@ -220,7 +236,7 @@ impl<S: Service> LearnerNode<S> {
             t: feedback.time,
             observed,
         };
-        let run_at = self.run_at(feedback.time).map(<[f64]>::to_vec);
+        let run_at = self.run_at(feedback.time);
         match self.learner.receive(item, run_at.as_deref()) {
             Ok(_) => {
                 self.counts.accepted += 1;

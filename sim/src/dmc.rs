@@ -36,8 +36,12 @@ struct TaskConstants {
     control_timestep: Option<f64>,
     /// The speed the task rewards (m/s): `_WALK_SPEED`, `_RUN_SPEED`.
     target_speed: f64,
-    /// The PDP's range (m/s).
+    /// The PDP's range (m/s): the forward velocities the committed behaviour policy was
+    /// trained to follow (`auc train`'s command range), so every value a user can ask for is one
+    /// the controller can fly.
     pdp_range: (f64, f64),
+    /// The PDP's default (m/s): what is flown before any feedback.
+    pdp_default: f64,
 }
 
 fn constants(task: DmcTask) -> TaskConstants {
@@ -46,19 +50,22 @@ fn constants(task: DmcTask) -> TaskConstants {
             time_limit: 25.0,
             control_timestep: Some(0.025),
             target_speed: 1.0,
-            pdp_range: (0.0, 8.0),
+            pdp_range: (0.0, 2.0),
+            pdp_default: 1.0,
         },
         DmcTask::CheetahRun => TaskConstants {
             time_limit: 10.0,
             control_timestep: None,
             target_speed: 10.0,
-            pdp_range: (0.0, 10.0),
+            pdp_range: (0.0, 4.0),
+            pdp_default: 2.0,
         },
         DmcTask::QuadrupedWalk => TaskConstants {
             time_limit: 20.0,
             control_timestep: Some(0.02),
             target_speed: 0.5,
-            pdp_range: (0.0, 5.0),
+            pdp_range: (0.0, 1.0),
+            pdp_default: 0.5,
         },
     }
 }
@@ -138,7 +145,7 @@ impl DmcEnv {
                 pdps: vec![PdpSpec::bounded(
                     "forward velocity",
                     c.pdp_range,
-                    c.target_speed,
+                    c.pdp_default,
                     "m/s",
                 )],
                 timestep,

@@ -371,6 +371,50 @@ impl Plant<'_> {
         scratch.velocities = velocities;
     }
 
+    /// The swarm's geometry in the units of its PDPs — what each threshold sets, measured: the
+    /// mean distance of a drone to its local centroid (`T_CA`), the mean distance of a drone to
+    /// the nearest other member of its local cluster (`T_CR`; the nearest drone when clusters
+    /// are single drones), the smallest drone–obstacle clearance (`T_OR`; infinite without
+    /// obstacles), and the cluster size run with.
+    pub fn geometry(&self, positions: &[[f64; 2]], pdps: &SwarmPdps) -> [f64; 4] {
+        let mut scratch = Scratch::default();
+        let n = positions.len();
+        let (mut to_centroid, mut spacing) = (0.0, 0.0);
+        for (i, &p) in positions.iter().enumerate() {
+            self.fill_local_cluster(positions, i, pdps.cluster_size.max(2), &mut scratch);
+            let members = &scratch.members;
+            let nearest = members
+                .iter()
+                .filter(|&&j| j != i)
+                .map(|&j| norm(sub(positions[j], p)))
+                .fold(f64::INFINITY, f64::min);
+            spacing += if nearest.is_finite() { nearest } else { 0.0 };
+            self.fill_local_cluster(positions, i, pdps.cluster_size, &mut scratch);
+            let members = &scratch.members;
+            let k = members.len() as f64;
+            let centroid = members
+                .iter()
+                .fold([0.0, 0.0], |acc, &j| add(acc, scale(positions[j], 1.0 / k)));
+            to_centroid += norm(sub(centroid, p));
+        }
+        let clearance = positions
+            .iter()
+            .flat_map(|&p| {
+                self.layout
+                    .obstacles
+                    .iter()
+                    .map(move |o| norm(sub(p, [o.x, o.y])) - o.radius - self.layout.drone_radius)
+            })
+            .fold(f64::INFINITY, f64::min);
+        let n = n.max(1) as f64;
+        [
+            to_centroid / n,
+            spacing / n,
+            clearance,
+            pdps.cluster_size as f64,
+        ]
+    }
+
     /// Safety metrics of a configuration.
     pub fn safety(&self, positions: &[[f64; 2]]) -> SafetyMetrics {
         let r = self.layout.drone_radius;
@@ -561,6 +605,23 @@ impl SwarmEnv {
             / self.positions.len() as f64
     }
 
+    /// The PDPs measured from the swarm's geometry ([`Plant::geometry`]), each clamped into its
+    /// PDP's range (a clearance beyond the obstacle threshold's range reads as its top: no
+    /// obstacle near).
+    fn measured(&self) -> Vec<f64> {
+        self.plant()
+            .geometry(&self.positions, &self.pdps)
+            .iter()
+            .zip(&self.spec.pdps)
+            .map(|(v, spec)| v.clamp(spec.low, spec.high))
+            .collect()
+    }
+
+    /// The PDPs the swarm runs with (the last action; the defaults after a reset).
+    pub fn applied(&self) -> Vec<f64> {
+        self.pdps.to_vector()
+    }
+
     fn begin_episode(&mut self) -> Vec<f64> {
         self.read_positions();
         self.physics.clear_warnings();
@@ -621,7 +682,7 @@ impl Env for SwarmEnv {
         Ok(Step {
             observation: self.observation(),
             reward,
-            pdps: pdps.to_vector(),
+            pdps: self.measured(),
             safety,
             done,
         })
@@ -637,7 +698,7 @@ impl Env for SwarmEnv {
     }
 
     fn pdps(&self) -> Vec<f64> {
-        self.pdps.to_vector()
+        self.measured()
     }
 
     fn integration_state(&self) -> Vec<f64> {

@@ -480,3 +480,33 @@ fn stepping_before_reset_is_refused() {
         Err(SimError::NotRunning(_))
     ));
 }
+
+#[test]
+fn the_measured_pdps_are_the_geometry_each_threshold_sets() {
+    let obstacle = Obstacle {
+        x: 10.0,
+        y: 0.0,
+        radius: 0.5,
+    };
+    let layout = layout(3, vec![obstacle]);
+    let gains = FieldGains::default();
+    let sut = Plant {
+        layout: &layout,
+        gains: &gains,
+    };
+    // Three drones on a line, 1 m and 2 m apart; the last 1 m from the obstacle's surface.
+    let r = layout.drone_radius;
+    let x2 = 10.0 - 0.5 - r - 1.0;
+    let positions = [[x2 - 3.0, 0.0], [x2 - 2.0, 0.0], [x2, 0.0]];
+    let [to_centroid, spacing, clearance, cluster] =
+        sut.geometry(&positions, &pdps(1.0, 0.5, 1.0, 2));
+    // Pairs as local clusters: {0,1}, {1,0}, {2,1}; centroid distances 0.5, 0.5, 1.
+    assert!((to_centroid - 2.0 / 3.0).abs() < 1e-12, "{to_centroid}");
+    assert!((spacing - 4.0 / 3.0).abs() < 1e-12, "{spacing}");
+    assert!((clearance - 1.0).abs() < 1e-12, "{clearance}");
+    assert_eq!(cluster, 2.0);
+    // A single-drone cluster has no centroid distance; the spacing is to the nearest drone.
+    let [to_centroid, spacing, ..] = sut.geometry(&positions, &pdps(1.0, 0.5, 1.0, 1));
+    assert_eq!(to_centroid, 0.0);
+    assert!((spacing - 4.0 / 3.0).abs() < 1e-12);
+}

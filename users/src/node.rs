@@ -9,6 +9,9 @@ use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
 use crate::teacher::{PartialTeacher, TeacherCounts};
 
+/// The time constant of a person's view of a measured PDP (s).
+pub const PERCEPTION: f64 = 1.0;
+
 /// Which PDPs of a state the user judges.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Watches {
@@ -30,6 +33,8 @@ pub struct UserNode<S: Service> {
     feedback: Outbox<S, Feedback>,
     wakeups: Vec<Wakeup<S>>,
     episode: Option<u32>,
+    /// The measured PDPs as perceived so far this episode, and when.
+    perceived: Option<(f64, Vec<f64>)>,
     sequence: u64,
     refused: u64,
 }
@@ -74,6 +79,7 @@ impl<S: Service> UserNode<S> {
             source,
             domain,
             episode: None,
+            perceived: None,
             sequence: 0,
             refused: 0,
         })
@@ -100,6 +106,23 @@ impl<S: Service> UserNode<S> {
         self.teacher.counts()
     }
 
+    /// What a person makes of a measured PDP: its recent course, not one instant (a walker's
+    /// speed swings with every stride) — an exponential average over [`PERCEPTION`] seconds.
+    fn perceive(&mut self, time: f64, measured: &[f64]) -> Vec<f64> {
+        let perceived = match self.perceived.take() {
+            Some((t, mut seen)) if seen.len() == measured.len() && time > t => {
+                let w = (time - t) / (PERCEPTION + (time - t));
+                for (s, m) in seen.iter_mut().zip(measured) {
+                    *s += w * (m - *s);
+                }
+                seen
+            }
+            _ => measured.to_vec(),
+        };
+        self.perceived = Some((time, perceived.clone()));
+        perceived
+    }
+
     fn watch(&mut self, state: &SimState) -> Result<(), NodeError> {
         if state.validate(&self.domain.expect(self.run_id)).is_err() {
             self.refused += 1;
@@ -108,6 +131,7 @@ impl<S: Service> UserNode<S> {
         if self.episode != Some(state.episode) {
             self.episode = Some(state.episode);
             self.teacher.start_episode();
+            self.perceived = None;
         }
         if state.done == 1 {
             let end =
@@ -117,10 +141,10 @@ impl<S: Service> UserNode<S> {
             return Ok(());
         }
         let shown = match self.watches {
-            Watches::Applied => state.applied_pdps(),
-            Watches::Measured => state.measured_pdps(),
+            Watches::Applied => state.applied_pdps().to_vec(),
+            Watches::Measured => self.perceive(state.time, state.measured_pdps()),
         };
-        if let Some(said) = self.teacher.observe(state.time, shown) {
+        if let Some(said) = self.teacher.observe(state.time, &shown) {
             let feedback = Feedback::new(
                 self.run_id,
                 (self.source, self.sequence),

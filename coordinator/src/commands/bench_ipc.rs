@@ -292,6 +292,7 @@ pub fn pipeline(
                 seed: Some(config.seed),
                 out: Some(dir.clone()),
                 interactive: false,
+                policies: "policies".into(),
             };
             let mut sink = Vec::new();
             let started = Instant::now();

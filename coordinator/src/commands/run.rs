@@ -79,12 +79,12 @@ fn refusals_file(dir: &Path, role: NodeRole) -> PathBuf {
 /// # Errors
 /// A node that cannot be built, or its failure.
 pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Result<()> {
-    let setup = Setup::drone_swarm(config, args.seed)?;
+    let setup = Setup::new(config, &args.domain, args.seed, &args.policies)?;
     let link = Link::<ipc::Service>::join(&args.run, role.name())?;
     let hello = link.outbox(&HELLO)?;
     let refused = match role {
         NodeRole::Sim => {
-            let mut node = pipeline::sim_node(config, &link)?;
+            let mut node = pipeline::sim_node(config, &setup, &link)?;
             let wakeups = node.take_wakeups();
             hello.send(Hello::new(role.role(), RUN_ID))?;
             run_process(&mut node, &wakeups, TICK)?;
@@ -130,8 +130,8 @@ struct Children {
 impl Children {
     fn spawn(
         config: &Path,
-        run: &str,
-        (seed, interactive): (u64, bool),
+        (run, args): (&str, &RunArgs),
+        seed: u64,
         dir: &Path,
     ) -> anyhow::Result<Self> {
         let exe = std::env::current_exe().context("finding the auc executable")?;
@@ -141,9 +141,19 @@ impl Children {
                 .arg("--config")
                 .arg(config)
                 .args(role.args())
-                .args(["--run", run, "--seed", &seed.to_string(), "--out"])
+                .args([
+                    "--run",
+                    run,
+                    "--domain",
+                    &args.domain,
+                    "--seed",
+                    &seed.to_string(),
+                ])
+                .arg("--policies")
+                .arg(&args.policies)
+                .arg("--out")
                 .arg(dir)
-                .args(interactive.then_some("--interactive"))
+                .args(args.interactive.then_some("--interactive"))
                 .stdin(Stdio::null())
                 .spawn()
                 .with_context(|| format!("starting the {} process", role.name()));
@@ -208,15 +218,15 @@ impl Children {
 pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
     let seed = args.seed.unwrap_or(config.seed);
     let dir = super::single::prepare(args, seed)?;
-    let setup = Setup::drone_swarm(config, seed)?;
+    let setup = Setup::new(config, &args.domain, seed, &args.policies)?;
     // The children read the run's configuration from its directory.
     let config_file = dir.join("config.toml");
     std::fs::write(&config_file, config.to_toml()?).context("writing config.toml")?;
     let run = format!("run-{}", std::process::id());
     writeln!(
         out,
-        "run {run}: drone-swarm, {} episodes, seed {seed}",
-        args.episodes
+        "run {run}: {}, {} episodes, seed {seed}",
+        setup.domain, args.episodes
     )?;
     let outcome = {
         let link = Link::<ipc::Service>::join(&run, "coordinator")?;
@@ -230,8 +240,8 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         ];
         let children = Arc::new(Mutex::new(Children::spawn(
             &config_file,
-            &run,
-            (seed, args.interactive),
+            (&run, args),
+            seed,
             &dir,
         )?));
         // A watcher reports a child that fails to the driver, which wakes on its tick.

@@ -18,15 +18,9 @@ use crate::pipeline::{self, Setup};
 /// `runs/<domain>-seed<S>-<k>`), which it returns.
 ///
 /// # Errors
-/// A domain the pipeline does not serve yet, no episodes, or an existing run directory.
+/// An unknown domain, no episodes, or an existing run directory.
 pub fn prepare(args: &RunArgs, seed: u64) -> anyhow::Result<PathBuf> {
     let domain: Domain = args.domain.parse()?;
-    if domain != Domain::DroneSwarm {
-        bail!(
-            "the pipeline runs the drone swarm so far; {domain} needs the behaviour-policy \
-             controller node, which is not built yet"
-        );
-    }
     anyhow::ensure!(args.episodes >= 1, "--episodes must be at least 1");
     let dir = match &args.out {
         Some(dir) if dir.exists() => bail!(
@@ -71,9 +65,9 @@ pub fn report(
 pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
     let seed = args.seed.unwrap_or(config.seed);
     let dir = prepare(args, seed)?;
-    let setup = Setup::drone_swarm(config, seed)?;
+    let setup = Setup::new(config, &args.domain, seed, &args.policies)?;
     let link = Link::<local::Service>::join(&format!("single-{}", std::process::id()), "single")?;
-    let mut sim = pipeline::sim_node(config, &link)?;
+    let mut sim = pipeline::sim_node(config, &setup, &link)?;
     let mut user = pipeline::user_node(&setup, &link)?;
     let mut controller = pipeline::controller_node(&setup, &link)?;
     let mut driver = pipeline::driver(&setup, args.episodes, Vec::new(), &link, Some(&mut *out))?;

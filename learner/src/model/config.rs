@@ -39,6 +39,11 @@ pub struct GplvmConfig {
     pub linear_mean: bool,
     /// Initial signal variance of the latent → PDP kernel (standardised units).
     pub signal_variance: f64,
+    /// A user's newer word supersedes an older one: a sample's target on a PDP masks out the
+    /// targets on that PDP of the samples before it within this many seconds (0: every word is
+    /// kept). Without it, directions taken relative to the reference flown average with the
+    /// older targets at the same moment, and the reference moves by ever smaller amounts.
+    pub supersede_window: f64,
     /// Seed of every random draw (minibatches, ε, initial inducing points).
     pub seed: u64,
 }
@@ -62,6 +67,7 @@ impl Default for GplvmConfig {
             final_learning_rate_fraction: 0.1,
             linear_mean: false,
             signal_variance: 1.0,
+            supersede_window: 0.5,
             seed: 0,
         }
     }
@@ -94,6 +100,7 @@ impl GplvmConfig {
         ] {
             setting::positive(key, value)?;
         }
+        setting::non_negative("supersede_window", self.supersede_window)?;
         setting::fraction(
             "final_learning_rate_fraction",
             self.final_learning_rate_fraction,

@@ -48,7 +48,11 @@ impl Gplvm {
         }
         let device = Device::Cpu;
         let standardizer = Standardizer::fit(samples, space);
-        let data = Dataset::new(samples, &standardizer, space.episode_duration);
+        let data = Dataset::superseding(
+            samples,
+            &standardizer,
+            (space.episode_duration, config.supersede_window),
+        );
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
 
         let x0 = pca_latents(&data, q);

@@ -340,8 +340,11 @@ impl Gplvm {
         let log_var = Tensor::from_vec(log_var, (k, q), &self.device)?;
         let mu = Tensor::cat(&[&self.latent_means()?.detach(), &mean], 0)?;
         let log_s = Var::from_tensor(&Tensor::cat(&[self.log_s.as_tensor(), &log_var], 0)?)?;
-        self.data
-            .extend(samples, &self.standardizer, self.space.episode_duration);
+        self.data.extend_superseding(
+            samples,
+            &self.standardizer,
+            (self.space.episode_duration, self.config.supersede_window),
+        );
         self.times = Tensor::from_vec(self.data.times.clone(), self.data.len(), &self.device)?;
         self.refresh_prior()?;
         let v = Var::from_tensor(&self.prior_factor()?.l_inv.matmul(&mu)?)?;
