@@ -23,6 +23,15 @@ pub struct SafetyTask {
     pub action_repeat: usize,
     /// The reward.
     pub reward: SafetyReward,
+    /// On the pipeline (drone swarm): the committed safety model's `p_safe` at the last
+    /// episode's states enters the learner's objective as its safety term.
+    pub enabled: bool,
+    /// The term's weight λ.
+    pub lambda: f64,
+    /// The deviation ε from `p_safe` that costs nothing more than ε (PDP units).
+    pub epsilon: f64,
+    /// Seconds between the states the term is anchored at.
+    pub anchor_every: f64,
 }
 
 impl Default for SafetyTask {
@@ -30,6 +39,10 @@ impl Default for SafetyTask {
         Self {
             action_repeat: 10,
             reward: SafetyReward::default(),
+            enabled: false,
+            lambda: 0.1,
+            epsilon: 0.05,
+            anchor_every: 1.0,
         }
     }
 }
@@ -41,6 +54,9 @@ impl SafetyTask {
     /// The first setting that cannot be used.
     pub fn validate(&self) -> Result<(), SettingError> {
         setting::at_least("action_repeat", self.action_repeat, 1)?;
+        setting::positive("lambda", self.lambda)?;
+        setting::positive("epsilon", self.epsilon)?;
+        setting::positive("anchor_every", self.anchor_every)?;
         self.reward.validate().map_err(|e| e.within("reward"))
     }
 }

@@ -268,6 +268,16 @@ pub struct VelocitySettings {
     pub dt: f64,
     /// Adapt the command (MRAC); otherwise command the reference velocity as it is.
     pub adapt: bool,
+    /// How far the adapted command may move from the reference (m/s): a walker that has
+    /// fallen cannot be commanded out of it, and a loop that could command anything would
+    /// drive it to the range's top.
+    pub authority: f64,
+    /// Time constant of the filter on the measured velocity the loop sees (s): a stride's
+    /// swing is not a tracking error.
+    pub filter: f64,
+    /// Episode time before which the loop does not adapt (s): a robot getting going from rest
+    /// is slow whatever it is commanded, and a loop adapting to that commands it into a fall.
+    pub settle: f64,
 }
 
 /// The behaviour policy with an MRAC-adapted velocity command (see the module's description).
@@ -276,6 +286,8 @@ pub struct VelocityMrac {
     action_bounds: Vec<(f64, f64)>,
     settings: VelocitySettings,
     speed: ScalarLoop,
+    /// The filtered measured velocity and the time it is for.
+    filtered: Option<(f64, f64)>,
 }
 
 impl std::fmt::Debug for VelocityMrac {
@@ -306,9 +318,18 @@ impl VelocityMrac {
             )));
         }
         let (low, high) = settings.command_range;
-        let usable = [settings.rate, settings.gamma, settings.dt]
-            .iter()
-            .all(|v| v.is_finite() && *v > 0.0)
+        let usable = [
+            settings.rate,
+            settings.gamma,
+            settings.dt,
+            settings.authority,
+        ]
+        .iter()
+        .all(|v| v.is_finite() && *v > 0.0)
+            && settings.filter.is_finite()
+            && settings.filter >= 0.0
+            && settings.settle.is_finite()
+            && settings.settle >= 0.0
             && low.is_finite()
             && high.is_finite()
             && low < high;
@@ -323,6 +344,7 @@ impl VelocityMrac {
             action_bounds,
             speed: ScalarLoop::new(settings.gamma),
             settings,
+            filtered: None,
         })
     }
 }
@@ -330,6 +352,7 @@ impl VelocityMrac {
 impl Tracking for VelocityMrac {
     fn start_episode(&mut self) {
         self.speed.reset();
+        self.filtered = None;
     }
 
     fn act(
@@ -345,11 +368,21 @@ impl Tracking for VelocityMrac {
             ));
         };
         let s = &self.settings;
-        let command = if s.adapt {
+        let measured = match self.filtered {
+            Some((t, v)) if state.time > t => {
+                let w = (state.time - t) / (s.filter + state.time - t);
+                v + w * (measured - v)
+            }
+            _ => measured,
+        };
+        self.filtered = Some((state.time, measured));
+        let command = if s.adapt && state.time >= s.settle {
+            let low = s.command_range.0.max(wanted - s.authority);
+            let high = s.command_range.1.min(wanted + s.authority);
             self.speed.control(
                 ReferenceModel::scalar(s.rate, s.rate),
                 (measured, wanted, s.dt),
-                s.command_range,
+                (low.min(high), high.max(low)),
             )?
         } else {
             wanted.clamp(s.command_range.0, s.command_range.1)
@@ -392,6 +425,10 @@ pub struct TrackingConfig {
     pub velocity_rate: f64,
     /// The velocity loop's adaptation gain γ.
     pub velocity_gamma: f64,
+    /// How far the adapted velocity command may move from the reference (m/s).
+    pub velocity_authority: f64,
+    /// Time constant of the filter on the measured velocity (s).
+    pub velocity_filter: f64,
     /// The shortest reference segment (s).
     pub min_segment: f64,
     /// How far the reference must move (in any PDP) to start a new segment.
@@ -413,6 +450,8 @@ impl Default for TrackingConfig {
             adapt_repulsive_obstacle: false,
             velocity_rate: 1.0,
             velocity_gamma: 0.5,
+            velocity_authority: 0.5,
+            velocity_filter: 0.25,
             min_segment: 1.0,
             segment_tolerance: 0.05,
         }
@@ -429,6 +468,8 @@ impl TrackingConfig {
         setting::non_negative("engage_margin", self.engage_margin)?;
         setting::positive("velocity_rate", self.velocity_rate)?;
         setting::positive("velocity_gamma", self.velocity_gamma)?;
+        setting::positive("velocity_authority", self.velocity_authority)?;
+        setting::non_negative("velocity_filter", self.velocity_filter)?;
         setting::positive("min_segment", self.min_segment)?;
         setting::non_negative("segment_tolerance", self.segment_tolerance)
     }

@@ -42,6 +42,9 @@ fn settings(adapt: bool) -> VelocitySettings {
         command_range: (0.0, 2.0),
         dt: 0.025,
         adapt,
+        authority: 0.5,
+        filter: 0.0,
+        settle: 0.0,
     }
 }
 
@@ -66,8 +69,12 @@ fn a_walker_slower_than_its_reference_is_commanded_faster_within_the_trained_ran
     }
     assert!(commands[100] > 1.0, "{}", commands[100]);
     assert!(commands.windows(2).all(|w| w[1] >= w[0] - 1e-12));
-    assert!(commands.iter().all(|c| *c <= 2.0));
-    assert_eq!(*commands.last().unwrap(), 2.0, "held at the range's top");
+    assert!(commands.iter().all(|c| *c <= 1.5));
+    assert_eq!(
+        *commands.last().unwrap(),
+        1.5,
+        "held at the reference plus the loop's authority"
+    );
     // A new episode starts the loop afresh; without adaptation the reference is commanded.
     sut.start_episode();
     let (_, pdps) = sut.act(&state(0.0, 0.6, obs_dim), &segment).unwrap();

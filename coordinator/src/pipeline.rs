@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
 use auc_controller::node::{ControllerNode, Segmenting};
+use auc_controller::safety::SafetyModel;
 use auc_controller::swarm_model::FieldSlopes;
 use auc_controller::tracking::{
     ReferenceFollower, SwarmMrac, SwarmMracSettings, Tracking, TrackingConfig, TrackingKind,
@@ -21,7 +22,7 @@ use auc_learner::{GplvmConfig, Learner};
 use auc_sim::node::SimNode;
 use auc_sim::swarm::FieldGains;
 use auc_sim::{Domain, EnvSpec};
-use auc_users::node::{UserNode, Watches};
+use auc_users::node::{Perception, UserNode, Watches};
 use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig, Wish};
 use serde::Serialize;
 
@@ -43,8 +44,9 @@ pub struct EpisodeResult {
     pub reference_version: u64,
     /// Feedback messages the user sent during it.
     pub feedback: u64,
-    /// RMS gap between the PDPs the user judged and its target over the episode, each PDP in
-    /// units of its range.
+    /// RMS gap between the PDPs the user judged (the swarm's as applied, a DMC task's velocity
+    /// as the user perceives it: measured, averaged over half a second) and its target, over
+    /// the episode from its settling time on, each PDP in units of its range.
     pub pdp_error: f64,
     /// Return under the domain's reward.
     pub episode_return: f64,
@@ -93,6 +95,7 @@ pub struct EpisodeDriver<'a, S: Service> {
     user: TargetTrajectory,
     domain: &'static str,
     watches: Watches,
+    settle: f64,
     episodes: u32,
     seed: u64,
     sequence: u64,
@@ -107,6 +110,9 @@ pub struct EpisodeDriver<'a, S: Service> {
     last_episode: Option<(Reference, Vec<crate::report::Shown>)>,
     /// What the episode under way showed, state by state.
     shown: Vec<crate::report::Shown>,
+    /// The measured PDPs as the user perceives them, state by state.
+    perceived: Vec<Vec<f64>>,
+    perception: Perception,
     current: Option<EpisodeResult>,
     results: Vec<EpisodeResult>,
 }
@@ -130,6 +136,7 @@ impl<S: Service> EpisodeDriver<'_, S> {
         self.flown_with = self.latest.map_or(0, |r| r.version);
         self.flying = self.latest;
         self.shown.clear();
+        self.perceived.clear();
         self.current = Some(EpisodeResult {
             episode,
             reference_version: self.flown_with,
@@ -151,11 +158,16 @@ impl<S: Service> EpisodeDriver<'_, S> {
         if s.episode != current.episode {
             return;
         }
+        if s.step == 0 {
+            self.perception = Perception::default();
+        }
         self.shown.push((
             s.time,
             s.applied_pdps().to_vec(),
             s.measured_pdps().to_vec(),
         ));
+        self.perceived
+            .push(self.perception.see(s.time, s.measured_pdps()));
         if s.step > 0 {
             current.steps = s.step;
             current.episode_return += s.reward;
@@ -166,13 +178,16 @@ impl<S: Service> EpisodeDriver<'_, S> {
         }
         if s.done == 1 {
             // The error is over what the user judges: the applied or the measured PDPs.
-            let times: Vec<f64> = self.shown.iter().map(|(t, ..)| *t).collect();
-            let judged: Vec<Vec<f64>> = self
+            let judged = self
                 .shown
                 .iter()
-                .map(|(_, applied, measured)| match self.watches {
+                .zip(&self.perceived)
+                .filter(|((t, ..), _)| *t >= self.settle);
+            let times: Vec<f64> = judged.clone().map(|((t, ..), _)| *t).collect();
+            let judged: Vec<Vec<f64>> = judged
+                .map(|((_, applied, _), perceived)| match self.watches {
                     Watches::Applied => applied.clone(),
-                    Watches::Measured => measured.clone(),
+                    Watches::Measured => perceived.clone(),
                 })
                 .collect();
             current.pdp_error = self.user.error(&times, &judged);
@@ -285,6 +300,10 @@ pub struct Setup {
     pub controller: TrackingConfig,
     /// The swarm's field gains (its MRAC's reference models).
     pub gains: FieldGains,
+    /// Episode time before which the user does not judge, and the PDP error is not taken (s):
+    /// a DMC task starts from rest, and its first seconds say nothing about the velocity
+    /// asked.
+    pub settle: f64,
 }
 
 impl Setup {
@@ -324,6 +343,10 @@ impl Setup {
             policies: policies.to_path_buf(),
             controller: config.controller,
             gains: config.swarm.gains.clone(),
+            settle: match domain {
+                Domain::DroneSwarm => 0.0,
+                Domain::Dmc(_) => 3.0,
+            },
         })
     }
 
@@ -356,11 +379,12 @@ pub fn sim_node<S: Service>(
 /// # Errors
 /// A teacher or a topic that cannot be made.
 pub fn user_node<S: Service>(setup: &Setup, link: &Link<S>) -> anyhow::Result<UserNode<S>> {
-    let teacher = PartialTeacher::new(
-        setup.target.clone(),
-        TeacherConfig::default(),
-        setup.seed ^ 0x7eac_4e55,
-    )?;
+    let config = TeacherConfig {
+        // A DMC task starts from rest: its first seconds say nothing about the velocity asked.
+        settle: setup.settle,
+        ..TeacherConfig::default()
+    };
+    let teacher = PartialTeacher::new(setup.target.clone(), config, setup.seed ^ 0x7eac_4e55)?;
     Ok(UserNode::new(
         teacher,
         setup.watches,
@@ -422,6 +446,9 @@ pub fn tracking(setup: &Setup) -> anyhow::Result<Box<dyn Tracking>> {
                     command_range: (range.low, range.high),
                     dt,
                     adapt,
+                    authority: c.velocity_authority,
+                    filter: c.velocity_filter,
+                    settle: setup.settle,
                 },
             )?)
         }
@@ -467,13 +494,25 @@ pub fn learner_node<S: Service>(
     };
     let space = crate::commands::learn::pdp_space(&setup.spec);
     let learner = Learner::open(&dir.join("feedback.jsonl"), space, learner_config)?;
-    Ok(LearnerNode::new(
-        learner,
-        RUN_ID,
-        setup.domain(),
-        (KNOTS, interactive),
-        link,
-    )?)
+    let node = LearnerNode::new(learner, RUN_ID, setup.domain(), (KNOTS, interactive), link)?;
+    let safety = &config.safety;
+    if !safety.enabled {
+        return Ok(node);
+    }
+    anyhow::ensure!(
+        setup.domain == Domain::DroneSwarm,
+        "[safety] enabled: the safety model is the drone swarm's, not {}'s",
+        setup.domain
+    );
+    let dir = setup.policies.join(Domain::DroneSwarm.name());
+    let policy = crate::commands::train::load_policy(&dir, Domain::DroneSwarm)?;
+    let model = SafetyModel::new(policy, &config.swarm.layout)
+        .with_context(|| format!("the safety model in {}", dir.display()))?;
+    let (lambda, epsilon) = (safety.lambda, safety.epsilon);
+    let hook = Box::new(move |states: &[(f64, Vec<f64>)]| {
+        crate::safety::safety_term(&model, states, lambda, epsilon).map_err(|e| format!("{e:#}"))
+    });
+    Ok(node.with_safety(hook, safety.anchor_every))
 }
 
 /// The coordinator's driver for `episodes` episodes, first waiting for the greetings of
@@ -500,6 +539,7 @@ pub fn driver<'a, S: Service>(
         user: setup.target.clone(),
         domain: setup.domain.name(),
         watches: setup.watches,
+        settle: setup.settle,
         episodes,
         seed: setup.seed,
         sequence: 0,
@@ -510,6 +550,8 @@ pub fn driver<'a, S: Service>(
         flying: None,
         last_episode: None,
         shown: Vec::new(),
+        perceived: Vec::new(),
+        perception: Perception::default(),
         current: None,
         results: Vec::new(),
     })

@@ -1152,3 +1152,36 @@ fn the_swarm_safety_model_trains_on_pdp_actions() {
     ]);
     assert!(!none.status.success() && stderr(&none).contains("loading"));
 }
+
+#[test]
+fn with_safety_enabled_the_safety_models_term_enters_the_learner_on_the_swarm_only() {
+    let scratch = Scratch::new("safety-run");
+    let config = scratch.file("safe.toml", "[safety]\nenabled = true\nlambda = 1.0\n");
+    let run = |name: &str, extra: &[&str]| {
+        let dir = scratch.0.join(name);
+        let mut args = vec!["single", "--episodes", "2", "--seed", "2"];
+        args.extend_from_slice(extra);
+        let policies = policies();
+        args.extend_from_slice(&["--policies", &policies, "--out", dir.to_str().unwrap()]);
+        let output = auc(&args);
+        (output, dir)
+    };
+    let (plain, a) = run("plain", &[]);
+    assert!(plain.status.success(), "{}", stderr(&plain));
+    let (safe, b) = run("safe", &["--config", &config]);
+    assert!(safe.status.success(), "{}", stderr(&safe));
+    // The first episode flies the reference fitted before the term; the second the one after.
+    let reference = |dir: &Path| std::fs::read_to_string(dir.join("reference.json")).unwrap();
+    assert_ne!(
+        reference(&a),
+        reference(&b),
+        "the term changed the reference"
+    );
+    let (walker, _) = run("walker", &["--config", &config, "--domain", "walker-walk"]);
+    assert!(!walker.status.success());
+    assert!(
+        stderr(&walker).contains("the drone swarm's"),
+        "{}",
+        stderr(&walker)
+    );
+}

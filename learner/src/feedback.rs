@@ -167,6 +167,19 @@ impl FeedbackItem {
         space: &PdpSpace,
         run_at_t: Option<&[f64]>,
     ) -> Result<Sample, FeedbackError> {
+        self.resolve_stepped(space, run_at_t, &|index| space.axes[index].step)
+    }
+
+    /// [`Self::resolve`] with the step of a direction on PDP `index` given by `step(index)`.
+    ///
+    /// # Errors
+    /// As [`Self::resolve`].
+    pub fn resolve_stepped(
+        &self,
+        space: &PdpSpace,
+        run_at_t: Option<&[f64]>,
+        step: &dyn Fn(usize) -> f64,
+    ) -> Result<Sample, FeedbackError> {
         self.validate(space)?;
         let mut targets = BTreeMap::new();
         for (&index, preference) in &self.observed {
@@ -184,9 +197,9 @@ impl FeedbackItem {
                         });
                     }
                     let moved = match direction {
-                        Direction::Increase => current + axis.step,
+                        Direction::Increase => current + step(index),
                         Direction::Keep => current,
-                        Direction::Decrease => current - axis.step,
+                        Direction::Decrease => current - step(index),
                     };
                     moved.clamp(axis.low, axis.high)
                 }

@@ -7,7 +7,9 @@
 
 use std::path::Path;
 
-use crate::feedback::{FeedbackItem, FeedbackLog, LogRecord, Sample};
+use std::collections::BTreeMap;
+
+use crate::feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Preference, Sample};
 use crate::space::PdpSpace;
 use crate::{Gplvm, GplvmConfig, LearnerError, Prediction, SafetyTerm};
 
@@ -19,6 +21,8 @@ pub struct Learner {
     log: FeedbackLog,
     model: Option<Gplvm>,
     safety: Option<SafetyTerm>,
+    /// Per record, the step each direction it holds was (or would have been) taken with.
+    steps: Vec<BTreeMap<usize, f64>>,
 }
 
 impl Learner {
@@ -37,7 +41,12 @@ impl Learner {
             log,
             model: None,
             safety: None,
+            steps: Vec::new(),
         };
+        for record in learner.log.records().to_vec() {
+            let steps = learner.steps_for(&record.item);
+            learner.steps.push(steps);
+        }
         for (n, sample) in samples.into_iter().enumerate() {
             learner.absorb(n, sample)?;
         }
@@ -56,10 +65,59 @@ impl Learner {
         item: FeedbackItem,
         run_at_t: Option<&[f64]>,
     ) -> Result<&LogRecord, LearnerError> {
-        let sample = item.resolve(&self.space, run_at_t)?;
+        let steps = self.steps_for(&item);
+        let sample = item.resolve_stepped(&self.space, run_at_t, &|i| {
+            steps.get(&i).copied().unwrap_or(self.space.axes[i].step)
+        })?;
         let seq = self.log.append(item, sample.clone())?.seq;
+        self.steps.push(steps);
         self.absorb(seq as usize, sample)?;
         Ok(&self.log.records()[seq as usize])
+    }
+
+    /// The step of each direction in `item`, from the user's last word on that PDP at the
+    /// same moment (within the supersede window): half of its step if it said the opposite
+    /// (the user's wish lies between: a bisection), the same step after "keep", twice it (at
+    /// most the PDP's step) if it said the same again, the PDP's step where there is none.
+    /// It depends on the items alone, so a log read back gives the same steps.
+    fn steps_for(&self, item: &FeedbackItem) -> BTreeMap<usize, f64> {
+        let window = self.config.supersede_window;
+        let mut out = BTreeMap::new();
+        for (&index, preference) in &item.observed {
+            let Preference::Direction(direction) = *preference else {
+                continue;
+            };
+            let Some(axis) = self.space.axes.get(index) else {
+                continue;
+            };
+            let last =
+                self.log
+                    .records()
+                    .iter()
+                    .zip(&self.steps)
+                    .rev()
+                    .find_map(|(record, steps)| {
+                        let near = (record.item.t - item.t).abs() < window;
+                        match (near, record.item.observed.get(&index), steps.get(&index)) {
+                            (true, Some(Preference::Direction(d)), Some(&step)) => Some((*d, step)),
+                            _ => None,
+                        }
+                    });
+            let step = match last {
+                None => axis.step,
+                Some((Direction::Keep, step)) => step,
+                Some((previous, step)) if direction == Direction::Keep || previous == direction => {
+                    if direction == Direction::Keep {
+                        step
+                    } else {
+                        (2.0 * step).min(axis.step)
+                    }
+                }
+                Some((_, step)) => step / 2.0,
+            };
+            out.insert(index, step);
+        }
+        out
     }
 
     /// Takes in the log's sample `n` (all before it are in): a fresh model and a full fit when
@@ -94,6 +152,20 @@ impl Learner {
             model.set_safety(safety.clone())?;
         }
         self.safety = safety;
+        Ok(())
+    }
+
+    /// Sets the safety term and, once there is a model, runs an update's iterations with it,
+    /// so the next prediction already answers to it. (The term comes from states, not from
+    /// the log: a model rebuilt from the log alone is the one without it.)
+    ///
+    /// # Errors
+    /// An invalid term, or a numerical failure of the update.
+    pub fn refresh_safety(&mut self, safety: SafetyTerm) -> Result<(), LearnerError> {
+        self.set_safety(Some(safety))?;
+        if let Some(model) = &mut self.model {
+            model.fit(self.config.update_iterations)?;
+        }
         Ok(())
     }
 

@@ -16,8 +16,20 @@ use auc_ipc::message::{
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
+use crate::SafetyTerm;
 use crate::feedback::{Direction, FeedbackItem, Preference};
 use crate::learner::Learner;
+
+/// Turns an episode's `(time, observation)` states into the learner's safety term (the safety
+/// model's `p_safe` there); an error says why it cannot.
+pub type SafetyHook = Box<dyn FnMut(&[(f64, Vec<f64>)]) -> Result<SafetyTerm, String>>;
+
+/// The safety term's source and the episode's states it is anchored at.
+struct Safety {
+    hook: SafetyHook,
+    every: f64,
+    states: Vec<(f64, Vec<f64>)>,
+}
 
 /// What the learner node has refused and taken in.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -47,6 +59,7 @@ pub struct LearnerNode<S: Service> {
     sequences: Sequences,
     /// The last reference published: knot times and means.
     published: Option<(Vec<f64>, Vec<Vec<f64>>)>,
+    safety: Option<Safety>,
     version: u64,
     counts: LearnerCounts,
 }
@@ -96,6 +109,7 @@ impl<S: Service> LearnerNode<S> {
             knots: knots.clamp(2, MAX_KNOTS),
             sequences: Sequences::default(),
             published: None,
+            safety: None,
             version: 0,
             counts: LearnerCounts::default(),
         };
@@ -178,10 +192,52 @@ impl<S: Service> LearnerNode<S> {
         Ok(())
     }
 
+    /// At the end of every episode from now on, `hook` turns the episode's states (one every
+    /// `every` seconds) into the safety term the model is updated with before the next
+    /// reference goes out.
+    pub fn with_safety(mut self, hook: SafetyHook, every: f64) -> Self {
+        self.safety = Some(Safety {
+            hook,
+            every,
+            states: Vec::new(),
+        });
+        self
+    }
+
     fn watch(&mut self, state: &SimState) {
         if state.validate(&self.expect()).is_err() {
             self.counts.refused_states += 1;
+            return;
         }
+        if let Some(safety) = &mut self.safety {
+            if state.step == 0 {
+                safety.states.clear();
+            }
+            let due = safety
+                .states
+                .last()
+                .is_none_or(|(t, _)| state.time >= t + safety.every - 1e-9);
+            if due && state.done == 0 {
+                safety
+                    .states
+                    .push((state.time, state.observation().to_vec()));
+            }
+        }
+    }
+
+    /// The safety term of the episode just ended, into the model.
+    fn refresh_safety(&mut self) -> Result<(), NodeError> {
+        let Some(safety) = &mut self.safety else {
+            return Ok(());
+        };
+        if safety.states.is_empty() {
+            return Ok(());
+        }
+        let term = (safety.hook)(&safety.states)
+            .map_err(|e| NodeError::new("learner", format!("the safety term: {e}")))?;
+        self.learner
+            .refresh_safety(term)
+            .map_err(|e| NodeError::new("learner", format!("the safety update: {e}")))
     }
 
     /// The reference's value at time `t` of the episode: what a direction is taken relative
@@ -213,7 +269,8 @@ impl<S: Service> LearnerNode<S> {
             return Ok(());
         }
         if feedback.is_end_of_episode() {
-            return if self.interactive {
+            self.refresh_safety()?;
+            return if self.interactive && self.safety.is_none() {
                 Ok(())
             } else {
                 self.publish()

@@ -10,7 +10,33 @@ use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 use crate::teacher::{PartialTeacher, TeacherCounts};
 
 /// The time constant of a person's view of a measured PDP (s).
-pub const PERCEPTION: f64 = 1.0;
+pub const PERCEPTION: f64 = 0.5;
+
+/// What a person makes of a measured PDP: its recent course, not one instant (a walker's
+/// speed swings with every stride) — an exponential average over [`PERCEPTION`] seconds.
+/// Start a new one for each episode.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Perception {
+    last: Option<(f64, Vec<f64>)>,
+}
+
+impl Perception {
+    /// The perceived PDPs once `measured` is seen at `time`.
+    pub fn see(&mut self, time: f64, measured: &[f64]) -> Vec<f64> {
+        let perceived = match self.last.take() {
+            Some((t, mut seen)) if seen.len() == measured.len() && time > t => {
+                let w = (time - t) / (PERCEPTION + (time - t));
+                for (s, m) in seen.iter_mut().zip(measured) {
+                    *s += w * (m - *s);
+                }
+                seen
+            }
+            _ => measured.to_vec(),
+        };
+        self.last = Some((time, perceived.clone()));
+        perceived
+    }
+}
 
 /// Which PDPs of a state the user judges.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -33,8 +59,8 @@ pub struct UserNode<S: Service> {
     feedback: Outbox<S, Feedback>,
     wakeups: Vec<Wakeup<S>>,
     episode: Option<u32>,
-    /// The measured PDPs as perceived so far this episode, and when.
-    perceived: Option<(f64, Vec<f64>)>,
+    /// The measured PDPs as perceived so far this episode.
+    perceived: Perception,
     sequence: u64,
     refused: u64,
 }
@@ -79,7 +105,7 @@ impl<S: Service> UserNode<S> {
             source,
             domain,
             episode: None,
-            perceived: None,
+            perceived: Perception::default(),
             sequence: 0,
             refused: 0,
         })
@@ -106,23 +132,6 @@ impl<S: Service> UserNode<S> {
         self.teacher.counts()
     }
 
-    /// What a person makes of a measured PDP: its recent course, not one instant (a walker's
-    /// speed swings with every stride) — an exponential average over [`PERCEPTION`] seconds.
-    fn perceive(&mut self, time: f64, measured: &[f64]) -> Vec<f64> {
-        let perceived = match self.perceived.take() {
-            Some((t, mut seen)) if seen.len() == measured.len() && time > t => {
-                let w = (time - t) / (PERCEPTION + (time - t));
-                for (s, m) in seen.iter_mut().zip(measured) {
-                    *s += w * (m - *s);
-                }
-                seen
-            }
-            _ => measured.to_vec(),
-        };
-        self.perceived = Some((time, perceived.clone()));
-        perceived
-    }
-
     fn watch(&mut self, state: &SimState) -> Result<(), NodeError> {
         if state.validate(&self.domain.expect(self.run_id)).is_err() {
             self.refused += 1;
@@ -131,7 +140,7 @@ impl<S: Service> UserNode<S> {
         if self.episode != Some(state.episode) {
             self.episode = Some(state.episode);
             self.teacher.start_episode();
-            self.perceived = None;
+            self.perceived = Perception::default();
         }
         if state.done == 1 {
             let end =
@@ -142,7 +151,7 @@ impl<S: Service> UserNode<S> {
         }
         let shown = match self.watches {
             Watches::Applied => state.applied_pdps().to_vec(),
-            Watches::Measured => self.perceive(state.time, state.measured_pdps()),
+            Watches::Measured => self.perceived.see(state.time, state.measured_pdps()),
         };
         if let Some(said) = self.teacher.observe(state.time, &shown) {
             let feedback = Feedback::new(

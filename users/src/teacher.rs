@@ -32,6 +32,9 @@ pub struct TeacherConfig {
     pub mistake: f64,
     /// Probability of not answering a query.
     pub skip: f64,
+    /// No query before this episode time (s): a person waits for the robot to get going (a
+    /// walker standing up from rest is slow for its first seconds, whatever it is asked).
+    pub settle: f64,
 }
 
 impl Default for TeacherConfig {
@@ -42,6 +45,7 @@ impl Default for TeacherConfig {
             tolerance: 0.03,
             mistake: 0.1,
             skip: 0.1,
+            settle: 0.0,
         }
     }
 }
@@ -77,6 +81,12 @@ impl TeacherConfig {
         }
         probability("mistake".into(), self.mistake)?;
         probability("skip".into(), self.skip)?;
+        if !(self.settle.is_finite() && self.settle >= 0.0) {
+            return Err(UserError::Invalid(format!(
+                "settle = {}: must be a finite number ≥ 0",
+                self.settle
+            )));
+        }
         if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
             return Err(UserError::Invalid(format!(
                 "tolerance = {}: must be a finite number ≥ 0",
@@ -146,7 +156,8 @@ impl PartialTeacher {
     /// Starts a new episode: the first query comes 0.5 to 1.5 intervals into it; the draws go
     /// on.
     pub fn start_episode(&mut self) {
-        self.next_query = self.config.interval * self.rng.random_range(0.5..1.5);
+        self.next_query =
+            (self.config.interval * self.rng.random_range(0.5..1.5)).max(self.config.settle);
     }
 
     /// The user being simulated.

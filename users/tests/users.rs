@@ -107,7 +107,30 @@ fn rational() -> TeacherConfig {
         tolerance: 0.02,
         mistake: 0.0,
         skip: 0.0,
+        settle: 0.0,
     }
+}
+
+#[test]
+fn a_teacher_that_waits_for_the_robot_to_settle_asks_nothing_before() {
+    let config = TeacherConfig {
+        settle: 3.0,
+        ..rational()
+    };
+    let mut sut = PartialTeacher::new(walker_user(2), config, 4).unwrap();
+    for episode in 0..5 {
+        sut.start_episode();
+        let first = (0..1000)
+            .map(|k| k as f64 * 0.025)
+            .find(|&t| sut.observe(t, &[0.0]).is_some())
+            .unwrap();
+        assert!(first >= 3.0, "episode {episode}: first answer at {first}");
+    }
+    let bad = TeacherConfig {
+        settle: f64::NAN,
+        ..rational()
+    };
+    assert!(PartialTeacher::new(walker_user(2), bad, 4).is_err());
 }
 
 fn walker_user(seed: u64) -> TargetTrajectory {
