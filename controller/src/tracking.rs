@@ -441,12 +441,14 @@ impl Default for TrackingConfig {
             tracking: TrackingKind::Mrac,
             swarm_gamma: 2.0,
             engage_margin: 0.1,
-            // Of the swarm's geometry only the spacing settles where its threshold is (the
-            // attraction's centroid distance follows the spacing, and the obstacle field's
-            // bounded push cannot hold a clearance the goal pulls through): the other two
-            // loops would drive their thresholds to a bound. Measured in the README.
+            // Off by default, measured (README, "The pipeline"): of the swarm's geometry only
+            // the spacing settles where its threshold is (the centroid distance follows the
+            // spacing; the obstacle field's bounded push cannot hold a clearance the goal pulls
+            // through, so those two loops drive their thresholds to a bound), and even the
+            // spacing loop, moving the applied T_CR away from the reference the user judges,
+            // left a larger PDP error and more collisions than applying the reference.
             adapt_attractive_centroid: false,
-            adapt_repulsive_centroid: true,
+            adapt_repulsive_centroid: false,
             adapt_repulsive_obstacle: false,
             velocity_rate: 1.0,
             velocity_gamma: 0.5,
