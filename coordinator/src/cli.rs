@@ -281,6 +281,9 @@ pub enum BenchCommand {
     /// Control steps per second of `auc run` (a process per node, shared memory) against
     /// `auc single` (one thread) on the same work, alternating passes.
     Pipeline {
+        /// The domain.
+        #[arg(long, default_value = "drone-swarm")]
+        domain: String,
         /// Episodes per pass.
         #[arg(long, default_value_t = 3)]
         episodes: u32,

@@ -274,8 +274,7 @@ pub struct PipelineSpeed {
 /// A run that fails, or a results file that cannot be read.
 pub fn pipeline(
     config: &crate::config::AucConfig,
-    episodes: u32,
-    passes: usize,
+    (domain, episodes, passes): (&str, u32, usize),
     json: Option<&Path>,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
@@ -287,7 +286,7 @@ pub fn pipeline(
         for (mode, times, steps) in &mut speeds {
             let dir = scratch.join(format!("{mode}-{pass}"));
             let args = crate::cli::RunArgs {
-                domain: "drone-swarm".into(),
+                domain: domain.into(),
                 episodes,
                 seed: Some(config.seed),
                 out: Some(dir.clone()),

@@ -68,10 +68,11 @@ pub fn dispatch(
         }
         Command::Bench(BenchCommand::IpcEcho { run, socket }) => bench_ipc::echo(&run, &socket),
         Command::Bench(BenchCommand::Pipeline {
+            domain,
             episodes,
             passes,
             json,
-        }) => bench_ipc::pipeline(config, episodes, passes, json.as_deref(), out),
+        }) => bench_ipc::pipeline(config, (&domain, episodes, passes), json.as_deref(), out),
         Command::Learn(args) => learn::run(config, &args, out),
         Command::Mrac(args) => mrac::run(&args, out),
         Command::Train {
