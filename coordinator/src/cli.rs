@@ -44,6 +44,11 @@ pub enum Command {
     Learner(NodeArgs),
     /// One node of a running pipeline: a simulated user (started by `auc run`).
     User(NodeArgs),
+    /// Lists the running pipelines, one per line, the run id first.
+    Runs,
+    /// A person's preference client on a running pipeline (`auc runs` lists them): the
+    /// terminal UI, or with `--send` one feedback message from the command line.
+    Client(ClientArgs),
     /// Simulator tools.
     #[command(subcommand)]
     Sim(SimCommand),
@@ -127,6 +132,58 @@ pub struct RunArgs {
     /// default, from the repository's root).
     #[arg(long, default_value = "policies")]
     pub policies: PathBuf,
+    /// Who gives feedback: `sim`, the seeded simulated user, or `none`, only the people who
+    /// attach with `auc client` (the learner then publishes after every item).
+    #[arg(long, default_value = "sim", value_parser = ["sim", "none"])]
+    pub user: String,
+    /// Run the simulation at this many times wall-clock speed (default: 1 with `--user none`,
+    /// unpaced otherwise).
+    #[arg(long)]
+    pub pace: Option<f64>,
+}
+
+impl RunArgs {
+    /// Whether the seeded simulated user takes part.
+    pub fn simulated_user(&self) -> bool {
+        self.user == "sim"
+    }
+
+    /// The learner publishes after every item: asked for, or no simulated user to say when an
+    /// episode's feedback is in.
+    pub fn interactive(&self) -> bool {
+        self.interactive || !self.simulated_user()
+    }
+
+    /// The simulation's pace, if any.
+    pub fn pace(&self) -> Option<f64> {
+        self.pace
+            .or_else(|| (!self.simulated_user()).then_some(1.0))
+    }
+}
+
+/// `auc client`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ClientArgs {
+    /// The run id (`auc runs`; `auc run` prints it as it starts).
+    #[arg(long)]
+    pub run: String,
+    /// Send one feedback message and print its acknowledgement, e.g. `t=4.2 T_CA=+ T_OR=-`
+    /// (`+` more, `-` less, `=` keep, or a value; `t` defaults to the episode's time now).
+    #[arg(long)]
+    pub send: Option<String>,
+    /// With `--send`: also wait for the next reference and print each named PDP's value at `t`
+    /// before and after.
+    #[arg(long, requires = "send")]
+    pub follow: bool,
+    /// Pause the run (the simulator holds) and exit.
+    #[arg(long, conflicts_with_all = ["send", "resume"])]
+    pub pause: bool,
+    /// Resume a paused run and exit.
+    #[arg(long, conflicts_with_all = ["send", "pause"])]
+    pub resume: bool,
+    /// Print the run's episode, step and time now, and exit.
+    #[arg(long, conflicts_with_all = ["send", "pause", "resume"])]
+    pub status: bool,
 }
 
 /// A node of run `--run`.
@@ -150,6 +207,9 @@ pub struct NodeArgs {
     /// The learner publishes a reference after every item (the run's `--interactive`).
     #[arg(long)]
     pub interactive: bool,
+    /// The simulator's pace (the run's `--pace`).
+    #[arg(long)]
+    pub pace: Option<f64>,
 }
 
 /// `auc learn`.

@@ -8,8 +8,10 @@ pub mod config;
 pub mod evaluation;
 pub mod pipeline;
 pub mod plants;
+pub mod registry;
 pub mod report;
 pub mod safety;
+pub mod tui;
 
 use std::process::ExitCode;
 
@@ -34,7 +36,16 @@ pub fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("auc: {}", one_line(&format!("{e:#}")));
-            ExitCode::FAILURE
+            let interrupted = e.chain().any(|c| {
+                c.downcast_ref::<auc_ipc::node::NodeError>()
+                    .is_some_and(|n| n.interrupted)
+            });
+            // 130: stopped by a signal, as a shell reports a Ctrl-C.
+            if interrupted {
+                ExitCode::from(130)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -12,9 +12,12 @@ use auc_controller::tracking::{
     ReferenceFollower, SwarmMrac, SwarmMracSettings, Tracking, TrackingConfig, TrackingKind,
     VelocityMrac, VelocitySettings,
 };
-use auc_ipc::link::{CONTROL, FEEDBACK, HELLO, Inbox, Link, Outbox, REFERENCE, SIM_STATE, Service};
+use auc_ipc::link::{
+    ACK, CONTROL, HELLO, Inbox, Link, Outbox, REFERENCE, REQUEST, SIM_STATE, Service,
+};
 use auc_ipc::message::{
-    Control, ControlKind, Feedback, Hello, Reference, Role, RunDomain, SimState,
+    Ack, AckStatus, Control, ControlKind, Hello, Reference, Request, RequestKind, Role, RunDomain,
+    SimState,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress};
 use auc_learner::node::LearnerNode;
@@ -77,6 +80,10 @@ pub struct RunResults {
     pub refused: [u64; 4],
 }
 
+/// Where whoever watches the node processes reports one that ended: what happened, and whether
+/// it was interrupted (a signal) rather than failed.
+pub type Failure = std::sync::Arc<std::sync::Mutex<Option<(String, bool)>>>;
+
 /// The coordinator's part of the run: waits for every node's greeting (between processes),
 /// starts each episode once the reference fitted to the last one is in, accumulates the
 /// figures, stops the run after the last episode.
@@ -87,10 +94,10 @@ pub struct EpisodeDriver<'a, S: Service> {
     /// Roles still to greet before the first episode.
     awaiting: Vec<Role>,
     /// Set by whoever watches the node processes: a message when one of them failed.
-    failure: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+    failure: Failure,
     control: Outbox<S, Control>,
     states: Inbox<S, SimState>,
-    feedback: Inbox<S, Feedback>,
+    acks: Inbox<S, Ack>,
     references: Inbox<S, Reference>,
     user: TargetTrajectory,
     domain: &'static str,
@@ -103,6 +110,9 @@ pub struct EpisodeDriver<'a, S: Service> {
     pending: Option<u32>,
     latest: Option<Reference>,
     flown_with: u64,
+    await_references: bool,
+    requests: Inbox<S, Request>,
+    refused_requests: u64,
     /// The reference the episode under way is flown with.
     flying: Option<Reference>,
     /// The last finished episode: the reference it flew with and, per state, time, applied
@@ -117,7 +127,28 @@ pub struct EpisodeDriver<'a, S: Service> {
     results: Vec<EpisodeResult>,
 }
 
-impl<S: Service> EpisodeDriver<'_, S> {
+impl<'a, S: Service> EpisodeDriver<'a, S> {
+    /// Whether each episode waits for the reference fitted to the last (a simulated user's
+    /// end-of-episode word makes the learner publish it); without a simulated user the next
+    /// episode starts at once with the latest reference.
+    pub fn awaiting_references(mut self, wait: bool) -> Self {
+        self.await_references = wait;
+        self
+    }
+
+    /// Tells every node to stop (the run is being ended early).
+    ///
+    /// # Errors
+    /// A failed send.
+    pub fn stop(&mut self) -> Result<(), NodeError> {
+        let episode = self.episode_now();
+        self.send(ControlKind::Stop, episode)
+    }
+
+    fn episode_now(&self) -> u32 {
+        self.current.as_ref().map_or(0, |c| c.episode)
+    }
+
     fn send(&mut self, kind: ControlKind, episode: u32) -> Result<(), NodeError> {
         let seed = self
             .seed
@@ -206,8 +237,12 @@ impl<S: Service> PipelineNode for EpisodeDriver<'_, S> {
 
     fn step(&mut self) -> Result<Progress, NodeError> {
         let fail = |e| NodeError::new("coordinator", e);
-        if let Some(message) = self.failure.lock().ok().and_then(|f| f.clone()) {
-            return Err(NodeError::new("coordinator", message));
+        if let Some((message, interrupted)) = self.failure.lock().ok().and_then(|f| f.clone()) {
+            return Err(if interrupted {
+                NodeError::interrupted("coordinator", &message)
+            } else {
+                NodeError::new("coordinator", message)
+            });
         }
         while let Some(hello) = self.hellos.receive().map_err(fail)? {
             match hello.validate(RUN_ID) {
@@ -233,11 +268,13 @@ impl<S: Service> PipelineNode for EpisodeDriver<'_, S> {
             worked = true;
             self.latest = Some(r);
         }
-        while let Some(f) = self.feedback.receive().map_err(fail)? {
+        // The feedback an episode counts is what the learner took in about it (a client's
+        // refused or rate-limited messages are counted as refusals, not as feedback).
+        while let Some(a) = self.acks.receive().map_err(fail)? {
             worked = true;
             if let Some(current) = &mut self.current
-                && !f.is_end_of_episode()
-                && f.episode == current.episode
+                && a.status() == Ok(AckStatus::Accepted)
+                && a.episode == current.episode
             {
                 current.feedback += 1;
             }
@@ -246,9 +283,17 @@ impl<S: Service> PipelineNode for EpisodeDriver<'_, S> {
             worked = true;
             self.watch(&s);
         }
+        while let Some(r) = self.requests.receive().map_err(fail)? {
+            worked = true;
+            match r.validate(RUN_ID) {
+                Ok(RequestKind::Pause) => self.send(ControlKind::Pause, self.episode_now())?,
+                Ok(RequestKind::Resume) => self.send(ControlKind::Resume, self.episode_now())?,
+                Err(_) => self.refused_requests += 1,
+            }
+        }
         let latest = self.latest.map_or(0, |r| r.version);
         if let Some(next) = self.pending
-            && latest > u64::from(next)
+            && (latest > u64::from(next) || !self.await_references)
         {
             self.pending = None;
             worked = true;
@@ -534,7 +579,7 @@ pub fn driver<'a, S: Service>(
         failure: std::sync::Arc::default(),
         control: link.outbox(&CONTROL)?,
         states: link.inbox(&SIM_STATE)?,
-        feedback: link.inbox(&FEEDBACK)?,
+        acks: link.inbox(&ACK)?,
         references: link.inbox(&REFERENCE)?,
         user: setup.target.clone(),
         domain: setup.domain.name(),
@@ -547,6 +592,9 @@ pub fn driver<'a, S: Service>(
         pending: None,
         latest: None,
         flown_with: 0,
+        await_references: true,
+        requests: link.inbox(&REQUEST)?,
+        refused_requests: 0,
         flying: None,
         last_episode: None,
         shown: Vec::new(),
@@ -559,7 +607,7 @@ pub fn driver<'a, S: Service>(
 
 impl<S: Service> EpisodeDriver<'_, S> {
     /// Where the process watcher reports a failed node.
-    pub fn failure(&self) -> std::sync::Arc<std::sync::Mutex<Option<String>>> {
+    pub fn failure(&self) -> Failure {
         self.failure.clone()
     }
 

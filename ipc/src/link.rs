@@ -24,7 +24,7 @@ use iceoryx2::prelude::{
 pub use iceoryx2::prelude::{ipc, local};
 pub use iceoryx2::service::Service;
 
-use crate::message::{Command, Control, Feedback, Hello, Reference, SimState};
+use crate::message::{Ack, Command, Control, Feedback, Hello, Reference, Request, SimState};
 
 /// A transport failure: what was being done and iceoryx2's reason.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -86,6 +86,10 @@ pub const REFERENCE: Topic<Reference> = Topic::new("auc/reference", 1, 8, 1);
 pub const FEEDBACK: Topic<Feedback> = Topic::new("auc/feedback", 0, 1024, 8);
 /// Run-level instructions (the latest for late joiners).
 pub const CONTROL: Topic<Control> = Topic::new("auc/control", 1, 16, 4);
+/// The learner's answers to feedback.
+pub const ACK: Topic<Ack> = Topic::new("auc/ack", 0, 1024, 1);
+/// Clients' requests to the coordinator.
+pub const REQUEST: Topic<Request> = Topic::new("auc/request", 0, 64, 8);
 
 /// The iceoryx2 configuration of a run: the defaults with `auc_<run>_` as the prefix of every
 /// file it creates.

@@ -9,7 +9,9 @@
 //! | [`Command`] | controller → simulator | every control step |
 //! | [`Reference`] | learner → controller, clients | after feedback is fitted |
 //! | [`Feedback`] | users and clients → learner | at moments they pick |
-//! | [`Control`] | coordinator or a client → all | start / reset / stop an episode, pause |
+//! | [`Control`] | coordinator → all | start / reset / stop an episode, pause |
+//! | [`Ack`] | learner → users and clients | for every feedback message: taken in or refused |
+//! | [`Request`] | clients → coordinator | pause or resume the run |
 //!
 //! Vectors are stored in arrays of a fixed capacity with their length beside them; entries past
 //! the length are zero.
@@ -766,6 +768,125 @@ impl Control {
             3 => ControlKind::Stop,
             4 => ControlKind::Pause,
             5 => ControlKind::Resume,
+            code => {
+                return Err(MessageError::UnknownCode {
+                    field: "kind",
+                    code,
+                });
+            }
+        })
+    }
+}
+
+/// What became of a feedback message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum AckStatus {
+    /// Logged and fitted: it counts.
+    Accepted = 1,
+    /// Refused: malformed, of another run, out of sequence, or naming what the domain lacks.
+    Refused = 2,
+    /// Refused: its source sent another too soon (at most one per [`Ack::SPACING`] seconds of
+    /// episode time).
+    RateLimited = 3,
+}
+
+/// The learner's answer to one feedback message of a source.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("auc::Ack")]
+pub struct Ack {
+    /// The run.
+    pub run_id: u64,
+    /// The feedback's source.
+    pub source: u64,
+    /// The feedback's sequence number.
+    pub sequence: u64,
+    /// An [`AckStatus`] code.
+    pub status: u32,
+    /// The episode the feedback said it was about.
+    pub episode: u32,
+    /// Items the learner holds now.
+    pub items: u64,
+    /// The version of the first reference that takes the item in (published as soon as it is
+    /// fitted in interactive mode, once the episode's feedback is in otherwise).
+    pub reference_version: u64,
+}
+
+impl Ack {
+    /// The shortest episode time between two feedback items of one source that are both taken
+    /// in (s).
+    pub const SPACING: f64 = 0.25;
+
+    /// The status.
+    ///
+    /// # Errors
+    /// [`MessageError::UnknownCode`].
+    pub fn status(&self) -> Result<AckStatus, MessageError> {
+        Ok(match self.status {
+            1 => AckStatus::Accepted,
+            2 => AckStatus::Refused,
+            3 => AckStatus::RateLimited,
+            code => {
+                return Err(MessageError::UnknownCode {
+                    field: "status",
+                    code,
+                });
+            }
+        })
+    }
+}
+
+/// What a client asks of the coordinator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum RequestKind {
+    /// Hold the simulator.
+    Pause = 1,
+    /// Let it go on.
+    Resume = 2,
+}
+
+/// A client's request to the coordinator, which passes it on as a [`Control`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("auc::Request")]
+pub struct Request {
+    /// The run.
+    pub run_id: u64,
+    /// The client.
+    pub source: u64,
+    /// A [`RequestKind`] code.
+    pub kind: u32,
+    /// Padding (zero).
+    pub reserved: u32,
+}
+
+impl Request {
+    /// A request.
+    pub fn new(run_id: u64, source: u64, kind: RequestKind) -> Self {
+        Self {
+            run_id,
+            source,
+            kind: kind as u32,
+            reserved: 0,
+        }
+    }
+
+    /// Checks the run and the kind.
+    ///
+    /// # Errors
+    /// [`MessageError::OtherRun`], [`MessageError::UnknownCode`].
+    pub fn validate(&self, run_id: u64) -> Result<RequestKind, MessageError> {
+        if self.run_id != run_id {
+            return Err(MessageError::OtherRun {
+                got: self.run_id,
+                expected: run_id,
+            });
+        }
+        Ok(match self.kind {
+            1 => RequestKind::Pause,
+            2 => RequestKind::Resume,
             code => {
                 return Err(MessageError::UnknownCode {
                     field: "kind",

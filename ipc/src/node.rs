@@ -12,6 +12,7 @@
 use std::time::Duration;
 
 use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
+use iceoryx2::waitset::WaitSetRunResult;
 
 use crate::link::{LinkError, Wakeup};
 
@@ -34,6 +35,8 @@ pub struct NodeError {
     pub node: String,
     /// What went wrong.
     pub message: String,
+    /// Whether the process was asked to stop (SIGINT, SIGTERM) rather than failed.
+    pub interrupted: bool,
 }
 
 impl NodeError {
@@ -42,6 +45,15 @@ impl NodeError {
         Self {
             node: node.into(),
             message: message.to_string(),
+            interrupted: false,
+        }
+    }
+
+    /// Node `node`'s process was asked to stop by `signal`.
+    pub fn interrupted(node: &str, signal: &str) -> Self {
+        Self {
+            interrupted: true,
+            ..Self::new(node, format!("stopped by {signal}"))
         }
     }
 }
@@ -110,9 +122,20 @@ pub fn run_process(
             Progress::Worked => {}
             Progress::Finished => return Ok(()),
             Progress::Waiting => {
-                waitset
+                // iceoryx2 catches SIGINT and SIGTERM once a WaitSet exists; the node stops
+                // (its caller cleans up) instead of waiting on.
+                match waitset
                     .wait_and_process_once(|_| CallbackProgression::Stop)
-                    .map_err(|e| fail("waiting", &e))?;
+                    .map_err(|e| fail("waiting", &e))?
+                {
+                    WaitSetRunResult::Interrupt => {
+                        return Err(NodeError::interrupted(&name, "SIGINT"));
+                    }
+                    WaitSetRunResult::TerminationRequest => {
+                        return Err(NodeError::interrupted(&name, "SIGTERM"));
+                    }
+                    WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
+                }
                 for wakeup in wakeups {
                     wakeup
                         .clear()

@@ -8,11 +8,11 @@
 //! in. Before any feedback the reference is every PDP at its default.
 
 use auc_ipc::link::{
-    CONTROL, FEEDBACK, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, Wakeup,
+    ACK, CONTROL, FEEDBACK, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, Wakeup,
 };
 use auc_ipc::message::{
-    Control, Expect, Feedback, MAX_KNOTS, MAX_PDPS, Reference, RunDomain, Said, Sequences,
-    SimState, fill,
+    Ack, AckStatus, Control, Expect, Feedback, MAX_KNOTS, MAX_PDPS, Reference, RunDomain, Said,
+    Sequences, SimState, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
@@ -42,6 +42,9 @@ pub struct LearnerCounts {
     pub refused_states: u64,
     /// References published.
     pub references: u64,
+    /// Of the refused feedback, items that came too soon after their source's last (at most
+    /// one per [`Ack::SPACING`] s of episode time): a flood is refused, not fitted.
+    pub rate_limited: u64,
 }
 
 /// The learner node.
@@ -55,6 +58,9 @@ pub struct LearnerNode<S: Service> {
     states: Inbox<S, SimState>,
     control: Inbox<S, Control>,
     references: Outbox<S, Reference>,
+    acks: Outbox<S, Ack>,
+    /// Per source, the episode and time of its last item taken in.
+    last_item: std::collections::BTreeMap<u64, (u32, f64)>,
     wakeups: Vec<Wakeup<S>>,
     sequences: Sequences,
     /// The last reference published: knot times and means.
@@ -97,6 +103,8 @@ impl<S: Service> LearnerNode<S> {
             states: link.inbox(&SIM_STATE).map_err(link_error)?,
             control: link.inbox(&CONTROL).map_err(link_error)?,
             references: link.outbox(&REFERENCE).map_err(link_error)?,
+            acks: link.outbox(&ACK).map_err(link_error)?,
+            last_item: std::collections::BTreeMap::new(),
             wakeups: vec![
                 link.wakeup(&FEEDBACK).map_err(link_error)?,
                 link.wakeup(&SIM_STATE).map_err(link_error)?,
@@ -260,13 +268,30 @@ impl<S: Service> LearnerNode<S> {
         )
     }
 
+    /// Answers feedback message `feedback` with `status`.
+    fn ack(&mut self, feedback: &Feedback, status: AckStatus) -> Result<(), NodeError> {
+        if status != AckStatus::Accepted {
+            self.counts.refused_feedback += 1;
+        }
+        let ack = Ack {
+            run_id: self.run_id,
+            source: feedback.source,
+            sequence: feedback.sequence,
+            status: status as u32,
+            episode: feedback.episode,
+            items: self.learner.log().records().len() as u64,
+            reference_version: self.version
+                + u64::from(status != AckStatus::Accepted || !self.interactive),
+        };
+        self.acks.send(ack).map(|_| ()).map_err(link_error)
+    }
+
     fn take(&mut self, feedback: &Feedback) -> Result<(), NodeError> {
         let checked = feedback
             .validate(&self.expect())
             .and_then(|()| self.sequences.accept(feedback.source, feedback.sequence));
         if checked.is_err() {
-            self.counts.refused_feedback += 1;
-            return Ok(());
+            return self.ack(feedback, AckStatus::Refused);
         }
         if feedback.is_end_of_episode() {
             self.refresh_safety()?;
@@ -275,6 +300,16 @@ impl<S: Service> LearnerNode<S> {
             } else {
                 self.publish()
             };
+        }
+        // A source's items come at least `Ack::SPACING` s of episode time apart (a person's
+        // answers do; a flood does not), so a flood costs a check each, not a fit each.
+        let slot = (feedback.episode, feedback.time);
+        if let Some(&(episode, time)) = self.last_item.get(&feedback.source)
+            && episode == slot.0
+            && (slot.1 - time).abs() < Ack::SPACING
+        {
+            self.counts.rate_limited += 1;
+            return self.ack(feedback, AckStatus::RateLimited);
         }
         let said = feedback.said().map_err(|e| NodeError::new("learner", e))?;
         let observed = said
@@ -297,15 +332,13 @@ impl<S: Service> LearnerNode<S> {
         match self.learner.receive(item, run_at.as_deref()) {
             Ok(_) => {
                 self.counts.accepted += 1;
+                self.last_item.insert(feedback.source, slot);
                 if self.interactive {
                     self.publish()?;
                 }
-                Ok(())
+                self.ack(feedback, AckStatus::Accepted)
             }
-            Err(crate::LearnerError::Feedback(_)) => {
-                self.counts.refused_feedback += 1;
-                Ok(())
-            }
+            Err(crate::LearnerError::Feedback(_)) => self.ack(feedback, AckStatus::Refused),
             Err(e) => Err(NodeError::new("learner", e)),
         }
     }

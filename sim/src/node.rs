@@ -49,6 +49,9 @@ pub struct SimNode<S: Service> {
     wakeups: Vec<Wakeup<S>>,
     phase: Phase,
     paused: bool,
+    /// Simulated seconds per wall-clock second, if paced; and the wall-clock instant that the
+    /// episode time `.1` is due at.
+    pace: Option<(f64, Option<(std::time::Instant, f64)>)>,
     last: Option<SimState>,
     control_sequence: u64,
     refusals: Refusals,
@@ -92,10 +95,47 @@ impl<S: Service> SimNode<S> {
             duration,
             phase: Phase::Idle,
             paused: false,
+            pace: None,
             last: None,
             control_sequence: 0,
             refusals: Refusals::default(),
         })
+    }
+
+    /// Runs at `pace` times wall-clock speed (a person can watch at 1), holding each step until
+    /// its time; unpaced (as fast as the loop goes) without.
+    ///
+    /// # Errors
+    /// A pace that is not positive and finite.
+    pub fn with_pace(mut self, pace: Option<f64>) -> Result<Self, NodeError> {
+        if let Some(p) = pace
+            && !(p.is_finite() && p > 0.0)
+        {
+            return Err(NodeError::new(
+                "sim",
+                format!("--pace {p}: must be a positive finite number"),
+            ));
+        }
+        self.pace = pace.map(|p| (p, None));
+        Ok(self)
+    }
+
+    /// Sets the pace's clock: episode time `time` is due now.
+    fn anchor(&mut self, time: f64) {
+        if let Some((_, anchor)) = &mut self.pace {
+            *anchor = Some((std::time::Instant::now(), time));
+        }
+    }
+
+    /// Waits until episode time `time` is due.
+    fn hold_until(&self, time: f64) {
+        if let Some((pace, Some((wall, at)))) = self.pace {
+            let due = wall + std::time::Duration::from_secs_f64(((time - at) / pace).max(0.0));
+            let now = std::time::Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
     }
 
     /// Takes the topics' wake-ups out, for [`auc_ipc::node::run_process`] to sleep on while it
@@ -192,9 +232,16 @@ impl<S: Service> SimNode<S> {
         };
         self.control_sequence = control.sequence + 1;
         match kind {
-            ControlKind::Start | ControlKind::Reset => self.start(control.episode, control.seed)?,
+            ControlKind::Start | ControlKind::Reset => {
+                self.start(control.episode, control.seed)?;
+                self.anchor(0.0);
+            }
             ControlKind::Pause => self.paused = true,
-            ControlKind::Resume => self.paused = false,
+            ControlKind::Resume => {
+                self.paused = false;
+                let now = self.last.map_or(0.0, |s| s.time);
+                self.anchor(now);
+            }
             ControlKind::Stop => return Ok(Some(Progress::Finished)),
         }
         Ok(None)
@@ -213,6 +260,7 @@ impl<S: Service> SimNode<S> {
             self.refusals.out_of_step += 1;
             return Ok(());
         }
+        self.hold_until(f64::from(step + 1) * self.env.spec().control_timestep);
         match self.env.step(command.action()) {
             Ok(outcome) => {
                 let state = self
@@ -260,10 +308,13 @@ impl<S: Service> PipelineNode for SimNode<S> {
             worked = true;
             self.handle_command(command)?;
         }
-        Ok(if worked {
-            Progress::Worked
+        if worked {
+            Ok(Progress::Worked)
         } else {
-            Progress::Waiting
-        })
+            // Idle (paused, or between episodes): let subscribers that joined late have the
+            // latest state.
+            self.states.update_connections().map_err(link_error)?;
+            Ok(Progress::Waiting)
+        }
     }
 }

@@ -292,6 +292,8 @@ pub fn pipeline(
                 out: Some(dir.clone()),
                 interactive: false,
                 policies: "policies".into(),
+                user: "sim".into(),
+                pace: None,
             };
             let mut sink = Vec::new();
             let started = Instant::now();

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_ipc;
+pub mod client;
 pub mod demo;
 pub mod learn;
 pub mod mrac;
@@ -34,6 +35,17 @@ pub fn dispatch(
         Command::Controller(args) => run::node(config, run::NodeRole::Controller, &args),
         Command::Learner(args) => run::node(config, run::NodeRole::Learner, &args),
         Command::User(args) => run::node(config, run::NodeRole::User, &args),
+        Command::Runs => crate::registry::print(out),
+        Command::Client(args) => {
+            use auc_ipc::message::RequestKind;
+            match (&args.send, args.pause, args.resume) {
+                _ if args.status => client::status(&args.run, out),
+                (Some(text), ..) => client::send(&args.run, text, args.follow, out),
+                (None, true, _) => client::request(&args.run, RequestKind::Pause),
+                (None, _, true) => client::request(&args.run, RequestKind::Resume),
+                (None, false, false) => crate::tui::run(&args.run),
+            }
+        }
         Command::Sim(SimCommand::Run(args)) => run::node(config, run::NodeRole::Sim, &args),
         Command::Sim(SimCommand::Info { domain }) => sim::info(config, &domain, out),
         Command::Sim(SimCommand::Replay {

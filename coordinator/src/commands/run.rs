@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
-use auc_ipc::link::{FEEDBACK, HELLO, Link, REFERENCE, SIM_STATE, ipc, remove_run_leftovers};
+use auc_ipc::link::{ACK, HELLO, Link, REFERENCE, REQUEST, SIM_STATE, ipc, remove_run_leftovers};
 use auc_ipc::message::{Hello, Role};
 use auc_ipc::node::run_process;
 
@@ -24,6 +24,8 @@ use crate::pipeline::{self, RUN_ID, Setup};
 const TICK: Duration = Duration::from_millis(100);
 /// How long the children may take to exit once the run has stopped.
 const EXIT_PATIENCE: Duration = Duration::from_secs(20);
+/// How long they may take once the run is interrupted.
+const INTERRUPT_PATIENCE: Duration = Duration::from_millis(1500);
 
 /// Which node a child process runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -67,6 +69,14 @@ impl NodeRole {
     }
 
     const ALL: [Self; 4] = [Self::Sim, Self::Controller, Self::Learner, Self::User];
+
+    /// The nodes of a run with or without the simulated user.
+    fn of(args: &RunArgs) -> Vec<Self> {
+        Self::ALL
+            .into_iter()
+            .filter(|r| *r != Self::User || args.simulated_user())
+            .collect()
+    }
 }
 
 /// The file a node writes its refusal count to when it ends.
@@ -84,7 +94,7 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
     let hello = link.outbox(&HELLO)?;
     let refused = match role {
         NodeRole::Sim => {
-            let mut node = pipeline::sim_node(config, &setup, &link)?;
+            let mut node = pipeline::sim_node(config, &setup, &link)?.with_pace(args.pace)?;
             let wakeups = node.take_wakeups();
             hello.send(Hello::new(role.role(), RUN_ID))?;
             run_process(&mut node, &wakeups, TICK)?;
@@ -136,7 +146,11 @@ impl Children {
     ) -> anyhow::Result<Self> {
         let exe = std::env::current_exe().context("finding the auc executable")?;
         let mut children = Vec::new();
-        for role in NodeRole::ALL {
+        for role in NodeRole::of(args) {
+            let pace = match (role, args.pace()) {
+                (NodeRole::Sim, Some(p)) => vec!["--pace".to_string(), p.to_string()],
+                _ => Vec::new(),
+            };
             let child = std::process::Command::new(&exe)
                 .arg("--config")
                 .arg(config)
@@ -153,7 +167,8 @@ impl Children {
                 .arg(&args.policies)
                 .arg("--out")
                 .arg(dir)
-                .args(args.interactive.then_some("--interactive"))
+                .args(args.interactive().then_some("--interactive"))
+                .args(&pace)
                 .stdin(Stdio::null())
                 .spawn()
                 .with_context(|| format!("starting the {} process", role.name()));
@@ -169,14 +184,19 @@ impl Children {
         Ok(Self { children })
     }
 
-    /// The first child that has exited with a failure, by name and status.
-    fn failed(&mut self) -> Option<String> {
+    /// The first child that has exited with a failure, by name and status, and whether it was
+    /// interrupted.
+    fn failed(&mut self) -> Option<(String, bool)> {
         self.children
             .iter_mut()
             .find_map(|(role, child)| match child.try_wait() {
-                Ok(Some(status)) if !status.success() => {
-                    Some(format!("the {} process failed ({status})", role.name()))
+                Ok(Some(status)) if status.code() == Some(130) => {
+                    Some((format!("the {} process's signal", role.name()), true))
                 }
+                Ok(Some(status)) if !status.success() => Some((
+                    format!("the {} process failed ({status})", role.name()),
+                    false,
+                )),
                 _ => None,
             })
     }
@@ -228,15 +248,25 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         "run {run}: {}, {} episodes, seed {seed}",
         setup.domain, args.episodes
     )?;
+    let registered = crate::registry::register(&crate::registry::RunEntry {
+        run: run.clone(),
+        pid: std::process::id(),
+        domain: setup.domain.name().into(),
+        dir: std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()),
+        seed,
+        episodes: args.episodes,
+    })?;
     let outcome = {
         let link = Link::<ipc::Service>::join(&run, "coordinator")?;
-        let awaiting = NodeRole::ALL.iter().map(|r| r.role()).collect();
-        let mut driver = pipeline::driver(&setup, args.episodes, awaiting, &link, Some(&mut *out))?;
+        let awaiting = NodeRole::of(args).iter().map(|r| r.role()).collect();
+        let mut driver = pipeline::driver(&setup, args.episodes, awaiting, &link, Some(&mut *out))?
+            .awaiting_references(args.simulated_user());
         let wakeups = vec![
             link.wakeup(&HELLO)?,
             link.wakeup(&SIM_STATE)?,
-            link.wakeup(&FEEDBACK)?,
+            link.wakeup(&ACK)?,
             link.wakeup(&REFERENCE)?,
+            link.wakeup(&REQUEST)?,
         ];
         let children = Arc::new(Mutex::new(Children::spawn(
             &config_file,
@@ -272,6 +302,17 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
             Ok(()) => children
                 .wait(EXIT_PATIENCE)
                 .and_then(|()| finish(&driver, &dir)),
+            // Ctrl-C or SIGTERM: the nodes are told to stop, and whatever has not stopped in a
+            // moment is killed; the feedback log keeps every item taken in.
+            Err(e) if e.interrupted => {
+                let _ = driver.stop();
+                let _ = children.wait(INTERRUPT_PATIENCE);
+                children.kill();
+                Err(anyhow::Error::new(e).context(format!(
+                    "the run stopped early; {} holds its feedback log",
+                    dir.display()
+                )))
+            }
             Err(e) => {
                 children.kill();
                 Err(e.into())
@@ -279,6 +320,7 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         }
         // The driver's ports and the link go here, before the leftovers are removed.
     };
+    drop(registered);
     // SAFETY: every child has exited and this process's nodes of the run are dropped.
     let cleaned = unsafe { remove_run_leftovers::<ipc::Service>(&run) };
     let (results, reference) = outcome?;
@@ -295,6 +337,9 @@ fn finish(
     let mut refused = [0u64; 4];
     for (slot, role) in refused.iter_mut().zip(NodeRole::ALL) {
         let file = refusals_file(dir, role);
+        if !file.exists() && role == NodeRole::User {
+            continue;
+        }
         *slot = std::fs::read_to_string(&file)
             .with_context(|| format!("reading {}", file.display()))?
             .trim()

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, bail};
 use auc_ipc::link::{Link, local};
-use auc_ipc::node::run_round_robin;
+use auc_ipc::node::{PipelineNode, run_round_robin};
 use auc_sim::Domain;
 
 use crate::cli::RunArgs;
@@ -67,27 +67,30 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
     let dir = prepare(args, seed)?;
     let setup = Setup::new(config, &args.domain, seed, &args.policies)?;
     let link = Link::<local::Service>::join(&format!("single-{}", std::process::id()), "single")?;
-    let mut sim = pipeline::sim_node(config, &setup, &link)?;
-    let mut user = pipeline::user_node(&setup, &link)?;
+    let mut sim = pipeline::sim_node(config, &setup, &link)?.with_pace(args.pace())?;
+    let mut user = match args.simulated_user() {
+        true => Some(pipeline::user_node(&setup, &link)?),
+        false => None,
+    };
     let mut controller = pipeline::controller_node(&setup, &link)?;
-    let mut driver = pipeline::driver(&setup, args.episodes, Vec::new(), &link, Some(&mut *out))?;
+    let mut driver = pipeline::driver(&setup, args.episodes, Vec::new(), &link, Some(&mut *out))?
+        .awaiting_references(args.simulated_user());
     // The learner publishes its first reference as it starts: every subscriber is in place by
     // then.
-    let mut learner = pipeline::learner_node(config, &setup, (&dir, args.interactive), &link)?;
-    run_round_robin(&mut [
-        &mut driver,
-        &mut sim,
-        &mut controller,
-        &mut learner,
-        &mut user,
-    ])?;
+    let mut learner = pipeline::learner_node(config, &setup, (&dir, args.interactive()), &link)?;
+    let mut nodes: Vec<&mut dyn PipelineNode> =
+        vec![&mut driver, &mut sim, &mut controller, &mut learner];
+    if let Some(user) = &mut user {
+        nodes.push(user);
+    }
+    run_round_robin(&mut nodes)?;
     let s = sim.refusals();
     let l = learner.counts();
     let (results, reference) = driver.finish([
         s.control + s.command + s.out_of_step,
         controller.refused(),
         l.refused_feedback + l.refused_states,
-        user.refused(),
+        user.as_ref().map_or(0, |u| u.refused()),
     ])?;
     driver.write_report(&dir, &results)?;
     drop(driver);

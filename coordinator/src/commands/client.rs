@@ -1,0 +1,273 @@
+//! `auc client --run RUN_ID`: a person's preference client on a running pipeline. With
+//! `--send 't=4.2 T_CA=+ T_OR=-'` it sends one feedback message and prints the learner's
+//! acknowledgement (and with `--follow` the next reference's value of each PDP it named);
+//! without, the terminal UI ([`crate::tui`]).
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, bail};
+use auc_ipc::PdpSpec;
+use auc_ipc::link::{
+    ACK, CONTROL, FEEDBACK, Inbox, Link, REFERENCE, REQUEST, SIM_STATE, Service, ipc,
+};
+use auc_ipc::message::{
+    AckStatus, ControlKind, Feedback, Reference, Request, RequestKind, RunDomain, Said, SimState,
+};
+
+use crate::config::AucConfig;
+use crate::pipeline::{RUN_ID, Setup};
+use crate::registry::RunEntry;
+
+/// How long the client waits for the pipeline to answer.
+const PATIENCE: Duration = Duration::from_secs(60);
+/// How often it looks again while it waits.
+const POLL: Duration = Duration::from_millis(5);
+
+/// A PDP's short name on the command line: the swarm's `T_CA`, `T_CR`, `T_OR`, `N` (cluster
+/// size), a DMC task's `v`; its index always works too.
+pub fn short_name(spec: &PdpSpec, index: usize) -> String {
+    match spec.name.as_str() {
+        "attractive centroid threshold" => "T_CA".into(),
+        "repulsive centroid threshold" => "T_CR".into(),
+        "repulsive obstacle threshold" => "T_OR".into(),
+        "local cluster size" => "N".into(),
+        "forward velocity" => "v".into(),
+        _ => index.to_string(),
+    }
+}
+
+/// What `--send` says: an optional time and, per PDP named, what about it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spoken {
+    /// `t=…` (s), if given.
+    pub time: Option<f64>,
+    /// `(PDP index, what)`.
+    pub pdps: Vec<(usize, Said)>,
+}
+
+/// Parses `t=4.2 T_CA=+ T_OR=- 2=0.8`: `+` more, `-` less, `=` keep, a number that value.
+///
+/// # Errors
+/// A token that is not `NAME=WHAT`, an unknown PDP (the message lists the names), a PDP named
+/// twice, a value that is not a finite number, or nothing named.
+pub fn parse(text: &str, specs: &[PdpSpec]) -> anyhow::Result<Spoken> {
+    let names: Vec<String> = specs
+        .iter()
+        .enumerate()
+        .map(|(i, s)| short_name(s, i))
+        .collect();
+    let mut out = Spoken {
+        time: None,
+        pdps: Vec::new(),
+    };
+    for token in text.split_whitespace() {
+        let Some((name, what)) = token.split_once('=') else {
+            bail!("{token:?}: expected NAME=WHAT (t=4.2, T_CA=+, T_OR=-, N==, v=1.2)");
+        };
+        if name == "t" {
+            let t: f64 = what
+                .parse()
+                .ok()
+                .filter(|t: &f64| t.is_finite())
+                .with_context(|| format!("{token:?}: t must be a finite number of seconds"))?;
+            out.time = Some(t);
+            continue;
+        }
+        let index = names
+            .iter()
+            .position(|n| n == name)
+            .or_else(|| name.parse::<usize>().ok().filter(|&i| i < specs.len()))
+            .with_context(|| {
+                format!(
+                    "{name:?} is not a PDP of this run (its PDPs: {})",
+                    names.join(", ")
+                )
+            })?;
+        if out.pdps.iter().any(|(i, _)| *i == index) {
+            bail!("{name} is named twice");
+        }
+        let said = match what {
+            "+" => Said::Increase,
+            "-" => Said::Decrease,
+            "=" => Said::Keep,
+            value => Said::Value(
+                value
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .with_context(|| format!("{token:?}: say +, - or = or give a finite number"))?,
+            ),
+        };
+        out.pdps.push((index, said));
+    }
+    if out.pdps.is_empty() {
+        bail!("name at least one PDP (its PDPs: {})", names.join(", "));
+    }
+    Ok(out)
+}
+
+/// A reference's mean of PDP `index` at time `t`, linearly between its knots.
+pub fn reference_at(reference: &Reference, t: f64, index: usize) -> f64 {
+    let times = reference.times();
+    let k = times
+        .partition_point(|&x| x <= t)
+        .clamp(1, times.len().max(2) - 1);
+    let (t0, t1) = (times[k - 1], times[k]);
+    let (a, b) = (reference.knot(k - 1).0[index], reference.knot(k).0[index]);
+    let w = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
+    a + w * (b - a)
+}
+
+/// The run's setting, as its coordinator wrote it.
+///
+/// # Errors
+/// A run directory without its configuration.
+pub fn setup_of(entry: &RunEntry) -> anyhow::Result<Setup> {
+    let config = AucConfig::load(Some(&entry.dir.join("config.toml")))?;
+    Setup::new(&config, &entry.domain, entry.seed, "policies".as_ref())
+}
+
+/// The client's id as a feedback source: one per process.
+pub fn source_id() -> u64 {
+    1_000_000 + u64::from(std::process::id())
+}
+
+/// Waits for the first `T` on `inbox` that `wanted` accepts, for at most `PATIENCE`.
+fn wait_for<S: Service, T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
+    inbox: &Inbox<S, T>,
+    what: &str,
+    mut wanted: impl FnMut(&T) -> bool,
+) -> anyhow::Result<T> {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        while let Some(x) = inbox.receive()? {
+            if wanted(&x) {
+                return Ok(x);
+            }
+        }
+        if Instant::now() > deadline {
+            bail!(
+                "no {what} within {} s: is the run still going?",
+                PATIENCE.as_secs()
+            );
+        }
+        std::thread::sleep(POLL);
+    }
+}
+
+/// Sends one feedback message (`--send`), prints the acknowledgement and, with `follow`, the
+/// next reference's value of each PDP named at the item's time.
+///
+/// # Errors
+/// No such run, a message that does not parse or that the learner refuses, or no answer.
+pub fn send(
+    run: &str,
+    text: &str,
+    follow: bool,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    let entry = crate::registry::find(run)?;
+    let setup = setup_of(&entry)?;
+    let domain: RunDomain = setup.domain();
+    let said = parse(text, &domain.specs)?;
+    let link = Link::<ipc::Service>::join(run, "client")?;
+    let acks = link.inbox(&ACK)?;
+    let references = link.inbox(&REFERENCE)?;
+    let states = link.inbox(&SIM_STATE)?;
+    let feedback = link.outbox(&FEEDBACK)?;
+    let state: SimState = wait_for(&states, "simulator state", |_| true)?;
+    let time = said.time.unwrap_or(state.time);
+    let message = Feedback::new(RUN_ID, (source_id(), 0), (state.episode, time), &said.pdps)?;
+    message
+        .validate(&domain.expect(RUN_ID))
+        .with_context(|| format!("{text:?} cannot be sent"))?;
+    // The learner's latest reference reaches a new subscriber when it next publishes or looks
+    // for late joiners (it does when idle).
+    let mut before: Reference = wait_for(&references, "reference", |_| true)?;
+    while let Some(r) = references.receive()? {
+        before = r;
+    }
+    feedback.send(message)?;
+    let ack = wait_for(&acks, "acknowledgement", |a| {
+        a.source == message.source && a.sequence == message.sequence
+    })?;
+    let names: Vec<String> = said
+        .pdps
+        .iter()
+        .map(|(i, _)| short_name(&domain.specs[*i], *i))
+        .collect();
+    match ack.status()? {
+        AckStatus::Accepted => writeln!(
+            out,
+            "accepted: feedback on {} at t = {time:.2} s of episode {}; the learner holds {} \
+             items; reference v{} takes it in",
+            names.join(", "),
+            state.episode,
+            ack.items,
+            ack.reference_version
+        )?,
+        AckStatus::Refused => bail!("the learner refused the feedback"),
+        AckStatus::RateLimited => bail!(
+            "the learner refused the feedback: it came too soon after this client's last \
+             (at most one per {} s of episode time)",
+            auc_ipc::message::Ack::SPACING
+        ),
+    }
+    if follow {
+        let next = wait_for(&references, "the reference that takes it in", |r| {
+            r.version >= ack.reference_version
+        })?;
+        for ((i, _), name) in said.pdps.iter().zip(&names) {
+            let was = reference_at(&before, time, *i);
+            writeln!(
+                out,
+                "{name} at t = {time:.2} s: {was:.4} → {:.4} (reference v{})",
+                reference_at(&next, time, *i),
+                next.version
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// Prints where the run is: its episode and time, and the latest reference's version.
+///
+/// # Errors
+/// No such run, or no state within the patience.
+pub fn status(run: &str, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
+    crate::registry::find(run)?;
+    let link = Link::<ipc::Service>::join(run, "client")?;
+    let states = link.inbox(&SIM_STATE)?;
+    let mut state: SimState = wait_for(&states, "simulator state", |_| true)?;
+    while let Some(s) = states.receive()? {
+        state = s;
+    }
+    writeln!(
+        out,
+        "run {run}: episode {} step {} t = {:.3} s",
+        state.episode, state.step, state.time
+    )?;
+    Ok(())
+}
+
+/// Asks the coordinator to pause or resume the run.
+///
+/// # Errors
+/// No such run, or a failed send.
+pub fn request(run: &str, kind: RequestKind) -> anyhow::Result<()> {
+    crate::registry::find(run)?;
+    let link = Link::<ipc::Service>::join(run, "client")?;
+    let requests = link.outbox(&REQUEST)?;
+    let control = link.inbox(&CONTROL)?;
+    let wanted = match kind {
+        RequestKind::Pause => ControlKind::Pause,
+        RequestKind::Resume => ControlKind::Resume,
+    };
+    // A sample lives in its publisher's memory: the client stays until the coordinator has
+    // passed the request on.
+    requests.send(Request::new(RUN_ID, source_id(), kind))?;
+    wait_for(&control, "word from the coordinator", |c| {
+        c.validate(RUN_ID) == Ok(wanted)
+    })?;
+    Ok(())
+}
