@@ -98,6 +98,8 @@ pub struct EpisodeDriver<'a, S: Service> {
     control: Outbox<S, Control>,
     states: Inbox<S, SimState>,
     acks: Inbox<S, Ack>,
+    /// The feedback messages counted, by source and sequence.
+    counted: std::collections::BTreeSet<(u64, u64)>,
     references: Inbox<S, Reference>,
     user: TargetTrajectory,
     domain: &'static str,
@@ -270,11 +272,15 @@ impl<S: Service> PipelineNode for EpisodeDriver<'_, S> {
         }
         // The feedback an episode counts is what the learner took in about it (a client's
         // refused or rate-limited messages are counted as refusals, not as feedback).
+        // An item a restarted learner is sent again is acknowledged as a duplicate: each
+        // (source, sequence) counts once, whichever acknowledgement arrives.
         while let Some(a) = self.acks.receive().map_err(fail)? {
             worked = true;
+            let taken = matches!(a.status(), Ok(AckStatus::Accepted | AckStatus::Duplicate));
             if let Some(current) = &mut self.current
-                && a.status() == Ok(AckStatus::Accepted)
+                && taken
                 && a.episode == current.episode
+                && self.counted.insert((a.source, a.sequence))
             {
                 current.feedback += 1;
             }
@@ -522,14 +528,15 @@ pub fn controller_node<S: Service>(
 
 /// The learner node, its log `feedback.jsonl` in `dir` (read back if it exists), publishing a
 /// reference after every item when `interactive`; it publishes its first reference as it
-/// starts.
+/// starts — or, when `resumable` and `dir/nodes/learner.state.json` exists (its process is a
+/// restart), takes up where the node that died left off.
 ///
 /// # Errors
 /// A log that cannot be read, or a topic that cannot be opened.
 pub fn learner_node<S: Service>(
     config: &AucConfig,
     setup: &Setup,
-    (dir, interactive): (&Path, bool),
+    (dir, interactive, resumable): (&Path, bool, bool),
     link: &Link<S>,
 ) -> anyhow::Result<LearnerNode<S>> {
     let learner_config = GplvmConfig {
@@ -539,7 +546,14 @@ pub fn learner_node<S: Service>(
     };
     let space = crate::commands::learn::pdp_space(&setup.spec);
     let learner = Learner::open(&dir.join("feedback.jsonl"), space, learner_config)?;
-    let node = LearnerNode::new(learner, RUN_ID, setup.domain(), (KNOTS, interactive), link)?;
+    let node = LearnerNode::resumable(
+        learner,
+        RUN_ID,
+        setup.domain(),
+        (KNOTS, interactive),
+        resumable.then(|| dir.join("nodes").join("learner.state.json")),
+        link,
+    )?;
     let safety = &config.safety;
     if !safety.enabled {
         return Ok(node);
@@ -580,6 +594,7 @@ pub fn driver<'a, S: Service>(
         control: link.outbox(&CONTROL)?,
         states: link.inbox(&SIM_STATE)?,
         acks: link.inbox(&ACK)?,
+        counted: std::collections::BTreeSet::new(),
         references: link.inbox(&REFERENCE)?,
         user: setup.target.clone(),
         domain: setup.domain.name(),

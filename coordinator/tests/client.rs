@@ -194,7 +194,7 @@ fn step_now(scratch: &Scratch, id: &str) -> u64 {
 #[test]
 fn pausing_from_a_client_holds_the_simulator_and_resuming_lets_it_go_on() {
     let scratch = Scratch::new("pause");
-    let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "4"]);
+    let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "2"]);
     let id = scratch.run_id(&dir);
     assert!(
         scratch
@@ -283,4 +283,99 @@ fn a_flood_of_feedback_is_rate_limited_and_counted_and_the_run_goes_on() {
     assert!(refused >= 1000, "{r}");
     // The episode ran to its end.
     assert!(r["episodes"][0]["steps"].as_u64().unwrap() > 300, "{r}");
+}
+
+/// The pid of run `id`'s `role` process (`sim run`, `learner`, …).
+fn child_pid(id: &str, role: &str) -> String {
+    let deadline = Instant::now() + watchdog_limit();
+    loop {
+        let found = Command::new("pgrep")
+            .args(["-f", &format!("auc.* {role} --run {id} ")])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&found.stdout).into_owned();
+        if let Some(pid) = text.split_whitespace().next() {
+            return pid.to_string();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "watchdog: no {role} process of {id}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_learner_killed_mid_run_is_restarted_and_the_run_ends_as_an_undisturbed_one() {
+    let scratch = Scratch::new("kill-learner");
+    let calm = scratch.0.join("calm");
+    let undisturbed = scratch.auc(&[
+        "single",
+        "--episodes",
+        "3",
+        "--seed",
+        "4",
+        "--out",
+        calm.to_str().unwrap(),
+    ]);
+    assert!(undisturbed.status.success(), "{}", stderr(&undisturbed));
+    let (run, dir) = scratch.start(&["--episodes", "3", "--seed", "4", "--pace", "8"]);
+    let id = scratch.run_id(&dir);
+    // Into the second episode, then kill -9 the learner.
+    while results_episode(&scratch, &id) < 1 {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let pid = child_pid(&id, "learner");
+    assert!(
+        Command::new("kill")
+            .args(["-9", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let ended = finish(run);
+    let err = String::from_utf8_lossy(&ended.stderr).into_owned();
+    assert!(ended.status.success(), "{err}");
+    assert!(err.contains("the learner process died"), "{err}");
+    // Nothing acknowledged is lost, nothing is taken twice: the same log, the same figures.
+    for file in ["results.json", "feedback.jsonl", "reference.json"] {
+        let (a, b) = (
+            std::fs::read(calm.join(file)).unwrap(),
+            std::fs::read(dir.join(file)).unwrap(),
+        );
+        assert!(a == b, "{file} differs from the undisturbed run's");
+    }
+    assert_eq!(shm_files(&id), Vec::<String>::new());
+}
+
+/// The episode run `id` is in now.
+fn results_episode(scratch: &Scratch, id: &str) -> u64 {
+    let status = scratch.auc(&["client", "--run", id, "--status"]);
+    let text = String::from_utf8_lossy(&status.stdout).into_owned();
+    text.split("episode ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_simulator_killed_mid_run_ends_the_run_with_an_error_naming_it() {
+    let scratch = Scratch::new("kill-sim");
+    let (run, dir) = scratch.start(&["--episodes", "2", "--pace", "4"]);
+    let id = scratch.run_id(&dir);
+    let _ = step_now(&scratch, &id);
+    let pid = child_pid(&id, "sim run");
+    assert!(
+        Command::new("kill")
+            .args(["-9", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let ended = finish(run);
+    let err = String::from_utf8_lossy(&ended.stderr).into_owned();
+    assert!(!ended.status.success());
+    assert!(err.contains("the sim process failed"), "{err}");
+    assert_eq!(shm_files(&id), Vec::<String>::new());
 }

@@ -154,6 +154,34 @@ pub unsafe fn remove_run_leftovers<S: Service>(run: &str) -> Result<bool, LinkEr
         .map_err(|e| link_error(format!("removing the leftovers of run {run}"))(&e))
 }
 
+/// Removes the stale resources of every dead node of run `run` (a process killed without
+/// cleaning up), so that a node restarted in its place finds a clean run. Returns how many.
+///
+/// # Errors
+/// A bad run name, or nodes iceoryx2 cannot list or clean.
+pub fn remove_dead_nodes<S: Service>(run: &str) -> Result<usize, LinkError> {
+    let config = run_config(run)?;
+    let mut removed = 0;
+    let mut failure = None;
+    Node::<S>::list(&config, |state| {
+        if let iceoryx2::node::NodeState::Dead(view) = state {
+            match view.blocking_remove_stale_resources(std::time::Duration::from_secs(2)) {
+                Ok(()) => removed += 1,
+                Err(e) => failure = Some(format!("{e:?}")),
+            }
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    })
+    .map_err(|e| link_error(format!("listing the nodes of run {run}"))(&e))?;
+    match failure {
+        Some(e) => Err(LinkError {
+            action: format!("removing a dead node's resources of run {run}"),
+            reason: e,
+        }),
+        None => Ok(removed),
+    }
+}
+
 /// A topic's data service and the event service beside it.
 type TopicServices<S, T> = (
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, T, ()>,

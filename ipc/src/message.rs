@@ -789,6 +789,11 @@ pub enum AckStatus {
     /// Refused: its source sent another too soon (at most one per [`Ack::SPACING`] seconds of
     /// episode time).
     RateLimited = 3,
+    /// A message the learner had already handled (a sender repeating what a restarted learner
+    /// may have missed): nothing more is done with it.
+    Duplicate = 4,
+    /// A source's end-of-episode word, received.
+    EpisodeEnd = 5,
 }
 
 /// The learner's answer to one feedback message of a source.
@@ -827,6 +832,8 @@ impl Ack {
             1 => AckStatus::Accepted,
             2 => AckStatus::Refused,
             3 => AckStatus::RateLimited,
+            4 => AckStatus::Duplicate,
+            5 => AckStatus::EpisodeEnd,
             code => {
                 return Err(MessageError::UnknownCode {
                     field: "status",
@@ -907,6 +914,21 @@ pub struct Sequences {
 }
 
 impl Sequences {
+    /// Per source, the smallest sequence number still acceptable.
+    pub fn next(&self) -> &std::collections::BTreeMap<u64, u64> {
+        &self.next
+    }
+
+    /// Sequences that accept, per source, from `next` on (a restarted receiver's).
+    pub fn resume(next: std::collections::BTreeMap<u64, u64>) -> Self {
+        Self { next, gaps: 0 }
+    }
+
+    /// Whether `sequence` from `source` came before (was accepted or skipped already).
+    pub fn seen(&self, source: u64, sequence: u64) -> bool {
+        self.next.get(&source).is_some_and(|&n| sequence < n)
+    }
+
     /// Accepts `sequence` from `source`, or refuses a repeat or an earlier one.
     ///
     /// # Errors

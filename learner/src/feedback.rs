@@ -78,7 +78,7 @@ impl FeedbackItem {
             .as_object()
             .ok_or_else(|| LearnerError::Parse("not a JSON object".into()))?;
         for key in object.keys() {
-            if !["t", "observed", "seq", "targets"].contains(&key.as_str()) {
+            if !["t", "observed", "seq", "targets", "from"].contains(&key.as_str()) {
                 return Err(LearnerError::Parse(format!("unknown field \"{key}\"")));
             }
         }
@@ -292,6 +292,9 @@ pub struct LogRecord {
     pub item: FeedbackItem,
     /// What it was turned into.
     pub sample: Sample,
+    /// The message it came in, `(source, sequence)`, when it came over the pipeline: a
+    /// restarted learner knows from the log which messages it has already taken in.
+    pub from: Option<(u64, u64)>,
 }
 
 #[derive(Serialize)]
@@ -300,6 +303,8 @@ struct LogLine<'a> {
     t: f64,
     observed: &'a BTreeMap<usize, Preference>,
     targets: &'a BTreeMap<usize, f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    from: Option<(u64, u64)>,
 }
 
 /// The append-only, synced feedback log.
@@ -366,12 +371,26 @@ impl FeedbackLog {
         item: FeedbackItem,
         sample: Sample,
     ) -> Result<&LogRecord, LearnerError> {
+        self.append_from(item, sample, None)
+    }
+
+    /// [`Self::append`] for the item of message `from` (`(source, sequence)`).
+    ///
+    /// # Errors
+    /// As [`Self::append`].
+    pub fn append_from(
+        &mut self,
+        item: FeedbackItem,
+        sample: Sample,
+        from: Option<(u64, u64)>,
+    ) -> Result<&LogRecord, LearnerError> {
         let seq = self.records.len() as u64;
         let line = LogLine {
             seq,
             t: item.t,
             observed: &item.observed,
             targets: &sample.targets,
+            from,
         };
         let mut text = serde_json::to_string(&line)
             .map_err(|e| LearnerError::Parse(format!("cannot serialise record: {e}")))?;
@@ -381,7 +400,12 @@ impl FeedbackLog {
             .and_then(|()| self.file.flush())
             .and_then(|()| self.file.sync_data())
             .map_err(|e| LearnerError::io("appending to", &self.path, e))?;
-        self.records.push(LogRecord { seq, item, sample });
+        self.records.push(LogRecord {
+            seq,
+            item,
+            sample,
+            from,
+        });
         Ok(self.records.last().expect("just pushed"))
     }
 
@@ -437,9 +461,17 @@ fn parse_record(
         ));
     }
     sample.validate(space)?;
+    let from = match value.get("from") {
+        None => None,
+        Some(v) => Some(
+            serde_json::from_value::<(u64, u64)>(v.clone())
+                .map_err(|_| LearnerError::Parse("\"from\" is not [source, sequence]".into()))?,
+        ),
+    };
     Ok(LogRecord {
         seq: expected_seq,
         item,
         sample,
+        from,
     })
 }

@@ -65,11 +65,24 @@ impl Learner {
         item: FeedbackItem,
         run_at_t: Option<&[f64]>,
     ) -> Result<&LogRecord, LearnerError> {
+        self.receive_from(item, run_at_t, None)
+    }
+
+    /// [`Self::receive`] for the item of message `from` (`(source, sequence)`), kept in the log.
+    ///
+    /// # Errors
+    /// As [`Self::receive`].
+    pub fn receive_from(
+        &mut self,
+        item: FeedbackItem,
+        run_at_t: Option<&[f64]>,
+        from: Option<(u64, u64)>,
+    ) -> Result<&LogRecord, LearnerError> {
         let steps = self.steps_for(&item);
         let sample = item.resolve_stepped(&self.space, run_at_t, &|i| {
             steps.get(&i).copied().unwrap_or(self.space.axes[i].step)
         })?;
-        let seq = self.log.append(item, sample.clone())?.seq;
+        let seq = self.log.append_from(item, sample.clone(), from)?.seq;
         self.steps.push(steps);
         self.absorb(seq as usize, sample)?;
         Ok(&self.log.records()[seq as usize])

@@ -24,6 +24,15 @@ use crate::learner::Learner;
 /// model's `p_safe` there); an error says why it cannot.
 pub type SafetyHook = Box<dyn FnMut(&[(f64, Vec<f64>)]) -> Result<SafetyTerm, String>>;
 
+/// What the node keeps across a restart of its process (the model is rebuilt from the log).
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct NodeState {
+    version: u64,
+    published: Option<(Vec<f64>, Vec<Vec<f64>>)>,
+    sequences: std::collections::BTreeMap<u64, u64>,
+    last_item: std::collections::BTreeMap<u64, (u32, f64)>,
+}
+
 /// The safety term's source and the episode's states it is anchored at.
 struct Safety {
     hook: SafetyHook,
@@ -66,6 +75,7 @@ pub struct LearnerNode<S: Service> {
     /// The last reference published: knot times and means.
     published: Option<(Vec<f64>, Vec<Vec<f64>>)>,
     safety: Option<Safety>,
+    state_file: Option<std::path::PathBuf>,
     version: u64,
     counts: LearnerCounts,
 }
@@ -98,6 +108,25 @@ impl<S: Service> LearnerNode<S> {
         (knots, interactive): (usize, bool),
         link: &Link<S>,
     ) -> Result<Self, NodeError> {
+        Self::resumable(learner, run_id, domain, (knots, interactive), None, link)
+    }
+
+    /// [`Self::new`], keeping the node's own state (the reference last published, each source's
+    /// next sequence number, the rate limit's clock) in `state_file` after every message. A node
+    /// started where that file exists — a restart after its process died — takes it up instead of
+    /// publishing a first reference: with the model rebuilt from the log, it is the node that
+    /// died, less nothing it acknowledged.
+    ///
+    /// # Errors
+    /// As [`Self::new`], or a state file that cannot be read.
+    pub fn resumable(
+        learner: Learner,
+        run_id: u64,
+        domain: RunDomain,
+        (knots, interactive): (usize, bool),
+        state_file: Option<std::path::PathBuf>,
+        link: &Link<S>,
+    ) -> Result<Self, NodeError> {
         let mut node = Self {
             feedback: link.inbox(&FEEDBACK).map_err(link_error)?,
             states: link.inbox(&SIM_STATE).map_err(link_error)?,
@@ -120,8 +149,12 @@ impl<S: Service> LearnerNode<S> {
             safety: None,
             version: 0,
             counts: LearnerCounts::default(),
+            state_file,
         };
-        node.publish()?;
+        match node.restore()? {
+            true => {}
+            false => node.publish()?,
+        }
         Ok(node)
     }
 
@@ -200,6 +233,57 @@ impl<S: Service> LearnerNode<S> {
         Ok(())
     }
 
+    /// Takes up the state a previous process of this node left; whether there was one.
+    fn restore(&mut self) -> Result<bool, NodeError> {
+        let Some(path) = &self.state_file else {
+            return Ok(false);
+        };
+        if !path.exists() {
+            return Ok(false);
+        }
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| NodeError::new("learner", format!("reading {}: {e}", path.display())))?;
+        let state: NodeState = serde_json::from_str(&text)
+            .map_err(|e| NodeError::new("learner", format!("{}: {e}", path.display())))?;
+        self.version = state.version;
+        self.published = state.published;
+        // The log is ahead of the state file when the process died between taking an item in
+        // and writing the file (during the fit): the log's word is final.
+        let mut next = state.sequences;
+        for record in self.learner.log().records() {
+            if let Some((source, sequence)) = record.from {
+                let n = next.entry(source).or_insert(0);
+                *n = (*n).max(sequence + 1);
+            }
+        }
+        self.sequences = Sequences::resume(next);
+        self.last_item = state.last_item;
+        Ok(true)
+    }
+
+    /// Writes the node's state (atomically: a temporary file renamed into place).
+    fn persist(&self) -> Result<(), NodeError> {
+        let Some(path) = &self.state_file else {
+            return Ok(());
+        };
+        let state = NodeState {
+            version: self.version,
+            published: self.published.clone(),
+            sequences: self.sequences.next().clone(),
+            last_item: self.last_item.clone(),
+        };
+        let fail = |e: &dyn std::fmt::Display| {
+            NodeError::new("learner", format!("writing {}: {e}", path.display()))
+        };
+        if let Some(folder) = path.parent() {
+            std::fs::create_dir_all(folder).map_err(|e| fail(&e))?;
+        }
+        let tmp = path.with_extension("tmp");
+        let text = serde_json::to_string(&state).map_err(|e| fail(&e))?;
+        std::fs::write(&tmp, text).map_err(|e| fail(&e))?;
+        std::fs::rename(&tmp, path).map_err(|e| fail(&e))
+    }
+
     /// At the end of every episode from now on, `hook` turns the episode's states (one every
     /// `every` seconds) into the safety term the model is updated with before the next
     /// reference goes out.
@@ -270,7 +354,7 @@ impl<S: Service> LearnerNode<S> {
 
     /// Answers feedback message `feedback` with `status`.
     fn ack(&mut self, feedback: &Feedback, status: AckStatus) -> Result<(), NodeError> {
-        if status != AckStatus::Accepted {
+        if matches!(status, AckStatus::Refused | AckStatus::RateLimited) {
             self.counts.refused_feedback += 1;
         }
         let ack = Ack {
@@ -287,19 +371,26 @@ impl<S: Service> LearnerNode<S> {
     }
 
     fn take(&mut self, feedback: &Feedback) -> Result<(), NodeError> {
-        let checked = feedback
-            .validate(&self.expect())
-            .and_then(|()| self.sequences.accept(feedback.source, feedback.sequence));
+        self.take_one(feedback)?;
+        self.persist()
+    }
+
+    fn take_one(&mut self, feedback: &Feedback) -> Result<(), NodeError> {
+        let valid = feedback.validate(&self.expect());
+        if valid.is_ok() && self.sequences.seen(feedback.source, feedback.sequence) {
+            return self.ack(feedback, AckStatus::Duplicate);
+        }
+        let checked =
+            valid.and_then(|()| self.sequences.accept(feedback.source, feedback.sequence));
         if checked.is_err() {
             return self.ack(feedback, AckStatus::Refused);
         }
         if feedback.is_end_of_episode() {
             self.refresh_safety()?;
-            return if self.interactive && self.safety.is_none() {
-                Ok(())
-            } else {
-                self.publish()
-            };
+            if !self.interactive || self.safety.is_some() {
+                self.publish()?;
+            }
+            return self.ack(feedback, AckStatus::EpisodeEnd);
         }
         // A source's items come at least `Ack::SPACING` s of episode time apart (a person's
         // answers do; a flood does not), so a flood costs a check each, not a fit each.
@@ -329,7 +420,8 @@ impl<S: Service> LearnerNode<S> {
             observed,
         };
         let run_at = self.run_at(feedback.time);
-        match self.learner.receive(item, run_at.as_deref()) {
+        let from = Some((feedback.source, feedback.sequence));
+        match self.learner.receive_from(item, run_at.as_deref(), from) {
             Ok(_) => {
                 self.counts.accepted += 1;
                 self.last_item.insert(feedback.source, slot);

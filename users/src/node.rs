@@ -2,9 +2,9 @@
 //! teacher's answers as [`Feedback`].
 
 use auc_ipc::link::{
-    CONTROL, FEEDBACK, Inbox, Link, LinkError, Outbox, SIM_STATE, Service, Wakeup,
+    ACK, CONTROL, FEEDBACK, HELLO, Inbox, Link, LinkError, Outbox, SIM_STATE, Service, Wakeup,
 };
-use auc_ipc::message::{Control, Feedback, RunDomain, SimState};
+use auc_ipc::message::{Ack, Control, Feedback, Hello, Role, RunDomain, SimState};
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
 use crate::teacher::{PartialTeacher, TeacherCounts};
@@ -57,6 +57,11 @@ pub struct UserNode<S: Service> {
     states: Inbox<S, SimState>,
     control: Inbox<S, Control>,
     feedback: Outbox<S, Feedback>,
+    acks: Inbox<S, Ack>,
+    hellos: Inbox<S, Hello>,
+    /// What it sent that the learner has not acknowledged yet, in order: sent again when a
+    /// (restarted) learner greets the run.
+    unacknowledged: Vec<Feedback>,
     wakeups: Vec<Wakeup<S>>,
     episode: Option<u32>,
     /// The measured PDPs as perceived so far this episode.
@@ -95,6 +100,9 @@ impl<S: Service> UserNode<S> {
             states: link.inbox(&SIM_STATE).map_err(link_error)?,
             control: link.inbox(&CONTROL).map_err(link_error)?,
             feedback: link.outbox(&FEEDBACK).map_err(link_error)?,
+            acks: link.inbox(&ACK).map_err(link_error)?,
+            hellos: link.inbox(&HELLO).map_err(link_error)?,
+            unacknowledged: Vec::new(),
             wakeups: vec![
                 link.wakeup(&SIM_STATE).map_err(link_error)?,
                 link.wakeup(&CONTROL).map_err(link_error)?,
@@ -132,6 +140,36 @@ impl<S: Service> UserNode<S> {
         self.teacher.counts()
     }
 
+    fn send(&mut self, feedback: Feedback) -> Result<(), NodeError> {
+        self.feedback.send(feedback).map_err(link_error)?;
+        self.unacknowledged.push(feedback);
+        self.sequence += 1;
+        Ok(())
+    }
+
+    /// Takes in the learner's acknowledgements and, when a learner greets the run (restarted
+    /// after its process died), sends again what it has not acknowledged.
+    fn follow_learner(&mut self) -> Result<bool, NodeError> {
+        let mut worked = false;
+        while let Some(ack) = self.acks.receive().map_err(link_error)? {
+            worked = true;
+            if ack.source == self.source && ack.run_id == self.run_id {
+                self.unacknowledged.retain(|f| f.sequence != ack.sequence);
+            }
+        }
+        let mut greeted = false;
+        while let Some(hello) = self.hellos.receive().map_err(link_error)? {
+            worked = true;
+            greeted |= hello.validate(self.run_id) == Ok(Role::Learner);
+        }
+        if greeted {
+            for f in self.unacknowledged.clone() {
+                self.feedback.send(f).map_err(link_error)?;
+            }
+        }
+        Ok(worked)
+    }
+
     fn watch(&mut self, state: &SimState) -> Result<(), NodeError> {
         if state.validate(&self.domain.expect(self.run_id)).is_err() {
             self.refused += 1;
@@ -145,8 +183,7 @@ impl<S: Service> UserNode<S> {
         if state.done == 1 {
             let end =
                 Feedback::end_of_episode(self.run_id, (self.source, self.sequence), state.episode);
-            self.feedback.send(end).map_err(link_error)?;
-            self.sequence += 1;
+            self.send(end)?;
             return Ok(());
         }
         let shown = match self.watches {
@@ -161,8 +198,7 @@ impl<S: Service> UserNode<S> {
                 &said,
             )
             .map_err(|e| NodeError::new("user", e))?;
-            self.feedback.send(feedback).map_err(link_error)?;
-            self.sequence += 1;
+            self.send(feedback)?;
         }
         Ok(())
     }
@@ -180,6 +216,7 @@ impl<S: Service> PipelineNode for UserNode<S> {
             return Ok(Progress::Finished);
         }
         worked |= controlled;
+        worked |= self.follow_learner()?;
         while let Some(state) = self.states.receive().map_err(link_error)? {
             worked = true;
             self.watch(&state)?;

@@ -134,22 +134,30 @@ pub fn source_id() -> u64 {
 
 /// Waits for the first `T` on `inbox` that `wanted` accepts, for at most `PATIENCE`.
 fn wait_for<S: Service, T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
-    inbox: &Inbox<S, T>,
+    (inbox, run): (&Inbox<S, T>, &str),
     what: &str,
     mut wanted: impl FnMut(&T) -> bool,
 ) -> anyhow::Result<T> {
-    let deadline = Instant::now() + PATIENCE;
+    let started = Instant::now();
+    let mut looked = started;
     loop {
         while let Some(x) = inbox.receive()? {
             if wanted(&x) {
                 return Ok(x);
             }
         }
-        if Instant::now() > deadline {
+        if started.elapsed() > PATIENCE {
             bail!(
                 "no {what} within {} s: is the run still going?",
                 PATIENCE.as_secs()
             );
+        }
+        // A run that has ended says so, rather than the client waiting out its patience.
+        if looked.elapsed() > Duration::from_secs(1) {
+            looked = Instant::now();
+            if crate::registry::find(run).is_err() {
+                bail!("run {run} ended before its {what} came");
+            }
         }
         std::thread::sleep(POLL);
     }
@@ -175,7 +183,7 @@ pub fn send(
     let references = link.inbox(&REFERENCE)?;
     let states = link.inbox(&SIM_STATE)?;
     let feedback = link.outbox(&FEEDBACK)?;
-    let state: SimState = wait_for(&states, "simulator state", |_| true)?;
+    let state: SimState = wait_for((&states, run), "simulator state", |_| true)?;
     let time = said.time.unwrap_or(state.time);
     let message = Feedback::new(RUN_ID, (source_id(), 0), (state.episode, time), &said.pdps)?;
     message
@@ -183,12 +191,12 @@ pub fn send(
         .with_context(|| format!("{text:?} cannot be sent"))?;
     // The learner's latest reference reaches a new subscriber when it next publishes or looks
     // for late joiners (it does when idle).
-    let mut before: Reference = wait_for(&references, "reference", |_| true)?;
+    let mut before: Reference = wait_for((&references, run), "reference", |_| true)?;
     while let Some(r) = references.receive()? {
         before = r;
     }
     feedback.send(message)?;
-    let ack = wait_for(&acks, "acknowledgement", |a| {
+    let ack = wait_for((&acks, run), "acknowledgement", |a| {
         a.source == message.source && a.sequence == message.sequence
     })?;
     let names: Vec<String> = said
@@ -206,7 +214,9 @@ pub fn send(
             ack.items,
             ack.reference_version
         )?,
-        AckStatus::Refused => bail!("the learner refused the feedback"),
+        AckStatus::Refused | AckStatus::EpisodeEnd | AckStatus::Duplicate => {
+            bail!("the learner refused the feedback")
+        }
         AckStatus::RateLimited => bail!(
             "the learner refused the feedback: it came too soon after this client's last \
              (at most one per {} s of episode time)",
@@ -214,7 +224,7 @@ pub fn send(
         ),
     }
     if follow {
-        let next = wait_for(&references, "the reference that takes it in", |r| {
+        let next = wait_for((&references, run), "the reference that takes it in", |r| {
             r.version >= ack.reference_version
         })?;
         for ((i, _), name) in said.pdps.iter().zip(&names) {
@@ -238,7 +248,7 @@ pub fn status(run: &str, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
     crate::registry::find(run)?;
     let link = Link::<ipc::Service>::join(run, "client")?;
     let states = link.inbox(&SIM_STATE)?;
-    let mut state: SimState = wait_for(&states, "simulator state", |_| true)?;
+    let mut state: SimState = wait_for((&states, run), "simulator state", |_| true)?;
     while let Some(s) = states.receive()? {
         state = s;
     }
@@ -266,7 +276,7 @@ pub fn request(run: &str, kind: RequestKind) -> anyhow::Result<()> {
     // A sample lives in its publisher's memory: the client stays until the coordinator has
     // passed the request on.
     requests.send(Request::new(RUN_ID, source_id(), kind))?;
-    wait_for(&control, "word from the coordinator", |c| {
+    wait_for((&control, run), "word from the coordinator", |c| {
         c.validate(RUN_ID) == Ok(wanted)
     })?;
     Ok(())

@@ -12,7 +12,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
-use auc_ipc::link::{ACK, HELLO, Link, REFERENCE, REQUEST, SIM_STATE, ipc, remove_run_leftovers};
+use auc_ipc::link::{
+    ACK, HELLO, Link, REFERENCE, REQUEST, SIM_STATE, ipc, remove_dead_nodes, remove_run_leftovers,
+};
 use auc_ipc::message::{Hello, Role};
 use auc_ipc::node::run_process;
 
@@ -110,7 +112,7 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
         }
         NodeRole::Learner => {
             let mut node =
-                pipeline::learner_node(config, &setup, (&args.out, args.interactive), &link)?;
+                pipeline::learner_node(config, &setup, (&args.out, args.interactive, true), &link)?;
             let wakeups = node.take_wakeups();
             hello.send(Hello::new(role.role(), RUN_ID))?;
             run_process(&mut node, &wakeups, TICK)?;
@@ -132,9 +134,58 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
     Ok(())
 }
 
+/// How many times a run restarts its learner before a death ends the run.
+const RESTARTS: usize = 3;
+
+/// How the children are started: the same command line for a restart.
+#[derive(Debug, Clone)]
+struct Recipe {
+    exe: PathBuf,
+    config: PathBuf,
+    run: String,
+    domain: String,
+    seed: u64,
+    policies: PathBuf,
+    dir: PathBuf,
+    interactive: bool,
+    pace: Option<f64>,
+}
+
+impl Recipe {
+    fn start(&self, role: NodeRole) -> anyhow::Result<Child> {
+        let pace = match (role, self.pace) {
+            (NodeRole::Sim, Some(p)) => vec!["--pace".to_string(), p.to_string()],
+            _ => Vec::new(),
+        };
+        std::process::Command::new(&self.exe)
+            .arg("--config")
+            .arg(&self.config)
+            .args(role.args())
+            .args([
+                "--run",
+                &self.run,
+                "--domain",
+                &self.domain,
+                "--seed",
+                &self.seed.to_string(),
+            ])
+            .arg("--policies")
+            .arg(&self.policies)
+            .arg("--out")
+            .arg(&self.dir)
+            .args(self.interactive.then_some("--interactive"))
+            .args(&pace)
+            .stdin(Stdio::null())
+            .spawn()
+            .with_context(|| format!("starting the {} process", role.name()))
+    }
+}
+
 /// The children and what became of them.
 struct Children {
     children: Vec<(NodeRole, Child)>,
+    recipe: Recipe,
+    restarts: Vec<NodeRole>,
 }
 
 impl Children {
@@ -145,43 +196,56 @@ impl Children {
         dir: &Path,
     ) -> anyhow::Result<Self> {
         let exe = std::env::current_exe().context("finding the auc executable")?;
-        let mut children = Vec::new();
+        let mut started = Self {
+            children: Vec::new(),
+            recipe: Recipe {
+                exe,
+                config: config.to_path_buf(),
+                run: run.into(),
+                domain: args.domain.clone(),
+                seed,
+                policies: args.policies.clone(),
+                dir: dir.to_path_buf(),
+                interactive: args.interactive(),
+                pace: args.pace(),
+            },
+            restarts: Vec::new(),
+        };
         for role in NodeRole::of(args) {
-            let pace = match (role, args.pace()) {
-                (NodeRole::Sim, Some(p)) => vec!["--pace".to_string(), p.to_string()],
-                _ => Vec::new(),
-            };
-            let child = std::process::Command::new(&exe)
-                .arg("--config")
-                .arg(config)
-                .args(role.args())
-                .args([
-                    "--run",
-                    run,
-                    "--domain",
-                    &args.domain,
-                    "--seed",
-                    &seed.to_string(),
-                ])
-                .arg("--policies")
-                .arg(&args.policies)
-                .arg("--out")
-                .arg(dir)
-                .args(args.interactive().then_some("--interactive"))
-                .args(&pace)
-                .stdin(Stdio::null())
-                .spawn()
-                .with_context(|| format!("starting the {} process", role.name()));
-            match child {
-                Ok(child) => children.push((role, child)),
+            match started.recipe.start(role) {
+                Ok(child) => started.children.push((role, child)),
                 Err(e) => {
-                    let mut started = Self { children };
                     started.kill();
                     return Err(e);
                 }
             }
         }
-        Ok(Self { children })
+        Ok(started)
+    }
+
+    /// Restarts a learner that died (not one that was interrupted or exited with an error it
+    /// reported): its stale iceoryx2 resources are removed and it is started again with the
+    /// same command line, at most [`RESTARTS`] times. Returns what it did, for the log.
+    fn restart_dead_learner(&mut self) -> anyhow::Result<Option<String>> {
+        let Some(i) = self.children.iter_mut().position(|(role, child)| {
+            *role == NodeRole::Learner
+                && matches!(child.try_wait(), Ok(Some(status)) if status.code().is_none())
+        }) else {
+            return Ok(None);
+        };
+        let status = self.children[i].1.try_wait()?;
+        if self.restarts.len() >= RESTARTS {
+            return Ok(None);
+        }
+        remove_dead_nodes::<ipc::Service>(&self.recipe.run)?;
+        let child = self.recipe.start(NodeRole::Learner)?;
+        self.children[i].1 = child;
+        self.restarts.push(NodeRole::Learner);
+        Ok(Some(format!(
+            "the learner process died ({}); restarted it ({} of {RESTARTS})",
+            status.map_or("?".into(), |s| s.to_string()),
+            self.restarts.len()
+        )))
     }
 
     /// The first child that has exited with a failure, by name and status, and whether it was
@@ -281,6 +345,17 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
             let (children, watching) = (children.clone(), watching.clone());
             std::thread::spawn(move || {
                 while watching.load(std::sync::atomic::Ordering::Relaxed) {
+                    let restarted = children.lock().ok().map(|mut c| c.restart_dead_learner());
+                    match restarted {
+                        Some(Ok(Some(line))) => eprintln!("auc: {line}"),
+                        Some(Err(e)) => {
+                            if let Ok(mut f) = failure.lock() {
+                                *f = Some((format!("restarting the learner: {e:#}"), false));
+                            }
+                            return;
+                        }
+                        _ => {}
+                    }
                     let failed = children.lock().ok().and_then(|mut c| c.failed());
                     if let Some(message) = failed {
                         if let Ok(mut f) = failure.lock() {

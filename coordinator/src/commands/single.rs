@@ -77,7 +77,8 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         .awaiting_references(args.simulated_user());
     // The learner publishes its first reference as it starts: every subscriber is in place by
     // then.
-    let mut learner = pipeline::learner_node(config, &setup, (&dir, args.interactive()), &link)?;
+    let mut learner =
+        pipeline::learner_node(config, &setup, (&dir, args.interactive(), false), &link)?;
     let mut nodes: Vec<&mut dyn PipelineNode> =
         vec![&mut driver, &mut sim, &mut controller, &mut learner];
     if let Some(user) = &mut user {
