@@ -480,28 +480,9 @@ impl TrackingConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use auc_ipc::message::{MAX_OBSERVATION, MAX_PDPS};
 
     fn state(time: f64, measured: &[f64], observation: &[f64]) -> SimState {
-        let mut s = SimState {
-            run_id: 1,
-            episode: 0,
-            step: 0,
-            time,
-            observation_len: observation.len() as u32,
-            pdp_len: measured.len() as u32,
-            observation: [0.0; MAX_OBSERVATION],
-            measured_pdps: [0.0; MAX_PDPS],
-            applied_pdps: [0.0; MAX_PDPS],
-            reward: 0.0,
-            min_agent_distance: 1.0,
-            min_obstacle_distance: 1.0,
-            collisions: 0,
-            done: 0,
-        };
-        s.observation[..observation.len()].copy_from_slice(observation);
-        s.measured_pdps[..measured.len()].copy_from_slice(measured);
-        s
+        SimState::new(1, (0, 0, time), observation, (measured, measured)).unwrap()
     }
 
     fn swarm(adapted: [bool; 3]) -> SwarmMrac {

@@ -5,7 +5,7 @@
 use auc_controller::sac::policy::Policy;
 use auc_controller::schedule::Segment;
 use auc_controller::tracking::{Tracking, VelocityMrac, VelocitySettings};
-use auc_ipc::message::{MAX_OBSERVATION, MAX_PDPS, SimState};
+use auc_ipc::message::SimState;
 
 fn walker() -> (Policy, usize, usize) {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../policies/walker-walk");
@@ -15,24 +15,7 @@ fn walker() -> (Policy, usize, usize) {
 }
 
 fn state(time: f64, speed: f64, obs_dim: usize) -> SimState {
-    let mut s = SimState {
-        run_id: 1,
-        episode: 0,
-        step: 0,
-        time,
-        observation_len: obs_dim as u32,
-        pdp_len: 1,
-        observation: [0.0; MAX_OBSERVATION],
-        measured_pdps: [0.0; MAX_PDPS],
-        applied_pdps: [0.0; MAX_PDPS],
-        reward: 0.0,
-        min_agent_distance: 1e9,
-        min_obstacle_distance: 1e9,
-        collisions: 0,
-        done: 0,
-    };
-    s.measured_pdps[0] = speed;
-    s
+    SimState::new(1, (0, 0, time), &vec![0.0; obs_dim], (&[speed], &[speed])).unwrap()
 }
 
 fn settings(adapt: bool) -> VelocitySettings {

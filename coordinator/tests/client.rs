@@ -177,18 +177,23 @@ fn a_client_attached_mid_run_moves_the_next_reference_the_way_it_said() {
     assert!(!gone.status.success() && stderr(&gone).contains("no running pipeline"));
 }
 
-fn step_now(scratch: &Scratch, id: &str) -> u64 {
+/// `(episode, step)` of run `id` now, from `auc client --status`.
+fn where_now(scratch: &Scratch, id: &str) -> (u64, u64) {
     let status = scratch.auc(&["client", "--run", id, "--status"]);
     assert!(status.status.success(), "{}", stderr(&status));
     let text = String::from_utf8_lossy(&status.stdout).into_owned();
-    text.split("step ")
-        .nth(1)
-        .unwrap()
-        .split_whitespace()
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap()
+    let after = |key: &str| -> u64 {
+        text.split(key)
+            .nth(1)
+            .and_then(|t| t.split_whitespace().next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no {key:?} in {text}"))
+    };
+    (after("episode "), after("step "))
+}
+
+fn step_now(scratch: &Scratch, id: &str) -> u64 {
+    where_now(scratch, id).1
 }
 
 #[test]
@@ -322,7 +327,7 @@ fn a_learner_killed_mid_run_is_restarted_and_the_run_ends_as_an_undisturbed_one(
     let (run, dir) = scratch.start(&["--episodes", "3", "--seed", "4", "--pace", "8"]);
     let id = scratch.run_id(&dir);
     // Into the second episode, then kill -9 the learner.
-    while results_episode(&scratch, &id) < 1 {
+    while where_now(&scratch, &id).0 < 1 {
         std::thread::sleep(Duration::from_millis(100));
     }
     let pid = child_pid(&id, "learner");
@@ -346,17 +351,6 @@ fn a_learner_killed_mid_run_is_restarted_and_the_run_ends_as_an_undisturbed_one(
         assert!(a == b, "{file} differs from the undisturbed run's");
     }
     assert_eq!(shm_files(&id), Vec::<String>::new());
-}
-
-/// The episode run `id` is in now.
-fn results_episode(scratch: &Scratch, id: &str) -> u64 {
-    let status = scratch.auc(&["client", "--run", id, "--status"]);
-    let text = String::from_utf8_lossy(&status.stdout).into_owned();
-    text.split("episode ")
-        .nth(1)
-        .and_then(|t| t.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or(0)
 }
 
 #[test]

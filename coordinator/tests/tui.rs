@@ -6,33 +6,14 @@
 
 use auc_coordinator::tui::{View, draw, key};
 use auc_dm_assets::SwarmLayout;
-use auc_ipc::message::{MAX_KNOTS, MAX_OBSERVATION, MAX_PDPS, Reference, Said, SimState};
+use auc_ipc::message::{MAX_KNOTS, MAX_PDPS, Reference, Said, SimState};
 use auc_ipc::pdp::swarm;
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 use ratatui::crossterm::event::KeyCode;
 
 fn state(episode: u32, step: u32, time: f64, observation: &[f64], applied: &[f64]) -> SimState {
-    let mut s = SimState {
-        run_id: 1,
-        episode,
-        step,
-        time,
-        observation_len: observation.len() as u32,
-        pdp_len: applied.len() as u32,
-        observation: [0.0; MAX_OBSERVATION],
-        measured_pdps: [0.0; MAX_PDPS],
-        applied_pdps: [0.0; MAX_PDPS],
-        reward: 0.0,
-        min_agent_distance: 1.0,
-        min_obstacle_distance: 1.0,
-        collisions: 0,
-        done: 0,
-    };
-    s.observation[..observation.len()].copy_from_slice(observation);
-    s.applied_pdps[..applied.len()].copy_from_slice(applied);
-    s.measured_pdps[..applied.len()].copy_from_slice(applied);
-    s
+    SimState::new(1, (episode, step, time), observation, (applied, applied)).unwrap()
 }
 
 fn reference(version: u64, duration: f64, means: &[f64]) -> Reference {

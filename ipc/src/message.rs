@@ -340,6 +340,35 @@ pub struct SimState {
 }
 
 impl SimState {
+    /// A state of run `run_id` at `(episode, step, time)` with `observation` and the PDPs
+    /// `(measured, applied)`; no reward, clearances of 1 m, no collision, not done.
+    ///
+    /// # Errors
+    /// [`MessageError::Length`] for vectors past their capacity.
+    pub fn new(
+        run_id: u64,
+        (episode, step, time): (u32, u32, f64),
+        observation: &[f64],
+        (measured, applied): (&[f64], &[f64]),
+    ) -> Result<Self, MessageError> {
+        Ok(Self {
+            run_id,
+            episode,
+            step,
+            time,
+            observation_len: observation.len() as u32,
+            pdp_len: applied.len() as u32,
+            observation: fill::<MAX_OBSERVATION>("observation", observation)?,
+            measured_pdps: fill::<MAX_PDPS>("measured_pdps", measured)?,
+            applied_pdps: fill::<MAX_PDPS>("applied_pdps", applied)?,
+            reward: 0.0,
+            min_agent_distance: 1.0,
+            min_obstacle_distance: 1.0,
+            collisions: 0,
+            done: 0,
+        })
+    }
+
     /// The observation in use.
     pub fn observation(&self) -> &[f64] {
         &self.observation[..(self.observation_len as usize).min(MAX_OBSERVATION)]
