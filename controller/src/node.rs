@@ -44,6 +44,8 @@ pub struct ControllerNode<S: Service> {
     /// A state that came before any reference (between processes, the learner's first may
     /// still be on its way): answered once one is in.
     early: Option<SimState>,
+    /// The last command sent.
+    answered: Option<Command>,
     refused: u64,
 }
 
@@ -89,6 +91,7 @@ impl<S: Service> ControllerNode<S> {
             latest: None,
             episode: None,
             early: None,
+            answered: None,
             refused: 0,
         })
     }
@@ -127,6 +130,17 @@ impl<S: Service> ControllerNode<S> {
             return Ok(());
         }
         if state.done == 1 {
+            return Ok(());
+        }
+        // A state answered already (a restarted simulator publishes its episode again): the
+        // last one gets the same command again, the tracking untouched; earlier ones nothing.
+        if let Some(answer) = self.answered
+            && answer.episode == state.episode
+            && state.step <= answer.step
+        {
+            if state.step == answer.step {
+                self.commands.send(answer).map_err(link_error)?;
+            }
             return Ok(());
         }
         if self.episode.as_ref().map(|e| e.0) != Some(state.episode) {
@@ -169,6 +183,7 @@ impl<S: Service> ControllerNode<S> {
             pdps: fill::<MAX_PDPS>("pdps", &pdps).map_err(|e| NodeError::new("controller", e))?,
         };
         self.commands.send(command).map_err(link_error)?;
+        self.answered = Some(command);
         Ok(())
     }
 }
@@ -188,9 +203,12 @@ impl<S: Service> PipelineNode for ControllerNode<S> {
         while let Some(reference) = self.references.receive().map_err(link_error)? {
             worked = true;
             let newer = self.latest.is_none_or(|l| reference.version > l.version);
+            let again = self.latest == Some(reference);
             if reference.validate(&self.expect()).is_ok() && newer {
                 self.latest = Some(reference);
-            } else {
+            } else if !again {
+                // The latest again is no news (iceoryx2 hands the latest to a subscriber as
+                // connections change); anything else not newer is refused.
                 self.refused += 1;
             }
         }

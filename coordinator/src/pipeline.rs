@@ -122,6 +122,8 @@ pub struct EpisodeDriver<'a, S: Service> {
     last_episode: Option<(Reference, Vec<crate::report::Shown>)>,
     /// What the episode under way showed, state by state.
     shown: Vec<crate::report::Shown>,
+    /// The last state taken in: episode and step.
+    seen: Option<(u32, u32)>,
     /// The measured PDPs as the user perceives them, state by state.
     perceived: Vec<Vec<f64>>,
     perception: Perception,
@@ -191,6 +193,14 @@ impl<'a, S: Service> EpisodeDriver<'a, S> {
         if s.episode != current.episode {
             return;
         }
+        // A state seen already (a restarted simulator publishes its episode again).
+        if self
+            .seen
+            .is_some_and(|(e, step)| e == s.episode && s.step <= step)
+        {
+            return;
+        }
+        self.seen = Some((s.episode, s.step));
         if s.step == 0 {
             self.perception = Perception::default();
         }
@@ -613,6 +623,7 @@ pub fn driver<'a, S: Service>(
         flying: None,
         last_episode: None,
         shown: Vec::new(),
+        seen: None,
         perceived: Vec::new(),
         perception: Perception::default(),
         current: None,

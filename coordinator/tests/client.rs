@@ -310,9 +310,10 @@ fn child_pid(id: &str, role: &str) -> String {
     }
 }
 
-#[test]
-fn a_learner_killed_mid_run_is_restarted_and_the_run_ends_as_an_undisturbed_one() {
-    let scratch = Scratch::new("kill-learner");
+/// Kills `role` of a 3-episode run of seed 4 in its second episode and checks that the run
+/// ends as an undisturbed `auc single` of the same seed, byte for byte.
+fn killed_mid_run_ends_as_undisturbed(role: &str) {
+    let scratch = Scratch::new(&format!("kill-{}", role.replace(' ', "-")));
     let calm = scratch.0.join("calm");
     let undisturbed = scratch.auc(&[
         "single",
@@ -326,11 +327,10 @@ fn a_learner_killed_mid_run_is_restarted_and_the_run_ends_as_an_undisturbed_one(
     assert!(undisturbed.status.success(), "{}", stderr(&undisturbed));
     let (run, dir) = scratch.start(&["--episodes", "3", "--seed", "4", "--pace", "8"]);
     let id = scratch.run_id(&dir);
-    // Into the second episode, then kill -9 the learner.
     while where_now(&scratch, &id).0 < 1 {
         std::thread::sleep(Duration::from_millis(100));
     }
-    let pid = child_pid(&id, "learner");
+    let pid = child_pid(&id, role);
     assert!(
         Command::new("kill")
             .args(["-9", &pid])
@@ -341,25 +341,42 @@ fn a_learner_killed_mid_run_is_restarted_and_the_run_ends_as_an_undisturbed_one(
     let ended = finish(run);
     let err = String::from_utf8_lossy(&ended.stderr).into_owned();
     assert!(ended.status.success(), "{err}");
-    assert!(err.contains("the learner process died"), "{err}");
+    let name = role.split_whitespace().next().unwrap();
+    assert!(err.contains(&format!("the {name} process died")), "{err}");
     // Nothing acknowledged is lost, nothing is taken twice: the same log, the same figures.
-    for file in ["results.json", "feedback.jsonl", "reference.json"] {
+    for file in [
+        "results.json",
+        "feedback.jsonl",
+        "reference.json",
+        "report.md",
+    ] {
         let (a, b) = (
             std::fs::read(calm.join(file)).unwrap(),
             std::fs::read(dir.join(file)).unwrap(),
         );
-        assert!(a == b, "{file} differs from the undisturbed run's");
+        assert!(a == b, "{role}: {file} differs from the undisturbed run's");
     }
     assert_eq!(shm_files(&id), Vec::<String>::new());
 }
 
 #[test]
-fn a_simulator_killed_mid_run_ends_the_run_with_an_error_naming_it() {
-    let scratch = Scratch::new("kill-sim");
+fn a_learner_killed_mid_run_is_restarted_and_the_run_ends_as_an_undisturbed_one() {
+    killed_mid_run_ends_as_undisturbed("learner");
+}
+
+#[test]
+fn a_simulator_killed_mid_run_is_restarted_from_its_journal_and_the_run_ends_as_an_undisturbed_one()
+{
+    killed_mid_run_ends_as_undisturbed("sim run");
+}
+
+#[test]
+fn a_controller_killed_mid_run_ends_the_run_with_an_error_naming_it() {
+    let scratch = Scratch::new("kill-controller");
     let (run, dir) = scratch.start(&["--episodes", "2", "--pace", "4"]);
     let id = scratch.run_id(&dir);
     let _ = step_now(&scratch, &id);
-    let pid = child_pid(&id, "sim run");
+    let pid = child_pid(&id, "controller");
     assert!(
         Command::new("kill")
             .args(["-9", &pid])
@@ -370,6 +387,6 @@ fn a_simulator_killed_mid_run_ends_the_run_with_an_error_naming_it() {
     let ended = finish(run);
     let err = String::from_utf8_lossy(&ended.stderr).into_owned();
     assert!(!ended.status.success());
-    assert!(err.contains("the sim process failed"), "{err}");
+    assert!(err.contains("the controller process failed"), "{err}");
     assert_eq!(shm_files(&id), Vec::<String>::new());
 }

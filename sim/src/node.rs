@@ -55,6 +55,18 @@ pub struct SimNode<S: Service> {
     last: Option<SimState>,
     control_sequence: u64,
     refusals: Refusals,
+    /// Where every start and applied command is written, so that a restarted simulator can
+    /// replay its episode to the step where the one that died stopped.
+    journal: Option<std::fs::File>,
+}
+
+/// One line of the simulator's journal.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+enum Entry {
+    /// An episode started: episode, seed, the control's sequence number.
+    Start(u32, u64, u64),
+    /// A command applied: the step it answered, the action, the PDPs applied.
+    Step(u32, Vec<f64>, Vec<f64>),
 }
 
 impl<S: Service> std::fmt::Debug for SimNode<S> {
@@ -99,6 +111,7 @@ impl<S: Service> SimNode<S> {
             last: None,
             control_sequence: 0,
             refusals: Refusals::default(),
+            journal: None,
         })
     }
 
@@ -118,6 +131,95 @@ impl<S: Service> SimNode<S> {
         }
         self.pace = pace.map(|p| (p, None));
         Ok(self)
+    }
+
+    /// Keeps a journal in `path`. Where it exists already, this node is a restart of one that
+    /// died: it replays the journal's last episode (the same resets and steps, so the same
+    /// state to the bit), publishes where that node stood, and goes on from there.
+    ///
+    /// # Errors
+    /// A journal that cannot be read, replayed or written.
+    pub fn with_journal(mut self, path: &std::path::Path) -> Result<Self, NodeError> {
+        let fail = |e: &dyn std::fmt::Display| {
+            NodeError::new("sim", format!("journal {}: {e}", path.display()))
+        };
+        if path.exists() {
+            let text = std::fs::read_to_string(path).map_err(|e| fail(&e))?;
+            // Complete lines only: a torn last line is a command that was never applied.
+            let entries: Vec<Entry> = text
+                .lines()
+                .filter_map(|l| serde_json::from_str(l).ok())
+                .collect();
+            self.replay(&entries)?;
+        }
+        if let Some(folder) = path.parent() {
+            std::fs::create_dir_all(folder).map_err(|e| fail(&e))?;
+        }
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| fail(&e))?;
+        self.journal = Some(file);
+        Ok(self)
+    }
+
+    /// Replays the last episode of `entries`, then publishes its states again (the others take
+    /// a state they have seen already as the same one).
+    fn replay(&mut self, entries: &[Entry]) -> Result<(), NodeError> {
+        let Some(start) = entries.iter().rposition(|e| matches!(e, Entry::Start(..))) else {
+            return Ok(());
+        };
+        let Entry::Start(episode, seed, sequence) = entries[start] else {
+            return Ok(());
+        };
+        self.control_sequence = sequence + 1;
+        let observation = self
+            .env
+            .reset(seed)
+            .map_err(|e| NodeError::new("sim", format!("replaying episode {episode}: {e}")))?;
+        let applied = auc_ipc::pdp::defaults(&self.specs);
+        let mut states = vec![
+            self.state((episode, 0), &observation, &applied, None)
+                .map_err(|e| NodeError::new("sim", e))?,
+        ];
+        for entry in &entries[start + 1..] {
+            let Entry::Step(step, action, pdps) = entry else {
+                continue;
+            };
+            let outcome = self
+                .env
+                .step(action)
+                .map_err(|e| NodeError::new("sim", format!("replaying step {step}: {e}")))?;
+            states.push(
+                self.state(
+                    (episode, step + 1),
+                    &outcome.observation,
+                    pdps,
+                    Some(&outcome),
+                )
+                .map_err(|e| NodeError::new("sim", e))?,
+            );
+        }
+        // The whole episode again: what the one that died published last may have gone with
+        // its memory before everyone read it; each receiver keeps the first copy of a step.
+        for state in states {
+            self.publish(state)?;
+        }
+        let now = self.last.map_or(0.0, |s| s.time);
+        self.anchor(now);
+        Ok(())
+    }
+
+    fn write(&mut self, entry: &Entry) -> Result<(), NodeError> {
+        let Some(file) = &mut self.journal else {
+            return Ok(());
+        };
+        let mut line = serde_json::to_string(entry)
+            .map_err(|e| NodeError::new("sim", format!("journal: {e}")))?;
+        line.push('\n');
+        std::io::Write::write_all(file, line.as_bytes())
+            .map_err(|e| NodeError::new("sim", format!("writing its journal: {e}")))
     }
 
     /// Sets the pace's clock: episode time `time` is due now.
@@ -225,6 +327,9 @@ impl<S: Service> SimNode<S> {
     fn handle_control(&mut self, control: Control) -> Result<Option<Progress>, NodeError> {
         let kind = match control.validate(self.run_id) {
             Ok(kind) if control.sequence >= self.control_sequence => kind,
+            // The last control again (a restarted simulator is handed the latest as it joins):
+            // already done.
+            Ok(_) if control.sequence + 1 == self.control_sequence => return Ok(None),
             _ => {
                 self.refusals.control += 1;
                 return Ok(None);
@@ -233,6 +338,11 @@ impl<S: Service> SimNode<S> {
         self.control_sequence = control.sequence + 1;
         match kind {
             ControlKind::Start | ControlKind::Reset => {
+                self.write(&Entry::Start(
+                    control.episode,
+                    control.seed,
+                    control.sequence,
+                ))?;
                 self.start(control.episode, control.seed)?;
                 self.anchor(0.0);
             }
@@ -248,6 +358,14 @@ impl<S: Service> SimNode<S> {
     }
 
     fn handle_command(&mut self, command: Command) -> Result<(), NodeError> {
+        // The command for the step just taken, again (a controller answering a restarted
+        // simulator's replayed states): already applied.
+        if let Some(last) = self.last
+            && command.episode == last.episode
+            && command.step + 1 == last.step
+        {
+            return Ok(());
+        }
         let Phase::Awaiting { episode, step } = self.phase else {
             self.refusals.out_of_step += 1;
             return Ok(());
@@ -263,6 +381,11 @@ impl<S: Service> SimNode<S> {
         self.hold_until(f64::from(step + 1) * self.env.spec().control_timestep);
         match self.env.step(command.action()) {
             Ok(outcome) => {
+                self.write(&Entry::Step(
+                    step,
+                    command.action().to_vec(),
+                    command.pdps().to_vec(),
+                ))?;
                 let state = self
                     .state(
                         (episode, step + 1),

@@ -66,6 +66,8 @@ pub struct UserNode<S: Service> {
     episode: Option<u32>,
     /// The measured PDPs as perceived so far this episode.
     perceived: Perception,
+    /// The last step of the episode it has watched.
+    last_step: Option<u32>,
     sequence: u64,
     refused: u64,
 }
@@ -114,6 +116,7 @@ impl<S: Service> UserNode<S> {
             domain,
             episode: None,
             perceived: Perception::default(),
+            last_step: None,
             sequence: 0,
             refused: 0,
         })
@@ -179,7 +182,13 @@ impl<S: Service> UserNode<S> {
             self.episode = Some(state.episode);
             self.teacher.start_episode();
             self.perceived = Perception::default();
+            self.last_step = None;
         }
+        // A state seen already (a restarted simulator publishes where it stood again).
+        if self.last_step.is_some_and(|s| state.step <= s) {
+            return Ok(());
+        }
+        self.last_step = Some(state.step);
         if state.done == 1 {
             let end =
                 Feedback::end_of_episode(self.run_id, (self.source, self.sequence), state.episode);

@@ -96,7 +96,9 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
     let hello = link.outbox(&HELLO)?;
     let refused = match role {
         NodeRole::Sim => {
-            let mut node = pipeline::sim_node(config, &setup, &link)?.with_pace(args.pace)?;
+            let mut node = pipeline::sim_node(config, &setup, &link)?
+                .with_pace(args.pace)?
+                .with_journal(&args.out.join("nodes").join("sim.journal"))?;
             let wakeups = node.take_wakeups();
             hello.send(Hello::new(role.role(), RUN_ID))?;
             run_process(&mut node, &wakeups, TICK)?;
@@ -134,7 +136,7 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
     Ok(())
 }
 
-/// How many times a run restarts its learner before a death ends the run.
+/// How many times a run restarts its learner or simulator before a death ends the run.
 const RESTARTS: usize = 3;
 
 /// How the children are started: the same command line for a restart.
@@ -223,26 +225,29 @@ impl Children {
         Ok(started)
     }
 
-    /// Restarts a learner that died (not one that was interrupted or exited with an error it
-    /// reported): its stale iceoryx2 resources are removed and it is started again with the
-    /// same command line, at most [`RESTARTS`] times. Returns what it did, for the log.
-    fn restart_dead_learner(&mut self) -> anyhow::Result<Option<String>> {
+    /// Restarts a learner or a simulator that died of a signal (not one that was interrupted
+    /// or exited with an error it reported): its stale iceoryx2 resources are removed and it is
+    /// started again with the same command line, at most [`RESTARTS`] times in a run. Returns
+    /// what it did, for the log.
+    fn restart_dead(&mut self) -> anyhow::Result<Option<String>> {
         let Some(i) = self.children.iter_mut().position(|(role, child)| {
-            *role == NodeRole::Learner
+            matches!(role, NodeRole::Learner | NodeRole::Sim)
                 && matches!(child.try_wait(), Ok(Some(status)) if status.code().is_none())
         }) else {
             return Ok(None);
         };
+        let role = self.children[i].0;
         let status = self.children[i].1.try_wait()?;
         if self.restarts.len() >= RESTARTS {
             return Ok(None);
         }
         remove_dead_nodes::<ipc::Service>(&self.recipe.run)?;
-        let child = self.recipe.start(NodeRole::Learner)?;
+        let child = self.recipe.start(role)?;
         self.children[i].1 = child;
-        self.restarts.push(NodeRole::Learner);
+        self.restarts.push(role);
         Ok(Some(format!(
-            "the learner process died ({}); restarted it ({} of {RESTARTS})",
+            "the {} process died ({}); restarted it ({} of {RESTARTS} restarts)",
+            role.name(),
             status.map_or("?".into(), |s| s.to_string()),
             self.restarts.len()
         )))
@@ -345,12 +350,12 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
             let (children, watching) = (children.clone(), watching.clone());
             std::thread::spawn(move || {
                 while watching.load(std::sync::atomic::Ordering::Relaxed) {
-                    let restarted = children.lock().ok().map(|mut c| c.restart_dead_learner());
+                    let restarted = children.lock().ok().map(|mut c| c.restart_dead());
                     match restarted {
                         Some(Ok(Some(line))) => eprintln!("auc: {line}"),
                         Some(Err(e)) => {
                             if let Ok(mut f) = failure.lock() {
-                                *f = Some((format!("restarting the learner: {e:#}"), false));
+                                *f = Some((format!("restarting a node: {e:#}"), false));
                             }
                             return;
                         }
