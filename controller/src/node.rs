@@ -46,6 +46,10 @@ pub struct ControllerNode<S: Service> {
     early: Option<SimState>,
     /// The last command sent.
     answered: Option<Command>,
+    journal: Option<std::fs::File>,
+    /// A restart's states to answer again before going on, and whether it is doing so.
+    replay: Vec<SimState>,
+    replaying: bool,
     refused: u64,
 }
 
@@ -92,6 +96,9 @@ impl<S: Service> ControllerNode<S> {
             episode: None,
             early: None,
             answered: None,
+            journal: None,
+            replay: Vec::new(),
+            replaying: false,
             refused: 0,
         })
     }
@@ -168,6 +175,7 @@ impl<S: Service> ControllerNode<S> {
             .or(segments.last())
             .cloned()
             .ok_or_else(|| NodeError::new("controller", "the reference has no segment"))?;
+        self.journal_state(state)?;
         let (action, pdps) = self
             .tracking
             .act(state, &segment)
@@ -182,10 +190,101 @@ impl<S: Service> ControllerNode<S> {
                 .map_err(|e| NodeError::new("controller", e))?,
             pdps: fill::<MAX_PDPS>("pdps", &pdps).map_err(|e| NodeError::new("controller", e))?,
         };
-        self.commands.send(command).map_err(link_error)?;
         self.answered = Some(command);
+        if self.replaying {
+            return Ok(());
+        }
+        self.commands.send(command).map_err(link_error)?;
         Ok(())
     }
+
+    /// Keeps a journal of the states it answers in `path`. Where it exists already, this node
+    /// is a restart of one that died: once the reference is in, it answers the journal's last
+    /// episode again without sending (the same tracking state, to the bit), and goes on.
+    ///
+    /// # Errors
+    /// A journal that cannot be read or written.
+    pub fn with_journal(mut self, path: &std::path::Path) -> Result<Self, NodeError> {
+        let fail = |e: &dyn std::fmt::Display| {
+            NodeError::new("controller", format!("journal {}: {e}", path.display()))
+        };
+        if path.exists() {
+            let text = std::fs::read_to_string(path).map_err(|e| fail(&e))?;
+            let entries: Vec<Journaled> = text
+                .lines()
+                .filter_map(|l| serde_json::from_str(l).ok())
+                .collect();
+            if let Some(last) = entries.last() {
+                let episode = last.episode;
+                for e in entries.iter().filter(|e| e.episode == episode) {
+                    let state = SimState::new(
+                        self.run_id,
+                        (e.episode, e.step, e.time),
+                        &e.observation,
+                        (&e.measured, &e.applied),
+                    )
+                    .map_err(|e| fail(&e))?;
+                    self.replay.push(state);
+                }
+            }
+        }
+        if let Some(folder) = path.parent() {
+            std::fs::create_dir_all(folder).map_err(|e| fail(&e))?;
+        }
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| fail(&e))?;
+        self.journal = Some(file);
+        Ok(self)
+    }
+
+    fn journal_state(&mut self, state: &SimState) -> Result<(), NodeError> {
+        let Some(file) = &mut self.journal else {
+            return Ok(());
+        };
+        if self.replaying {
+            return Ok(());
+        }
+        let entry = Journaled {
+            episode: state.episode,
+            step: state.step,
+            time: state.time,
+            observation: state.observation().to_vec(),
+            measured: state.measured_pdps().to_vec(),
+            applied: state.applied_pdps().to_vec(),
+        };
+        let mut line = serde_json::to_string(&entry)
+            .map_err(|e| NodeError::new("controller", format!("journal: {e}")))?;
+        line.push('\n');
+        std::io::Write::write_all(file, line.as_bytes())
+            .map_err(|e| NodeError::new("controller", format!("writing its journal: {e}")))
+    }
+
+    /// Answers the journal's states (a restart), once the reference is in.
+    fn catch_up(&mut self) -> Result<(), NodeError> {
+        if self.replay.is_empty() || self.latest.is_none() {
+            return Ok(());
+        }
+        self.replaying = true;
+        for state in std::mem::take(&mut self.replay) {
+            self.command(&state)?;
+        }
+        self.replaying = false;
+        Ok(())
+    }
+}
+
+/// One state of the controller's journal.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct Journaled {
+    episode: u32,
+    step: u32,
+    time: f64,
+    observation: Vec<f64>,
+    measured: Vec<f64>,
+    applied: Vec<f64>,
 }
 
 impl<S: Service> PipelineNode for ControllerNode<S> {
@@ -212,6 +311,7 @@ impl<S: Service> PipelineNode for ControllerNode<S> {
                 self.refused += 1;
             }
         }
+        self.catch_up()?;
         if self.latest.is_some()
             && let Some(state) = self.early.take()
         {

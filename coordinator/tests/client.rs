@@ -312,20 +312,28 @@ fn child_pid(id: &str, role: &str) -> String {
 
 /// Kills `role` of a 3-episode run of seed 4 in its second episode and checks that the run
 /// ends as an undisturbed `auc single` of the same seed, byte for byte.
-fn killed_mid_run_ends_as_undisturbed(role: &str) {
+fn killed_mid_run_ends_as_undisturbed(role: &str, (domain, episodes): (&str, &str)) {
     let scratch = Scratch::new(&format!("kill-{}", role.replace(' ', "-")));
     let calm = scratch.0.join("calm");
-    let undisturbed = scratch.auc(&[
-        "single",
+    let policies = concat!(env!("CARGO_MANIFEST_DIR"), "/../policies");
+    let common = [
+        "--domain",
+        domain,
         "--episodes",
-        "3",
+        episodes,
         "--seed",
         "4",
-        "--out",
-        calm.to_str().unwrap(),
-    ]);
+        "--policies",
+        policies,
+    ];
+    let mut single = vec!["single"];
+    single.extend_from_slice(&common);
+    single.extend_from_slice(&["--out", calm.to_str().unwrap()]);
+    let undisturbed = scratch.auc(&single);
     assert!(undisturbed.status.success(), "{}", stderr(&undisturbed));
-    let (run, dir) = scratch.start(&["--episodes", "3", "--seed", "4", "--pace", "8"]);
+    let mut run_args = common.to_vec();
+    run_args.extend_from_slice(&["--pace", "8"]);
+    let (run, dir) = scratch.start(&run_args);
     let id = scratch.run_id(&dir);
     while where_now(&scratch, &id).0 < 1 {
         std::thread::sleep(Duration::from_millis(100));
@@ -361,22 +369,29 @@ fn killed_mid_run_ends_as_undisturbed(role: &str) {
 
 #[test]
 fn a_learner_killed_mid_run_is_restarted_and_the_run_ends_as_an_undisturbed_one() {
-    killed_mid_run_ends_as_undisturbed("learner");
+    killed_mid_run_ends_as_undisturbed("learner", ("drone-swarm", "3"));
 }
 
 #[test]
 fn a_simulator_killed_mid_run_is_restarted_from_its_journal_and_the_run_ends_as_an_undisturbed_one()
 {
-    killed_mid_run_ends_as_undisturbed("sim run");
+    killed_mid_run_ends_as_undisturbed("sim run", ("drone-swarm", "3"));
 }
 
 #[test]
-fn a_controller_killed_mid_run_ends_the_run_with_an_error_naming_it() {
-    let scratch = Scratch::new("kill-controller");
+fn a_controller_killed_mid_run_is_restarted_from_its_journal_with_the_same_gains() {
+    // The walker's velocity loop adapts: a controller restarted without its journal would
+    // command differently from then on.
+    killed_mid_run_ends_as_undisturbed("controller", ("walker-walk", "2"));
+}
+
+#[test]
+fn a_user_killed_mid_run_ends_the_run_with_an_error_naming_it() {
+    let scratch = Scratch::new("kill-user");
     let (run, dir) = scratch.start(&["--episodes", "2", "--pace", "4"]);
     let id = scratch.run_id(&dir);
     let _ = step_now(&scratch, &id);
-    let pid = child_pid(&id, "controller");
+    let pid = child_pid(&id, "user");
     assert!(
         Command::new("kill")
             .args(["-9", &pid])
@@ -387,6 +402,6 @@ fn a_controller_killed_mid_run_ends_the_run_with_an_error_naming_it() {
     let ended = finish(run);
     let err = String::from_utf8_lossy(&ended.stderr).into_owned();
     assert!(!ended.status.success());
-    assert!(err.contains("the controller process failed"), "{err}");
+    assert!(err.contains("the user process failed"), "{err}");
     assert_eq!(shm_files(&id), Vec::<String>::new());
 }

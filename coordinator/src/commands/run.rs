@@ -106,7 +106,8 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
             r.control + r.command + r.out_of_step
         }
         NodeRole::Controller => {
-            let mut node = pipeline::controller_node(&setup, &link)?;
+            let mut node = pipeline::controller_node(&setup, &link)?
+                .with_journal(&args.out.join("nodes").join("controller.journal"))?;
             let wakeups = node.take_wakeups();
             hello.send(Hello::new(role.role(), RUN_ID))?;
             run_process(&mut node, &wakeups, TICK)?;
@@ -225,14 +226,16 @@ impl Children {
         Ok(started)
     }
 
-    /// Restarts a learner or a simulator that died of a signal (not one that was interrupted
+    /// Restarts a learner, simulator or controller that died of a signal (not one that was interrupted
     /// or exited with an error it reported): its stale iceoryx2 resources are removed and it is
     /// started again with the same command line, at most [`RESTARTS`] times in a run. Returns
     /// what it did, for the log.
     fn restart_dead(&mut self) -> anyhow::Result<Option<String>> {
         let Some(i) = self.children.iter_mut().position(|(role, child)| {
-            matches!(role, NodeRole::Learner | NodeRole::Sim)
-                && matches!(child.try_wait(), Ok(Some(status)) if status.code().is_none())
+            matches!(
+                role,
+                NodeRole::Learner | NodeRole::Sim | NodeRole::Controller
+            ) && matches!(child.try_wait(), Ok(Some(status)) if status.code().is_none())
         }) else {
             return Ok(None);
         };
