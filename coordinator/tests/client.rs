@@ -386,22 +386,42 @@ fn a_controller_killed_mid_run_is_restarted_from_its_journal_with_the_same_gains
 }
 
 #[test]
-fn a_user_killed_mid_run_ends_the_run_with_an_error_naming_it() {
-    let scratch = Scratch::new("kill-user");
-    let (run, dir) = scratch.start(&["--episodes", "2", "--pace", "4"]);
+fn a_user_killed_mid_run_is_restarted_from_the_journals_and_says_the_same() {
+    // The walker's user perceives over half a second and asks at drawn times: a restarted
+    // user that had not watched every state again would say other things.
+    killed_mid_run_ends_as_undisturbed("user", ("walker-walk", "2"));
+}
+
+#[test]
+fn a_node_that_keeps_dying_ends_the_run_with_an_error_naming_it() {
+    let scratch = Scratch::new("keeps-dying");
+    let (run, dir) = scratch.start(&["--episodes", "3", "--pace", "2"]);
     let id = scratch.run_id(&dir);
-    let _ = step_now(&scratch, &id);
-    let pid = child_pid(&id, "user");
-    assert!(
-        Command::new("kill")
-            .args(["-9", &pid])
+    // Four deaths: three restarts, then the run gives up.
+    for _ in 0..4 {
+        let _ = step_now(&scratch, &id);
+        let pid = child_pid(&id, "learner");
+        let _ = Command::new("kill").args(["-9", &pid]).status();
+        // The next learner is a new process.
+        let deadline = Instant::now() + watchdog_limit();
+        while Command::new("kill")
+            .args(["-0", &pid])
             .status()
             .unwrap()
             .success()
-    );
+        {
+            assert!(Instant::now() < deadline, "watchdog");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if scratch.auc(&["runs"]).stdout.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(300));
+    }
     let ended = finish(run);
     let err = String::from_utf8_lossy(&ended.stderr).into_owned();
-    assert!(!ended.status.success());
-    assert!(err.contains("the user process failed"), "{err}");
+    assert!(!ended.status.success(), "{err}");
+    assert!(err.contains("restarted it (3 of 3 restarts)"), "{err}");
+    assert!(err.contains("the learner process failed"), "{err}");
     assert_eq!(shm_files(&id), Vec::<String>::new());
 }

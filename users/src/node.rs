@@ -9,6 +9,19 @@ use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
 use crate::teacher::{PartialTeacher, TeacherCounts};
 
+/// One state of a journal (the user's own, or the controller's: without `done`).
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct Watched {
+    episode: u32,
+    step: u32,
+    time: f64,
+    observation: Vec<f64>,
+    measured: Vec<f64>,
+    applied: Vec<f64>,
+    #[serde(default)]
+    done: Option<bool>,
+}
+
 /// The time constant of a person's view of a measured PDP (s).
 pub const PERCEPTION: f64 = 0.5;
 
@@ -68,6 +81,11 @@ pub struct UserNode<S: Service> {
     perceived: Perception,
     /// The last step of the episode it has watched.
     last_step: Option<u32>,
+    /// Where it writes the states it watched.
+    journal: Option<std::fs::File>,
+    /// A restart's journals (its own, the controller's): the states to watch again before
+    /// going on, built once the first live state is in.
+    restart: Option<(std::path::PathBuf, std::path::PathBuf)>,
     sequence: u64,
     refused: u64,
 }
@@ -117,6 +135,8 @@ impl<S: Service> UserNode<S> {
             episode: None,
             perceived: Perception::default(),
             last_step: None,
+            journal: None,
+            restart: None,
             sequence: 0,
             refused: 0,
         })
@@ -141,6 +161,132 @@ impl<S: Service> UserNode<S> {
     /// The teacher's counts.
     pub fn counts(&self) -> TeacherCounts {
         self.teacher.counts()
+    }
+
+    /// Keeps a journal of the states it watches in `path`. Where it exists already, this node
+    /// is a restart of one that died: before going on it watches again every state of the run —
+    /// its own journal's, and the ones it missed while dead from the controller's journal
+    /// `controller` (the controller answers every state but an episode's last, whose place is
+    /// known) — sending again everything it says (the learner answers what it holds already
+    /// as a duplicate), so its teacher is where the one that died would be now.
+    ///
+    /// # Errors
+    /// A journal that cannot be opened.
+    pub fn with_journal(
+        mut self,
+        path: &std::path::Path,
+        controller: &std::path::Path,
+    ) -> Result<Self, NodeError> {
+        let fail = |e: &dyn std::fmt::Display| {
+            NodeError::new("user", format!("journal {}: {e}", path.display()))
+        };
+        if path.exists() {
+            self.restart = Some((path.to_path_buf(), controller.to_path_buf()));
+        }
+        if let Some(folder) = path.parent() {
+            std::fs::create_dir_all(folder).map_err(|e| fail(&e))?;
+        }
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| fail(&e))?;
+        self.journal = Some(file);
+        Ok(self)
+    }
+
+    fn journal_state(&mut self, state: &SimState) -> Result<(), NodeError> {
+        let Some(file) = &mut self.journal else {
+            return Ok(());
+        };
+        let entry = Watched {
+            episode: state.episode,
+            step: state.step,
+            time: state.time,
+            observation: state.observation().to_vec(),
+            measured: state.measured_pdps().to_vec(),
+            applied: state.applied_pdps().to_vec(),
+            done: Some(state.done == 1),
+        };
+        let mut line = serde_json::to_string(&entry)
+            .map_err(|e| NodeError::new("user", format!("journal: {e}")))?;
+        line.push('\n');
+        std::io::Write::write_all(file, line.as_bytes())
+            .map_err(|e| NodeError::new("user", format!("writing its journal: {e}")))
+    }
+
+    /// The run's states up to the live state `first`, from the journals: by (episode, step),
+    /// each episode before the last closed by its done state.
+    fn history(&self, first: &SimState) -> Result<Vec<SimState>, NodeError> {
+        let Some((own, controller)) = &self.restart else {
+            return Ok(Vec::new());
+        };
+        let read = |path: &std::path::Path| -> Vec<Watched> {
+            std::fs::read_to_string(path)
+                .map(|t| {
+                    t.lines()
+                        .filter_map(|l| serde_json::from_str(l).ok())
+                        .collect()
+                })
+                .unwrap_or_default()
+        };
+        // The controller journals a state before it answers it, and the simulator publishes
+        // the next only after the answer: the state before the first live one is there, or soon.
+        let wanted = (first.episode, first.step.saturating_sub(1));
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(2);
+        let mut answered = read(controller);
+        while first.step > 0
+            && !answered.iter().any(|w| (w.episode, w.step) == wanted)
+            && std::time::Instant::now() < deadline
+        {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+            answered = read(controller);
+        }
+        let mut all: std::collections::BTreeMap<(u32, u32), Watched> =
+            std::collections::BTreeMap::new();
+        for w in answered.into_iter().chain(read(own)) {
+            let key = (w.episode, w.step);
+            // Our own copy says whether it was the episode's last.
+            if w.done.is_some() || !all.contains_key(&key) {
+                all.insert(key, w);
+            }
+        }
+        let mut out = Vec::new();
+        let mut previous: Option<(u32, u32, f64)> = None;
+        for ((episode, step), w) in &all {
+            if (*episode, *step) >= (first.episode, first.step) {
+                break;
+            }
+            if let Some((e, s, t)) = previous
+                && e != *episode
+                && let Some(last) = all.get(&(e, s))
+                && last.done != Some(true)
+            {
+                // The episode before ended after step `s`: its done state (only its being the
+                // last matters to the user).
+                let dt = t / f64::from(s.max(1));
+                let mut done = SimState::new(
+                    self.run_id,
+                    (e, s + 1, t + dt),
+                    &last.observation,
+                    (&last.measured, &last.applied),
+                )
+                .map_err(|e| NodeError::new("user", e))?;
+                done.done = 1;
+                out.push(done);
+            }
+            let mut state = SimState::new(
+                self.run_id,
+                (w.episode, w.step, w.time),
+                &w.observation,
+                (&w.measured, &w.applied),
+            )
+            .map_err(|e| NodeError::new("user", e))?;
+            state.done = u32::from(w.done == Some(true));
+            out.push(state);
+            previous = Some((*episode, *step, w.time));
+        }
+        Ok(out)
     }
 
     fn send(&mut self, feedback: Feedback) -> Result<(), NodeError> {
@@ -189,6 +335,7 @@ impl<S: Service> UserNode<S> {
             return Ok(());
         }
         self.last_step = Some(state.step);
+        self.journal_state(state)?;
         if state.done == 1 {
             let end =
                 Feedback::end_of_episode(self.run_id, (self.source, self.sequence), state.episode);
@@ -228,6 +375,12 @@ impl<S: Service> PipelineNode for UserNode<S> {
         worked |= self.follow_learner()?;
         while let Some(state) = self.states.receive().map_err(link_error)? {
             worked = true;
+            if self.restart.is_some() {
+                for past in self.history(&state)? {
+                    self.watch(&past)?;
+                }
+                self.restart = None;
+            }
             self.watch(&state)?;
         }
         Ok(if worked {

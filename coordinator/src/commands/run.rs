@@ -123,7 +123,11 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
             c.refused_feedback + c.refused_states
         }
         NodeRole::User => {
-            let mut node = pipeline::user_node(&setup, &link)?;
+            let nodes = args.out.join("nodes");
+            let mut node = pipeline::user_node(&setup, &link)?.with_journal(
+                &nodes.join("user.journal"),
+                &nodes.join("controller.journal"),
+            )?;
             let wakeups = node.take_wakeups();
             hello.send(Hello::new(role.role(), RUN_ID))?;
             run_process(&mut node, &wakeups, TICK)?;
@@ -226,7 +230,7 @@ impl Children {
         Ok(started)
     }
 
-    /// Restarts a learner, simulator or controller that died of a signal (not one that was interrupted
+    /// Restarts a node that died of a signal (not one that was interrupted
     /// or exited with an error it reported): its stale iceoryx2 resources are removed and it is
     /// started again with the same command line, at most [`RESTARTS`] times in a run. Returns
     /// what it did, for the log.
@@ -234,7 +238,7 @@ impl Children {
         let Some(i) = self.children.iter_mut().position(|(role, child)| {
             matches!(
                 role,
-                NodeRole::Learner | NodeRole::Sim | NodeRole::Controller
+                NodeRole::Learner | NodeRole::Sim | NodeRole::Controller | NodeRole::User
             ) && matches!(child.try_wait(), Ok(Some(status)) if status.code().is_none())
         }) else {
             return Ok(None);
