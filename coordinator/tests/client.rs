@@ -199,14 +199,10 @@ fn step_now(scratch: &Scratch, id: &str) -> u64 {
 #[test]
 fn pausing_from_a_client_holds_the_simulator_and_resuming_lets_it_go_on() {
     let scratch = Scratch::new("pause");
-    let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "2"]);
+    let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "1"]);
     let id = scratch.run_id(&dir);
-    assert!(
-        scratch
-            .auc(&["client", "--run", &id, "--pause"])
-            .status
-            .success()
-    );
+    let paused = scratch.auc(&["client", "--run", &id, "--pause"]);
+    assert!(paused.status.success(), "{}", stderr(&paused));
     std::thread::sleep(Duration::from_millis(500));
     let held = step_now(&scratch, &id);
     std::thread::sleep(Duration::from_millis(500));
@@ -215,12 +211,8 @@ fn pausing_from_a_client_holds_the_simulator_and_resuming_lets_it_go_on() {
         held,
         "the simulator stepped while paused"
     );
-    assert!(
-        scratch
-            .auc(&["client", "--run", &id, "--resume"])
-            .status
-            .success()
-    );
+    let resumed = scratch.auc(&["client", "--run", &id, "--resume"]);
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
     let deadline = Instant::now() + watchdog_limit();
     while step_now(&scratch, &id) == held {
         assert!(Instant::now() < deadline, "watchdog: the run never resumed");

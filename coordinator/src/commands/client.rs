@@ -274,10 +274,28 @@ pub fn request(run: &str, kind: RequestKind) -> anyhow::Result<()> {
         RequestKind::Resume => ControlKind::Resume,
     };
     // A sample lives in its publisher's memory: the client stays until the coordinator has
-    // passed the request on.
-    requests.send(Request::new(RUN_ID, source_id(), kind))?;
-    wait_for((&control, run), "word from the coordinator", |c| {
-        c.validate(RUN_ID) == Ok(wanted)
-    })?;
-    Ok(())
+    // passed the request on, and asks again every half second until then (a request is
+    // idempotent; one was seen to go unanswered on a loaded machine).
+    let started = Instant::now();
+    loop {
+        requests.send(Request::new(RUN_ID, source_id(), kind))?;
+        let asked = Instant::now();
+        while asked.elapsed() < Duration::from_millis(500) {
+            while let Some(c) = control.receive()? {
+                if c.validate(RUN_ID) == Ok(wanted) {
+                    return Ok(());
+                }
+            }
+            std::thread::sleep(POLL);
+        }
+        if started.elapsed() > PATIENCE {
+            bail!(
+                "no word from the coordinator within {} s",
+                PATIENCE.as_secs()
+            );
+        }
+        if crate::registry::find(run).is_err() {
+            bail!("run {run} ended before the coordinator passed the request on");
+        }
+    }
 }
