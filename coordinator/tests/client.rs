@@ -260,13 +260,21 @@ fn a_flood_of_feedback_is_rate_limited_and_counted_and_the_run_goes_on() {
     let _ = step_now(&scratch, &id);
     let link = Link::<ipc::Service>::join(&id, "flood").unwrap();
     let outbox = link.outbox(&FEEDBACK).unwrap();
+    let began = Instant::now();
     for k in 0..10_000u64 {
         let f = Feedback::new(1, (77, k), (0, 5.0), &[(0, Said::Increase)]).unwrap();
         outbox.send(f).unwrap();
     }
     drop(outbox);
     drop(link);
+    let flooded = Instant::now();
     let ended = finish(run);
+    // A figure for the README, not a check: the paced episode's remaining wall time.
+    eprintln!(
+        "flood: sent in {:?}; the run ended {:?} after it",
+        flooded - began,
+        flooded.elapsed()
+    );
     assert!(
         ended.status.success(),
         "{}",
