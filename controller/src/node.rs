@@ -8,6 +8,7 @@
 //! swarm's measured geometry, the behaviour policy with an MRAC-adapted velocity command for
 //! the DMC tasks.
 
+use auc_ipc::journal::{self, Journal, StateEntry};
 use auc_ipc::link::{
     COMMAND, CONTROL, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, Wakeup,
 };
@@ -46,7 +47,7 @@ pub struct ControllerNode<S: Service> {
     early: Option<SimState>,
     /// The last command sent.
     answered: Option<Command>,
-    journal: Option<std::fs::File>,
+    journal: Option<Journal>,
     /// A restart's states to answer again before going on, and whether it is doing so.
     replay: Vec<SimState>,
     replaying: bool,
@@ -205,61 +206,26 @@ impl<S: Service> ControllerNode<S> {
     /// # Errors
     /// A journal that cannot be read or written.
     pub fn with_journal(mut self, path: &std::path::Path) -> Result<Self, NodeError> {
-        let fail = |e: &dyn std::fmt::Display| {
-            NodeError::new("controller", format!("journal {}: {e}", path.display()))
-        };
-        if path.exists() {
-            let text = std::fs::read_to_string(path).map_err(|e| fail(&e))?;
-            let entries: Vec<Journaled> = text
-                .lines()
-                .filter_map(|l| serde_json::from_str(l).ok())
-                .collect();
-            if let Some(last) = entries.last() {
-                let episode = last.episode;
-                for e in entries.iter().filter(|e| e.episode == episode) {
-                    let state = SimState::new(
-                        self.run_id,
-                        (e.episode, e.step, e.time),
-                        &e.observation,
-                        (&e.measured, &e.applied),
-                    )
-                    .map_err(|e| fail(&e))?;
-                    self.replay.push(state);
-                }
+        let fail = |e: &dyn std::fmt::Display| NodeError::new("controller", e);
+        let entries: Vec<StateEntry> = journal::read(path).map_err(|e| fail(&e))?;
+        if let Some(last) = entries.last() {
+            let episode = last.episode;
+            for e in entries.iter().filter(|e| e.episode == episode) {
+                self.replay
+                    .push(e.state(self.run_id).map_err(|e| fail(&e))?);
             }
         }
-        if let Some(folder) = path.parent() {
-            std::fs::create_dir_all(folder).map_err(|e| fail(&e))?;
-        }
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .map_err(|e| fail(&e))?;
-        self.journal = Some(file);
+        self.journal = Some(Journal::open(path).map_err(|e| fail(&e))?);
         Ok(self)
     }
 
     fn journal_state(&mut self, state: &SimState) -> Result<(), NodeError> {
-        let Some(file) = &mut self.journal else {
-            return Ok(());
-        };
-        if self.replaying {
-            return Ok(());
+        match &mut self.journal {
+            Some(journal) if !self.replaying => journal
+                .append(&StateEntry::of(state, false))
+                .map_err(|e| NodeError::new("controller", e)),
+            _ => Ok(()),
         }
-        let entry = Journaled {
-            episode: state.episode,
-            step: state.step,
-            time: state.time,
-            observation: state.observation().to_vec(),
-            measured: state.measured_pdps().to_vec(),
-            applied: state.applied_pdps().to_vec(),
-        };
-        let mut line = serde_json::to_string(&entry)
-            .map_err(|e| NodeError::new("controller", format!("journal: {e}")))?;
-        line.push('\n');
-        std::io::Write::write_all(file, line.as_bytes())
-            .map_err(|e| NodeError::new("controller", format!("writing its journal: {e}")))
     }
 
     /// Answers the journal's states (a restart), once the reference is in.
@@ -274,17 +240,6 @@ impl<S: Service> ControllerNode<S> {
         self.replaying = false;
         Ok(())
     }
-}
-
-/// One state of the controller's journal.
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-struct Journaled {
-    episode: u32,
-    step: u32,
-    time: f64,
-    observation: Vec<f64>,
-    measured: Vec<f64>,
-    applied: Vec<f64>,
 }
 
 impl<S: Service> PipelineNode for ControllerNode<S> {

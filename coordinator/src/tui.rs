@@ -367,6 +367,7 @@ pub fn run(run: &str) -> anyhow::Result<()> {
     let requests = link.outbox(&REQUEST)?;
     let source = source_id();
     let mut sequence = 0u64;
+    let mut looked = std::time::Instant::now();
     let mut terminal = ratatui::init();
     let outcome = (|| -> anyhow::Result<()> {
         loop {
@@ -390,8 +391,13 @@ pub fn run(run: &str) -> anyhow::Result<()> {
                     };
                 }
             }
-            if crate::registry::find(run).is_err() {
-                return Ok(());
+            // Whether the run is still going: once a second, not every frame (it reads the
+            // registry's folder).
+            if looked.elapsed() > Duration::from_secs(1) {
+                looked = std::time::Instant::now();
+                if crate::registry::find(run).is_err() {
+                    return Ok(());
+                }
             }
             terminal.draw(|f| draw(f, &view))?;
             if !event::poll(Duration::from_millis(50))? {

@@ -5,6 +5,7 @@
 
 #[cfg(feature = "fuzz")]
 pub mod fuzz;
+pub mod journal;
 pub mod json;
 pub mod link;
 pub mod message;

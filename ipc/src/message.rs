@@ -199,6 +199,17 @@ fn time(field: &'static str, t: f64, expect: &Expect<'_>) -> Result<(), MessageE
     }
 }
 
+/// Where time `t` falls among knot `times` (ascending, at least two): the knots `k − 1` and `k`
+/// on either side and the weight `w` of knot `k`, so that a value there is
+/// `(1 − w)·v[k − 1] + w·v[k]` — held at the first and last knots beyond them.
+pub fn between_knots(times: &[f64], t: f64) -> (usize, usize, f64) {
+    let k = times
+        .partition_point(|&x| x <= t)
+        .clamp(1, times.len().max(2) - 1);
+    let (t0, t1) = (times[k - 1], times[k]);
+    (k - 1, k, ((t - t0) / (t1 - t0)).clamp(0.0, 1.0))
+}
+
 /// Copies `values` into a zeroed array of capacity `N`.
 ///
 /// # Errors
@@ -489,6 +500,13 @@ impl Reference {
     /// The knot times in use.
     pub fn times(&self) -> &[f64] {
         &self.times[..(self.knot_len as usize).min(MAX_KNOTS)]
+    }
+
+    /// The mean of PDP `index` at time `t`, linearly between the knots ([`between_knots`]).
+    pub fn mean_at(&self, t: f64, index: usize) -> f64 {
+        let (a, b, w) = between_knots(self.times(), t);
+        let (ma, mb) = (self.knot(a).0[index], self.knot(b).0[index]);
+        ma + w * (mb - ma)
     }
 
     /// Mean and variance of knot `k`, PDPs in use.

@@ -12,7 +12,7 @@ use auc_ipc::link::{
 };
 use auc_ipc::message::{
     Ack, AckStatus, Control, Expect, Feedback, MAX_KNOTS, MAX_PDPS, Reference, RunDomain, Said,
-    Sequences, SimState, fill,
+    Sequences, SimState, between_knots, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
@@ -338,15 +338,11 @@ impl<S: Service> LearnerNode<S> {
     /// applied, the velocity a DMC task's loop drives its measured velocity to.
     fn run_at(&self, t: f64) -> Option<Vec<f64>> {
         let (times, means) = self.published.as_ref()?;
-        let i = times
-            .partition_point(|&time| time <= t)
-            .clamp(1, times.len() - 1);
-        let (t0, t1) = (times[i - 1], times[i]);
-        let w = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
+        let (a, b, w) = between_knots(times, t);
         Some(
-            means[i - 1]
+            means[a]
                 .iter()
-                .zip(&means[i])
+                .zip(&means[b])
                 .map(|(a, b)| a + w * (b - a))
                 .collect(),
         )

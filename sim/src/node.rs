@@ -7,6 +7,7 @@
 //! acted on (a refused command gets the same state again, so the controller can answer anew).
 
 use auc_ipc::PdpSpec;
+use auc_ipc::journal::{self, Journal, JournalError};
 use auc_ipc::link::{COMMAND, CONTROL, Inbox, Link, LinkError, Outbox, SIM_STATE, Service, Wakeup};
 use auc_ipc::message::{
     Command, Control, ControlKind, Expect, MAX_OBSERVATION, MAX_PDPS, MessageError, SimState, fill,
@@ -57,7 +58,7 @@ pub struct SimNode<S: Service> {
     refusals: Refusals,
     /// Where every start and applied command is written, so that a restarted simulator can
     /// replay its episode to the step where the one that died stopped.
-    journal: Option<std::fs::File>,
+    journal: Option<Journal>,
 }
 
 /// One line of the simulator's journal.
@@ -140,27 +141,11 @@ impl<S: Service> SimNode<S> {
     /// # Errors
     /// A journal that cannot be read, replayed or written.
     pub fn with_journal(mut self, path: &std::path::Path) -> Result<Self, NodeError> {
-        let fail = |e: &dyn std::fmt::Display| {
-            NodeError::new("sim", format!("journal {}: {e}", path.display()))
-        };
-        if path.exists() {
-            let text = std::fs::read_to_string(path).map_err(|e| fail(&e))?;
-            // Complete lines only: a torn last line is a command that was never applied.
-            let entries: Vec<Entry> = text
-                .lines()
-                .filter_map(|l| serde_json::from_str(l).ok())
-                .collect();
-            self.replay(&entries)?;
-        }
-        if let Some(folder) = path.parent() {
-            std::fs::create_dir_all(folder).map_err(|e| fail(&e))?;
-        }
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .map_err(|e| fail(&e))?;
-        self.journal = Some(file);
+        let fail = |e: JournalError| NodeError::new("sim", e);
+        // Complete lines only: a torn last line is a command that was never applied.
+        let entries: Vec<Entry> = journal::read(path).map_err(fail)?;
+        self.replay(&entries)?;
+        self.journal = Some(Journal::open(path).map_err(fail)?);
         Ok(self)
     }
 
@@ -212,14 +197,10 @@ impl<S: Service> SimNode<S> {
     }
 
     fn write(&mut self, entry: &Entry) -> Result<(), NodeError> {
-        let Some(file) = &mut self.journal else {
-            return Ok(());
-        };
-        let mut line = serde_json::to_string(entry)
-            .map_err(|e| NodeError::new("sim", format!("journal: {e}")))?;
-        line.push('\n');
-        std::io::Write::write_all(file, line.as_bytes())
-            .map_err(|e| NodeError::new("sim", format!("writing its journal: {e}")))
+        match &mut self.journal {
+            Some(journal) => journal.append(entry).map_err(|e| NodeError::new("sim", e)),
+            None => Ok(()),
+        }
     }
 
     /// Sets the pace's clock: episode time `time` is due now.

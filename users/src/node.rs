@@ -1,6 +1,7 @@
 //! The simulated user on the pipeline: it watches the simulator's states and sends its
 //! teacher's answers as [`Feedback`].
 
+use auc_ipc::journal::{self, Journal, StateEntry};
 use auc_ipc::link::{
     ACK, CONTROL, FEEDBACK, HELLO, Inbox, Link, LinkError, Outbox, SIM_STATE, Service, Wakeup,
 };
@@ -8,19 +9,6 @@ use auc_ipc::message::{Ack, Control, Feedback, Hello, Role, RunDomain, SimState}
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
 use crate::teacher::{PartialTeacher, TeacherCounts};
-
-/// One state of a journal (the user's own, or the controller's: without `done`).
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-struct Watched {
-    episode: u32,
-    step: u32,
-    time: f64,
-    observation: Vec<f64>,
-    measured: Vec<f64>,
-    applied: Vec<f64>,
-    #[serde(default)]
-    done: Option<bool>,
-}
 
 /// The time constant of a person's view of a measured PDP (s).
 pub const PERCEPTION: f64 = 0.5;
@@ -82,7 +70,7 @@ pub struct UserNode<S: Service> {
     /// The last step of the episode it has watched.
     last_step: Option<u32>,
     /// Where it writes the states it watched.
-    journal: Option<std::fs::File>,
+    journal: Option<Journal>,
     /// A restart's journals (its own, the controller's): the states to watch again before
     /// going on, built once the first live state is in.
     restart: Option<(std::path::PathBuf, std::path::PathBuf)>,
@@ -177,42 +165,20 @@ impl<S: Service> UserNode<S> {
         path: &std::path::Path,
         controller: &std::path::Path,
     ) -> Result<Self, NodeError> {
-        let fail = |e: &dyn std::fmt::Display| {
-            NodeError::new("user", format!("journal {}: {e}", path.display()))
-        };
         if path.exists() {
             self.restart = Some((path.to_path_buf(), controller.to_path_buf()));
         }
-        if let Some(folder) = path.parent() {
-            std::fs::create_dir_all(folder).map_err(|e| fail(&e))?;
-        }
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .map_err(|e| fail(&e))?;
-        self.journal = Some(file);
+        self.journal = Some(Journal::open(path).map_err(|e| NodeError::new("user", e))?);
         Ok(self)
     }
 
     fn journal_state(&mut self, state: &SimState) -> Result<(), NodeError> {
-        let Some(file) = &mut self.journal else {
-            return Ok(());
-        };
-        let entry = Watched {
-            episode: state.episode,
-            step: state.step,
-            time: state.time,
-            observation: state.observation().to_vec(),
-            measured: state.measured_pdps().to_vec(),
-            applied: state.applied_pdps().to_vec(),
-            done: Some(state.done == 1),
-        };
-        let mut line = serde_json::to_string(&entry)
-            .map_err(|e| NodeError::new("user", format!("journal: {e}")))?;
-        line.push('\n');
-        std::io::Write::write_all(file, line.as_bytes())
-            .map_err(|e| NodeError::new("user", format!("writing its journal: {e}")))
+        match &mut self.journal {
+            Some(journal) => journal
+                .append(&StateEntry::of(state, true))
+                .map_err(|e| NodeError::new("user", e)),
+            None => Ok(()),
+        }
     }
 
     /// The run's states up to the live state `first`, from the journals: by (episode, step),
@@ -221,30 +187,24 @@ impl<S: Service> UserNode<S> {
         let Some((own, controller)) = &self.restart else {
             return Ok(Vec::new());
         };
-        let read = |path: &std::path::Path| -> Vec<Watched> {
-            std::fs::read_to_string(path)
-                .map(|t| {
-                    t.lines()
-                        .filter_map(|l| serde_json::from_str(l).ok())
-                        .collect()
-                })
-                .unwrap_or_default()
+        let read = |path: &std::path::Path| -> Result<Vec<StateEntry>, NodeError> {
+            journal::read(path).map_err(|e| NodeError::new("user", e))
         };
         // The controller journals a state before it answers it, and the simulator publishes
         // the next only after the answer: the state before the first live one is there, or soon.
         let wanted = (first.episode, first.step.saturating_sub(1));
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(2);
-        let mut answered = read(controller);
+        let mut answered = read(controller)?;
         while first.step > 0
             && !answered.iter().any(|w| (w.episode, w.step) == wanted)
             && std::time::Instant::now() < deadline
         {
             std::thread::sleep(std::time::Duration::from_millis(5));
-            answered = read(controller);
+            answered = read(controller)?;
         }
-        let mut all: std::collections::BTreeMap<(u32, u32), Watched> =
+        let mut all: std::collections::BTreeMap<(u32, u32), StateEntry> =
             std::collections::BTreeMap::new();
-        for w in answered.into_iter().chain(read(own)) {
+        for w in answered.into_iter().chain(read(own)?) {
             let key = (w.episode, w.step);
             // Our own copy says whether it was the episode's last.
             if w.done.is_some() || !all.contains_key(&key) {
@@ -265,25 +225,21 @@ impl<S: Service> UserNode<S> {
                 // The episode before ended after step `s`: its done state (only its being the
                 // last matters to the user).
                 let dt = t / f64::from(s.max(1));
-                let mut done = SimState::new(
-                    self.run_id,
-                    (e, s + 1, t + dt),
-                    &last.observation,
-                    (&last.measured, &last.applied),
-                )
-                .map_err(|e| NodeError::new("user", e))?;
-                done.done = 1;
-                out.push(done);
+                let done = StateEntry {
+                    step: s + 1,
+                    time: t + dt,
+                    done: Some(true),
+                    ..last.clone()
+                };
+                out.push(
+                    done.state(self.run_id)
+                        .map_err(|e| NodeError::new("user", e))?,
+                );
             }
-            let mut state = SimState::new(
-                self.run_id,
-                (w.episode, w.step, w.time),
-                &w.observation,
-                (&w.measured, &w.applied),
-            )
-            .map_err(|e| NodeError::new("user", e))?;
-            state.done = u32::from(w.done == Some(true));
-            out.push(state);
+            out.push(
+                w.state(self.run_id)
+                    .map_err(|e| NodeError::new("user", e))?,
+            );
             previous = Some((*episode, *step, w.time));
         }
         Ok(out)

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
 use auc_ipc::link::{COMMAND, Inbox, Link, SIM_STATE, Wakeup, remove_run_leftovers};
-use auc_ipc::message::{Command, MAX_ACTION, MAX_OBSERVATION, MAX_PDPS, SimState};
+use auc_ipc::message::{Command, MAX_ACTION, MAX_PDPS, SimState};
 use iceoryx2::prelude::ipc;
 use serde::Serialize;
 
@@ -34,23 +34,10 @@ pub struct RoundTrips {
     pub p99_us: f64,
 }
 
-fn state(step: u32, done: bool) -> SimState {
-    SimState {
-        run_id: 0,
-        episode: 0,
-        step,
-        time: 0.0,
-        observation_len: 48,
-        pdp_len: 4,
-        observation: [0.25; MAX_OBSERVATION],
-        measured_pdps: [1.0; MAX_PDPS],
-        applied_pdps: [1.0; MAX_PDPS],
-        reward: 0.0,
-        min_agent_distance: 1.0,
-        min_obstacle_distance: 1.0,
-        collisions: 0,
-        done: u32::from(done),
-    }
+fn state(step: u32, done: bool) -> anyhow::Result<SimState> {
+    let mut state = SimState::new(0, (0, step, 0.0), &[0.25; 48], (&[1.0; 4], &[1.0; 4]))?;
+    state.done = u32::from(done);
+    Ok(state)
 }
 
 fn command(step: u32) -> Command {
@@ -127,7 +114,7 @@ pub fn run(
 
         // Wait until the echo's subscriber is connected, then time.
         let started = Instant::now();
-        while states.send(state(u32::MAX, false))? == 0 {
+        while states.send(state(u32::MAX, false)?)? == 0 {
             anyhow::ensure!(
                 started.elapsed() < PATIENCE,
                 "the echo process never subscribed"
@@ -139,7 +126,7 @@ pub fn run(
         for k in 0..WARM_UP + round_trips {
             let step = k as u32;
             let t0 = Instant::now();
-            states.send(state(step, false))?;
+            states.send(state(step, false)?)?;
             let mut reply = next(commands)?;
             // A handshake state can reach the echo twice (once more from the topic's history).
             while reply.step == u32::MAX {
@@ -155,7 +142,7 @@ pub fn run(
                 times.push(elapsed.as_secs_f64() * 1e6);
             }
         }
-        states.send(state(0, true))?;
+        states.send(state(0, true)?)?;
         (summary("iceoryx2 (shared memory)", sizes, times), echo)
     };
 

@@ -106,18 +106,6 @@ pub fn parse(text: &str, specs: &[PdpSpec]) -> anyhow::Result<Spoken> {
     Ok(out)
 }
 
-/// A reference's mean of PDP `index` at time `t`, linearly between its knots.
-pub fn reference_at(reference: &Reference, t: f64, index: usize) -> f64 {
-    let times = reference.times();
-    let k = times
-        .partition_point(|&x| x <= t)
-        .clamp(1, times.len().max(2) - 1);
-    let (t0, t1) = (times[k - 1], times[k]);
-    let (a, b) = (reference.knot(k - 1).0[index], reference.knot(k).0[index]);
-    let w = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
-    a + w * (b - a)
-}
-
 /// The run's setting, as its coordinator wrote it.
 ///
 /// # Errors
@@ -228,11 +216,11 @@ pub fn send(
             r.version >= ack.reference_version
         })?;
         for ((i, _), name) in said.pdps.iter().zip(&names) {
-            let was = reference_at(&before, time, *i);
+            let was = before.mean_at(time, *i);
             writeln!(
                 out,
                 "{name} at t = {time:.2} s: {was:.4} → {:.4} (reference v{})",
-                reference_at(&next, time, *i),
+                next.mean_at(time, *i),
                 next.version
             )?;
         }
