@@ -9,12 +9,15 @@
 //! * [`query`]: the times where feedback would help most.
 //! * [`ops`]: Cholesky and triangular-solve custom ops for candle, with analytic backward passes.
 //! * [`synthetic`]: feedback from a known correlated ground truth, for tests and benchmarks.
+//! * [`icm`]: the multitask GP (intrinsic coregionalisation) the GPLVM is measured against and
+//!   starts from.
 //! * [`independent`]: independent per-PDP GP regression on time, the reference the model must beat.
 
 pub mod adam;
 pub mod data;
 pub mod error;
 pub mod feedback;
+pub mod icm;
 pub mod independent;
 pub mod learner;
 pub mod model;

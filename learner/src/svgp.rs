@@ -55,6 +55,9 @@ pub struct Svgp {
     pub log_variance: Var,
     /// Weights `[Q, P]` of a linear mean function `m_p(x) = xᵀ w_p`, if there is one.
     pub linear_mean: Option<Var>,
+    /// Log variances `[P]` scaling each output's GP part (its mean by the square root), if
+    /// each output has its own: a PDP the latent explains linearly needs none of it.
+    pub log_output_scales: Option<Var>,
     /// Added to `Kzz`'s diagonal.
     pub jitter: f64,
     constants: Constants,
@@ -134,6 +137,7 @@ impl Svgp {
             log_lengthscales: Var::from_tensor(&log_lengthscales)?,
             log_variance: Var::from_tensor(&Tensor::new(&[log_variance], &device)?)?,
             linear_mean: None,
+            log_output_scales: None,
             jitter,
             constants,
         })
@@ -159,7 +163,17 @@ impl Svgp {
             &self.log_variance,
         ];
         vars.extend(self.linear_mean.as_ref());
+        vars.extend(self.log_output_scales.as_ref());
         vars
+    }
+
+    /// Gives each output its own variance scale, starting at `scales`.
+    ///
+    /// # Errors
+    /// On tensor failures.
+    pub fn with_output_scales(mut self, scales: &Tensor) -> candle_core::Result<Self> {
+        self.log_output_scales = Some(Var::from_tensor(&scales.log()?)?);
+        Ok(self)
     }
 
     /// Number of inducing points.
@@ -220,6 +234,9 @@ impl Svgp {
         )?;
         let a = solve_lower(&f.lz, &kzx)?;
         let mut mean = self.q_mu.matmul(&a)?;
+        if let Some(scales) = &self.log_output_scales {
+            mean = mean.broadcast_mul(&(scales.as_tensor() * 0.5)?.exp()?.unsqueeze(1)?)?;
+        }
         if let Some(w) = &self.linear_mean {
             mean = (mean + w.t()?.matmul(&x.t()?)?)?;
         }
@@ -236,6 +253,10 @@ impl Svgp {
         // Column sums as a product: a strided reduction is slow in candle.
         let reduction = self.constants.ones_row.matmul(&a.sqr()?)?;
         let var = explained.broadcast_add(&f.variance.unsqueeze(0)?.broadcast_sub(&reduction)?)?;
+        let var = match &self.log_output_scales {
+            Some(scales) => var.broadcast_mul(&scales.exp()?.unsqueeze(1)?)?,
+            None => var,
+        };
         Ok(Marginals { mean, var })
     }
 

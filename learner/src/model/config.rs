@@ -39,13 +39,42 @@ pub struct GplvmConfig {
     pub linear_mean: bool,
     /// Initial signal variance of the latent → PDP kernel (standardised units).
     pub signal_variance: f64,
+    /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all).
+    pub signal_per_pdp: bool,
     /// A user's newer word supersedes an older one: a sample's target on a PDP masks out the
     /// targets on that PDP of the samples before it within this many seconds (0: every word is
     /// kept). Without it, directions taken relative to the reference flown average with the
     /// older targets at the same moment, and the reference moves by ever smaller amounts.
     pub supersede_window: f64,
+    /// Inducing times of a sparse GP layer from time to the latent points (0: a latent point
+    /// per sample, tied to time by the prior only). With the layer, `q(X)` is a full Gaussian
+    /// over time — the latent points of nearby samples are correlated in the posterior, not
+    /// only in the prior — at a cost independent of `N`; without it `q(X)` is mean-field per
+    /// sample, which biases the fit toward hyperparameters whose posterior decouples samples.
+    pub latent_inducing: usize,
+    /// Inducing times of each PDP's private GP on time (0: no private part). With them every
+    /// PDP is `f_d(x(t)) + √κ_d h_d(t)`, `h_d` a unit GP on time of its own: the part of a PDP
+    /// that the shared latents do not carry (ICM's `κ` term). With the latent → PDP kernel
+    /// linear (the linear mean, a small RBF part) the model is then ICM with latent processes.
+    pub private_inducing: usize,
+    /// Initial `κ` of the private parts (standardised units).
+    pub private_variance: f64,
+    /// Where the latent means (and the time lengthscale) start.
+    pub initialisation: Initialisation,
     /// Seed of every random draw (minibatches, ε, initial inducing points).
     pub seed: u64,
+}
+
+/// Where a model's first fit starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Initialisation {
+    /// Latent means from PCA of the targets, missing ones interpolated in time.
+    Pca,
+    /// A multitask GP ([`crate::icm::Icm`], rank `Q`) fitted first: the latent means are its
+    /// shared latent functions at the sample times, the time lengthscale its own, the linear
+    /// mean (if any) its mixing matrix.
+    Icm,
 }
 
 impl Default for GplvmConfig {
@@ -67,7 +96,12 @@ impl Default for GplvmConfig {
             final_learning_rate_fraction: 0.1,
             linear_mean: false,
             signal_variance: 1.0,
+            signal_per_pdp: false,
             supersede_window: 0.5,
+            latent_inducing: 0,
+            private_inducing: 0,
+            private_variance: 0.1,
+            initialisation: Initialisation::Pca,
             seed: 0,
         }
     }
@@ -97,6 +131,7 @@ impl GplvmConfig {
             ("noise", self.noise),
             ("jitter", self.jitter),
             ("signal_variance", self.signal_variance),
+            ("private_variance", self.private_variance),
         ] {
             setting::positive(key, value)?;
         }

@@ -21,7 +21,9 @@ impl Gplvm {
         for k in 0..iterations {
             let progress = k as f64 / iterations.saturating_sub(1).max(1) as f64;
             self.adam.set_learning_rate(top * decay.powf(progress));
-            let refresh = self.iterations.is_multiple_of(self.config.prior_refresh);
+            // With a latent layer the per-sample prior is not in the objective.
+            let refresh =
+                self.layer.is_none() && self.iterations.is_multiple_of(self.config.prior_refresh);
             let batch = self.draw_batch();
             let eps = self.draw_eps(batch.len());
             let (elbo, _) = self.elbo_graph(&batch, &eps, false)?;
@@ -205,12 +207,23 @@ impl Gplvm {
             b,
             &self.device,
         )?;
-        let mu_b = self
-            .prior_factor()?
-            .l
-            .index_select(&index, 0)?
-            .matmul(self.v.as_tensor())?;
-        let sd_b = (self.log_s.index_select(&index, 0)? * 0.5)?.exp()?;
+        let (mu_b, sd_b) = match &self.layer {
+            Some(layer) => {
+                let t_b: Vec<f64> = batch.iter().map(|&i| self.data.times[i]).collect();
+                let marginals = layer.marginals(&Tensor::from_vec(t_b, (b, 1), &self.device)?)?;
+                (
+                    marginals.mean.t()?.contiguous()?,
+                    marginals.var.t()?.maximum(1e-12)?.sqrt()?.contiguous()?,
+                )
+            }
+            None => (
+                self.prior_factor()?
+                    .l
+                    .index_select(&index, 0)?
+                    .matmul(self.v.as_tensor())?,
+                (self.log_s.index_select(&index, 0)? * 0.5)?.exp()?,
+            ),
+        };
         let eps = Tensor::from_vec(eps.to_vec(), (j * b, q), &self.device)?;
         let x = if j == 1 {
             (mu_b + sd_b.mul(&eps)?)?
@@ -218,7 +231,20 @@ impl Gplvm {
             mu_b.repeat((j, 1))?.add(&sd_b.repeat((j, 1))?.mul(&eps)?)?
         };
         let factors = self.svgp.factors()?;
-        let f = self.svgp.marginals_with(&factors, &x)?;
+        let mut f = self.svgp.marginals_with(&factors, &x)?;
+        let kl_private = match &self.private {
+            Some(private) => {
+                let t_b: Vec<f64> = (0..j)
+                    .flat_map(|_| batch.iter().map(|&i| self.data.times[i]))
+                    .collect();
+                let t_b = Tensor::from_vec(t_b, (j * b, 1), &self.device)?;
+                let (mean, var, private_factors) = private.marginals(&t_b)?;
+                f.mean = (f.mean + mean)?;
+                f.var = (f.var + var)?;
+                private.svgp.kl_with(&private_factors)?
+            }
+            None => Tensor::zeros((), DType::F64, &self.device)?,
+        };
         // Targets and mask of the batch, `[D, J·B]`, gathered on the host. Unobserved targets
         // are selected away here, before any arithmetic: whatever the data holds in those slots
         // (NaN included) cannot reach the ELBO or its gradient.
@@ -245,8 +271,11 @@ impl Gplvm {
             .broadcast_sub(&(self.log_noise.unsqueeze(1)? * 0.5)?)?
             .affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?;
         let log_lik = ((log_lik * mask_b)?.sum_all()? * (n as f64 / b as f64 / j as f64))?;
-        let kl_u = self.svgp.kl_with(&factors)?;
-        let (kl_x, l_time) = self.kl_latent(refresh)?;
+        let kl_u = (self.svgp.kl_with(&factors)? + kl_private)?;
+        let (kl_x, l_time) = match &self.layer {
+            Some(layer) => (layer.kl()?, self.prior_factor()?.l.clone()),
+            None => self.kl_latent(refresh)?,
+        };
         let safety = match &self.safety {
             Some(term) if !term.anchors.is_empty() => {
                 self.safety_penalty(term, &l_time, &factors, dims, refresh)?
@@ -313,10 +342,19 @@ impl Gplvm {
             &log_ls,
             &Tensor::zeros(1, DType::F64, &self.device)?,
         )?;
-        // K_t⁻¹ μ = L_t⁻ᵀ v.
-        let alpha = solve_lower_transposed(l_time, self.v.as_tensor())?;
-        let x_anchor = k_star.matmul(&alpha)?;
-        let f = self.svgp.marginals_with(factors, &x_anchor)?;
+        let x_anchor = match &self.layer {
+            Some(layer) => layer.marginals(&t_anchor)?.mean.t()?.contiguous()?,
+            None => {
+                // K_t⁻¹ μ = L_t⁻ᵀ v.
+                let alpha = solve_lower_transposed(l_time, self.v.as_tensor())?;
+                k_star.matmul(&alpha)?
+            }
+        };
+        let mut f = self.svgp.marginals_with(factors, &x_anchor)?;
+        if let Some(private) = &self.private {
+            let (mean, _, _) = private.marginals(&t_anchor)?;
+            f.mean = (f.mean + mean)?;
+        }
         let target = Tensor::from_vec(target, (dims, g), &self.device)?;
         let mask = Tensor::from_vec(mask, (dims, g), &self.device)?;
         let epsilon = Tensor::from_vec(epsilon, (dims, 1), &self.device)?;

@@ -6,11 +6,15 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use super::{Gplvm, GplvmConfig, factor_time_prior, model_error};
+use super::{
+    Gplvm, GplvmConfig, Initialisation, PrivatePart, factor_time_prior, model_error,
+    unit_time_gp_vars,
+};
 use crate::LearnerError;
 use crate::adam::{Adam, AdamConfig};
 use crate::data::{Dataset, Standardizer};
 use crate::feedback::Sample;
+use crate::icm::{Icm, IcmConfig, IcmPart};
 use crate::space::PdpSpace;
 use crate::svgp::Svgp;
 
@@ -55,17 +59,84 @@ impl Gplvm {
         );
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
 
-        let x0 = pca_latents(&data, q);
+        let icm = match config.initialisation {
+            Initialisation::Pca => None,
+            Initialisation::Icm => Some(Icm::fit_data(
+                &data,
+                standardizer.clone(),
+                space.episode_duration,
+                &IcmConfig {
+                    rank: q,
+                    ..IcmConfig::default()
+                },
+            )?),
+        };
+        let (x0, time_lengthscale, mixing) = match &icm {
+            None => (pca_latents(&data, q), config.time_lengthscale, None),
+            Some(icm) => {
+                let w = &icm.params().w;
+                // `W` is `D × Q`; the linear mean's weights are `Q × D`.
+                let mixing: Vec<f64> = (0..q)
+                    .flat_map(|k| (0..dims).map(move |d| w[d * q + k]))
+                    .collect();
+                (
+                    icm.latent_means(&data.times),
+                    icm.params().time_lengthscale,
+                    Some(mixing),
+                )
+            }
+        };
+        let layer = if config.latent_inducing > 0 {
+            Some(latent_layer(
+                icm.as_ref(),
+                &data,
+                &x0,
+                time_lengthscale,
+                &config,
+                &device,
+            )?)
+        } else {
+            None
+        };
+        let private = if config.private_inducing > 0 {
+            Some(private_part(
+                icm.as_ref(),
+                dims,
+                time_lengthscale,
+                &config,
+                &device,
+            )?)
+        } else {
+            None
+        };
+        // What the private parts already explain at the sample times (standardised units).
+        let offset: Vec<f64> = match (&private, &icm) {
+            (Some(_), Some(icm)) => {
+                let v = icm.private_means(&data.times);
+                (0..data.len() * dims)
+                    .map(|k| icm.params().kappa[k % dims].sqrt() * v[k])
+                    .collect()
+            }
+            _ => vec![0.0; data.len() * dims],
+        };
         let m = config.inducing;
         let z0 = spread_points(&x0, data.len(), q, m, &mut rng);
         let log_ls = Tensor::zeros(q, DType::F64, &device)?;
         let z = Tensor::from_vec(z0.clone(), (m, q), &device)?;
         let linear = if config.linear_mean {
-            ridge_linear_mean(&data, &x0, q)
+            mixing.unwrap_or_else(|| ridge_linear_mean(&data, &x0, q))
         } else {
             vec![0.0; q * dims]
         };
-        let q_mu = ridge_inducing_means(&data, &x0, &z0, &linear, q, config.noise, config.jitter)?;
+        let q_mu = ridge_inducing_means(
+            &data,
+            (&x0, &z0),
+            &linear,
+            &offset,
+            q,
+            config.noise,
+            config.jitter,
+        )?;
         let q_mu = Tensor::from_vec(q_mu, (dims, m), &device)?;
         let log_diag = Tensor::full(0.5 * 0.1f64.ln(), (dims, m), &device)?;
         let mut svgp = Svgp::new(
@@ -76,25 +147,58 @@ impl Gplvm {
             config.signal_variance.ln(),
             config.jitter,
         )?;
+        if config.signal_per_pdp {
+            // The shared variance stays 1 (it is not trained then): each PDP's scale is its own.
+            svgp =
+                svgp.with_output_scales(&Tensor::full(config.signal_variance, dims, &device)?)?;
+            svgp.log_variance = Var::from_tensor(&Tensor::zeros(1, DType::F64, &device)?)?;
+        }
         if config.linear_mean {
             svgp = svgp.with_linear_mean(Tensor::from_vec(linear, (q, dims), &device)?)?;
         }
 
         let n = data.len();
         let times = Tensor::from_vec(data.times.clone(), n, &device)?;
-        let prior = factor_time_prior(&times, config.time_lengthscale.ln(), &config, &device)?;
+        let prior = factor_time_prior(&times, time_lengthscale.ln(), &config, &device)?;
         let v = Var::from_tensor(
             &prior
                 .l_inv
                 .matmul(&Tensor::from_vec(x0, (n, q), &device)?)?,
         )?;
-        let log_s = Var::from_tensor(&Tensor::full(0.05f64.ln(), (n, q), &device)?)?;
+        let log_s: Vec<f64> = match &icm {
+            Some(icm) => icm
+                .latent_variances(&data.times)
+                .iter()
+                .map(|v| v.max(1e-4).ln())
+                .collect(),
+            None => vec![0.05f64.ln(); n * q],
+        };
+        let log_s = Var::from_tensor(&Tensor::from_vec(log_s, (n, q), &device)?)?;
         let log_time_lengthscale =
-            Var::from_tensor(&Tensor::new(&[config.time_lengthscale.ln()], &device)?)?;
-        let log_noise = Var::from_tensor(&Tensor::full(config.noise.ln(), dims, &device)?)?;
+            Var::from_tensor(&Tensor::new(&[time_lengthscale.ln()], &device)?)?;
+        let log_noise: Vec<f64> = match &icm {
+            Some(icm) => icm
+                .params()
+                .noise
+                .iter()
+                .map(|v| v.max(1e-4).ln())
+                .collect(),
+            None => vec![config.noise.ln(); dims],
+        };
+        let log_noise = Var::from_tensor(&Tensor::from_vec(log_noise, dims, &device)?)?;
 
         let mut vars: Vec<&Var> = vec![&v, &log_s, &log_time_lengthscale, &log_noise];
-        vars.extend(svgp.vars());
+        vars.extend(
+            svgp.vars()
+                .into_iter()
+                .filter(|v| !(config.signal_per_pdp && std::ptr::eq(*v, &svgp.log_variance))),
+        );
+        if let Some(p) = &private {
+            vars.extend(p.vars());
+        }
+        if let Some(layer) = &layer {
+            vars.extend(unit_time_gp_vars(layer));
+        }
         let adam = Adam::new(
             &vars,
             AdamConfig {
@@ -112,6 +216,8 @@ impl Gplvm {
             log_s,
             log_time_lengthscale,
             svgp,
+            private,
+            layer,
             log_noise,
             adam,
             rng,
@@ -203,13 +309,13 @@ fn ridge_linear_mean(data: &Dataset, x0: &[f64], q: usize) -> Vec<f64> {
 }
 
 /// Whitened inducing means fitted by ridge regression of the observed targets (less the linear
-/// mean) on the initial latent means: `m_d = (A W_d Aᵀ + η I)⁻¹ A W_d r_d`,
+/// mean and what the private parts explain) on the initial latent means: `m_d = (A W_d Aᵀ + η I)⁻¹ A W_d r_d`,
 /// `A = Lz⁻¹ K(Z, X0)`. Row-major `D × M`.
 fn ridge_inducing_means(
     data: &Dataset,
-    x0: &[f64],
-    z0: &[f64],
+    (x0, z0): (&[f64], &[f64]),
     linear: &[f64],
+    offset: &[f64],
     q: usize,
     noise: f64,
     jitter: f64,
@@ -237,7 +343,7 @@ fn ridge_inducing_means(
         let aw = DMatrix::from_fn(m, n, |r, c| a[(r, c)] * w[(c, 0)]);
         let yd = DMatrix::from_fn(n, 1, |r, _| {
             let linear_part: f64 = (0..q).map(|k| x0[r * q + k] * linear[k * dims + d]).sum();
-            data.y[r * dims + d] - linear_part
+            data.y[r * dims + d] - linear_part - offset[r * dims + d]
         });
         let lhs = &aw * a.transpose() + DMatrix::identity(m, m) * noise;
         let rhs = &aw * yd;
@@ -248,4 +354,138 @@ fn ridge_inducing_means(
         out.extend(solution.iter().copied());
     }
     Ok(out)
+}
+
+/// `m` inducing times spread evenly over the episode.
+fn inducing_times(m: usize) -> Vec<f64> {
+    (0..m)
+        .map(|i| i as f64 / m.saturating_sub(1).max(1) as f64)
+        .collect()
+}
+
+/// A unit GP on time (whitened, signal variance 1) whose outputs start at the given means at
+/// the inducing times `z` and, where given, the given covariance there (else 0.1 I).
+fn unit_time_gp(
+    z: &[f64],
+    time_lengthscale: f64,
+    jitter: f64,
+    outputs: &[(Vec<f64>, Option<DMatrix<f64>>)],
+    device: &Device,
+) -> Result<Svgp, LearnerError> {
+    let m = z.len();
+    let p = outputs.len();
+    let kzz = DMatrix::from_fn(m, m, |r, c| {
+        (-0.5 * ((z[r] - z[c]) / time_lengthscale).powi(2)).exp()
+            + if r == c { jitter } else { 0.0 }
+    });
+    let lz = nalgebra::Cholesky::new(kzz)
+        .ok_or_else(|| model_error("inducing covariance over time is not positive definite"))?;
+    let mut q_mu = Vec::with_capacity(p * m);
+    let mut raw = vec![0.0; p * m * m];
+    let mut log_diag = vec![0.5 * 0.1f64.ln(); p * m];
+    for (d, (means, covariance)) in outputs.iter().enumerate() {
+        let h = DMatrix::from_column_slice(m, 1, means);
+        let whitened = lz
+            .l()
+            .solve_lower_triangular(&h)
+            .ok_or_else(|| model_error("singular inducing factor over time"))?;
+        q_mu.extend(whitened.iter().copied());
+        // The square root of the whitened covariance `Lz⁻¹ Σ Lz⁻ᵀ`.
+        let whitened = covariance.as_ref().and_then(|sigma| {
+            let left = lz.l().solve_lower_triangular(sigma)?;
+            let s = lz.l().solve_lower_triangular(&left.transpose())?;
+            Some((&s + s.transpose()) * 0.5 + DMatrix::identity(m, m) * 1e-6)
+        });
+        if let Some(chol) = whitened.and_then(nalgebra::Cholesky::new) {
+            let l = chol.l();
+            for r in 0..m {
+                log_diag[d * m + r] = l[(r, r)].max(1e-6).ln();
+                for c in 0..r {
+                    raw[d * m * m + r * m + c] = l[(r, c)];
+                }
+            }
+        }
+    }
+    let mut svgp = Svgp::new(
+        Tensor::from_vec(z.to_vec(), (m, 1), device)?,
+        Tensor::from_vec(q_mu, (p, m), device)?,
+        Tensor::from_vec(log_diag, (p, m), device)?,
+        Tensor::new(&[time_lengthscale.ln()], device)?,
+        0.0,
+        jitter,
+    )?;
+    svgp.q_sqrt_raw = Var::from_tensor(&Tensor::from_vec(raw, (p, m, m), device)?)?;
+    Ok(svgp)
+}
+
+/// The private GPs on time: from a fitted ICM its `κ`, lengthscale and the posteriors of its
+/// private parts, otherwise `private_variance`, the time lengthscale and zero means.
+fn private_part(
+    icm: Option<&Icm>,
+    dims: usize,
+    time_lengthscale: f64,
+    config: &GplvmConfig,
+    device: &Device,
+) -> Result<PrivatePart, LearnerError> {
+    let z = inducing_times(config.private_inducing);
+    let outputs: Vec<(Vec<f64>, Option<DMatrix<f64>>)> = (0..dims)
+        .map(|d| match icm {
+            Some(icm) => (
+                icm.posterior_mean(IcmPart::Private(d), &z),
+                Some(icm.posterior_covariance(IcmPart::Private(d), &z)),
+            ),
+            None => (vec![0.0; z.len()], None),
+        })
+        .collect();
+    let kappa = match icm {
+        Some(icm) => icm.params().kappa.clone(),
+        None => vec![config.private_variance; dims],
+    };
+    let log_kappa: Vec<f64> = kappa.iter().map(|k| k.max(1e-6).ln()).collect();
+    Ok(PrivatePart {
+        svgp: unit_time_gp(&z, time_lengthscale, config.jitter, &outputs, device)?,
+        log_kappa: Var::from_tensor(&Tensor::from_vec(log_kappa, dims, device)?)?,
+    })
+}
+
+/// The latent layer: from a fitted ICM the posteriors of its shared functions, otherwise the
+/// initial latent means `x0` interpolated in time (GP regression, noise 0.01).
+fn latent_layer(
+    icm: Option<&Icm>,
+    data: &Dataset,
+    x0: &[f64],
+    time_lengthscale: f64,
+    config: &GplvmConfig,
+    device: &Device,
+) -> Result<Svgp, LearnerError> {
+    let q = config.latent_dims;
+    let z = inducing_times(config.latent_inducing);
+    let outputs: Vec<(Vec<f64>, Option<DMatrix<f64>>)> = match icm {
+        Some(icm) => (0..q)
+            .map(|r| {
+                (
+                    icm.posterior_mean(IcmPart::Shared(r), &z),
+                    Some(icm.posterior_covariance(IcmPart::Shared(r), &z)),
+                )
+            })
+            .collect(),
+        None => {
+            let n = data.len();
+            let k = |a: f64, b: f64| (-0.5 * ((a - b) / time_lengthscale).powi(2)).exp();
+            let ktt = DMatrix::from_fn(n, n, |r, c| {
+                k(data.times[r], data.times[c]) + if r == c { 0.01 } else { 0.0 }
+            });
+            let kzt = DMatrix::from_fn(z.len(), n, |r, c| k(z[r], data.times[c]));
+            let chol = nalgebra::Cholesky::new(ktt)
+                .ok_or_else(|| model_error("time covariance is not positive definite"))?;
+            (0..q)
+                .map(|r| {
+                    let x = DMatrix::from_fn(n, 1, |i, _| x0[i * q + r]);
+                    let at_z = &kzt * chol.solve(&x);
+                    (at_z.iter().copied().collect(), None)
+                })
+                .collect()
+        }
+    };
+    unit_time_gp(&z, time_lengthscale, config.jitter, &outputs, device)
 }

@@ -41,7 +41,7 @@ mod elbo;
 mod init;
 mod predict;
 
-pub use config::GplvmConfig;
+pub use config::{GplvmConfig, Initialisation};
 
 use candle_core::{D, DType, Device, Tensor, Var};
 use rand_chacha::ChaCha8Rng;
@@ -118,6 +118,92 @@ pub struct GplvmParams {
     pub log_noise: Vec<f64>,
     /// Linear-mean weights `[Q, D]` (empty without a linear mean).
     pub linear_mean: Vec<f64>,
+    /// The private GPs on time (empty without them): inducing times `[M_t]`, whitened means
+    /// `[D, M_t]`, strict lower triangles `[D, M_t, M_t]` and log diagonals `[D, M_t]` of
+    /// their square roots, log lengthscale `[1]`, log `κ` `[D]`.
+    #[serde(default)]
+    pub private: Vec<Vec<f64>>,
+    /// The latent layer (empty without one): inducing times `[M_x]`, whitened means `[Q, M_x]`,
+    /// strict lower triangles `[Q, M_x, M_x]`, log diagonals `[Q, M_x]`, log lengthscale `[1]`.
+    #[serde(default)]
+    pub layer: Vec<Vec<f64>>,
+}
+
+fn time_gp_params(svgp: &Svgp) -> candle_core::Result<Vec<Vec<f64>>> {
+    time_gp_vars(svgp)
+        .iter()
+        .map(|v| v.as_tensor().flatten_all()?.to_vec1::<f64>())
+        .collect()
+}
+
+/// A GP on time's trainable parts, in the order [`GplvmParams`] lists them.
+fn time_gp_vars(svgp: &Svgp) -> [&Var; 5] {
+    [
+        &svgp.z,
+        &svgp.q_mu,
+        &svgp.q_sqrt_raw,
+        &svgp.q_sqrt_log_diag,
+        &svgp.log_lengthscales,
+    ]
+}
+
+/// The trainable variables of a GP on time with unit signal variance.
+pub(crate) fn unit_time_gp_vars(svgp: &Svgp) -> Vec<&Var> {
+    time_gp_vars(svgp).to_vec()
+}
+
+/// Puts `values` part by part into `vars` (both empty when the model has no such part).
+fn put_parts(
+    vars: &[&Var],
+    name: &str,
+    values: &[Vec<f64>],
+    put: fn(&Var, &str, &[f64]) -> Result<(), LearnerError>,
+) -> Result<(), LearnerError> {
+    if values.len() != vars.len() {
+        return Err(model_error(format!(
+            "{name} needs {} parts, got {}",
+            vars.len(),
+            values.len()
+        )));
+    }
+    for (k, (var, part)) in vars.iter().zip(values).enumerate() {
+        put(var, &format!("{name} part {k}"), part)?;
+    }
+    Ok(())
+}
+
+/// Each PDP's private GP on time, `√κ_d h_d(t)`.
+#[derive(Debug)]
+pub(crate) struct PrivatePart {
+    /// The unit GPs `h_d` (inputs: scaled time; its signal variance stays 1).
+    pub svgp: Svgp,
+    /// `log κ` `[D]`.
+    pub log_kappa: Var,
+}
+
+impl PrivatePart {
+    pub(crate) fn vars(&self) -> Vec<&Var> {
+        let mut vars = unit_time_gp_vars(&self.svgp);
+        vars.push(&self.log_kappa);
+        vars
+    }
+
+    /// Means and variances `[D, N]` of `√κ_d h_d` at scaled times `t` (`[N, 1]`), and the
+    /// factors (for the KL term).
+    fn marginals(&self, t: &Tensor) -> candle_core::Result<(Tensor, Tensor, crate::svgp::Factors)> {
+        let factors = self.svgp.factors()?;
+        let h = self.svgp.marginals_with(&factors, t)?;
+        let kappa = self.log_kappa.exp()?.unsqueeze(1)?;
+        let mean = h.mean.broadcast_mul(&kappa.sqrt()?)?;
+        let var = h.var.broadcast_mul(&kappa)?;
+        Ok((mean, var, factors))
+    }
+
+    fn params(&self) -> candle_core::Result<Vec<Vec<f64>>> {
+        let mut out = time_gp_params(&self.svgp)?;
+        out.push(self.log_kappa.as_tensor().flatten_all()?.to_vec1()?);
+        Ok(out)
+    }
 }
 
 /// The fixed factor of `K_t` between refreshes.
@@ -142,6 +228,9 @@ pub struct Gplvm {
     log_s: Var,
     log_time_lengthscale: Var,
     svgp: Svgp,
+    private: Option<PrivatePart>,
+    /// The sparse GP layer from time to the latent points, if the model has one.
+    layer: Option<Svgp>,
     log_noise: Var,
     adam: Adam,
     rng: ChaCha8Rng,
@@ -206,6 +295,14 @@ impl Gplvm {
             log_noise: flat(&self.log_noise)?,
             linear_mean: match &self.svgp.linear_mean {
                 Some(w) => flat(w)?,
+                None => Vec::new(),
+            },
+            private: match &self.private {
+                Some(p) => p.params()?,
+                None => Vec::new(),
+            },
+            layer: match &self.layer {
+                Some(layer) => time_gp_params(layer)?,
                 None => Vec::new(),
             },
         })
@@ -273,6 +370,16 @@ impl Gplvm {
                 "linear_mean given, but the model has no linear mean",
             ));
         }
+        let private: Vec<&Var> = match &self.private {
+            Some(p) => p.vars(),
+            None => Vec::new(),
+        };
+        put_parts(&private, "private", &params.private, put)?;
+        let layer: Vec<&Var> = match &self.layer {
+            Some(layer) => unit_time_gp_vars(layer),
+            None => Vec::new(),
+        };
+        put_parts(&layer, "layer", &params.layer, put)?;
         Ok(())
     }
 

@@ -15,6 +15,20 @@ impl Gplvm {
     ) -> Result<(Vec<f64>, Vec<f64>), LearnerError> {
         let n = self.len();
         let t = times.len();
+        if let Some(layer) = &self.layer {
+            let marginals =
+                layer.marginals(&Tensor::from_vec(times.to_vec(), (t, 1), &self.device)?)?;
+            return Ok((
+                marginals.mean.detach().t()?.flatten_all()?.to_vec1()?,
+                marginals
+                    .var
+                    .detach()
+                    .t()?
+                    .maximum(1e-10)?
+                    .flatten_all()?
+                    .to_vec1()?,
+            ));
+        }
         let log_ls = self.log_time_lengthscale.as_tensor().detach();
         // `L_t⁻¹`: the cached one is current (ℓ_t only moves in refresh steps, after each of
         // which the cache is rebuilt); otherwise factor now.
@@ -65,6 +79,17 @@ impl Gplvm {
             mean: Vec::with_capacity(times.len()),
             var: Vec::with_capacity(times.len()),
         };
+        let private = match &self.private {
+            Some(private) => {
+                let t = Tensor::from_vec(scaled.clone(), (scaled.len(), 1), &self.device)?;
+                let (mean, var, _) = private.marginals(&t)?;
+                Some((
+                    mean.detach().flatten_all()?.to_vec1::<f64>()?,
+                    var.detach().flatten_all()?.to_vec1::<f64>()?,
+                ))
+            }
+            None => None,
+        };
         let chunk = (4096 / g).max(1);
         for start in (0..times.len()).step_by(chunk) {
             let end = (start + chunk).min(times.len());
@@ -94,7 +119,13 @@ impl Gplvm {
                         m2 += w * m * m;
                         v += w * v2.max(0.0);
                     }
-                    let total = (v + (m2 - m1 * m1).max(0.0)) * self.standardizer.scale[d].powi(2);
+                    let mut total = v + (m2 - m1 * m1).max(0.0);
+                    if let Some((mean, var)) = &private {
+                        let at = d * times.len() + start + i;
+                        m1 += mean[at];
+                        total += var[at].max(0.0);
+                    }
+                    let total = total * self.standardizer.scale[d].powi(2);
                     row_mean.push(self.standardizer.inverse(d, m1));
                     row_var.push(total);
                 }
