@@ -5,18 +5,20 @@
     cargo xtask auc bench learner --out target/bench-learner
     python3 scripts/bench_gplvm.py target/bench-learner
 
-Reads `data.json` and `results.json` written by `auc bench learner` and runs, on the same
-samples:
+Reads `data-<N>-<seed>.json` and `results.json` written by `auc bench learner` and runs, on
+the same samples:
 
-1. GPyTorch 1.15's Bayesian GPLVM recipe (VariationalLatentVariable with a N(0, I) prior,
+1. GPyTorch's multitask GP in Hadamard form (ICM: an RBF kernel on time times a rank-2
+   IndexKernel over PDPs), exact, trained on the observed entries only, 300 Adam steps at 0.05,
+   on every seed: its RMSE on the hidden entries and on the whole trajectory grid, and the
+   coverage of its 95 % band (latent function, noise not added), beside our ICM's.
+2. GPyTorch 1.15's Bayesian GPLVM recipe (VariationalLatentVariable with a N(0, I) prior,
    whitened VariationalStrategy with Cholesky q(u), a batch of one GP per PDP, ScaleKernel(RBF
    ARD), Gaussian likelihood per PDP), minibatch 100, one latent sample per iteration, Adam at
-   the same step size and for the same number of iterations as ours, missing targets masked
-   (`observation_nan_policy("fill")`). It reports the mean time per SVI iteration and the RMSE on
-   the hidden entries (the posterior mean of each sample's latent pushed through the GPs).
-2. GPyTorch's multitask GP in Hadamard form (ICM: an RBF kernel on time times a rank-2
-   IndexKernel over PDPs), exact, trained on the observed entries only, 300 Adam steps; its
-   RMSE on the hidden entries and on the whole trajectory grid.
+   the same step size and for the same number of iterations as our GPLVM, missing targets masked
+   (`observation_nan_policy("fill")`), on the first seed of each N: the mean time per SVI
+   iteration and the RMSE on the hidden entries (the posterior mean of each sample's latent
+   pushed through the GPs).
 
 Then prints the comparison with our numbers. Torch runs on one thread, as ours does.
 """
@@ -39,10 +41,13 @@ torch.set_default_dtype(torch.float64)
 
 
 def load(folder):
-    with open(os.path.join(folder, "data.json")) as f:
-        data = json.load(f)
     with open(os.path.join(folder, "results.json")) as f:
         ours = json.load(f)
+    data = {}
+    for row in ours["rows"]:
+        for seed in row["seeds"]:
+            with open(os.path.join(folder, f"data-{row['samples']}-{seed}.json")) as f:
+                data[(row["samples"], seed)] = json.load(f)
     return data, ours
 
 
@@ -97,7 +102,7 @@ def bench_bgplvm(data, ours):
     n, d = y.shape
     q, m, batch = ours["sizes"][3], ours["sizes"][2], ours["sizes"][0]
     iterations = ours["iterations"]
-    lr = data["config"]["learning_rate"]
+    lr = ours["configs"][0]["learning_rate"]
     torch.manual_seed(0)
     generator = torch.Generator().manual_seed(0)
     y_std, mean, std = standardise(y)
@@ -173,38 +178,60 @@ def bench_icm(data):
     def predict(times):
         t = torch.tensor(times).unsqueeze(-1) / duration
         out = torch.zeros(len(times), 4)
-        with torch.no_grad(), gpytorch.settings.fast_pred_var():
+        sd = torch.zeros(len(times), 4)
+        with torch.no_grad():
             for k in range(4):
-                out[:, k] = model(t, torch.full((len(times), 1), k, dtype=torch.long)).mean * std[k] + mean[k]
-        return out
+                f = model(t, torch.full((len(times), 1), k, dtype=torch.long))
+                out[:, k] = f.mean * std[k] + mean[k]
+                sd[:, k] = f.variance.clamp_min(0).sqrt() * std[k]
+        return out, sd
 
     sample_times = [s["t"] for s in data["samples"]]
-    at_samples = predict(sample_times)
+    at_samples, sd_samples = predict(sample_times)
     se = sum((at_samples[i, k].item() - data["truth_samples"][i][k]) ** 2 for i, k in data["hidden"])
     hidden = math.sqrt(se / len(data["hidden"]))
-    grid = predict(data["grid"])
-    se = sum((grid[j, k].item() - data["truth_grid"][j][k]) ** 2 for j in range(len(data["grid"])) for k in range(4))
-    trajectory = math.sqrt(se / (4 * len(data["grid"])))
-    return hidden, trajectory
+    inside = sum(abs(at_samples[i, k].item() - data["truth_samples"][i][k]) <= 1.96 * sd_samples[i, k].item()
+                 for i, k in data["hidden"])
+    hidden_coverage = inside / len(data["hidden"])
+    grid, sd_grid = predict(data["grid"])
+    cells = [(j, k) for j in range(len(data["grid"])) for k in range(4)]
+    se = sum((grid[j, k].item() - data["truth_grid"][j][k]) ** 2 for j, k in cells)
+    trajectory = math.sqrt(se / len(cells))
+    inside = sum(abs(grid[j, k].item() - data["truth_grid"][j][k]) <= 1.96 * sd_grid[j, k].item() for j, k in cells)
+    return hidden, trajectory, inside / len(cells), hidden_coverage
+
+
+def mean(values):
+    return sum(values) / len(values)
 
 
 def main():
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     folder = args[0] if args else "target/bench-learner"
     data, ours = load(folder)
-    if "--skip-bgplvm" in sys.argv:
-        ms, bgplvm_hidden = float("nan"), float("nan")
-    else:
-        ms, bgplvm_hidden = bench_bgplvm(data, ours)
-    icm_hidden, icm_trajectory = bench_icm(data)
-    n, it = ours["samples"], ours["iterations"]
-    print(f"N = {n}, B = {ours['sizes'][0]}, J = 1, M = {ours['sizes'][2]}, Q = {ours['sizes'][3]}, D = 4, {it} iterations")
-    print(f"{'':34} {'ms/iteration':>12} {'hidden RMSE':>12} {'trajectory RMSE':>16}")
-    print(f"{'AUC GPLVM (Rust, candle)':34} {ours['ms_per_iteration']:>12.3f} {ours['hidden_rmse']:>12.4f} {ours['trajectory_rmse']:>16.4f}")
-    print(f"{'GPyTorch Bayesian GPLVM':34} {ms:>12.3f} {bgplvm_hidden:>12.4f} {'—':>16}")
-    print(f"{'GPyTorch multitask (ICM) GP':34} {'—':>12} {icm_hidden:>12.4f} {icm_trajectory:>16.4f}")
-    print(f"{'independent GPs on time (Rust)':34} {'—':>12} {ours['independent_gps'][0]:>12.4f} {ours['independent_gps'][1]:>16.4f}")
-    print(f"speed-up per SVI iteration: {ms / ours['ms_per_iteration']:.1f}x")
+    sizes = ours["sizes"]
+    it = ours["iterations"]
+    for row in ours["rows"]:
+        n, seeds = row["samples"], row["seeds"]
+        figures = [bench_icm(data[(n, seed)]) for seed in seeds]
+        methods = {m["method"]: m for m in row["methods"]}
+        icm = methods["ICM, one noise"]
+        print(f"N = {n}, seeds {seeds[0]}–{seeds[-1]}")
+        print(f"{'':34} {'trajectory RMSE':>16} {'hidden RMSE':>12} {'traj. coverage':>15} {'hidden coverage':>16}")
+        for name, m in methods.items():
+            print(f"{'AUC ' + name:34} {mean(m['trajectory_rmse']):>16.4f} {mean(m['hidden_rmse']):>12.4f} "
+                  f"{mean(m['trajectory_coverage']):>15.3f} {m['hidden_coverage']:>16.3f}")
+        print(f"{'GPyTorch multitask (ICM) GP':34} {mean([f[1] for f in figures]):>16.4f} {mean([f[0] for f in figures]):>12.4f} "
+              f"{mean([f[2] for f in figures]):>15.3f} {mean([f[3] for f in figures]):>16.3f}")
+        ratios = [ours_t / theirs[1] for ours_t, theirs in zip(icm["trajectory_rmse"], figures)]
+        print("GPyTorch ICM trajectory RMSE per seed: " + " ".join(f"{f[1]:.4f}" for f in figures))
+        print(f"our ICM with one noise (GPyTorch's model) / GPyTorch's ICM, trajectory RMSE per seed: min {min(ratios):.3f}, mean {mean(ratios):.3f}, max {max(ratios):.3f}")
+        if "--skip-bgplvm" not in sys.argv:
+            ms, bgplvm_hidden = bench_bgplvm(data[(n, seeds[0])], ours)
+            print(f"GPyTorch Bayesian GPLVM, seed {seeds[0]} (B = {sizes[0]}, J = 1, M = {sizes[2]}, Q = {sizes[3]}, {it} iterations): "
+                  f"{ms:.3f} ms per SVI iteration (ours {row['ms_per_iteration'][0]:.3f}: {ms / row['ms_per_iteration'][0]:.1f}x), "
+                  f"hidden RMSE {bgplvm_hidden:.4f} (ours, this seed: {methods['GPLVM']['hidden_rmse'][0]:.4f})")
+        print()
 
 
 if __name__ == "__main__":

@@ -365,21 +365,25 @@ pub enum BenchCommand {
         #[arg(long)]
         socket: PathBuf,
     },
-    /// The GPLVM: time per SVI iteration, hidden-PDP and trajectory error on synthetic partial
-    /// feedback, and the time from a new feedback item to an updated prediction. Writes the
-    /// data and the results as JSON for `scripts/bench_gplvm.py`, which runs the GPyTorch peers
-    /// on the same data.
+    /// The GPLVM against our multitask GP (ICM) and independent GPs on synthetic partial
+    /// feedback, over several seeds per size: trajectory and hidden-PDP error, coverage of the
+    /// 95 % band, fit times, time per SVI iteration and from a new feedback item to an updated
+    /// prediction. Writes the data and the results as JSON for `scripts/bench_gplvm.py`, which
+    /// runs the GPyTorch peers on the same data.
     Learner {
-        /// Feedback samples.
-        #[arg(long, default_value_t = 200)]
-        samples: usize,
-        /// SVI iterations of the fit.
-        #[arg(long, default_value_t = 2000)]
+        /// Feedback sizes `N`, comma-separated.
+        #[arg(long, value_delimiter = ',', default_values_t = [40, 200])]
+        samples: Vec<usize>,
+        /// SVI iterations of each GPLVM fit.
+        #[arg(long, default_value_t = 1500)]
         iterations: usize,
-        /// Seed of the synthetic data and the fit.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Write `data.json` and `results.json` into this folder.
+        /// Seeds per size (data and fits).
+        #[arg(long, default_value_t = 10)]
+        seeds: u64,
+        /// The first seed (the tests use seeds below 100).
+        #[arg(long, default_value_t = 100)]
+        first_seed: u64,
+        /// Write `data-<N>-<seed>.json` and `results.json` into this folder.
         #[arg(long)]
         out: Option<PathBuf>,
     },

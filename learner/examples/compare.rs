@@ -17,7 +17,20 @@ fn main() {
         let data = Synthetic::generate(seed, n);
         let times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
         let started = std::time::Instant::now();
-        let icm = Icm::fit(&space(), &data.samples, &IcmConfig::default()).unwrap();
+        let wp: f64 = variant
+            .split(',')
+            .find_map(|p| p.strip_prefix("wp="))
+            .map_or(0.0, |v| v.parse().unwrap());
+        let icm = Icm::fit(
+            &space(),
+            &data.samples,
+            &IcmConfig {
+                mixing_prior_variance: wp,
+                noise_per_pdp: !variant.contains("sharednoise"),
+                ..IcmConfig::default()
+            },
+        )
+        .unwrap();
         let icm_ms = started.elapsed().as_secs_f64() * 1e3;
         let icm_h = data.hidden_rmse(&icm.predict(&times).unwrap().mean);
         let icm_t = Synthetic::trajectory_rmse(&grid, &icm.predict(&grid).unwrap().mean);
@@ -105,6 +118,12 @@ fn main() {
         if let Some(v) = variant.split(',').find_map(|p| p.strip_prefix("q=")) {
             config.latent_dims = v.parse().unwrap();
         }
+        if let Some(v) = variant.split(',').find_map(|p| p.strip_prefix("lp=")) {
+            config.linear_prior_variance = v.parse().unwrap();
+        }
+        if let Some(v) = variant.split(',').find_map(|p| p.strip_prefix("ls=")) {
+            config.latent_lengthscale = v.parse().unwrap();
+        }
         if variant.contains("perpdpsv") {
             config.signal_per_pdp = true;
         }
@@ -112,9 +131,68 @@ fn main() {
             config.linear_mean = true;
         }
         let mut g = Gplvm::new(&space(), &data.samples, config).unwrap();
+        let elbo = |g: &mut Gplvm| -> f64 {
+            let n = g.len();
+            let batch: Vec<usize> = (0..n).collect();
+            let mut rng = 12345u64;
+            let mut total = 0.0;
+            for _ in 0..20 {
+                let eps: Vec<f64> = (0..g.config().latent_samples * n * g.config().latent_dims)
+                    .map(|_| {
+                        // Box–Muller on a xorshift.
+                        let mut u = || {
+                            rng ^= rng << 13;
+                            rng ^= rng >> 7;
+                            rng ^= rng << 17;
+                            (rng >> 11) as f64 / (1u64 << 53) as f64 + 1e-12
+                        };
+                        (-2.0 * u().ln()).sqrt() * (2.0 * std::f64::consts::PI * u()).cos()
+                    })
+                    .collect();
+                total += g.elbo_terms(&batch, &eps).unwrap().elbo / 20.0;
+            }
+            total
+        };
+        let init_params = g.params().unwrap();
+        let elbo0 = if variant.contains("select") {
+            elbo(&mut g)
+        } else {
+            0.0
+        };
         let started = std::time::Instant::now();
         if !variant.contains("nofit") {
             g.fit(g.config().initial_iterations).unwrap();
+        }
+        if let Some(k) = variant.split(',').find_map(|p| p.strip_prefix("restarts=")) {
+            let k: u64 = k.parse().unwrap();
+            let mut best = elbo(&mut g);
+            let mut line = format!(
+                "  restart elbos: {best:.2} (traj {:.4})",
+                Synthetic::trajectory_rmse(&grid, &g.predict(&grid).unwrap().mean)
+            );
+            for r in 1..k {
+                let mut c = g.config().clone();
+                c.seed = seed * 1000 + r;
+                let mut h = Gplvm::new(&space(), &data.samples, c).unwrap();
+                h.fit(h.config().initial_iterations).unwrap();
+                let e = elbo(&mut h);
+                line += &format!(
+                    ", {e:.2} (traj {:.4})",
+                    Synthetic::trajectory_rmse(&grid, &h.predict(&grid).unwrap().mean)
+                );
+                if e > best {
+                    best = e;
+                    g = h;
+                }
+            }
+            println!("{line}");
+        }
+        if variant.contains("select") {
+            let elbo1 = elbo(&mut g);
+            println!("  elbo init {elbo0:.2} fitted {elbo1:.2}");
+            if elbo0 > elbo1 {
+                g.set_params(&init_params).unwrap();
+            }
         }
         let fit_ms = started.elapsed().as_secs_f64() * 1e3;
         if variant.contains("timing") {
@@ -124,7 +202,35 @@ fn main() {
             );
         }
         let g_h = data.hidden_rmse(&g.predict(&times).unwrap().mean);
-        let g_t = Synthetic::trajectory_rmse(&grid, &g.predict(&grid).unwrap().mean);
+        let gp = g.predict(&grid).unwrap();
+        let g_t = Synthetic::trajectory_rmse(&grid, &gp.mean);
+        let ip = icm.predict(&grid).unwrap();
+        let cover = |p: &auc_learner::Prediction| -> f64 {
+            let mut inside = 0usize;
+            for (i, &t) in grid.iter().enumerate() {
+                let tr = auc_learner::synthetic::truth(t);
+                for d in 0..4 {
+                    if (p.mean[i][d] - tr[d]).abs() <= 1.96 * p.var[i][d].sqrt() {
+                        inside += 1;
+                    }
+                }
+            }
+            inside as f64 / (4 * grid.len()) as f64
+        };
+        if variant.contains("perpdp") {
+            let per: Vec<String> = (0..4)
+                .map(|d| {
+                    let se: f64 = grid
+                        .iter()
+                        .zip(&gp.mean)
+                        .map(|(&t, r)| (r[d] - auc_learner::synthetic::truth(t)[d]).powi(2))
+                        .sum();
+                    format!("{:.3}", (se / grid.len() as f64).sqrt())
+                })
+                .collect();
+            println!("  gplvm per-PDP traj {per:?}");
+        }
+        println!("  coverage gplvm {:.3} icm {:.3}", cover(&gp), cover(&ip));
         let ind = IndependentGps::fit(&space(), &data.samples, 300).unwrap();
         let i_h = data.hidden_rmse(&ind.predict(&times).unwrap().mean);
         let i_t = Synthetic::trajectory_rmse(&grid, &ind.predict(&grid).unwrap().mean);

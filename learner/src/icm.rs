@@ -42,6 +42,12 @@ pub struct IcmConfig {
     /// Whether `κ` is fitted (else held at `kappa`: the shared functions then carry what the
     /// PDPs have in common and more).
     pub learn_kappa: bool,
+    /// Whether each PDP's targets have their own noise variance (else one for all, as
+    /// GPyTorch's `GaussianLikelihood` in `scripts/bench_gplvm.py`).
+    pub noise_per_pdp: bool,
+    /// Variance of a zero-mean Gaussian prior on each entry of `W` (standardised units), fitted
+    /// as a MAP estimate; 0: none (maximum marginal likelihood, GPyTorch's).
+    pub mixing_prior_variance: f64,
 }
 
 impl Default for IcmConfig {
@@ -56,6 +62,8 @@ impl Default for IcmConfig {
             kappa: 0.1,
             jitter: 1e-6,
             learn_kappa: true,
+            mixing_prior_variance: 0.0,
+            noise_per_pdp: true,
         }
     }
 }
@@ -168,7 +176,8 @@ impl Icm {
             &device,
         )?)?;
         let log_kappa = Var::from_tensor(&Tensor::full(config.kappa.ln(), dims, &device)?)?;
-        let log_noise = Var::from_tensor(&Tensor::full(config.noise.ln(), dims, &device)?)?;
+        let noises = if config.noise_per_pdp { dims } else { 1 };
+        let log_noise = Var::from_tensor(&Tensor::full(config.noise.ln(), noises, &device)?)?;
         let mut adam = Adam::new(
             &[&log_ls, &w, &log_kappa, &log_noise],
             AdamConfig {
@@ -185,7 +194,7 @@ impl Icm {
             let b = (w.matmul(&w.t()?)? + eye_d.broadcast_mul(&log_kappa.exp()?.unsqueeze(0)?)?)?;
             let coregional = s.matmul(&b)?.matmul(&s.t()?)?;
             let k_t = rbf(&t, &t, log_ls, &zero)?;
-            let noise = s.matmul(&log_noise.exp()?.unsqueeze(1)?)?;
+            let noise = s.matmul(&log_noise.exp()?.broadcast_as(dims)?.unsqueeze(1)?)?;
             let k = ((coregional * k_t)?
                 + eye.broadcast_mul(&(noise + config.jitter)?.broadcast_as((n, n))?)?)?;
             let l = cholesky(&k)?;
@@ -202,6 +211,11 @@ impl Icm {
                 log_kappa.as_tensor(),
                 log_noise.as_tensor(),
             )?;
+            let loss = if config.mixing_prior_variance > 0.0 {
+                (loss + (w.as_tensor().sqr()?.sum_all()? * (0.5 / config.mixing_prior_variance))?)?
+            } else {
+                loss
+            };
             let mut grads = (loss / n as f64)?.backward()?;
             if !config.learn_kappa {
                 grads.remove(log_kappa.as_tensor());
@@ -228,7 +242,11 @@ impl Icm {
             time_lengthscale: detach(&log_ls).exp()?.to_vec1::<f64>()?[0],
             w: detach(&w).flatten_all()?.to_vec1()?,
             kappa: detach(&log_kappa).exp()?.to_vec1()?,
-            noise: detach(&log_noise).exp()?.to_vec1()?,
+            noise: detach(&log_noise)
+                .exp()?
+                .broadcast_as(dims)?
+                .contiguous()?
+                .to_vec1()?,
         };
         Ok(Self {
             standardizer,

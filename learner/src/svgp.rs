@@ -55,12 +55,42 @@ pub struct Svgp {
     pub log_variance: Var,
     /// Weights `[Q, P]` of a linear mean function `m_p(x) = xᵀ w_p`, if there is one.
     pub linear_mean: Option<Var>,
+    /// A Gaussian posterior over the linear mean's weights, if they are not point estimates:
+    /// `q(w_p) = N(w_p, L_p L_pᵀ)` with the prior `N(0, α I)` — the linear kernel
+    /// `α xᵀx'` in weight space. Holds the strict lower triangles `[P, Q, Q]` and log diagonals
+    /// `[P, Q]` of `L_p`, and `α`.
+    pub linear_posterior: Option<LinearPosterior>,
     /// Log variances `[P]` scaling each output's GP part (its mean by the square root), if
     /// each output has its own: a PDP the latent explains linearly needs none of it.
     pub log_output_scales: Option<Var>,
     /// Added to `Kzz`'s diagonal.
     pub jitter: f64,
     constants: Constants,
+}
+
+/// The square roots of `q(w_p)`'s covariances and the weights' prior variance.
+#[derive(Debug)]
+pub struct LinearPosterior {
+    /// Strict lower triangles `[P, Q, Q]` (upper parts ignored).
+    pub raw: Var,
+    /// Log diagonals `[P, Q]`.
+    pub log_diag: Var,
+    /// Prior variance `α` of each weight.
+    pub prior_variance: f64,
+    strict_lower: Tensor,
+    eye: Tensor,
+}
+
+impl LinearPosterior {
+    /// `L_p` `[P, Q, Q]`.
+    fn factors(&self) -> candle_core::Result<Tensor> {
+        let diag = self
+            .log_diag
+            .exp()?
+            .unsqueeze(D::Minus1)?
+            .broadcast_mul(&self.eye)?;
+        self.raw.broadcast_mul(&self.strict_lower)? + diag
+    }
 }
 
 /// Constant matrices, built once.
@@ -137,6 +167,7 @@ impl Svgp {
             log_lengthscales: Var::from_tensor(&log_lengthscales)?,
             log_variance: Var::from_tensor(&Tensor::new(&[log_variance], &device)?)?,
             linear_mean: None,
+            linear_posterior: None,
             log_output_scales: None,
             jitter,
             constants,
@@ -152,6 +183,32 @@ impl Svgp {
         Ok(self)
     }
 
+    /// Makes the linear mean's weights Bayesian: prior `N(0, prior_variance I)`, posterior
+    /// square roots starting at `log_diag` (`[P, Q]`, zero off the diagonal).
+    ///
+    /// # Errors
+    /// Without a linear mean; on tensor failures.
+    pub fn with_linear_posterior(
+        mut self,
+        log_diag: &Tensor,
+        prior_variance: f64,
+    ) -> candle_core::Result<Self> {
+        let Some(w) = &self.linear_mean else {
+            candle_core::bail!("a posterior over the linear weights needs a linear mean");
+        };
+        let (q, p) = w.dims2()?;
+        let device = w.device().clone();
+        let eye = Tensor::eye(q, DType::F64, &device)?;
+        self.linear_posterior = Some(LinearPosterior {
+            raw: Var::from_tensor(&Tensor::zeros((p, q, q), DType::F64, &device)?)?,
+            log_diag: Var::from_tensor(log_diag)?,
+            prior_variance,
+            strict_lower: (Tensor::tril2(q, DType::F64, &device)? - &eye)?,
+            eye,
+        });
+        Ok(self)
+    }
+
     /// The trainable variables.
     pub fn vars(&self) -> Vec<&Var> {
         let mut vars = vec![
@@ -163,6 +220,9 @@ impl Svgp {
             &self.log_variance,
         ];
         vars.extend(self.linear_mean.as_ref());
+        if let Some(posterior) = &self.linear_posterior {
+            vars.extend([&posterior.raw, &posterior.log_diag]);
+        }
         vars.extend(self.log_output_scales.as_ref());
         vars
     }
@@ -257,6 +317,17 @@ impl Svgp {
             Some(scales) => var.broadcast_mul(&scales.exp()?.unsqueeze(1)?)?,
             None => var,
         };
+        let var = match &self.linear_posterior {
+            // ‖L_pᵀ x_n‖² for every p and n: x [N, Q] times each L_p.
+            Some(posterior) => {
+                let l = posterior.factors()?;
+                let q = l.dim(1)?;
+                let blocks = l.permute((1, 0, 2))?.reshape((q, p * q))?;
+                let spread = x.matmul(&blocks)?.sqr()?.reshape((n, p, q))?.sum(2)?.t()?;
+                (var + spread)?
+            }
+            None => var,
+        };
         Ok(Marginals { mean, var })
     }
 
@@ -277,6 +348,101 @@ impl Svgp {
         let trace = f.l.sqr()?.sum_all()?;
         let mahalanobis = self.q_mu.sqr()?.sum_all()?;
         let log_det = (self.q_sqrt_log_diag.sum_all()? * 2.0)?;
-        ((trace + mahalanobis)? - log_det)?.affine(0.5, -0.5 * (p * m) as f64)
+        let kl = ((trace + mahalanobis)? - log_det)?.affine(0.5, -0.5 * (p * m) as f64)?;
+        match (&self.linear_posterior, &self.linear_mean) {
+            (Some(posterior), Some(w)) => {
+                // KL(N(w_p, L_p L_pᵀ) ‖ N(0, α I)), summed over p.
+                let alpha = posterior.prior_variance;
+                let count = w.elem_count() as f64;
+                let trace = posterior.factors()?.sqr()?.sum_all()?;
+                let mahalanobis = w.as_tensor().sqr()?.sum_all()?;
+                let log_det = (posterior.log_diag.sum_all()? * 2.0)?;
+                let linear = (((trace + mahalanobis)? / alpha)? - log_det)?
+                    .affine(0.5, 0.5 * count * (alpha.ln() - 1.0))?;
+                kl + linear
+            }
+            _ => Ok(kl),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use candle_core::Device;
+
+    fn layer() -> Svgp {
+        let device = Device::Cpu;
+        let z = Tensor::from_vec(vec![-1.0, 0.5, 0.0, 0.0, 1.0, -0.5], (3, 2), &device).unwrap();
+        let q_mu = Tensor::from_vec(vec![0.1, -0.2, 0.3, 0.0, 0.4, -0.1], (2, 3), &device).unwrap();
+        let log_diag = Tensor::full(-1.0, (2, 3), &device).unwrap();
+        let log_ls = Tensor::zeros(2, DType::F64, &device).unwrap();
+        let w = Tensor::from_vec(vec![0.7, -0.3, 0.2, 1.1], (2, 2), &device).unwrap();
+        Svgp::new(z, q_mu, log_diag, log_ls, 0.5f64.ln(), 1e-6)
+            .unwrap()
+            .with_linear_mean(w)
+            .unwrap()
+    }
+
+    #[test]
+    fn bayesian_linear_weights_add_their_variance_and_their_kl_in_closed_form() {
+        let device = Device::Cpu;
+        let x = Tensor::from_vec(vec![0.3, -1.2, 2.0, 0.5], (2, 2), &device).unwrap();
+        let point = layer();
+        let log_diag = [0.1f64, -0.4, -0.2, 0.3];
+        let raw = [0.0, 0.0, 0.6, 0.0, 0.0, 0.0, -0.5, 0.0]; // L_p[1][0] = 0.6, −0.5
+        let alpha = 0.8;
+        let bayes = layer()
+            .with_linear_posterior(
+                &Tensor::from_vec(log_diag.to_vec(), (2, 2), &device).unwrap(),
+                alpha,
+            )
+            .unwrap();
+        let posterior = bayes.linear_posterior.as_ref().unwrap();
+        posterior
+            .raw
+            .set(&Tensor::from_vec(raw.to_vec(), (2, 2, 2), &device).unwrap())
+            .unwrap();
+        let l = |p: usize| {
+            nalgebra::Matrix2::new(
+                log_diag[2 * p].exp(),
+                0.0,
+                raw[4 * p + 2],
+                log_diag[2 * p + 1].exp(),
+            )
+        };
+        let xs = [
+            nalgebra::Vector2::new(0.3, -1.2),
+            nalgebra::Vector2::new(2.0, 0.5),
+        ];
+        let var_point = point.marginals(&x).unwrap().var.to_vec2::<f64>().unwrap();
+        let marginals = bayes.marginals(&x).unwrap();
+        let var_bayes = marginals.var.to_vec2::<f64>().unwrap();
+        assert_eq!(
+            point.marginals(&x).unwrap().mean.to_vec2::<f64>().unwrap(),
+            marginals.mean.to_vec2::<f64>().unwrap()
+        );
+        for p in 0..2 {
+            for (n, x) in xs.iter().enumerate() {
+                let want = (l(p).transpose() * x).norm_squared();
+                let got = var_bayes[p][n] - var_point[p][n];
+                assert!((got - want).abs() < 1e-12, "p {p}, n {n}: {got} vs {want}");
+            }
+        }
+        let w = [
+            nalgebra::Vector2::new(0.7, 0.2),
+            nalgebra::Vector2::new(-0.3, 1.1),
+        ];
+        let want: f64 = (0..2)
+            .map(|p| {
+                let s = l(p) * l(p).transpose();
+                0.5 * (s.trace() / alpha + w[p].norm_squared() / alpha - 2.0 + 2.0 * alpha.ln()
+                    - s.determinant().ln())
+            })
+            .sum();
+        let got = bayes.kl().unwrap().to_scalar::<f64>().unwrap()
+            - point.kl().unwrap().to_scalar::<f64>().unwrap();
+        assert!((got - want).abs() < 1e-12, "KL {got} vs {want}");
     }
 }

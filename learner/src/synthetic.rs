@@ -10,6 +10,7 @@ use rand_distr::StandardNormal;
 use serde::Serialize;
 
 use crate::feedback::Sample;
+use crate::model::Prediction;
 use crate::space::PdpSpace;
 
 /// Episode length of the synthetic task (s).
@@ -99,4 +100,40 @@ impl Synthetic {
             .sum();
         (se / (4 * times.len()).max(1) as f64).sqrt()
     }
+
+    /// The fraction of hidden entries whose ground truth lies inside the prediction's 95 % band
+    /// (mean ± 1.96 σ; `prediction` at the sample times).
+    pub fn hidden_coverage(&self, prediction: &Prediction) -> f64 {
+        let inside = self
+            .hidden
+            .iter()
+            .filter(|&&(i, d)| {
+                inside_band(
+                    prediction.mean[i][d],
+                    prediction.var[i][d],
+                    truth(self.samples[i].t)[d],
+                )
+            })
+            .count();
+        inside as f64 / self.hidden.len().max(1) as f64
+    }
+
+    /// Per PDP, the fraction of `times` at which the ground truth lies inside the prediction's
+    /// 95 % band (mean ± 1.96 σ; `prediction` at `times`).
+    pub fn trajectory_coverage(times: &[f64], prediction: &Prediction) -> [f64; 4] {
+        let mut inside = [0usize; 4];
+        for (i, &t) in times.iter().enumerate() {
+            for (d, truth) in truth(t).into_iter().enumerate() {
+                if inside_band(prediction.mean[i][d], prediction.var[i][d], truth) {
+                    inside[d] += 1;
+                }
+            }
+        }
+        inside.map(|k| k as f64 / times.len().max(1) as f64)
+    }
+}
+
+/// Whether `truth` lies within 1.96 standard deviations of `mean`.
+fn inside_band(mean: f64, var: f64, truth: f64) -> bool {
+    (mean - truth).abs() <= 1.96 * var.max(0.0).sqrt()
 }

@@ -37,3 +37,71 @@ fn the_gplvm_recovers_hidden_pdps_clearly_better_than_independent_gps_on_time() 
         "hidden-PDP RMSE: GPLVM {ours:?} vs independent GPs {theirs:?}"
     );
 }
+
+/// Mean trajectory RMSE over seeds 0–2 at `N = 40`: the GPLVM with `config`, and our ICM.
+fn against_icm(config: &GplvmConfig) -> (Vec<f64>, Vec<f64>) {
+    use auc_learner::icm::{Icm, IcmConfig};
+    use auc_learner::synthetic::DURATION;
+    let space = space();
+    let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
+    let mut ours = Vec::new();
+    let mut icm = Vec::new();
+    for seed in 0..3 {
+        let data = Synthetic::generate(seed, 40);
+        let mut sut = Gplvm::new(
+            &space,
+            &data.samples,
+            GplvmConfig {
+                seed,
+                ..config.clone()
+            },
+        )
+        .unwrap();
+        sut.fit(sut.config().initial_iterations).unwrap();
+        ours.push(Synthetic::trajectory_rmse(
+            &grid,
+            &sut.predict(&grid).unwrap().mean,
+        ));
+        let baseline = Icm::fit(&space, &data.samples, &IcmConfig::default()).unwrap();
+        icm.push(Synthetic::trajectory_rmse(
+            &grid,
+            &baseline.predict(&grid).unwrap().mean,
+        ));
+    }
+    (ours, icm)
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+/// Synthetic samples are independent observations: none supersedes another.
+fn synthetic_config() -> GplvmConfig {
+    GplvmConfig {
+        supersede_window: 0.0,
+        ..GplvmConfig::default()
+    }
+}
+
+#[test]
+fn the_gplvm_started_from_icm_keeps_what_icm_knows() {
+    // Started from the fitted ICM, training must not lose it: without the private parts, or
+    // with the default step size, it ends 1.3–2× ICM's error on these seeds.
+    let (ours, icm) = against_icm(&synthetic_config().icm_started());
+    assert!(
+        mean(&ours) < 1.03 * mean(&icm),
+        "trajectory RMSE: GPLVM started from ICM {ours:?} vs ICM {icm:?}"
+    );
+}
+
+/// The learner issue's goal, not met: on these seeds the GPLVM started from ICM is 1.005× ICM's
+/// trajectory RMSE (and the default GPLVM about 1.3×). Run with `--ignored` to see the gap.
+#[test]
+#[ignore = "the GPLVM does not beat ICM at N = 40 yet (1.005× on seeds 0–2)"]
+fn the_gplvm_beats_icm_on_sparse_feedback() {
+    let (ours, icm) = against_icm(&synthetic_config().icm_started());
+    assert!(
+        mean(&ours) < mean(&icm),
+        "trajectory RMSE: GPLVM started from ICM {ours:?} vs ICM {icm:?}"
+    );
+}

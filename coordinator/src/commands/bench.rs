@@ -52,182 +52,340 @@ pub fn sim(
     Ok(())
 }
 
+/// One method's figures at one `N`, means over the seeds.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct MethodFigures {
+    /// The method, as the table names it.
+    pub method: String,
+    /// RMSE of the predicted trajectory on the grid, every PDP, per seed.
+    pub trajectory_rmse: Vec<f64>,
+    /// RMSE of the hidden entries at the sample times, per seed.
+    pub hidden_rmse: Vec<f64>,
+    /// Per PDP, the fraction of the grid where the truth lies in the 95 % band, mean over seeds.
+    pub trajectory_coverage: [f64; 4],
+    /// The fraction of hidden entries whose truth lies in the 95 % band, mean over seeds.
+    pub hidden_coverage: f64,
+    /// Wall time of the fit (ms), mean over seeds.
+    pub fit_ms: f64,
+}
+
+impl MethodFigures {
+    fn mean(values: &[f64]) -> f64 {
+        values.iter().sum::<f64>() / values.len().max(1) as f64
+    }
+
+    /// Mean trajectory RMSE over the seeds.
+    pub fn mean_trajectory_rmse(&self) -> f64 {
+        Self::mean(&self.trajectory_rmse)
+    }
+
+    /// Mean hidden RMSE over the seeds.
+    pub fn mean_hidden_rmse(&self) -> f64 {
+        Self::mean(&self.hidden_rmse)
+    }
+}
+
+/// What `auc bench learner` measured at one `N`.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LearnerRow {
+    /// Feedback samples `N`.
+    pub samples: usize,
+    /// The seeds of the data and the fits.
+    pub seeds: Vec<u64>,
+    /// The GPLVM as configured, the GPLVM started from ICM, our ICM (a noise per PDP, and one
+    /// for all as GPyTorch's), independent GPs.
+    pub methods: Vec<MethodFigures>,
+    /// Mean wall time of one SVI iteration of each GPLVM (ms), first seed.
+    pub ms_per_iteration: [f64; 2],
+    /// Wall time from a new feedback item to the updated prediction on the grid (ms), median of
+    /// five items, first seed, each GPLVM.
+    pub update_ms: [f64; 2],
+}
+
 /// What `auc bench learner` measured.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct LearnerBench {
-    /// Feedback samples `N`.
-    pub samples: usize,
-    /// SVI iterations of the fit.
+    /// SVI iterations of each GPLVM fit.
     pub iterations: usize,
+    /// Warm-start iterations per new item.
+    pub update_iterations: usize,
     /// Minibatch size, latent samples, inducing points, latent and PDP dimensions.
     pub sizes: [usize; 5],
-    /// Mean wall time of one SVI iteration (ms).
-    pub ms_per_iteration: f64,
-    /// RMSE of the hidden entries at the sample times.
-    pub hidden_rmse: f64,
-    /// RMSE of the predicted trajectory on the grid, every PDP.
-    pub trajectory_rmse: f64,
-    /// The same two for independent GPs on time.
-    pub independent_gps: [f64; 2],
-    /// Wall time from a new feedback item to the updated prediction on the grid (ms), median of
-    /// five items.
-    pub update_ms: f64,
-    /// Warm-start iterations per update.
-    pub update_iterations: usize,
-    /// The same item taken in by refitting from scratch instead (the model built anew with all
-    /// `N` samples, the first fit's iterations, the prediction), ms, one run.
-    pub cold_refit_ms: f64,
-    /// `update_ms / cold_refit_ms`.
-    pub warm_to_cold: f64,
-    /// `update_ms` over the 250 ms target.
-    pub of_target: f64,
+    /// The GPLVM's settings and those of the one started from ICM.
+    pub configs: [auc_learner::GplvmConfig; 2],
+    /// One row per `N`.
+    pub rows: Vec<LearnerRow>,
 }
 
 /// The time within which a new feedback item should show in the prediction (ms).
 pub const UPDATE_TARGET_MS: f64 = 250.0;
 
-/// Runs `auc bench learner`.
+/// Runs `auc bench learner`: for each `N`, over `seeds` seeds from `first_seed`, the GPLVM as
+/// configured, the GPLVM started from ICM, our ICM and independent GPs on the same synthetic
+/// feedback, with their errors, coverage and fit times; for the first seed, the time per SVI
+/// iteration and from a new item to the updated prediction.
 ///
 /// # Errors
 /// A failed fit or an unwritable output folder.
 pub fn learner(
     config: &AucConfig,
-    samples: usize,
+    sizes: &[usize],
     iterations: usize,
-    seed: u64,
+    seeds: u64,
+    first_seed: u64,
     dir: Option<&Path>,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
+    use auc_learner::icm::{Icm, IcmConfig};
     use auc_learner::independent::IndependentGps;
     use auc_learner::synthetic::{DURATION, Synthetic, space, truth};
-    use auc_learner::{Gplvm, GplvmConfig};
+    use auc_learner::{Gplvm, GplvmConfig, Prediction};
     use std::time::Instant;
 
-    anyhow::ensure!(samples >= 10, "--samples must be at least 10");
-    let data = Synthetic::generate(seed, samples);
+    anyhow::ensure!(
+        !sizes.is_empty() && sizes.iter().all(|&n| n >= 10),
+        "--samples must list sizes of at least 10"
+    );
+    anyhow::ensure!(seeds >= 1, "--seeds must be at least 1");
+    anyhow::ensure!(iterations >= 1, "--iterations must be at least 1");
     let space = space();
-    let learner = GplvmConfig {
-        seed,
+    // Synthetic samples are independent observations, not one user's successive words: none
+    // supersedes another.
+    let base = GplvmConfig {
+        supersede_window: 0.0,
+        initial_iterations: iterations,
         ..config.learner.clone()
     };
+    let configs = [base.clone(), base.icm_started()];
     let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
-    let sample_times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
-
-    let mut model = Gplvm::new(&space, &data.samples, learner.clone())?;
-    let started = Instant::now();
-    model.fit(iterations)?;
-    let ms_per_iteration = started.elapsed().as_secs_f64() * 1e3 / iterations.max(1) as f64;
-    let hidden_rmse = data.hidden_rmse(&model.predict(&sample_times)?.mean);
-    let trajectory_rmse = Synthetic::trajectory_rmse(&grid, &model.predict(&grid)?.mean);
-
-    let independent = IndependentGps::fit(&space, &data.samples, 300)?;
-    let independent_gps = [
-        data.hidden_rmse(&independent.predict(&sample_times)?.mean),
-        Synthetic::trajectory_rmse(&grid, &independent.predict(&grid)?.mean),
-    ];
-
-    // A new item after N − 1: warm start, then the prediction over the episode.
-    let mut base = Gplvm::new(&space, &data.samples[..samples - 1], learner.clone())?;
-    base.fit(iterations)?;
-    let mut latencies = Vec::new();
-    for k in 0..5 {
-        let mut model = Gplvm::new(&space, &data.samples[..samples - 1], learner.clone())?;
-        model.set_params(&base.params()?)?;
-        let item = if k == 0 {
-            data.samples[samples - 1].clone()
-        } else {
-            let t = DURATION * (k as f64 + 0.5) / 5.0;
-            auc_learner::Sample {
-                t,
-                targets: [(1, truth(t)[1])].into_iter().collect(),
-            }
-        };
-        let started = Instant::now();
-        model.add_samples(&[item])?;
-        model.fit(learner.update_iterations)?;
-        let _ = model.predict(&grid)?;
-        latencies.push(started.elapsed().as_secs_f64() * 1e3);
-    }
-    latencies.sort_by(f64::total_cmp);
-    let update_ms = latencies[latencies.len() / 2];
-    // The peer a warm start competes with: taking the first item in by refitting from scratch.
-    let started = Instant::now();
-    let mut cold = Gplvm::new(&space, &data.samples, learner.clone())?;
-    cold.fit(iterations)?;
-    let _ = cold.predict(&grid)?;
-    let cold_refit_ms = started.elapsed().as_secs_f64() * 1e3;
-    let result = LearnerBench {
-        samples,
-        iterations,
-        sizes: [
-            learner.batch_size.min(samples),
-            learner.latent_samples,
-            learner.inducing,
-            learner.latent_dims,
-            space.dims(),
-        ],
-        ms_per_iteration,
-        hidden_rmse,
-        trajectory_rmse,
-        independent_gps,
-        update_ms,
-        update_iterations: learner.update_iterations,
-        cold_refit_ms,
-        warm_to_cold: update_ms / cold_refit_ms,
-        of_target: update_ms / UPDATE_TARGET_MS,
-    };
-    writeln!(
-        out,
-        "GPLVM on synthetic partial feedback: N = {samples}, B = {}, J = {}, M = {}, Q = {}, D = {}",
-        result.sizes[0], result.sizes[1], result.sizes[2], result.sizes[3], result.sizes[4]
-    )?;
-    writeln!(
-        out,
-        "  SVI iteration:            {:.3} ms (mean of {iterations})",
-        result.ms_per_iteration
-    )?;
-    writeln!(
-        out,
-        "  hidden-PDP RMSE:          {:.4}   (independent GPs on time: {:.4})",
-        hidden_rmse, independent_gps[0]
-    )?;
-    writeln!(
-        out,
-        "  trajectory RMSE:          {:.4}   (independent GPs on time: {:.4})",
-        trajectory_rmse, independent_gps[1]
-    )?;
-    writeln!(
-        out,
-        "  new item -> prediction:   {:.1} ms (median of 5; {} warm-start iterations + {} grid times)",
-        result.update_ms,
-        result.update_iterations,
-        grid.len()
-    )?;
-    writeln!(
-        out,
-        "                            {:.2}× a refit from scratch ({:.0} ms, {iterations} iterations); \
-         {:.2} of the {UPDATE_TARGET_MS:.0} ms target",
-        result.warm_to_cold, result.cold_refit_ms, result.of_target
-    )?;
     if let Some(dir) = dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let truth_samples: Vec<[f64; 4]> = sample_times.iter().map(|&t| truth(t)).collect();
-        let truth_grid: Vec<[f64; 4]> = grid.iter().map(|&t| truth(t)).collect();
-        let payload = serde_json::json!({
-            "duration": DURATION,
-            "samples": data.samples,
-            "hidden": data.hidden,
-            "truth_samples": truth_samples,
-            "grid": grid,
-            "truth_grid": truth_grid,
-            "config": learner,
-        });
-        std::fs::write(dir.join("data.json"), payload.to_string()).context("writing data.json")?;
+    }
+    writeln!(
+        out,
+        "Synthetic partial feedback (learner/src/synthetic.rs), seeds {first_seed}–{}; GPLVMs fit {iterations} SVI iterations",
+        first_seed + seeds - 1
+    )?;
+    let mut rows = Vec::new();
+    for &n in sizes {
+        let names = [
+            "GPLVM",
+            "GPLVM started from ICM",
+            "ICM (rank 2)",
+            "ICM, one noise",
+            "independent GPs",
+        ];
+        let mut methods: Vec<MethodFigures> = names
+            .iter()
+            .map(|m| MethodFigures {
+                method: (*m).to_owned(),
+                ..MethodFigures::default()
+            })
+            .collect();
+        let mut ms_per_iteration = [0.0; 2];
+        let mut update_ms = [0.0; 2];
+        let share = 1.0 / seeds as f64;
+        for seed in first_seed..first_seed + seeds {
+            let data = Synthetic::generate(seed, n);
+            let times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
+            let record = |figures: &mut MethodFigures,
+                          at_samples: &Prediction,
+                          on_grid: &Prediction,
+                          ms: f64| {
+                figures
+                    .trajectory_rmse
+                    .push(Synthetic::trajectory_rmse(&grid, &on_grid.mean));
+                figures.hidden_rmse.push(data.hidden_rmse(&at_samples.mean));
+                for (c, v) in figures
+                    .trajectory_coverage
+                    .iter_mut()
+                    .zip(Synthetic::trajectory_coverage(&grid, on_grid))
+                {
+                    *c += share * v;
+                }
+                figures.hidden_coverage += share * data.hidden_coverage(at_samples);
+                figures.fit_ms += share * ms;
+            };
+            for (k, settings) in configs.iter().enumerate() {
+                let settings = GplvmConfig {
+                    seed,
+                    ..settings.clone()
+                };
+                let started = Instant::now();
+                let mut model = Gplvm::new(&space, &data.samples, settings.clone())?;
+                let built = Instant::now();
+                model.fit(iterations)?;
+                let fitted = Instant::now();
+                record(
+                    &mut methods[k],
+                    &model.predict(&times)?,
+                    &model.predict(&grid)?,
+                    (fitted - started).as_secs_f64() * 1e3,
+                );
+                if seed == first_seed {
+                    ms_per_iteration[k] = (fitted - built).as_secs_f64() * 1e3 / iterations as f64;
+                    update_ms[k] = new_item_ms(&space, &data.samples, &model, &settings)?;
+                }
+            }
+            let started = Instant::now();
+            let icm = Icm::fit(&space, &data.samples, &IcmConfig::default())?;
+            let ms = started.elapsed().as_secs_f64() * 1e3;
+            record(
+                &mut methods[2],
+                &icm.predict(&times)?,
+                &icm.predict(&grid)?,
+                ms,
+            );
+            // GPyTorch's model in `scripts/bench_gplvm.py`: one noise variance for every PDP.
+            let started = Instant::now();
+            let icm = Icm::fit(
+                &space,
+                &data.samples,
+                &IcmConfig {
+                    noise_per_pdp: false,
+                    ..IcmConfig::default()
+                },
+            )?;
+            let ms = started.elapsed().as_secs_f64() * 1e3;
+            record(
+                &mut methods[3],
+                &icm.predict(&times)?,
+                &icm.predict(&grid)?,
+                ms,
+            );
+            let started = Instant::now();
+            let independent = IndependentGps::fit(&space, &data.samples, 300)?;
+            let ms = started.elapsed().as_secs_f64() * 1e3;
+            record(
+                &mut methods[4],
+                &independent.predict(&times)?,
+                &independent.predict(&grid)?,
+                ms,
+            );
+            if let Some(dir) = dir {
+                let truth_samples: Vec<[f64; 4]> = times.iter().map(|&t| truth(t)).collect();
+                let truth_grid: Vec<[f64; 4]> = grid.iter().map(|&t| truth(t)).collect();
+                let payload = serde_json::json!({
+                    "samples_count": n,
+                    "seed": seed,
+                    "duration": DURATION,
+                    "samples": data.samples,
+                    "hidden": data.hidden,
+                    "truth_samples": truth_samples,
+                    "grid": grid,
+                    "truth_grid": truth_grid,
+                });
+                let path = dir.join(format!("data-{n}-{seed}.json"));
+                std::fs::write(&path, payload.to_string())
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+        }
+        let row = LearnerRow {
+            samples: n,
+            seeds: (first_seed..first_seed + seeds).collect(),
+            methods,
+            ms_per_iteration,
+            update_ms,
+        };
+        write_learner_row(&row, out)?;
+        rows.push(row);
+    }
+    writeln!(
+        out,
+        "coverage: the fraction of the ground truth inside the 95 % band (trajectory: every PDP on \
+         the 601-point grid; hidden: the entries users did not name); new item: {} warm-start \
+         iterations and the 601-point prediction, median of five items (target {UPDATE_TARGET_MS:.0} ms)",
+        base.update_iterations
+    )?;
+    if let Some(dir) = dir {
+        let result = LearnerBench {
+            iterations,
+            update_iterations: base.update_iterations,
+            sizes: [
+                base.batch_size,
+                base.latent_samples,
+                base.inducing,
+                base.latent_dims,
+                space.dims(),
+            ],
+            configs,
+            rows,
+        };
         std::fs::write(
             dir.join("results.json"),
             serde_json::to_string_pretty(&result)?,
         )
         .context("writing results.json")?;
+    }
+    Ok(())
+}
+
+/// The median time over five new items, from taking one in (after `samples` but the last, the
+/// model's parameters as fitted) to the updated prediction on the 601-point grid (ms).
+fn new_item_ms(
+    space: &auc_learner::PdpSpace,
+    samples: &[auc_learner::Sample],
+    fitted: &auc_learner::Gplvm,
+    settings: &auc_learner::GplvmConfig,
+) -> anyhow::Result<f64> {
+    use auc_learner::synthetic::{DURATION, truth};
+    use std::time::Instant;
+    let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
+    let params = fitted.params()?;
+    let mut latencies = Vec::new();
+    for k in 0..5 {
+        let mut model = auc_learner::Gplvm::new(space, samples, settings.clone())?;
+        model.set_params(&params)?;
+        let t = DURATION * (k as f64 + 0.5) / 5.0;
+        let item = auc_learner::Sample {
+            t,
+            targets: [(1, truth(t)[1])].into_iter().collect(),
+        };
+        let started = Instant::now();
+        model.add_samples(&[item])?;
+        model.fit(settings.update_iterations)?;
+        let _ = model.predict(&grid)?;
+        latencies.push(started.elapsed().as_secs_f64() * 1e3);
+    }
+    latencies.sort_by(f64::total_cmp);
+    Ok(latencies[latencies.len() / 2])
+}
+
+/// Prints one `N`'s table.
+fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
+    let icm = row.methods[2].mean_trajectory_rmse();
+    let icm_hidden = row.methods[2].mean_hidden_rmse();
+    writeln!(
+        out,
+        "\nN = {}, {} seeds | trajectory RMSE (× ICM) | hidden RMSE (× ICM) | coverage: trajectory (PDP 0–3) | hidden | fit ms",
+        row.samples,
+        row.seeds.len()
+    )?;
+    for m in &row.methods {
+        let coverage = m.trajectory_coverage;
+        writeln!(
+            out,
+            "  {:24} {:.4} ({:.3}) | {:.4} ({:.3}) | {:.3} ({:.2} {:.2} {:.2} {:.2}) | {:.3} | {:.0}",
+            m.method,
+            m.mean_trajectory_rmse(),
+            m.mean_trajectory_rmse() / icm,
+            m.mean_hidden_rmse(),
+            m.mean_hidden_rmse() / icm_hidden,
+            coverage.iter().sum::<f64>() / 4.0,
+            coverage[0],
+            coverage[1],
+            coverage[2],
+            coverage[3],
+            m.hidden_coverage,
+            m.fit_ms
+        )?;
+    }
+    for (k, name) in ["GPLVM", "GPLVM started from ICM"].iter().enumerate() {
+        writeln!(
+            out,
+            "  {name}: {:.3} ms per SVI iteration, new item -> prediction {:.1} ms",
+            row.ms_per_iteration[k], row.update_ms[k]
+        )?;
     }
     Ok(())
 }

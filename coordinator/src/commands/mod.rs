@@ -69,9 +69,18 @@ pub fn dispatch(
         Command::Bench(BenchCommand::Learner {
             samples,
             iterations,
-            seed,
+            seeds,
+            first_seed,
             out: dir,
-        }) => bench::learner(config, samples, iterations, seed, dir.as_deref(), out),
+        }) => bench::learner(
+            config,
+            &samples,
+            iterations,
+            seeds,
+            first_seed,
+            dir.as_deref(),
+            out,
+        ),
         Command::Bench(BenchCommand::Sac { obs, act, updates }) => {
             bench::sac(config, obs, act, updates, out)
         }

@@ -37,8 +37,15 @@ pub struct GplvmConfig {
     pub final_learning_rate_fraction: f64,
     /// Whether the GPs from latent space to the PDPs have a linear mean function.
     pub linear_mean: bool,
+    /// Prior variance `α` of the linear mean's weights (standardised units), which are then
+    /// Bayesian — a Gaussian posterior per PDP, the linear kernel `α xᵀx'` — so a PDP named
+    /// a few times gets the uncertainty of its weights in its variance; 0: point estimates.
+    pub linear_prior_variance: f64,
     /// Initial signal variance of the latent → PDP kernel (standardised units).
     pub signal_variance: f64,
+    /// Initial ARD lengthscales of the latent → PDP kernel (latent units: the latent points have
+    /// about unit spread). Long ones make the nonlinear part close to a low-order polynomial.
+    pub latent_lengthscale: f64,
     /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all).
     pub signal_per_pdp: bool,
     /// A user's newer word supersedes an older one: a sample's target on a PDP masks out the
@@ -96,6 +103,8 @@ impl Default for GplvmConfig {
             final_learning_rate_fraction: 0.1,
             linear_mean: false,
             signal_variance: 1.0,
+            linear_prior_variance: 0.0,
+            latent_lengthscale: 1.0,
             signal_per_pdp: false,
             supersede_window: 0.5,
             latent_inducing: 0,
@@ -108,6 +117,27 @@ impl Default for GplvmConfig {
 }
 
 impl GplvmConfig {
+    /// These settings with the model started from a fitted multitask GP ([`crate::icm::Icm`]):
+    /// ICM's latent functions as the latent points (a GP layer from time with 32 inducing
+    /// times, so `q(X)` is a full Gaussian), ICM's mixing as the linear mean (its weights
+    /// Bayesian, prior variance 1: the linear kernel), a private GP per
+    /// PDP (32 inducing times) for ICM's `κ` part, a nonlinear part that starts small (signal
+    /// variance 0.01) and grows where the ELBO pays for it, a step size of 0.01 (at 0.05 the
+    /// first steps undo the start).
+    #[must_use]
+    pub fn icm_started(&self) -> Self {
+        Self {
+            initialisation: Initialisation::Icm,
+            linear_mean: true,
+            linear_prior_variance: 1.0,
+            latent_inducing: 32,
+            private_inducing: 32,
+            signal_variance: 0.01,
+            learning_rate: 0.01,
+            ..self.clone()
+        }
+    }
+
     /// Checks every setting (keys relative to the `[learner]` section).
     ///
     /// # Errors
@@ -131,11 +161,13 @@ impl GplvmConfig {
             ("noise", self.noise),
             ("jitter", self.jitter),
             ("signal_variance", self.signal_variance),
+            ("latent_lengthscale", self.latent_lengthscale),
             ("private_variance", self.private_variance),
         ] {
             setting::positive(key, value)?;
         }
         setting::non_negative("supersede_window", self.supersede_window)?;
+        setting::non_negative("linear_prior_variance", self.linear_prior_variance)?;
         setting::fraction(
             "final_learning_rate_fraction",
             self.final_learning_rate_fraction,

@@ -121,7 +121,7 @@ impl Gplvm {
         };
         let m = config.inducing;
         let z0 = spread_points(&x0, data.len(), q, m, &mut rng);
-        let log_ls = Tensor::zeros(q, DType::F64, &device)?;
+        let log_ls = Tensor::full(config.latent_lengthscale.ln(), q, &device)?;
         let z = Tensor::from_vec(z0.clone(), (m, q), &device)?;
         let linear = if config.linear_mean {
             mixing.unwrap_or_else(|| ridge_linear_mean(&data, &x0, q))
@@ -134,8 +134,7 @@ impl Gplvm {
             &linear,
             &offset,
             q,
-            config.noise,
-            config.jitter,
+            (config.noise, config.jitter, config.latent_lengthscale),
         )?;
         let q_mu = Tensor::from_vec(q_mu, (dims, m), &device)?;
         let log_diag = Tensor::full(0.5 * 0.1f64.ln(), (dims, m), &device)?;
@@ -158,6 +157,7 @@ impl Gplvm {
         }
 
         let n = data.len();
+        let x_initial = x0.clone();
         let times = Tensor::from_vec(data.times.clone(), n, &device)?;
         let prior = factor_time_prior(&times, time_lengthscale.ln(), &config, &device)?;
         let v = Var::from_tensor(
@@ -185,6 +185,20 @@ impl Gplvm {
                 .collect(),
             None => vec![config.noise.ln(); dims],
         };
+        if config.linear_mean && config.linear_prior_variance > 0.0 {
+            let noises: Vec<f64> = log_noise.iter().map(|v| v.exp()).collect();
+            let log_diag = linear_posterior_log_diag(
+                &data,
+                &x_initial,
+                q,
+                &noises,
+                config.linear_prior_variance,
+            );
+            svgp = svgp.with_linear_posterior(
+                &Tensor::from_vec(log_diag, (dims, q), &device)?,
+                config.linear_prior_variance,
+            )?;
+        }
         let log_noise = Var::from_tensor(&Tensor::from_vec(log_noise, dims, &device)?)?;
 
         let mut vars: Vec<&Var> = vec![&v, &log_s, &log_time_lengthscale, &log_noise];
@@ -308,6 +322,30 @@ fn ridge_linear_mean(data: &Dataset, x0: &[f64], q: usize) -> Vec<f64> {
     w
 }
 
+/// Log standard deviations `[D, Q]` of the Bayesian linear regression of each PDP's observed
+/// targets on the initial latent means (prior `N(0, α I)`, the given noise variances): the
+/// diagonal of `(XᵀX / σ_d² + I / α)⁻¹`, square-rooted.
+fn linear_posterior_log_diag(
+    data: &Dataset,
+    x0: &[f64],
+    q: usize,
+    noises: &[f64],
+    prior_variance: f64,
+) -> Vec<f64> {
+    let (n, dims) = (data.len(), data.dims);
+    let mut out = Vec::with_capacity(dims * q);
+    for (d, noise) in noises.iter().enumerate().take(dims) {
+        let rows: Vec<usize> = (0..n).filter(|&i| data.mask[i * dims + d] > 0.0).collect();
+        let x = DMatrix::from_fn(rows.len(), q, |r, c| x0[rows[r] * q + c]);
+        let precision = x.transpose() * &x / *noise + DMatrix::identity(q, q) / prior_variance;
+        let covariance = precision
+            .try_inverse()
+            .unwrap_or_else(|| DMatrix::identity(q, q) * prior_variance);
+        out.extend((0..q).map(|k| 0.5 * covariance[(k, k)].max(1e-12).ln()));
+    }
+    out
+}
+
 /// Whitened inducing means fitted by ridge regression of the observed targets (less the linear
 /// mean and what the private parts explain) on the initial latent means: `m_d = (A W_d Aᵀ + η I)⁻¹ A W_d r_d`,
 /// `A = Lz⁻¹ K(Z, X0)`. Row-major `D × M`.
@@ -317,13 +355,13 @@ fn ridge_inducing_means(
     linear: &[f64],
     offset: &[f64],
     q: usize,
-    noise: f64,
-    jitter: f64,
+    (noise, jitter, lengthscale): (f64, f64, f64),
 ) -> Result<Vec<f64>, LearnerError> {
     let (n, dims) = (data.len(), data.dims);
     let m = z0.len() / q;
     let k = |a: &[f64], b: &[f64]| {
-        (-0.5 * a.iter().zip(b).map(|(u, v)| (u - v).powi(2)).sum::<f64>()).exp()
+        let squared: f64 = a.iter().zip(b).map(|(u, v)| (u - v).powi(2)).sum();
+        (-0.5 * squared / (lengthscale * lengthscale)).exp()
     };
     let kzz = DMatrix::from_fn(m, m, |r, c| {
         k(&z0[r * q..(r + 1) * q], &z0[c * q..(c + 1) * q]) + if r == c { jitter } else { 0.0 }

@@ -127,6 +127,13 @@ pub struct GplvmParams {
     /// strict lower triangles `[Q, M_x, M_x]`, log diagonals `[Q, M_x]`, log lengthscale `[1]`.
     #[serde(default)]
     pub layer: Vec<Vec<f64>>,
+    /// The posterior over the linear mean's weights (empty without one): strict lower triangles
+    /// `[D, Q, Q]` and log diagonals `[D, Q]` of its square roots.
+    #[serde(default)]
+    pub linear_posterior: Vec<Vec<f64>>,
+    /// Per-PDP log signal variances `[D]` (empty unless each PDP has its own).
+    #[serde(default)]
+    pub log_output_scales: Vec<f64>,
 }
 
 fn time_gp_params(svgp: &Svgp) -> candle_core::Result<Vec<Vec<f64>>> {
@@ -305,6 +312,14 @@ impl Gplvm {
                 Some(layer) => time_gp_params(layer)?,
                 None => Vec::new(),
             },
+            linear_posterior: match &self.svgp.linear_posterior {
+                Some(p) => vec![flat(&p.raw)?, flat(&p.log_diag)?],
+                None => Vec::new(),
+            },
+            log_output_scales: match &self.svgp.log_output_scales {
+                Some(v) => flat(v)?,
+                None => Vec::new(),
+            },
         })
     }
 
@@ -380,6 +395,25 @@ impl Gplvm {
             None => Vec::new(),
         };
         put_parts(&layer, "layer", &params.layer, put)?;
+        let linear_posterior: Vec<&Var> = match &self.svgp.linear_posterior {
+            Some(p) => vec![&p.raw, &p.log_diag],
+            None => Vec::new(),
+        };
+        put_parts(
+            &linear_posterior,
+            "linear_posterior",
+            &params.linear_posterior,
+            put,
+        )?;
+        match &self.svgp.log_output_scales {
+            Some(v) => put(v, "log_output_scales", &params.log_output_scales)?,
+            None if !params.log_output_scales.is_empty() => {
+                return Err(model_error(
+                    "log_output_scales given, but the PDPs share one signal variance",
+                ));
+            }
+            None => {}
+        }
         Ok(())
     }
 
