@@ -5,12 +5,17 @@
 //!   skip and equal thresholds, myopic weights, a rational or Bradley–Terry choice and mistakes,
 //!   every query counted — judging the return **biased toward the user**: the task reward less
 //!   the squared distance of the PDPs the behaviour shows from the simulated user's target.
+//! * [`reward`]: the learned reward — an ensemble of MLPs on (observation, action) trained by
+//!   the Bradley–Terry cross-entropy over summed segment rewards — and query selection
+//!   (uniform, disagreement, entropy).
 //!
 //! Plain structs and functions, seeded and deterministic.
 
+pub mod reward;
 pub mod teacher;
 
-pub use teacher::{Label, Labelled, Segment, Teacher, TeacherConfig};
+pub use reward::{LearnReport, RewardConfig, RewardModel, Selection};
+pub use teacher::{Label, Labelled, Segment, Teacher, TeacherConfig, TeacherCounts};
 
 /// What can go wrong in a baseline.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -19,4 +24,7 @@ pub enum BaselineError {
     /// A setting or an input that cannot be used, named.
     #[error("{0}")]
     Invalid(String),
+    /// A numerical failure in a network.
+    #[error("numerical failure: {0}")]
+    Numerical(String),
 }

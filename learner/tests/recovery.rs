@@ -94,10 +94,10 @@ fn the_gplvm_started_from_icm_keeps_what_icm_knows() {
     );
 }
 
-/// The learner issue's goal, not met: on these seeds the GPLVM started from ICM is 1.005× ICM's
-/// trajectory RMSE (and the default GPLVM about 1.3×). Run with `--ignored` to see the gap.
+/// The learner issue's goal, not met: on these seeds the GPLVM started from ICM is 1.013× ICM's
+/// trajectory RMSE. Run with `--ignored` to see the gap.
 #[test]
-#[ignore = "the GPLVM does not beat ICM at N = 40 yet (1.005× on seeds 0–2)"]
+#[ignore = "the GPLVM does not beat ICM at N = 40 yet (1.013× on seeds 0–2)"]
 fn the_gplvm_beats_icm_on_sparse_feedback() {
     let (ours, icm) = against_icm(&synthetic_config().icm_started());
     assert!(

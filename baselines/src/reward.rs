@@ -1,0 +1,488 @@
+//! The learned reward (`../shared/PBRL.md` §2, after `BPref reward_model.py`): an ensemble of
+//! MLPs on (observation, action), trained on the teacher's labels by the Bradley–Terry
+//! cross-entropy over summed segment rewards, and the query selection schemes.
+//!
+//! Per member: `Linear(d, 256) → LeakyReLU → Linear(256, 256) → LeakyReLU → Linear(256, 256) →
+//! LeakyReLU → Linear(256, 1) → tanh` (LeakyReLU slope 0.01, PyTorch's default `nn.Linear`
+//! initialisation). One Adam over every member's parameters (`lr = 3e-4`); each member draws
+//! its own permutation of the labelled pairs, minibatches of 128, the members' losses summed,
+//! one step per minibatch; an epoch is one pass; learning stops early once the mean training
+//! accuracy exceeds 97 %. The agent's reward is the members' mean.
+
+use auc_controller::sac::nets::Adam;
+use candle_core::{D, Device, Tensor, Var};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::BaselineError;
+use crate::teacher::Label;
+
+/// Sizes and training settings of the reward model (B-Pref's defaults).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardConfig {
+    /// Members of the ensemble.
+    pub ensemble: usize,
+    /// Width of each hidden layer.
+    pub hidden: usize,
+    /// Hidden layers.
+    pub layers: usize,
+    /// Adam's step size.
+    pub learning_rate: f64,
+    /// Labelled pairs per minibatch.
+    pub batch_size: usize,
+    /// At most this many epochs per feedback round (B-Pref's `reward_update`).
+    pub max_epochs: usize,
+    /// Stop once the mean training accuracy exceeds this.
+    pub stop_accuracy: f64,
+    /// Labelled pairs kept (a ring buffer).
+    pub capacity: usize,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self {
+            ensemble: 3,
+            hidden: 256,
+            layers: 3,
+            learning_rate: 3e-4,
+            batch_size: 128,
+            max_epochs: 50,
+            stop_accuracy: 0.97,
+            capacity: 500_000,
+        }
+    }
+}
+
+/// How queries are picked from the candidates (B-Pref's `feed_type` 0–2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Selection {
+    /// Random pairs.
+    Uniform,
+    /// The pairs whose preference probability the members disagree on most (its standard
+    /// deviation over members).
+    Disagreement,
+    /// The pairs with the largest mean entropy of the preference over members.
+    Entropy,
+}
+
+/// One member: weights `[in, out]` and biases `[out]` per layer.
+#[derive(Debug)]
+struct Member {
+    layers: Vec<(Var, Var)>,
+}
+
+impl Member {
+    fn new(sizes: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> candle_core::Result<Self> {
+        let mut layers = Vec::new();
+        for w in sizes.windows(2) {
+            let (fan_in, fan_out) = (w[0], w[1]);
+            let bound = 1.0 / (fan_in as f32).sqrt();
+            let weights: Vec<f32> = (0..fan_in * fan_out)
+                .map(|_| rng.random_range(-bound..bound))
+                .collect();
+            let biases: Vec<f32> = (0..fan_out)
+                .map(|_| rng.random_range(-bound..bound))
+                .collect();
+            layers.push((
+                Var::from_tensor(&Tensor::from_vec(weights, (fan_in, fan_out), device)?)?,
+                Var::from_tensor(&Tensor::from_vec(biases, fan_out, device)?)?,
+            ));
+        }
+        Ok(Self { layers })
+    }
+
+    /// `x` `[N, d]` → rewards `[N]` in (−1, 1).
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let mut h = x.clone();
+        let last = self.layers.len() - 1;
+        for (i, (w, b)) in self.layers.iter().enumerate() {
+            h = h.matmul(w.as_tensor())?.broadcast_add(b.as_tensor())?;
+            h = if i < last {
+                // LeakyReLU with PyTorch's slope.
+                h.maximum(&(&h * 0.01)?)?
+            } else {
+                h.tanh()?
+            };
+        }
+        h.squeeze(1)
+    }
+
+    fn vars(&self) -> Vec<&Var> {
+        self.layers.iter().flat_map(|(w, b)| [w, b]).collect()
+    }
+}
+
+/// A labelled pair: both segments' features `[H, d]` row-major and the target over
+/// (first, second).
+#[derive(Debug, Clone, PartialEq)]
+struct LabelledPair {
+    first: Vec<f32>,
+    second: Vec<f32>,
+    target: [f32; 2],
+}
+
+/// What one round of reward learning did.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LearnReport {
+    /// Epochs run.
+    pub epochs: usize,
+    /// Mean training accuracy over the members at the last epoch (hard labels only).
+    pub accuracy: f64,
+}
+
+/// The reward ensemble and its labelled pairs.
+#[derive(Debug)]
+pub struct RewardModel {
+    config: RewardConfig,
+    dim: usize,
+    members: Vec<Member>,
+    adam: Adam,
+    rng: ChaCha8Rng,
+    pairs: Vec<LabelledPair>,
+    next: usize,
+    device: Device,
+}
+
+impl RewardModel {
+    /// A fresh ensemble on inputs of `dim` features (observation and action concatenated).
+    ///
+    /// # Errors
+    /// [`BaselineError::Invalid`] for an empty input or ensemble, a zero width, batch or
+    /// capacity, or a step size or accuracy out of range.
+    pub fn new(dim: usize, config: RewardConfig, seed: u64) -> Result<Self, BaselineError> {
+        if dim == 0 {
+            return Err(invalid("the reward model needs at least one input feature"));
+        }
+        if config.ensemble == 0
+            || config.hidden == 0
+            || config.layers == 0
+            || config.batch_size == 0
+            || config.capacity == 0
+        {
+            return Err(invalid(
+                "reward.ensemble, hidden, layers, batch_size and capacity must be positive",
+            ));
+        }
+        if !(config.learning_rate.is_finite() && config.learning_rate > 0.0) {
+            return Err(invalid(
+                "reward.learning_rate must be a positive finite number",
+            ));
+        }
+        if !(0.0..=1.0).contains(&config.stop_accuracy) {
+            return Err(invalid("reward.stop_accuracy must be in [0, 1]"));
+        }
+        let device = Device::Cpu;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut sizes = vec![dim];
+        sizes.extend(std::iter::repeat_n(config.hidden, config.layers));
+        sizes.push(1);
+        let members = (0..config.ensemble)
+            .map(|_| Member::new(&sizes, &mut rng, &device))
+            .collect::<candle_core::Result<Vec<_>>>()
+            .map_err(tensor_error)?;
+        let adam = Adam::new(
+            members.iter().flat_map(Member::vars).collect(),
+            config.learning_rate,
+        );
+        Ok(Self {
+            config,
+            dim,
+            members,
+            adam,
+            rng,
+            pairs: Vec::new(),
+            next: 0,
+            device,
+        })
+    }
+
+    /// Input features per step.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Labelled pairs held.
+    pub fn labelled(&self) -> usize {
+        self.pairs.len()
+    }
+
+    /// The reward of each row of `x` (`[N, d]` row-major), the members' mean.
+    ///
+    /// # Errors
+    /// [`BaselineError::Invalid`] for a length that is not a multiple of `d` or a non-finite
+    /// feature.
+    pub fn reward(&self, x: &[f32]) -> Result<Vec<f32>, BaselineError> {
+        let per_member = self.member_rewards(x)?;
+        let n = per_member[0].len();
+        Ok((0..n)
+            .map(|i| per_member.iter().map(|r| r[i]).sum::<f32>() / per_member.len() as f32)
+            .collect())
+    }
+
+    /// Each member's reward of each row of `x`.
+    fn member_rewards(&self, x: &[f32]) -> Result<Vec<Vec<f32>>, BaselineError> {
+        self.check_features(x)?;
+        let n = x.len() / self.dim;
+        let x = Tensor::from_slice(x, (n, self.dim), &self.device).map_err(tensor_error)?;
+        self.members
+            .iter()
+            .map(|m| {
+                m.forward(&x)
+                    .and_then(|r| r.detach().to_vec1::<f32>())
+                    .map_err(tensor_error)
+            })
+            .collect()
+    }
+
+    fn check_features(&self, x: &[f32]) -> Result<(), BaselineError> {
+        if x.is_empty() || !x.len().is_multiple_of(self.dim) {
+            return Err(invalid(format!(
+                "{} features are not rows of {}",
+                x.len(),
+                self.dim
+            )));
+        }
+        if let Some(k) = x.iter().position(|v| !v.is_finite()) {
+            return Err(invalid(format!("feature {k} is {}", x[k])));
+        }
+        Ok(())
+    }
+
+    /// Adds labelled pairs (segments as `[H, d]` features); the oldest go once the buffer is
+    /// full.
+    ///
+    /// # Errors
+    /// [`BaselineError::Invalid`] for segments of different or malformed shapes; nothing is
+    /// added then.
+    pub fn add(&mut self, pairs: &[(Vec<f32>, Vec<f32>, Label)]) -> Result<(), BaselineError> {
+        for (k, (a, b, _)) in pairs.iter().enumerate() {
+            self.check_features(a)
+                .and_then(|()| self.check_features(b))
+                .map_err(|e| invalid(format!("labelled pair {k}: {e}")))?;
+            if a.len() != b.len() {
+                return Err(invalid(format!(
+                    "labelled pair {k}: segments of {} and {} steps",
+                    a.len() / self.dim,
+                    b.len() / self.dim
+                )));
+            }
+        }
+        for (a, b, label) in pairs {
+            let t = label.target();
+            let pair = LabelledPair {
+                first: a.clone(),
+                second: b.clone(),
+                target: [t[0] as f32, t[1] as f32],
+            };
+            if self.pairs.len() < self.config.capacity {
+                self.pairs.push(pair);
+            } else {
+                self.pairs[self.next] = pair;
+            }
+            self.next = (self.next + 1) % self.config.capacity;
+        }
+        Ok(())
+    }
+
+    /// Learns until the mean training accuracy exceeds the stop accuracy, at most
+    /// `max_epochs` epochs.
+    ///
+    /// # Errors
+    /// Numerical failures; no labelled pairs.
+    pub fn learn(&mut self) -> Result<LearnReport, BaselineError> {
+        let mut report = LearnReport {
+            epochs: 0,
+            accuracy: 0.0,
+        };
+        for _ in 0..self.config.max_epochs {
+            report.accuracy = self.train_epoch()?;
+            report.epochs += 1;
+            if report.accuracy > self.config.stop_accuracy {
+                break;
+            }
+        }
+        Ok(report)
+    }
+
+    /// One epoch over every labelled pair; returns the mean training accuracy over members.
+    ///
+    /// # Errors
+    /// Numerical failures; no labelled pairs.
+    pub fn train_epoch(&mut self) -> Result<f64, BaselineError> {
+        let n = self.pairs.len();
+        if n == 0 {
+            return Err(invalid("no labelled pairs to learn from"));
+        }
+        let orders: Vec<Vec<usize>> = (0..self.members.len())
+            .map(|_| {
+                let mut order: Vec<usize> = (0..n).collect();
+                order.shuffle(&mut self.rng);
+                order
+            })
+            .collect();
+        let mut correct = 0usize;
+        let mut hard = 0usize;
+        let batch = self.config.batch_size;
+        for start in (0..n).step_by(batch) {
+            let end = (start + batch).min(n);
+            let mut loss: Option<Tensor> = None;
+            for (member, order) in self.members.iter().zip(&orders) {
+                let (logits, target) = self
+                    .pair_logits(member, &order[start..end])
+                    .map_err(tensor_error)?;
+                let member_loss = cross_entropy(&logits, &target).map_err(tensor_error)?;
+                let predicted: Vec<f32> = logits
+                    .detach()
+                    .flatten_all()
+                    .and_then(|t| t.to_vec1())
+                    .map_err(tensor_error)?;
+                for (k, &i) in order[start..end].iter().enumerate() {
+                    let t = self.pairs[i].target;
+                    if t[0] != t[1] {
+                        hard += 1;
+                        let prefers_second = predicted[2 * k + 1] > predicted[2 * k];
+                        if prefers_second == (t[1] > t[0]) {
+                            correct += 1;
+                        }
+                    }
+                }
+                loss = Some(match loss {
+                    None => member_loss,
+                    Some(l) => (l + member_loss).map_err(tensor_error)?,
+                });
+            }
+            let Some(loss) = loss else { continue };
+            let grads = loss.backward().map_err(tensor_error)?;
+            self.adam.step(&grads).map_err(tensor_error)?;
+        }
+        Ok(if hard == 0 {
+            1.0
+        } else {
+            correct as f64 / hard as f64
+        })
+    }
+
+    /// Logits `[B, 2]` (summed rewards of each segment) and targets `[B, 2]` of the given
+    /// labelled pairs under one member.
+    fn pair_logits(
+        &self,
+        member: &Member,
+        indices: &[usize],
+    ) -> candle_core::Result<(Tensor, Tensor)> {
+        let b = indices.len();
+        let h = self.pairs[indices[0]].first.len() / self.dim;
+        let mut x = Vec::with_capacity(2 * b * h * self.dim);
+        let mut target = Vec::with_capacity(2 * b);
+        for &i in indices {
+            let pair = &self.pairs[i];
+            if pair.first.len() != h * self.dim {
+                candle_core::bail!("labelled segments of different lengths in one batch");
+            }
+            x.extend_from_slice(&pair.first);
+            x.extend_from_slice(&pair.second);
+            target.extend_from_slice(&pair.target);
+        }
+        let x = Tensor::from_vec(x, (2 * b * h, self.dim), &self.device)?;
+        let logits = member.forward(&x)?.reshape((b, 2, h))?.sum(D::Minus1)?;
+        Ok((logits, Tensor::from_vec(target, (b, 2), &self.device)?))
+    }
+
+    /// Each member's `P(first ≻ second)` for each candidate pair (segments as `[H, d]`).
+    ///
+    /// # Errors
+    /// [`BaselineError::Invalid`] for malformed segments.
+    pub fn preference_probabilities(
+        &self,
+        pairs: &[(Vec<f32>, Vec<f32>)],
+    ) -> Result<Vec<Vec<f64>>, BaselineError> {
+        let mut out = vec![Vec::with_capacity(pairs.len()); self.members.len()];
+        for (k, (a, b)) in pairs.iter().enumerate() {
+            if a.len() != b.len() {
+                return Err(invalid(format!(
+                    "candidate pair {k}: segments differ in length"
+                )));
+            }
+            let ra = self.member_rewards(a)?;
+            let rb = self.member_rewards(b)?;
+            for (m, (ra, rb)) in ra.iter().zip(&rb).enumerate() {
+                let sa: f64 = ra.iter().map(|&v| f64::from(v)).sum();
+                let sb: f64 = rb.iter().map(|&v| f64::from(v)).sum();
+                out[m].push(1.0 / (1.0 + (sb - sa).exp()));
+            }
+        }
+        Ok(out)
+    }
+
+    /// Picks `count` of the candidate pairs by `selection` (indices, best first for the
+    /// informed schemes).
+    ///
+    /// # Errors
+    /// [`BaselineError::Invalid`] for malformed segments.
+    pub fn select(
+        &mut self,
+        selection: Selection,
+        candidates: &[(Vec<f32>, Vec<f32>)],
+        count: usize,
+    ) -> Result<Vec<usize>, BaselineError> {
+        let count = count.min(candidates.len());
+        let mut order: Vec<usize> = (0..candidates.len()).collect();
+        let score: Vec<f64> = match selection {
+            Selection::Uniform => {
+                order.shuffle(&mut self.rng);
+                order.truncate(count);
+                return Ok(order);
+            }
+            Selection::Disagreement => {
+                let p = self.preference_probabilities(candidates)?;
+                (0..candidates.len())
+                    .map(|k| {
+                        let values: Vec<f64> = p.iter().map(|m| m[k]).collect();
+                        let mean = values.iter().sum::<f64>() / values.len() as f64;
+                        (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>()
+                            / values.len() as f64)
+                            .sqrt()
+                    })
+                    .collect()
+            }
+            Selection::Entropy => {
+                let p = self.preference_probabilities(candidates)?;
+                (0..candidates.len())
+                    .map(|k| {
+                        p.iter()
+                            .map(|m| {
+                                let (a, b) =
+                                    (m[k].clamp(1e-12, 1.0), (1.0 - m[k]).clamp(1e-12, 1.0));
+                                (a * a.ln() + b * b.ln()).abs()
+                            })
+                            .sum::<f64>()
+                            / p.len() as f64
+                    })
+                    .collect()
+            }
+        };
+        order.sort_by(|&a, &b| score[b].total_cmp(&score[a]).then(a.cmp(&b)));
+        order.truncate(count);
+        Ok(order)
+    }
+}
+
+/// Mean soft-target cross-entropy of logits `[B, 2]`.
+fn cross_entropy(logits: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
+    let max = logits.max_keepdim(D::Minus1)?;
+    let shifted = logits.broadcast_sub(&max)?;
+    let log_sum = shifted.exp()?.sum_keepdim(D::Minus1)?.log()?;
+    let log_softmax = shifted.broadcast_sub(&log_sum)?;
+    (target * log_softmax)?.sum(D::Minus1)?.mean_all()?.neg()
+}
+
+fn invalid(message: impl Into<String>) -> BaselineError {
+    BaselineError::Invalid(message.into())
+}
+
+fn tensor_error(error: candle_core::Error) -> BaselineError {
+    BaselineError::Numerical(error.to_string())
+}
