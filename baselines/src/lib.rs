@@ -11,10 +11,12 @@
 //!
 //! Plain structs and functions, seeded and deterministic.
 
+pub mod entropy;
+pub mod mrn;
 pub mod reward;
 pub mod teacher;
 
-pub use reward::{LearnReport, RewardConfig, RewardModel, Selection};
+pub use reward::{LearnReport, RewardConfig, RewardModel, Selection, SurfConfig};
 pub use teacher::{Label, Labelled, Segment, Teacher, TeacherConfig, TeacherCounts};
 
 /// What can go wrong in a baseline.
@@ -27,4 +29,10 @@ pub enum BaselineError {
     /// A numerical failure in a network.
     #[error("numerical failure: {0}")]
     Numerical(String),
+}
+
+impl From<candle_core::Error> for BaselineError {
+    fn from(error: candle_core::Error) -> Self {
+        Self::Numerical(error.to_string())
+    }
 }

@@ -220,11 +220,12 @@ impl Sac {
         }
     }
 
-    /// One gradient step of the critics, the actor and the temperature on a minibatch.
+    /// Draws a minibatch of `batch_size` transitions (uniformly, with replacement) from the
+    /// replay buffer.
     ///
     /// # Errors
-    /// [`ControllerError::Config`] while the buffer holds less than a batch; tensor failures.
-    pub fn update(&mut self) -> Result<UpdateStats, ControllerError> {
+    /// [`ControllerError::Config`] while the buffer holds less than a batch.
+    pub fn sample_batch(&mut self) -> Result<Batch, ControllerError> {
         let b = self.config.batch_size;
         if self.buffer.len < b {
             return Err(ControllerError::Config(format!(
@@ -233,24 +234,55 @@ impl Sac {
             )));
         }
         let (o, a) = (self.obs_dim, self.act_dim);
-        let mut obs = Vec::with_capacity(b * o);
-        let mut next = Vec::with_capacity(b * o);
-        let mut act = Vec::with_capacity(b * a);
-        let mut reward = Vec::with_capacity(b);
-        let mut not_terminal = Vec::with_capacity(b);
+        let mut batch = Batch {
+            rows: b,
+            obs: Vec::with_capacity(b * o),
+            act: Vec::with_capacity(b * a),
+            reward: Vec::with_capacity(b),
+            next_obs: Vec::with_capacity(b * o),
+            not_terminal: Vec::with_capacity(b),
+        };
         for _ in 0..b {
             let i = self.rng.random_range(0..self.buffer.len);
-            obs.extend_from_slice(&self.buffer.obs[i * o..(i + 1) * o]);
-            next.extend_from_slice(&self.buffer.next_obs[i * o..(i + 1) * o]);
-            act.extend_from_slice(&self.buffer.act[i * a..(i + 1) * a]);
-            reward.push(self.buffer.reward[i]);
-            not_terminal.push(1.0 - self.buffer.terminal[i]);
+            batch
+                .obs
+                .extend_from_slice(&self.buffer.obs[i * o..(i + 1) * o]);
+            batch
+                .next_obs
+                .extend_from_slice(&self.buffer.next_obs[i * o..(i + 1) * o]);
+            batch
+                .act
+                .extend_from_slice(&self.buffer.act[i * a..(i + 1) * a]);
+            batch.reward.push(self.buffer.reward[i]);
+            batch.not_terminal.push(1.0 - self.buffer.terminal[i]);
         }
-        let obs = self.normalized(&obs, b)?;
-        let next = self.normalized(&next, b)?;
-        let act = Tensor::from_vec(act, (b, a), &self.device)?;
-        let reward = Tensor::from_vec(reward, (b, 1), &self.device)?;
-        let not_terminal = Tensor::from_vec(not_terminal, (b, 1), &self.device)?;
+        Ok(batch)
+    }
+
+    /// One gradient step of the critics, the actor and the temperature on a minibatch drawn
+    /// from the replay buffer.
+    ///
+    /// # Errors
+    /// [`ControllerError::Config`] while the buffer holds less than a batch; tensor failures.
+    pub fn update(&mut self) -> Result<UpdateStats, ControllerError> {
+        let batch = self.sample_batch()?;
+        self.update_on(&batch)
+    }
+
+    /// One gradient step of the critics, the actor and the temperature on `batch`, with the
+    /// rewards it carries (a caller may have replaced the stored ones, as PEBBLE's state-entropy
+    /// pre-training does).
+    ///
+    /// # Errors
+    /// [`ControllerError::Shape`] for a batch of the wrong widths; tensor failures.
+    pub fn update_on(&mut self, batch: &Batch) -> Result<UpdateStats, ControllerError> {
+        let (o, a, b) = (self.obs_dim, self.act_dim, batch.rows);
+        batch.check(o, a)?;
+        let obs = self.normalized(&batch.obs, b)?;
+        let next = self.normalized(&batch.next_obs, b)?;
+        let act = Tensor::from_slice(&batch.act, (b, a), &self.device)?;
+        let reward = Tensor::from_slice(&batch.reward, (b, 1), &self.device)?;
+        let not_terminal = Tensor::from_slice(&batch.not_terminal, (b, 1), &self.device)?;
         let alpha = self.log_alpha.as_tensor().detach().exp()?;
 
         // Critics: y = r + γ (1 − terminal) (min Q'(s', a') − α log π(a'|s')).
@@ -321,5 +353,176 @@ impl Sac {
     /// The widths the agent was built for: (observation, action).
     pub fn dims(&self) -> (usize, usize) {
         (self.obs_dim, self.act_dim)
+    }
+}
+
+/// A minibatch of transitions, observations as stored (not normalised), row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Batch {
+    /// Transitions.
+    pub rows: usize,
+    /// Observations, `[rows, obs_dim]`.
+    pub obs: Vec<f32>,
+    /// Actions, `[rows, act_dim]`.
+    pub act: Vec<f32>,
+    /// Rewards, `[rows]`.
+    pub reward: Vec<f32>,
+    /// Next observations, `[rows, obs_dim]`.
+    pub next_obs: Vec<f32>,
+    /// 0 where the transition ended in a terminal state, else 1.
+    pub not_terminal: Vec<f32>,
+}
+
+impl Batch {
+    fn check(&self, obs_dim: usize, act_dim: usize) -> Result<(), ControllerError> {
+        let n = self.rows;
+        let sizes = [
+            ("obs", self.obs.len(), n * obs_dim),
+            ("act", self.act.len(), n * act_dim),
+            ("reward", self.reward.len(), n),
+            ("next_obs", self.next_obs.len(), n * obs_dim),
+            ("not_terminal", self.not_terminal.len(), n),
+        ];
+        for (name, got, expected) in sizes {
+            if got != expected {
+                return Err(ControllerError::Shape(format!(
+                    "batch.{name} has {got} entries, expected {expected} for {n} rows"
+                )));
+            }
+        }
+        if n == 0 {
+            return Err(ControllerError::Shape("an empty batch".into()));
+        }
+        Ok(())
+    }
+}
+
+impl Sac {
+    /// The replay buffer.
+    pub fn replay(&self) -> &ReplayBuffer {
+        &self.buffer
+    }
+
+    /// Replaces every stored reward by `reward(obs, act, rows)` (PEBBLE's relabelling after a
+    /// reward update), `chunk` transitions at a time, oldest slot first.
+    ///
+    /// # Errors
+    /// [`ControllerError::Shape`] when `reward` returns the wrong count or a non-finite value
+    /// (the buffer keeps its rewards then); whatever `reward` reports.
+    pub fn relabel(
+        &mut self,
+        chunk: usize,
+        reward: &mut dyn FnMut(&[f32], &[f32], usize) -> Result<Vec<f32>, ControllerError>,
+    ) -> Result<(), ControllerError> {
+        let (o, a, n) = (self.obs_dim, self.act_dim, self.buffer.len);
+        let chunk = chunk.max(1);
+        let mut fresh = Vec::with_capacity(n);
+        for start in (0..n).step_by(chunk) {
+            let rows = chunk.min(n - start);
+            let r = reward(
+                &self.buffer.obs[start * o..(start + rows) * o],
+                &self.buffer.act[start * a..(start + rows) * a],
+                rows,
+            )?;
+            if r.len() != rows {
+                return Err(ControllerError::Shape(format!(
+                    "relabelling returned {} rewards for {rows} transitions",
+                    r.len()
+                )));
+            }
+            if let Some(k) = r.iter().position(|v| !v.is_finite()) {
+                return Err(ControllerError::Shape(format!(
+                    "relabelling gave transition {} the reward {}",
+                    start + k,
+                    r[k]
+                )));
+            }
+            fresh.extend(r);
+        }
+        self.buffer.reward[..n].copy_from_slice(&fresh);
+        Ok(())
+    }
+
+    /// New critics, targets and critic optimiser (PEBBLE's `reset_critic` after pre-training);
+    /// the actor, the temperature, the buffer and the normaliser are kept.
+    ///
+    /// # Errors
+    /// On tensor failures.
+    pub fn reset_critic(&mut self) -> Result<(), ControllerError> {
+        let sizes = {
+            let mut s = vec![self.obs_dim + self.act_dim];
+            s.extend(&self.config.hidden);
+            s.push(1);
+            s
+        };
+        self.q1 = Mlp::new(&sizes, &mut self.rng, &self.device)?;
+        self.q2 = Mlp::new(&sizes, &mut self.rng, &self.device)?;
+        self.q1_target = Mlp::new(&sizes, &mut self.rng, &self.device)?;
+        self.q2_target = Mlp::new(&sizes, &mut self.rng, &self.device)?;
+        self.q1_target.copy_from(&self.q1)?;
+        self.q2_target.copy_from(&self.q2)?;
+        self.critic_opt = Adam::new(
+            self.q1.vars().into_iter().chain(self.q2.vars()).collect(),
+            self.config.learning_rate,
+        );
+        Ok(())
+    }
+
+    /// The twin critics (not the targets).
+    pub fn critics(&self) -> [&Mlp; 2] {
+        [&self.q1, &self.q2]
+    }
+
+    /// The critics' input for raw observations and actions: `[normalised obs, act]`, `[rows,
+    /// obs_dim + act_dim]`.
+    ///
+    /// # Errors
+    /// [`ControllerError::Shape`] for slices of the wrong lengths.
+    pub fn critic_input(
+        &self,
+        obs: &[f32],
+        act: &[f32],
+        rows: usize,
+    ) -> Result<Tensor, ControllerError> {
+        if obs.len() != rows * self.obs_dim || act.len() != rows * self.act_dim {
+            return Err(ControllerError::Shape(format!(
+                "{} observation and {} action entries are not {rows} rows of {} and {}",
+                obs.len(),
+                act.len(),
+                self.obs_dim,
+                self.act_dim
+            )));
+        }
+        let obs = self.normalized(obs, rows)?;
+        let act = Tensor::from_slice(act, (rows, self.act_dim), &self.device)?;
+        Ok(Tensor::cat(&[&obs, &act], 1)?)
+    }
+
+    /// The soft value of each raw next observation under the target critics,
+    /// `min Q'(s', a') − α log π(a'|s')` with `a'` drawn from the policy (no gradients).
+    ///
+    /// # Errors
+    /// [`ControllerError::Shape`] for a slice that is not rows of observations.
+    pub fn soft_value(&mut self, next_obs: &[f32]) -> Result<Vec<f32>, ControllerError> {
+        if next_obs.is_empty() || !next_obs.len().is_multiple_of(self.obs_dim) {
+            return Err(ControllerError::Shape(format!(
+                "{} entries are not rows of {} observations",
+                next_obs.len(),
+                self.obs_dim
+            )));
+        }
+        let rows = next_obs.len() / self.obs_dim;
+        let next = self.normalized(next_obs, rows)?;
+        let alpha = self.log_alpha.as_tensor().detach().exp()?;
+        let (next_action, next_log_prob) = self.sample(&next, true)?;
+        let q_next = Self::critic(&self.q1_target, &next, &next_action, true)?
+            .minimum(&Self::critic(&self.q2_target, &next, &next_action, true)?)?;
+        let soft = (q_next - next_log_prob.broadcast_mul(&alpha)?)?;
+        Ok(soft.flatten_all()?.to_vec1::<f32>()?)
+    }
+
+    /// The critics' step size.
+    pub fn critic_learning_rate(&self) -> f64 {
+        self.critic_opt.learning_rate
     }
 }
