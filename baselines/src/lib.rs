@@ -13,9 +13,14 @@
 
 pub mod entropy;
 pub mod mrn;
+pub mod pbrl;
+pub mod point_mass;
 pub mod reward;
 pub mod teacher;
 
+pub use pbrl::{
+    EpisodeLog, Evaluation, Method, MrnConfig, Pbrl, PbrlConfig, PreferenceEnv, Progress, TimeSplit,
+};
 pub use reward::{LearnReport, RewardConfig, RewardModel, Selection, SurfConfig};
 pub use teacher::{Label, Labelled, Segment, Teacher, TeacherConfig, TeacherCounts};
 

@@ -1,0 +1,165 @@
+//! PEBBLE, SURF and MRN with an oracle teacher on the point mass: each ends better than it
+//! started and near SAC trained on the true reward with the same steps; a run is reproducible
+//! for a seed; bad input is refused.
+
+#![allow(clippy::unwrap_used)]
+
+use auc_baselines::point_mass::PointMass;
+use auc_baselines::{
+    Method, MrnConfig, Pbrl, PbrlConfig, RewardConfig, Selection, SurfConfig, TeacherConfig,
+};
+use auc_controller::sac::{Sac, SacConfig, TrainerState, train};
+
+const STEPS: u64 = 4_000;
+
+fn sac() -> SacConfig {
+    SacConfig {
+        hidden: vec![64, 64],
+        batch_size: 64,
+        buffer_capacity: 20_000,
+        learning_starts: 400,
+        learning_rate: 1e-3,
+        ..SacConfig::default()
+    }
+}
+
+fn config(method: Method, seed: u64) -> PbrlConfig {
+    PbrlConfig {
+        method,
+        seed,
+        seed_steps: 400,
+        unsup_steps: 400,
+        segment: 20,
+        feedback_budget: 150,
+        per_round: 25,
+        interact: 500,
+        selection: Selection::Disagreement,
+        large_batch: 4,
+        reward: RewardConfig {
+            hidden: 64,
+            learning_rate: 1e-3,
+            ..RewardConfig::default()
+        },
+        surf: SurfConfig {
+            window: 2,
+            crop: 2,
+            mu: 1,
+            inv_label_ratio: 4,
+            reward_update: 20,
+            ..SurfConfig::default()
+        },
+        mrn: MrnConfig {
+            meta_steps: 250,
+            ..MrnConfig::default()
+        },
+        sac: sac(),
+        teacher: TeacherConfig::oracle().unbiased(),
+        ..PbrlConfig::default()
+    }
+}
+
+/// Mean task return of 20 deterministic episodes on starts no training episode used.
+fn score(agent: &mut Sac) -> f64 {
+    auc_baselines::pbrl::evaluate(agent, &mut PointMass::new(), 20, 10_000)
+        .unwrap()
+        .true_return
+}
+
+fn sac_on_the_true_reward(seed: u64) -> f64 {
+    let mut agent = Sac::new(4, 2, SacConfig { seed, ..sac() }).unwrap();
+    train(
+        &mut agent,
+        &mut PointMass::new(),
+        &mut TrainerState::default(),
+        STEPS,
+        &mut |_, _, _| Ok(()),
+    )
+    .unwrap();
+    score(&mut agent)
+}
+
+fn learns_from_an_oracle(method: Method) {
+    let seed = 7;
+    let mut run = Pbrl::new(config(method, seed), 4, 2).unwrap();
+    let before = score(run.agent());
+    run.train(&mut PointMass::new(), STEPS, &mut |_, _| Ok(()))
+        .unwrap();
+    let after = score(run.agent());
+    let reference = sac_on_the_true_reward(seed);
+    let progress = run.progress();
+    assert_eq!(progress.queries, 150, "{progress:?}");
+    assert!(progress.labelled > 0 && progress.labelled <= 150);
+    if method == Method::Mrn {
+        assert!(progress.meta_updates > 0, "{progress:?}");
+    }
+    // Returns are negative (−distance per step); the learned reward must close most of the gap
+    // between the untrained policy and SAC on the true reward.
+    let closed = (after - before) / (reference - before);
+    assert!(
+        closed > 0.7,
+        "{method:?}: untrained {before:.2}, after {after:.2}, SAC on the true reward \
+         {reference:.2} ({:.0} % of the gap closed); time {:?}",
+        100.0 * closed,
+        run.time_split()
+    );
+}
+
+#[test]
+fn pebble_learns_the_task_from_an_oracle_teacher() {
+    learns_from_an_oracle(Method::Pebble);
+}
+
+#[test]
+fn surf_learns_the_task_from_an_oracle_teacher() {
+    learns_from_an_oracle(Method::Surf);
+}
+
+#[test]
+fn mrn_learns_the_task_from_an_oracle_teacher() {
+    learns_from_an_oracle(Method::Mrn);
+}
+
+fn short_run(method: Method, seed: u64, steps: u64) -> (Pbrl, Vec<f32>) {
+    let mut run = Pbrl::new(config(method, seed), 4, 2).unwrap();
+    run.train(&mut PointMass::new(), steps, &mut |_, _| Ok(()))
+        .unwrap();
+    let parameters = run.agent().parameters().unwrap();
+    (run, parameters)
+}
+
+#[test]
+fn one_seed_gives_one_run_and_another_seed_another() {
+    // Past the first feedback round (800) and two of MRN's bi-level updates (1000, 1250).
+    let (a, pa) = short_run(Method::Mrn, 3, 1_300);
+    let (b, pb) = short_run(Method::Mrn, 3, 1_300);
+    assert!(a.progress().meta_updates >= 2, "{:?}", a.progress());
+    assert_eq!(a.progress(), b.progress());
+    assert_eq!(a.log(), b.log());
+    assert!(pa == pb, "same seed, different agents");
+    let (c, pc) = short_run(Method::Mrn, 4, 1_300);
+    assert!(pa != pc);
+    assert_ne!(a.log(), c.log());
+}
+
+#[test]
+fn bad_settings_and_environments_are_refused() {
+    let e = "ppo".parse::<Method>().unwrap_err();
+    assert!(e.to_string().contains("unknown method \"ppo\""), "{e}");
+    let mut bad = config(Method::Pebble, 0);
+    bad.per_round = 0;
+    let e = Pbrl::new(bad, 4, 2).unwrap_err();
+    assert!(e.to_string().contains("per_round"), "{e}");
+    let mut bad = config(Method::Surf, 0);
+    bad.surf.crop = 20;
+    assert!(
+        Pbrl::new(bad, 4, 2)
+            .unwrap_err()
+            .to_string()
+            .contains("surf.crop")
+    );
+    let mut run = Pbrl::new(config(Method::Pebble, 0), 5, 2).unwrap();
+    let e = run
+        .train(&mut PointMass::new(), 100, &mut |_, _| Ok(()))
+        .unwrap_err();
+    assert!(e.to_string().contains("4 observations"), "{e}");
+}
