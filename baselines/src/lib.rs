@@ -11,6 +11,7 @@
 //!
 //! Plain structs and functions, seeded and deterministic.
 
+pub mod checkpoint;
 pub mod entropy;
 pub mod mrn;
 pub mod pbrl;
@@ -34,6 +35,9 @@ pub enum BaselineError {
     /// A numerical failure in a network.
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// A file that cannot be read or written, named.
+    #[error("{0}")]
+    Io(String),
 }
 
 impl From<candle_core::Error> for BaselineError {

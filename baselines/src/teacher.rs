@@ -458,3 +458,55 @@ impl Teacher {
         })
     }
 }
+
+/// A teacher's state, for a checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TeacherState {
+    config: TeacherConfig,
+    rng: crate::checkpoint::RngState,
+    thres_skip: f64,
+    thres_equal: f64,
+    margins_set: usize,
+    counts: TeacherCounts,
+}
+
+impl Teacher {
+    /// Everything needed to continue labelling as this teacher would.
+    pub fn state(&self) -> TeacherState {
+        TeacherState {
+            config: self.config,
+            rng: crate::checkpoint::RngState::of(&self.rng),
+            thres_skip: self.thres_skip,
+            thres_equal: self.thres_equal,
+            margins_set: self.margins_set,
+            counts: self.counts,
+        }
+    }
+
+    /// The teacher a [`Self::state`] describes.
+    ///
+    /// # Errors
+    /// [`BaselineError::Invalid`] for settings out of range, non-finite thresholds or a
+    /// malformed generator position.
+    pub fn from_state(state: TeacherState) -> Result<Self, BaselineError> {
+        state.config.validate()?;
+        for (name, value) in [
+            ("thres_skip", state.thres_skip),
+            ("thres_equal", state.thres_equal),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(invalid(format!(
+                    "teacher.{name} = {value}: must be a finite number ≥ 0"
+                )));
+            }
+        }
+        Ok(Self {
+            config: state.config,
+            rng: state.rng.restore()?,
+            thres_skip: state.thres_skip,
+            thres_equal: state.thres_equal,
+            margins_set: state.margins_set,
+            counts: state.counts,
+        })
+    }
+}

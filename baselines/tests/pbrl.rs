@@ -163,3 +163,46 @@ fn bad_settings_and_environments_are_refused() {
         .unwrap_err();
     assert!(e.to_string().contains("4 observations"), "{e}");
 }
+
+#[test]
+fn a_run_resumed_from_a_checkpoint_equals_the_uninterrupted_run() {
+    let dir = std::env::temp_dir().join(format!("auc-pbrl-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    for method in [Method::Mrn, Method::Surf] {
+        let total = 1_300;
+        let (straight, straight_parameters) = short_run(method, 5, total);
+
+        // Interrupted after the episode that crosses step 900 (past the first feedback round),
+        // saved at that boundary.
+        let mut run = Pbrl::new(config(method, 5), 4, 2).unwrap();
+        run.train(&mut PointMass::new(), 900, &mut |_, run| run.save(&dir))
+            .unwrap();
+        drop(run);
+        let mut resumed = Pbrl::load(&dir).unwrap();
+        assert!(resumed.progress().rounds >= 1);
+        resumed
+            .train(&mut PointMass::new(), total, &mut |_, _| Ok(()))
+            .unwrap();
+        assert_eq!(resumed.progress(), straight.progress(), "{method:?}");
+        assert_eq!(resumed.log(), straight.log(), "{method:?}");
+        assert!(
+            resumed.agent().parameters().unwrap() == straight_parameters,
+            "{method:?}: the resumed run diverged from the uninterrupted one"
+        );
+    }
+
+    // A damaged checkpoint is refused with the file and the problem named.
+    let json = dir.join("pbrl.json");
+    let text = std::fs::read_to_string(&json).unwrap();
+    std::fs::write(&json, text.replace("\"per_round\": 25", "\"per_round\": 0")).unwrap();
+    let e = Pbrl::load(&dir).unwrap_err().to_string();
+    assert!(e.contains("pbrl.json") && e.contains("per_round"), "{e}");
+    std::fs::write(&json, "{").unwrap();
+    assert!(
+        Pbrl::load(&dir)
+            .unwrap_err()
+            .to_string()
+            .contains("pbrl.json")
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

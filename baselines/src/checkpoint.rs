@@ -1,0 +1,67 @@
+//! Checkpoints of a PbRL run: saved at episode boundaries, checked when loaded, so a run
+//! resumed from one continues exactly as the uninterrupted run would.
+
+use std::path::Path;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::BaselineError;
+
+/// A generator's seed and position.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RngState {
+    seed: [u8; 32],
+    /// The word position, in decimal (a `u128` does not fit JSON's numbers).
+    word_pos: String,
+}
+
+impl RngState {
+    /// The state of `rng`.
+    pub fn of(rng: &ChaCha8Rng) -> Self {
+        Self {
+            seed: rng.get_seed(),
+            word_pos: rng.get_word_pos().to_string(),
+        }
+    }
+
+    /// The generator at this state.
+    ///
+    /// # Errors
+    /// [`BaselineError::Invalid`] for a position that is not a number.
+    pub fn restore(&self) -> Result<ChaCha8Rng, BaselineError> {
+        let pos: u128 = self.word_pos.parse().map_err(|e| {
+            BaselineError::Invalid(format!("rng word_pos = {:?}: {e}", self.word_pos))
+        })?;
+        let mut rng = ChaCha8Rng::from_seed(self.seed);
+        rng.set_word_pos(pos);
+        Ok(rng)
+    }
+}
+
+/// Writes `value` as JSON to `path`.
+///
+/// # Errors
+/// [`BaselineError::Io`] naming the file.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), BaselineError> {
+    let text = serde_json::to_string_pretty(value)
+        .map_err(|e| BaselineError::Invalid(format!("{}: {e}", path.display())))?;
+    std::fs::write(path, text + "\n").map_err(|e| io(path, &e))
+}
+
+/// Reads JSON from `path`.
+///
+/// # Errors
+/// [`BaselineError::Io`] for a file that cannot be read, [`BaselineError::Invalid`] for one that
+/// does not parse, both naming the file.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, BaselineError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io(path, &e))?;
+    serde_json::from_str(&text)
+        .map_err(|e| BaselineError::Invalid(format!("{}: {e}", path.display())))
+}
+
+/// An I/O failure naming the path.
+pub fn io(path: &Path, error: &std::io::Error) -> BaselineError {
+    BaselineError::Io(format!("{}: {error}", path.display()))
+}
