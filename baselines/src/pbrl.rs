@@ -4,7 +4,8 @@
 //! By environment step `t`:
 //! * `t < seed_steps`: uniform random actions, no updates;
 //! * `seed_steps < t < seed_steps + unsup_steps`: one SAC update per step on the k-NN
-//!   state-entropy reward ([`crate::entropy`]);
+//!   state-entropy reward ([`crate::entropy`]) — or, for a run that fine-tunes a trained agent
+//!   (`unsupervised = false`), no updates: the agent's policy collects experience;
 //! * `t = seed_steps + unsup_steps`: the first feedback round (uniform queries), the replay
 //!   buffer relabelled by the learned reward, the critics reset (actor and temperature kept) and
 //!   `reset_updates` SAC updates;
@@ -59,6 +60,9 @@ pub enum Method {
     Surf,
     /// Meta-Reward-Net (Liu et al. 2022): PEBBLE with the bi-level reward update.
     Mrn,
+    /// The reference: SAC on the environment's task reward, no teacher (random actions for
+    /// the seed steps, then one update per step).
+    Sac,
 }
 
 impl std::str::FromStr for Method {
@@ -69,8 +73,9 @@ impl std::str::FromStr for Method {
             "pebble" => Ok(Self::Pebble),
             "surf" => Ok(Self::Surf),
             "mrn" => Ok(Self::Mrn),
+            "sac" => Ok(Self::Sac),
             other => Err(BaselineError::Invalid(format!(
-                "unknown method {other:?}: expected pebble, surf or mrn"
+                "unknown method {other:?}: expected pebble, surf, mrn or sac"
             ))),
         }
     }
@@ -119,6 +124,10 @@ pub struct PbrlConfig {
     pub selection: Selection,
     /// Candidates per query for the informed schemes.
     pub large_batch: usize,
+    /// Pre-train on the state-entropy reward between the seed steps and the first feedback
+    /// (PEBBLE); without it those steps only collect experience with the agent's policy (a run
+    /// that fine-tunes a trained agent).
+    pub unsupervised: bool,
     /// Neighbour rank of the state-entropy estimate.
     pub knn_k: usize,
     /// SAC updates right after the critics' reset.
@@ -150,6 +159,7 @@ impl Default for PbrlConfig {
             interact: 20_000,
             selection: Selection::Disagreement,
             large_batch: 10,
+            unsupervised: true,
             knn_k: 5,
             reset_updates: 100,
             kept_episodes: 100,
@@ -449,14 +459,13 @@ impl Pbrl {
                 )));
             }
             let features: Vec<f32> = obs.iter().chain(&action).map(|&v| v as f32).collect();
-            let r_hat = self.reward.reward(&features)?[0];
-            self.sac.observe(
-                &obs,
-                &action,
-                f64::from(r_hat),
-                &step.observation,
-                step.terminal,
-            );
+            let stored = if self.config.method == Method::Sac {
+                step.reward
+            } else {
+                f64::from(self.reward.reward(&features)?[0])
+            };
+            self.sac
+                .observe(&obs, &action, stored, &step.observation, step.terminal);
             episode.features.extend(features);
             episode.rewards.push(step.reward);
             episode.pdp_error.push(error);
@@ -503,6 +512,12 @@ impl Pbrl {
     fn learn_before_step(&mut self) -> Result<(), BaselineError> {
         let t = self.progress.env_steps;
         let c = &self.config;
+        if c.method == Method::Sac {
+            if t >= c.seed_steps {
+                self.sac_update()?;
+            }
+            return Ok(());
+        }
         let feedback_start = c.seed_steps + c.unsup_steps;
         let (seed_steps, interact, budget) = (c.seed_steps, c.interact, c.feedback_budget);
         let meta = c.method == Method::Mrn
@@ -527,7 +542,7 @@ impl Pbrl {
             } else {
                 self.sac_update()?;
             }
-        } else if t > seed_steps {
+        } else if t > seed_steps && self.config.unsupervised {
             self.entropy_update()?;
         }
         Ok(())
@@ -681,7 +696,7 @@ impl Pbrl {
                     self.reward
                         .semi_train(&self.config.surf, self.config.segment)?;
                 }
-                Method::Pebble | Method::Mrn => {
+                Method::Pebble | Method::Mrn | Method::Sac => {
                     self.reward.learn()?;
                 }
             }

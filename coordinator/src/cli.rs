@@ -79,8 +79,84 @@ pub enum Command {
     /// Trained policies.
     #[command(subcommand)]
     Policy(PolicyCommand),
+    /// The preference-based RL baselines (PEBBLE, SURF, Meta-Reward-Net) taught by B-Pref's
+    /// scripted teacher, judging the return biased toward a simulated user.
+    #[command(subcommand)]
+    Baseline(BaselineCommand),
     /// Prints the effective configuration as TOML.
     Config,
+}
+
+/// `auc baseline ...`.
+#[derive(Debug, Subcommand)]
+pub enum BaselineCommand {
+    /// Trains one baseline (resumes from a checkpoint in `--out`); prints a progress line per
+    /// episode and writes `summary.json` (queries used, PDP error against queries) at the end.
+    Train(BaselineArgs),
+}
+
+/// `auc baseline train`.
+#[derive(Debug, clap::Args)]
+pub struct BaselineArgs {
+    /// pebble, surf or mrn; or sac, the reference: SAC on the task reward, no teacher.
+    #[arg(long)]
+    pub method: auc_baselines::Method,
+    /// The domain: drone-swarm, walker-walk, cheetah-run or quadruped-walk.
+    #[arg(long)]
+    pub domain: String,
+    /// The simulated user's seed (their target PDP trajectory).
+    #[arg(long, default_value_t = 0)]
+    pub user: u64,
+    /// Seed of the agent, the reward model, the teacher and the episodes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Queries the run may ask in all.
+    #[arg(long, default_value_t = 100)]
+    pub feedback_budget: u64,
+    /// Queries per feedback round (default: a tenth of the budget).
+    #[arg(long)]
+    pub per_round: Option<usize>,
+    /// Steps per judged segment (default 50 for the DMC tasks, as B-Pref; 10 for the drone
+    /// swarm, whose episodes are 60 PDP steps at most).
+    #[arg(long)]
+    pub segment: Option<usize>,
+    /// Environment steps between feedback rounds.
+    #[arg(long, default_value_t = 20_000)]
+    pub interact: u64,
+    /// Environment steps to train to (in all, resumed runs included).
+    #[arg(long, default_value_t = 100_000)]
+    pub steps: u64,
+    /// Steps of random actions at the start (default 1000; 0 with `--init`).
+    #[arg(long)]
+    pub seed_steps: Option<u64>,
+    /// Steps of state-entropy pre-training before the first query (default 9000; with
+    /// `--init`, steps of the agent's behaviour collected before it, default one episode).
+    #[arg(long)]
+    pub unsup_steps: Option<u64>,
+    /// The teacher: oracle, mistake, noisy, skip, myopic or equal (B-Pref's six).
+    #[arg(long, default_value = "oracle")]
+    pub teacher: String,
+    /// Judge the task reward alone (the unbiased teacher that trains a DMC baseline's
+    /// initial policy).
+    #[arg(long)]
+    pub unbiased: bool,
+    /// A JSON file of further settings (the `config.json` a run writes shows every one: the
+    /// reward model, SURF's and MRN's knobs, SAC, the teacher's irrationalities); those left
+    /// out keep their defaults, and the flags above take precedence over it.
+    #[arg(long)]
+    pub settings: Option<PathBuf>,
+    /// Start from the agent of another run's folder (its initial policy), fine-tuning it.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Run folder (`run.json`, `config.json`, `checkpoint/`, `summary.json`, `timing.json`).
+    #[arg(long, default_value = "runs/baseline")]
+    pub out: PathBuf,
+    /// Checkpoint every this many episodes (and at the end).
+    #[arg(long, default_value_t = 10)]
+    pub checkpoint_every: u64,
+    /// Deterministic episodes of the final policy in the summary.
+    #[arg(long, default_value_t = 3)]
+    pub eval_episodes: u64,
 }
 
 /// `auc mrac`: plant `ẏ = −A y + B u`, model `ẏm = −AM ym + BM r`, control `u = φ1 r − φ2 y`,
@@ -327,6 +403,26 @@ pub enum BenchCommand {
         /// Timed updates (after 20 warm-up updates).
         #[arg(long, default_value_t = 500)]
         updates: usize,
+    },
+    /// Where a PbRL baseline's time goes on a domain (SAC updates, k-NN state entropy, reward
+    /// learning, relabelling), with plain SAC's updates in the same run: the pre-training step
+    /// (k-NN reward and update) against a plain SAC step, and per feedback round.
+    Baselines {
+        /// The domain.
+        #[arg(long, default_value = "walker-walk")]
+        domain: String,
+        /// State-entropy pre-training steps (after 1000 random ones; B-Pref's scripts: 9000).
+        #[arg(long, default_value_t = 9000)]
+        unsup_steps: u64,
+        /// Feedback rounds timed after pre-training, 1000 steps apart.
+        #[arg(long, default_value_t = 3)]
+        rounds: u64,
+        /// Queries per round.
+        #[arg(long, default_value_t = 50)]
+        per_round: usize,
+        /// Also write the figures as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
     /// Round trips SimState → Command between two processes over iceoryx2's shared memory, next
     /// to a Unix-socket ping-pong of the same sizes in the same run: median and 99th percentile.

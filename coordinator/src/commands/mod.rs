@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod baseline;
 pub mod bench;
 pub mod bench_ipc;
 pub mod client;
@@ -15,7 +16,7 @@ use anyhow::Context as _;
 use auc_dm_assets::Layout;
 use auc_sim::{Domain, Env};
 
-use crate::cli::{BenchCommand, Command, PolicyCommand, SimCommand};
+use crate::cli::{BaselineCommand, BenchCommand, Command, PolicyCommand, SimCommand};
 use crate::config::AucConfig;
 
 /// Runs `command`.
@@ -84,6 +85,21 @@ pub fn dispatch(
         Command::Bench(BenchCommand::Sac { obs, act, updates }) => {
             bench::sac(config, obs, act, updates, out)
         }
+        Command::Bench(BenchCommand::Baselines {
+            domain,
+            unsup_steps,
+            rounds,
+            per_round,
+            json,
+        }) => baseline::bench(
+            config,
+            &domain,
+            unsup_steps,
+            rounds,
+            per_round,
+            json.as_deref(),
+            out,
+        ),
         Command::Bench(BenchCommand::Ipc { round_trips, json }) => {
             bench_ipc::run(round_trips, json.as_deref(), out)
         }
@@ -96,6 +112,7 @@ pub fn dispatch(
         }) => bench_ipc::pipeline(config, (&domain, episodes, passes), json.as_deref(), out),
         Command::Learn(args) => learn::run(config, &args, out),
         Command::Mrac(args) => mrac::run(&args, out),
+        Command::Baseline(BaselineCommand::Train(args)) => baseline::train(config, &args, out),
         Command::Train {
             domain,
             steps,

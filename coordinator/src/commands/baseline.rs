@@ -1,0 +1,596 @@
+//! `auc baseline train`: PEBBLE, SURF or Meta-Reward-Net on a domain, taught by B-Pref's
+//! scripted teacher judging the return biased toward a simulated user (thesis §4).
+//!
+//! **Where they act.** In the drone swarm the baselines' actions are the four PDPs, mapped onto
+//! their ranges and held for the safety task's `action_repeat` steps (the safety model's
+//! environment), so what they learn is a PDP trajectory; the task reward is the safety reward.
+//! In walker, cheetah and quadruped they act on the joints (`[-1, 1]` mapped onto each
+//! actuator's range), the task reward is dm_control's, and the PDP the behaviour shows is the
+//! measured forward velocity. Both observations gain the episode's phase `t / duration` (the
+//! user's target moves over the episode; without the time a policy could not follow it).
+//!
+//! **The user's bias.** Each step's judged reward is `r_task − Σ_i ((p_target,i(t) − p_i) /
+//! range_i)²`: the squared distance in units of each PDP's range, as the users' own PDP error
+//! measures it (raw units would let the swarm's cluster size, a count, outweigh its distances).
+//! The DMC tasks are not judged in their first `settle` seconds (they start from rest), as in
+//! the pipeline.
+//!
+//! **Runs.** `--out` holds `run.json` (what the run is), `config.json` (every setting),
+//! `checkpoint/` (replaced whole at each save, every `--checkpoint-every` episodes and at the
+//! end; a run started again on the same folder resumes from it), and at the end `summary.json`
+//! (deterministic for a seed: the queries used, the curve of PDP error, true and user-biased
+//! return against queries, a deterministic evaluation) and `timing.json` (wall time and where it
+//! went).
+
+use std::io::IsTerminal as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context as _, bail};
+use auc_baselines::{
+    EpisodeLog, Evaluation, Method, Pbrl, PbrlConfig, PreferenceEnv, Progress, TeacherConfig,
+    TimeSplit,
+};
+use auc_controller::ControllerError;
+use auc_controller::sac::{ControlEnv, EnvStep, Sac};
+use auc_dm_assets::Layout;
+use auc_sim::dmc::DmcEnv;
+use auc_sim::swarm::SwarmEnv;
+use auc_sim::{Domain, Env as _};
+use auc_users::TargetTrajectory;
+use serde::{Deserialize, Serialize};
+
+use crate::cli::BaselineArgs;
+use crate::config::AucConfig;
+use crate::pipeline::Setup;
+use crate::plants::SafetyEnv;
+
+/// What the baselines act on.
+#[derive(Debug)]
+enum Plant {
+    Swarm(SafetyEnv),
+    Dmc(DmcEnv),
+}
+
+/// A domain as the baselines see it: the plant, the user's target, the time.
+#[derive(Debug)]
+pub struct UserBiasedEnv {
+    plant: Plant,
+    target: TargetTrajectory,
+    spans: Vec<f64>,
+    /// Seconds per step of this environment.
+    dt: f64,
+    duration: f64,
+    settle: f64,
+    steps: usize,
+    error: f64,
+}
+
+fn sim_error(e: auc_sim::SimError) -> ControllerError {
+    ControllerError::Config(format!("simulator: {e}"))
+}
+
+impl UserBiasedEnv {
+    /// The domain `name` with the simulated user of seed `user`.
+    ///
+    /// # Errors
+    /// An unknown domain, an environment that cannot be built, a user that cannot be drawn.
+    pub fn new(config: &AucConfig, name: &str, user: u64) -> anyhow::Result<Self> {
+        let setup = Setup::new(config, name, user, Path::new(""))?;
+        let spans = setup.spec.pdps.iter().map(|s| s.high - s.low).collect();
+        let (plant, dt) = match setup.domain {
+            Domain::DroneSwarm => {
+                let env =
+                    SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?;
+                let dt = env.spec().control_timestep * config.safety.action_repeat.max(1) as f64;
+                (
+                    Plant::Swarm(SafetyEnv {
+                        env,
+                        task: config.safety,
+                    }),
+                    dt,
+                )
+            }
+            Domain::Dmc(task) => {
+                let env = DmcEnv::new(task, &Layout::from_env())
+                    .with_context(|| format!("building {task}"))?;
+                let dt = env.spec().control_timestep;
+                (Plant::Dmc(env), dt)
+            }
+        };
+        Ok(Self {
+            plant,
+            target: setup.target,
+            spans,
+            dt,
+            duration: setup.duration,
+            settle: setup.settle,
+            steps: 0,
+            error: 0.0,
+        })
+    }
+
+    fn with_phase(&self, mut observation: Vec<f64>) -> Vec<f64> {
+        observation.push(self.steps as f64 * self.dt / self.duration);
+        observation
+    }
+
+    /// `Σ ((target(t) − shown) / range)²`, 0 before the settling time.
+    fn distance(&self, t: f64, shown: &[f64]) -> f64 {
+        if t < self.settle {
+            return 0.0;
+        }
+        self.target
+            .at(t)
+            .iter()
+            .zip(shown)
+            .zip(&self.spans)
+            .map(|((target, p), span)| ((target - p) / span).powi(2))
+            .sum()
+    }
+}
+
+impl ControlEnv for UserBiasedEnv {
+    fn observation_dim(&self) -> usize {
+        1 + match &self.plant {
+            Plant::Swarm(env) => env.observation_dim(),
+            Plant::Dmc(env) => env.spec().observation_dim,
+        }
+    }
+
+    fn action_dim(&self) -> usize {
+        match &self.plant {
+            Plant::Swarm(env) => env.action_dim(),
+            Plant::Dmc(env) => env.spec().action_dim,
+        }
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Vec<f64>, ControllerError> {
+        let observation = match &mut self.plant {
+            Plant::Swarm(env) => env.reset(seed)?,
+            Plant::Dmc(env) => env.reset(seed % (1 << 32)).map_err(sim_error)?,
+        };
+        self.steps = 0;
+        self.error = 0.0;
+        Ok(self.with_phase(observation))
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<EnvStep, ControllerError> {
+        let started = self.steps as f64 * self.dt;
+        let step = match &mut self.plant {
+            Plant::Swarm(env) => {
+                // The PDPs held from this moment: judged against the target of this moment.
+                let shown = env.pdps(action);
+                let step = env.step(action)?;
+                self.error = self.distance(started, &shown);
+                step
+            }
+            Plant::Dmc(env) => {
+                let bounds = &env.spec().action_bounds;
+                if action.len() != bounds.len() {
+                    return Err(ControllerError::Shape(format!(
+                        "{} actions for {} actuators",
+                        action.len(),
+                        bounds.len()
+                    )));
+                }
+                let controls: Vec<f64> = action
+                    .iter()
+                    .zip(bounds)
+                    .map(|(a, (lo, hi))| lo + (a.clamp(-1.0, 1.0) + 1.0) / 2.0 * (hi - lo))
+                    .collect();
+                let step = env.step(&controls).map_err(sim_error)?;
+                let speed = env.forward_speed();
+                self.error = self.distance(started + self.dt, &[speed]);
+                EnvStep {
+                    observation: step.observation,
+                    reward: step.reward,
+                    terminal: false,
+                    truncated: step.done,
+                }
+            }
+        };
+        self.steps += 1;
+        Ok(EnvStep {
+            observation: self.with_phase(step.observation),
+            ..step
+        })
+    }
+}
+
+impl PreferenceEnv for UserBiasedEnv {
+    fn pdp_error(&self) -> f64 {
+        self.error
+    }
+}
+
+/// What a run is; a folder holds one run, and resuming checks it is the same.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct RunId {
+    method: Method,
+    domain: String,
+    user: u64,
+    seed: u64,
+    feedback_budget: u64,
+    teacher: TeacherConfig,
+}
+
+/// The deterministic record of a finished run.
+#[derive(Debug, Clone, Serialize)]
+struct Summary<'a> {
+    run: &'a RunId,
+    steps: u64,
+    progress: Progress,
+    /// Every training episode: its PDP error and returns against the queries asked so far.
+    curve: &'a [EpisodeLog],
+    /// Deterministic episodes of the final policy.
+    evaluation: Evaluation,
+    evaluation_episodes: u64,
+}
+
+/// Where a run's wall time went.
+#[derive(Debug, Clone, Serialize)]
+struct Timing {
+    wall_s: f64,
+    steps_per_s: f64,
+    split_s: TimeSplit,
+}
+
+fn teacher(name: &str) -> anyhow::Result<TeacherConfig> {
+    Ok(match name {
+        "oracle" => TeacherConfig::oracle(),
+        "mistake" => TeacherConfig::mistake(),
+        "noisy" => TeacherConfig::noisy(),
+        "skip" => TeacherConfig::skip(),
+        "myopic" => TeacherConfig::myopic(),
+        "equal" => TeacherConfig::equal(),
+        other => bail!(
+            "unknown teacher {other:?}: expected oracle, mistake, noisy, skip, myopic or equal"
+        ),
+    })
+}
+
+/// The checkpoint folder in `out`, or the one a save was about to put in its place.
+fn checkpoint_in(out: &Path) -> Option<PathBuf> {
+    [out.join("checkpoint"), out.join("checkpoint.new")]
+        .into_iter()
+        .find(|dir| dir.join("pbrl.json").is_file())
+}
+
+/// Saves `run` into `out/checkpoint`, replacing the old one only once the new one is whole.
+fn save(run: &Pbrl, out: &Path) -> Result<(), auc_baselines::BaselineError> {
+    let fresh = out.join("checkpoint.new");
+    let current = out.join("checkpoint");
+    let io = |path: &Path, e: std::io::Error| auc_baselines::checkpoint::io(path, &e);
+    if fresh.exists() && current.join("pbrl.json").is_file() {
+        std::fs::remove_dir_all(&fresh).map_err(|e| io(&fresh, e))?;
+    }
+    run.save(&fresh)?;
+    if current.exists() {
+        std::fs::remove_dir_all(&current).map_err(|e| io(&current, e))?;
+    }
+    std::fs::rename(&fresh, &current).map_err(|e| io(&current, e))
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(value)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// The settings of a new run from the arguments.
+fn settings(
+    args: &BaselineArgs,
+    env: &UserBiasedEnv,
+    teacher: TeacherConfig,
+) -> anyhow::Result<PbrlConfig> {
+    let defaults: PbrlConfig = match &args.settings {
+        Some(path) => serde_json::from_str(
+            &std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?,
+        )
+        .with_context(|| format!("parsing {}", path.display()))?,
+        None => PbrlConfig::default(),
+    };
+    let episode = (env.duration / env.dt).round().max(1.0) as u64;
+    let mut config = PbrlConfig {
+        method: args.method,
+        seed: args.seed,
+        feedback_budget: args.feedback_budget,
+        per_round: args
+            .per_round
+            .unwrap_or((args.feedback_budget / 10).max(1) as usize),
+        interact: args.interact,
+        teacher,
+        ..defaults
+    };
+    if args.settings.is_none() {
+        config.sac.buffer_capacity =
+            args.steps.clamp(config.sac.batch_size as u64, 1_000_000) as usize;
+    }
+    config.segment = args.segment.unwrap_or(match env.plant {
+        Plant::Swarm(_) => 10,
+        Plant::Dmc(_) => 50,
+    });
+    config.seed_steps = args.seed_steps.unwrap_or(config.seed_steps);
+    config.unsup_steps = args.unsup_steps.unwrap_or(config.unsup_steps);
+    if args.init.is_some() {
+        // Fine-tuning a trained agent: no random actions, no state-entropy pre-training; one
+        // episode of its behaviour before the first query.
+        config.seed_steps = 0;
+        config.unsup_steps = args.unsup_steps.unwrap_or(episode);
+        config.unsupervised = false;
+    }
+    config
+        .validate()
+        .context("the run's settings (flags and --settings)")?;
+    Ok(config)
+}
+
+/// Runs `auc baseline train`.
+///
+/// # Errors
+/// Bad arguments, a folder holding another run, a damaged checkpoint, a failure in training.
+pub fn train(
+    config: &AucConfig,
+    args: &BaselineArgs,
+    log: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    let mut env = UserBiasedEnv::new(config, &args.domain, args.user)?;
+    let domain: Domain = args.domain.parse()?;
+    let mut teacher = teacher(&args.teacher)?;
+    if args.unbiased {
+        teacher = teacher.unbiased();
+    }
+    let id = RunId {
+        method: args.method,
+        domain: domain.name().to_string(),
+        user: args.user,
+        seed: args.seed,
+        feedback_budget: args.feedback_budget,
+        teacher,
+    };
+    let out = &args.out;
+    let mut run = if let Some(dir) = checkpoint_in(out) {
+        let theirs: RunId = serde_json::from_str(
+            &std::fs::read_to_string(out.join("run.json"))
+                .with_context(|| format!("reading {}", out.join("run.json").display()))?,
+        )
+        .with_context(|| format!("parsing {}", out.join("run.json").display()))?;
+        if theirs != id {
+            bail!(
+                "{} holds another run ({}); use another --out or the same arguments",
+                out.display(),
+                serde_json::to_string(&theirs)?
+            );
+        }
+        let run = Pbrl::load(&dir).with_context(|| format!("resuming from {}", dir.display()))?;
+        writeln!(
+            log,
+            "resuming {} at step {} ({} queries asked)",
+            out.display(),
+            run.progress().env_steps,
+            run.progress().queries
+        )?;
+        run
+    } else {
+        let settings = settings(args, &env, teacher)?;
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let (obs, act) = (env.observation_dim(), env.action_dim());
+        let run = match &args.init {
+            Some(init) => {
+                let theirs: RunId = serde_json::from_str(
+                    &std::fs::read_to_string(init.join("run.json"))
+                        .with_context(|| format!("reading {}", init.join("run.json").display()))?,
+                )?;
+                if theirs.domain != id.domain {
+                    bail!(
+                        "{} holds a {} run, not {}",
+                        init.display(),
+                        theirs.domain,
+                        id.domain
+                    );
+                }
+                let dir = checkpoint_in(init)
+                    .with_context(|| format!("{} holds no checkpoint", init.display()))?;
+                let (agent, _) = Sac::load(&dir.join("agent"))
+                    .with_context(|| format!("loading the agent in {}", dir.display()))?;
+                if agent.dims() != (obs, act) {
+                    bail!(
+                        "the agent in {} has sizes {:?}, {} needs ({obs}, {act})",
+                        dir.display(),
+                        agent.dims(),
+                        id.domain
+                    );
+                }
+                Pbrl::with_agent(settings.clone(), agent)?
+            }
+            None => Pbrl::new(settings.clone(), obs, act)?,
+        };
+        write_json(&out.join("run.json"), &id)?;
+        write_json(&out.join("config.json"), &settings)?;
+        run
+    };
+
+    let started = Instant::now();
+    let first_step = run.progress().env_steps;
+    let tty = std::io::stderr().is_terminal();
+    let every = args.checkpoint_every.max(1);
+    let steps = args.steps;
+    let mut on_episode = |episode: &EpisodeLog, run: &Pbrl| {
+        let rate = (episode.env_steps - first_step) as f64 / started.elapsed().as_secs_f64();
+        let line = format!(
+            "step {}/{steps}  {rate:.0} steps/s  queries {}/{}  return {:.1}  user-biased {:.1}  \
+             PDP error {:.4}",
+            episode.env_steps,
+            episode.queries,
+            run.config().feedback_budget,
+            episode.true_return,
+            episode.user_return,
+            episode.pdp_error
+        );
+        if tty {
+            eprint!("\r{line}   ");
+        } else {
+            eprintln!("{line}");
+        }
+        if (episode.episode + 1).is_multiple_of(every) || episode.env_steps >= steps {
+            save(run, out)?;
+        }
+        Ok(())
+    };
+    run.train(&mut env, steps, &mut on_episode)?;
+    if tty {
+        eprintln!();
+    }
+    save(&run, out)?;
+    let evaluation = run.evaluate(&mut env, args.eval_episodes, 1_000_000)?;
+    let wall = started.elapsed().as_secs_f64();
+    let progress = run.progress();
+    write_json(
+        &out.join("summary.json"),
+        &Summary {
+            run: &id,
+            steps: progress.env_steps,
+            progress,
+            curve: run.log(),
+            evaluation,
+            evaluation_episodes: args.eval_episodes,
+        },
+    )?;
+    write_json(
+        &out.join("timing.json"),
+        &Timing {
+            wall_s: wall,
+            steps_per_s: (progress.env_steps - first_step) as f64 / wall.max(1e-9),
+            split_s: run.time_split(),
+        },
+    )?;
+    writeln!(
+        log,
+        "{:?} on {} (user {}, seed {}): {} steps, {} of {} queries asked ({} labelled); \
+         evaluation: return {:.1}, user-biased {:.1}, PDP error {:.4}; summary in {}",
+        args.method,
+        id.domain,
+        args.user,
+        args.seed,
+        progress.env_steps,
+        progress.queries,
+        args.feedback_budget,
+        progress.labelled,
+        evaluation.true_return,
+        evaluation.user_return,
+        evaluation.pdp_error,
+        out.join("summary.json").display()
+    )?;
+    Ok(())
+}
+
+/// The figures of `auc bench baselines`.
+#[derive(Debug, Clone, Serialize)]
+struct BenchFigures {
+    domain: String,
+    seed_steps: u64,
+    unsup_steps: u64,
+    /// Plain SAC: ms per step (update and acting) after the seed steps.
+    sac_ms_per_step: f64,
+    /// PEBBLE's pre-training: ms per step (k-NN reward, update and acting).
+    pretraining_ms_per_step: f64,
+    /// Of which the k-NN state entropy.
+    knn_ms_per_step: f64,
+    /// Pre-training step over plain SAC step (the issue's bound: 2).
+    pretraining_over_sac: f64,
+    rounds: u64,
+    per_round: usize,
+    /// Seconds per feedback round: selection, labelling and reward learning.
+    reward_learning_s_per_round: f64,
+    /// Seconds per relabelling of the whole buffer, and its size at the last one.
+    relabelling_s: f64,
+    relabelled_transitions: usize,
+    /// The whole split of the PEBBLE run.
+    split_s: TimeSplit,
+}
+
+/// Runs `auc bench baselines`.
+///
+/// # Errors
+/// An unknown domain; a failure in training.
+pub fn bench(
+    config: &AucConfig,
+    domain: &str,
+    unsup_steps: u64,
+    rounds: u64,
+    per_round: usize,
+    json: Option<&Path>,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    let mut env = UserBiasedEnv::new(config, domain, 0)?;
+    let (obs, act) = (env.observation_dim(), env.action_dim());
+    let seed_steps = 1000;
+    let pretrained = seed_steps + unsup_steps;
+    let schedule = PbrlConfig {
+        seed_steps,
+        unsup_steps,
+        per_round,
+        feedback_budget: rounds * per_round as u64,
+        interact: 1000,
+        ..PbrlConfig::default()
+    };
+    let per_step = |run: &Pbrl, updates: u64, parts: f64| -> f64 {
+        let split = run.time_split();
+        1000.0 * (parts + split.acting * updates as f64 / run.progress().env_steps as f64)
+            / updates as f64
+    };
+    let nothing = &mut |_: &EpisodeLog, _: &Pbrl| Ok(());
+
+    let mut sac = Pbrl::new(
+        PbrlConfig {
+            method: Method::Sac,
+            ..schedule.clone()
+        },
+        obs,
+        act,
+    )?;
+    sac.train(&mut env, pretrained, nothing)?;
+    let sac_ms = per_step(&sac, unsup_steps, sac.time_split().sac_updates);
+
+    let mut pebble = Pbrl::new(schedule, obs, act)?;
+    pebble.train(&mut env, pretrained, nothing)?;
+    let pre = pebble.time_split();
+    let pre_ms = per_step(&pebble, unsup_steps, pre.sac_updates + pre.knn_entropy);
+    pebble.train(&mut env, pretrained + rounds * 1000, nothing)?;
+    let split = pebble.time_split();
+    let held = pebble.progress().rounds.max(1);
+    let figures = BenchFigures {
+        domain: domain.to_string(),
+        seed_steps,
+        unsup_steps,
+        sac_ms_per_step: sac_ms,
+        pretraining_ms_per_step: pre_ms,
+        knn_ms_per_step: 1000.0 * pre.knn_entropy / unsup_steps.max(1) as f64,
+        pretraining_over_sac: pre_ms / sac_ms,
+        rounds: pebble.progress().rounds,
+        per_round,
+        reward_learning_s_per_round: split.reward_learning / held as f64,
+        relabelling_s: split.relabelling / held as f64,
+        relabelled_transitions: pebble.agent().buffer_len(),
+        split_s: split,
+    };
+    writeln!(
+        out,
+        "{domain}: SAC {:.1} ms/step; PEBBLE pre-training {:.1} ms/step ({:.2}× SAC; k-NN {:.1} \
+         ms over a buffer of up to {pretrained}); per feedback round of {per_round} queries: \
+         reward learning {:.1} s, relabelling {} transitions {:.2} s",
+        figures.sac_ms_per_step,
+        figures.pretraining_ms_per_step,
+        figures.pretraining_over_sac,
+        figures.knn_ms_per_step,
+        figures.reward_learning_s_per_round,
+        figures.relabelled_transitions,
+        figures.relabelling_s
+    )?;
+    writeln!(out, "split (s): {:?}", figures.split_s)?;
+    if let Some(path) = json {
+        write_json(path, &figures)?;
+    }
+    Ok(())
+}

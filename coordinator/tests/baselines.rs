@@ -1,0 +1,135 @@
+//! `auc baseline train` on the drone swarm with a short budget: one seed gives one
+//! `summary.json`, a run stopped and started again on its folder gives the same one as a run
+//! that was not, and bad arguments are refused with the problem named.
+
+// Test code: a panic is the failure report.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+/// Small networks and a short schedule, so a run takes seconds.
+const SETTINGS: &str = r#"{
+    "reward": { "hidden": 32, "layers": 2 },
+    "sac": { "hidden": [32, 32], "batch_size": 32, "buffer_capacity": 5000 }
+}"#;
+
+fn folder(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("auc-baseline-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn train(out: &Path, settings: &Path, method: &str, steps: u64) -> String {
+    let steps = steps.to_string();
+    let output = common::auc(&[
+        "baseline",
+        "train",
+        "--method",
+        method,
+        "--domain",
+        "drone-swarm",
+        "--user",
+        "3",
+        "--seed",
+        "2",
+        "--feedback-budget",
+        "12",
+        "--per-round",
+        "4",
+        "--interact",
+        "60",
+        "--seed-steps",
+        "60",
+        "--unsup-steps",
+        "60",
+        "--steps",
+        &steps,
+        "--checkpoint-every",
+        "2",
+        "--eval-episodes",
+        "1",
+        "--settings",
+        settings.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = common::stderr(&output);
+    assert!(output.status.success(), "auc baseline train: {stderr}");
+    std::fs::read_to_string(out.join("summary.json")).unwrap()
+}
+
+#[test]
+fn one_seed_gives_one_summary_and_a_resumed_run_the_same_one() {
+    let settings = folder("settings.json");
+    std::fs::write(&settings, SETTINGS).unwrap();
+    for method in ["mrn", "surf"] {
+        let a = folder(&format!("{method}-a"));
+        let b = folder(&format!("{method}-b"));
+        let c = folder(&format!("{method}-c"));
+        let straight = train(&a, &settings, method, 400);
+        assert_eq!(straight, train(&b, &settings, method, 400), "{method}");
+        let summary: serde_json::Value = serde_json::from_str(&straight).unwrap();
+        assert_eq!(summary["progress"]["queries"], 12, "{summary}");
+        assert!(summary["curve"].as_array().unwrap().len() > 5);
+        // Stopped after the episode past step 200, started again to 400.
+        train(&c, &settings, method, 200);
+        let resumed = train(&c, &settings, method, 400);
+        assert_eq!(straight, resumed, "{method}: the resumed run differs");
+        for dir in [a, b, c] {
+            std::fs::remove_dir_all(dir).unwrap();
+        }
+    }
+    std::fs::remove_file(settings).unwrap();
+}
+
+#[test]
+fn bad_arguments_are_refused_with_the_problem_named() {
+    let out = folder("bad");
+    let run = |extra: &[&str]| {
+        let mut args = vec!["baseline", "train", "--out", out.to_str().unwrap()];
+        args.extend(extra);
+        let output = common::auc(&args);
+        assert!(!output.status.success(), "{extra:?} was accepted");
+        common::stderr(&output)
+    };
+    let e = run(&["--method", "ppo", "--domain", "drone-swarm"]);
+    assert!(e.contains("unknown method \"ppo\""), "{e}");
+    let e = run(&["--method", "pebble", "--domain", "hopper-hop"]);
+    assert!(e.contains("hopper-hop"), "{e}");
+    let e = run(&[
+        "--method",
+        "pebble",
+        "--domain",
+        "drone-swarm",
+        "--teacher",
+        "sloppy",
+    ]);
+    assert!(e.contains("unknown teacher \"sloppy\""), "{e}");
+    let e = run(&[
+        "--method",
+        "pebble",
+        "--domain",
+        "drone-swarm",
+        "--per-round",
+        "0",
+    ]);
+    assert!(e.contains("per_round"), "{e}");
+    let settings = folder("bad-settings.json");
+    std::fs::write(&settings, r#"{ "reward": { "hiden": 3 } }"#).unwrap();
+    let e = run(&[
+        "--method",
+        "pebble",
+        "--domain",
+        "drone-swarm",
+        "--settings",
+        settings.to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("bad-settings.json") && e.contains("hiden"),
+        "{e}"
+    );
+    let _ = std::fs::remove_file(settings);
+    let _ = std::fs::remove_dir_all(out);
+}
