@@ -22,8 +22,12 @@ fn folder(name: &str) -> PathBuf {
 }
 
 fn train(out: &Path, settings: &Path, method: &str, steps: u64) -> String {
+    train_with(out, settings, method, steps, &[])
+}
+
+fn train_with(out: &Path, settings: &Path, method: &str, steps: u64, extra: &[&str]) -> String {
     let steps = steps.to_string();
-    let output = common::auc(&[
+    let mut args = vec![
         "baseline",
         "train",
         "--method",
@@ -54,7 +58,9 @@ fn train(out: &Path, settings: &Path, method: &str, steps: u64) -> String {
         settings.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
-    ]);
+    ];
+    args.extend(extra);
+    let output = common::auc(&args);
     let stderr = common::stderr(&output);
     assert!(output.status.success(), "auc baseline train: {stderr}");
     std::fs::read_to_string(out.join("summary.json")).unwrap()
@@ -80,6 +86,52 @@ fn one_seed_gives_one_summary_and_a_resumed_run_the_same_one() {
         for dir in [a, b, c] {
             std::fs::remove_dir_all(dir).unwrap();
         }
+    }
+    std::fs::remove_file(settings).unwrap();
+}
+
+#[test]
+fn a_run_can_start_from_the_agent_an_unbiased_run_trained() {
+    let settings = folder("init-settings.json");
+    std::fs::write(&settings, SETTINGS).unwrap();
+    let initial = folder("initial");
+    let tuned = folder("tuned");
+    train_with(&initial, &settings, "pebble", 300, &["--unbiased"]);
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(initial.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["teacher"]["user_bias"], false, "{run}");
+    let init = initial.to_str().unwrap();
+    let summary: serde_json::Value = serde_json::from_str(&train_with(
+        &tuned,
+        &settings,
+        "pebble",
+        300,
+        &["--init", init],
+    ))
+    .unwrap();
+    assert_eq!(summary["run"]["teacher"]["user_bias"], true, "{summary}");
+    assert_eq!(summary["progress"]["queries"], 12, "{summary}");
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tuned.join("config.json")).unwrap()).unwrap();
+    // Fine-tuning: no random actions, no state-entropy pre-training.
+    assert_eq!(config["seed_steps"], 0, "{config}");
+    assert_eq!(config["unsupervised"], false, "{config}");
+    let e = common::auc(&[
+        "baseline",
+        "train",
+        "--method",
+        "pebble",
+        "--domain",
+        "walker-walk",
+        "--init",
+        init,
+        "--out",
+        folder("wrong-init").to_str().unwrap(),
+    ]);
+    let e = common::stderr(&e);
+    assert!(e.contains("drone-swarm run, not walker-walk"), "{e}");
+    for dir in [initial, tuned] {
+        std::fs::remove_dir_all(dir).unwrap();
     }
     std::fs::remove_file(settings).unwrap();
 }

@@ -3,8 +3,21 @@
 //! Missing entries are stored as 0 with mask 0 at construction, so whatever a caller had in
 //! them — NaN included — never enters the arithmetic.
 
+use nalgebra::{DMatrix, SymmetricEigen};
+
 use crate::feedback::Sample;
 use crate::space::PdpSpace;
+
+/// What [`Dataset::principal_components`] gives.
+#[derive(Debug, Clone)]
+pub struct PrincipalComponents {
+    /// The interpolated targets less their column means, `N × D`.
+    pub centred: DMatrix<f64>,
+    /// The eigen-decomposition of their sample covariance.
+    pub eigen: SymmetricEigen<f64, nalgebra::Dyn>,
+    /// Component indices by decreasing eigenvalue.
+    pub order: Vec<usize>,
+}
 
 /// Per-PDP affine map between PDP units and the model's standardised units.
 #[derive(Debug, Clone, PartialEq)]
@@ -159,6 +172,27 @@ impl Dataset {
     /// Number of observed entries.
     pub fn observed(&self) -> usize {
         self.mask.iter().filter(|&&m| m > 0.0).count()
+    }
+
+    /// The principal components of the interpolated targets ([`Self::interpolated`]): the
+    /// centred `N × D` matrix and the eigen-decomposition of its sample covariance, with the
+    /// components' indices ordered by decreasing eigenvalue. The PCA start of the GPLVM's
+    /// latents and ICM's start of its mixing weights both begin here.
+    pub fn principal_components(&self) -> PrincipalComponents {
+        let (n, dims) = (self.len(), self.dims);
+        let filled = self.interpolated();
+        let y = DMatrix::from_row_slice(n, dims, &filled);
+        let mean = y.row_mean();
+        let centred = DMatrix::from_fn(n, dims, |r, c| y[(r, c)] - mean[c]);
+        let cov = centred.transpose() * &centred / (n.max(2) - 1) as f64;
+        let eigen = SymmetricEigen::new(cov);
+        let mut order: Vec<usize> = (0..dims).collect();
+        order.sort_by(|&a, &b| eigen.eigenvalues[b].total_cmp(&eigen.eigenvalues[a]));
+        PrincipalComponents {
+            centred,
+            eigen,
+            order,
+        }
     }
 
     /// Each PDP's values at every sample time, missing ones linearly interpolated in time

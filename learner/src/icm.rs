@@ -10,11 +10,11 @@
 //! ([`crate::data::Standardizer`]), times scaled by the episode duration.
 
 use candle_core::{DType, Device, Tensor, Var};
-use nalgebra::{DMatrix, SymmetricEigen};
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::adam::{Adam, AdamConfig};
-use crate::data::{Dataset, Standardizer};
+use crate::data::{Dataset, PrincipalComponents, Standardizer};
 use crate::feedback::Sample;
 use crate::ops::{cholesky, solve_lower, solve_lower_transposed};
 use crate::space::PdpSpace;
@@ -419,15 +419,8 @@ pub enum IcmPart {
 /// `W`'s starting point: the leading `R` eigenvectors of the targets' correlation (missing
 /// targets interpolated in time), scaled so that `W Wᵀ + κ I` has about unit diagonal.
 fn initial_mixing(data: &Dataset, rank: usize, kappa: f64) -> Vec<f64> {
-    let (n, dims) = (data.len(), data.dims);
-    let filled = data.interpolated();
-    let y = DMatrix::from_row_slice(n, dims, &filled);
-    let mean = y.row_mean();
-    let centred = DMatrix::from_fn(n, dims, |r, c| y[(r, c)] - mean[c]);
-    let cov = centred.transpose() * &centred / (n.max(2) - 1) as f64;
-    let eigen = SymmetricEigen::new(cov);
-    let mut order: Vec<usize> = (0..dims).collect();
-    order.sort_by(|&a, &b| eigen.eigenvalues[b].total_cmp(&eigen.eigenvalues[a]));
+    let dims = data.dims;
+    let PrincipalComponents { eigen, order, .. } = data.principal_components();
     let mut w = vec![0.0; dims * rank];
     for (k, &component) in order.iter().take(rank).enumerate() {
         let scale = eigen.eigenvalues[component].max(1e-3).sqrt();

@@ -356,6 +356,9 @@ impl Sac {
     }
 }
 
+/// What [`Sac::relabel`] calls: rewards for `(observations, actions, rows)`.
+pub type Relabel<'a> = dyn FnMut(&[f32], &[f32], usize) -> Result<Vec<f32>, ControllerError> + 'a;
+
 /// A minibatch of transitions, observations as stored (not normalised), row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Batch {
@@ -412,7 +415,7 @@ impl Sac {
     pub fn relabel(
         &mut self,
         chunk: usize,
-        reward: &mut dyn FnMut(&[f32], &[f32], usize) -> Result<Vec<f32>, ControllerError>,
+        reward: &mut Relabel<'_>,
     ) -> Result<(), ControllerError> {
         let (o, a, n) = (self.obs_dim, self.act_dim, self.buffer.len);
         let chunk = chunk.max(1);

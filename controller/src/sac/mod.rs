@@ -14,7 +14,7 @@ pub mod nets;
 pub mod policy;
 mod train;
 
-pub use agent::{Batch, UpdateStats};
+pub use agent::{Batch, Relabel, UpdateStats};
 pub(crate) use checkpoint::{create_dir, read_json, write_json};
 pub use train::{EpisodeReport, TrainerState, train};
 

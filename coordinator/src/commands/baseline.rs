@@ -48,8 +48,8 @@ use crate::plants::SafetyEnv;
 /// What the baselines act on.
 #[derive(Debug)]
 enum Plant {
-    Swarm(SafetyEnv),
-    Dmc(DmcEnv),
+    Swarm(Box<SafetyEnv>),
+    Dmc(Box<DmcEnv>),
 }
 
 /// A domain as the baselines see it: the plant, the user's target, the time.
@@ -84,10 +84,10 @@ impl UserBiasedEnv {
                     SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?;
                 let dt = env.spec().control_timestep * config.safety.action_repeat.max(1) as f64;
                 (
-                    Plant::Swarm(SafetyEnv {
+                    Plant::Swarm(Box::new(SafetyEnv {
                         env,
                         task: config.safety,
-                    }),
+                    })),
                     dt,
                 )
             }
@@ -95,7 +95,7 @@ impl UserBiasedEnv {
                 let env = DmcEnv::new(task, &Layout::from_env())
                     .with_context(|| format!("building {task}"))?;
                 let dt = env.spec().control_timestep;
-                (Plant::Dmc(env), dt)
+                (Plant::Dmc(Box::new(env)), dt)
             }
         };
         Ok(Self {

@@ -1,7 +1,7 @@
 //! Building a model on its first samples and initialising it.
 
 use candle_core::{DType, Device, Tensor, Var};
-use nalgebra::{DMatrix, SymmetricEigen};
+use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -12,7 +12,7 @@ use super::{
 };
 use crate::LearnerError;
 use crate::adam::{Adam, AdamConfig};
-use crate::data::{Dataset, Standardizer};
+use crate::data::{Dataset, PrincipalComponents, Standardizer};
 use crate::feedback::Sample;
 use crate::icm::{Icm, IcmConfig, IcmPart};
 use crate::space::PdpSpace;
@@ -246,15 +246,12 @@ impl Gplvm {
 /// Latent means from PCA of the (interpolated) standardised targets, each column scaled to
 /// unit variance. Row-major `N × Q`.
 fn pca_latents(data: &Dataset, q: usize) -> Vec<f64> {
-    let (n, dims) = (data.len(), data.dims);
-    let filled = data.interpolated();
-    let y = DMatrix::from_row_slice(n, dims, &filled);
-    let mean = y.row_mean();
-    let centred = DMatrix::from_fn(n, dims, |r, c| y[(r, c)] - mean[c]);
-    let cov = centred.transpose() * &centred / (n.max(2) - 1) as f64;
-    let eigen = SymmetricEigen::new(cov);
-    let mut order: Vec<usize> = (0..dims).collect();
-    order.sort_by(|&a, &b| eigen.eigenvalues[b].total_cmp(&eigen.eigenvalues[a]));
+    let n = data.len();
+    let PrincipalComponents {
+        centred,
+        eigen,
+        order,
+    } = data.principal_components();
     let mut out = vec![0.0; n * q];
     for (k, &component) in order.iter().take(q).enumerate() {
         let v = eigen.eigenvectors.column(component);
