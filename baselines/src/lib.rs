@@ -15,7 +15,6 @@ pub mod checkpoint;
 pub mod entropy;
 pub mod mrn;
 pub mod pbrl;
-pub mod point_mass;
 pub mod reward;
 pub mod teacher;
 

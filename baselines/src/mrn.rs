@@ -90,15 +90,7 @@ pub fn outer_loss(
     targets: &Tensor,
     weight: f64,
 ) -> Result<f64, BaselineError> {
-    let rows = check(x, y, outer, targets)?;
-    let y = Tensor::from_slice(y, (rows, 1), x.device())?;
-    let mut loss = 0.0;
-    for critic in critics {
-        let (ahead, _) = look_ahead(&weights(critic)?, x, &y, learning_rate)?;
-        let l = preference_loss(&ahead, outer, targets, weight)?;
-        loss += f64::from(l.to_scalar::<f32>()?);
-    }
-    Ok(loss)
+    outer_gradient(critics, x, y, learning_rate, outer, targets, weight).map(|g| g.loss)
 }
 
 fn check(x: &Tensor, y: &[f32], outer: &Tensor, targets: &Tensor) -> Result<usize, BaselineError> {
@@ -249,8 +241,6 @@ mod tests {
         .unwrap();
         let (lr, weight) = (0.3, 0.1);
         let g = outer_gradient([&q1, &q2], &x, &y, lr, &outer, &targets, weight).unwrap();
-        let at = outer_loss([&q1, &q2], &x, &y, lr, &outer, &targets, weight).unwrap();
-        assert!((g.loss - at).abs() < 1e-6, "{} vs {at}", g.loss);
         let eps = 1e-2f32;
         let mut largest = 0.0f32;
         for i in 0..rows {

@@ -50,6 +50,12 @@ pub trait PreferenceEnv: ControlEnv {
     fn pdp_error(&self) -> f64;
 }
 
+impl PreferenceEnv for auc_controller::sac::point_mass::PointMass {
+    fn pdp_error(&self) -> f64 {
+        0.0
+    }
+}
+
 /// Which baseline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -4,10 +4,10 @@
 
 #![allow(clippy::unwrap_used)]
 
-use auc_baselines::point_mass::PointMass;
 use auc_baselines::{
     Method, MrnConfig, Pbrl, PbrlConfig, RewardConfig, Selection, SurfConfig, TeacherConfig,
 };
+use auc_controller::sac::point_mass::PointMass;
 use auc_controller::sac::{Sac, SacConfig, TrainerState, train};
 
 const STEPS: u64 = 4_000;

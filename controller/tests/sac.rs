@@ -3,70 +3,9 @@
 
 #![allow(clippy::unwrap_used)]
 
-use auc_controller::ControllerError;
+use auc_controller::sac::point_mass::PointMass;
 use auc_controller::sac::policy::Policy;
-use auc_controller::sac::{ControlEnv, EnvStep, Sac, SacConfig, TrainerState, train};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-
-/// A point mass on a plane pushed by a bounded force, rewarded for being near the origin.
-struct PointMass {
-    p: [f64; 2],
-    v: [f64; 2],
-    t: usize,
-}
-
-const HORIZON: usize = 40;
-
-impl PointMass {
-    fn new() -> Self {
-        Self {
-            p: [0.0; 2],
-            v: [0.0; 2],
-            t: 0,
-        }
-    }
-
-    fn obs(&self) -> Vec<f64> {
-        vec![self.p[0], self.p[1], self.v[0], self.v[1]]
-    }
-
-    fn distance(&self) -> f64 {
-        self.p[0].hypot(self.p[1])
-    }
-}
-
-impl ControlEnv for PointMass {
-    fn observation_dim(&self) -> usize {
-        4
-    }
-
-    fn action_dim(&self) -> usize {
-        2
-    }
-
-    fn reset(&mut self, seed: u64) -> Result<Vec<f64>, ControllerError> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        self.p = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
-        self.v = [0.0; 2];
-        self.t = 0;
-        Ok(self.obs())
-    }
-
-    fn step(&mut self, action: &[f64]) -> Result<EnvStep, ControllerError> {
-        for ((p, v), a) in self.p.iter_mut().zip(&mut self.v).zip(action) {
-            *v = 0.8 * *v + 0.2 * a.clamp(-1.0, 1.0);
-            *p += 0.2 * *v;
-        }
-        self.t += 1;
-        Ok(EnvStep {
-            observation: self.obs(),
-            reward: -self.distance(),
-            terminal: false,
-            truncated: self.t >= HORIZON,
-        })
-    }
-}
+use auc_controller::sac::{ControlEnv, Sac, SacConfig, TrainerState, train};
 
 fn config(seed: u64) -> SacConfig {
     SacConfig {

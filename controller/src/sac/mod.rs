@@ -11,6 +11,7 @@ mod agent;
 pub mod buffer;
 mod checkpoint;
 pub mod nets;
+pub mod point_mass;
 pub mod policy;
 mod train;
 

@@ -1,12 +1,11 @@
-//! A small task for the baselines' tests and benchmark: a point mass on a plane pushed by a
-//! bounded force toward the origin (the controller's SAC test task), 40 steps an episode.
+//! A small task for tests: a point mass on a plane pushed by a bounded force, rewarded for being
+//! near the origin, 40 steps an episode (SAC's tests and the PbRL baselines' use it).
 
-use auc_controller::ControllerError;
-use auc_controller::sac::{ControlEnv, EnvStep};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::pbrl::PreferenceEnv;
+use super::{ControlEnv, EnvStep};
+use crate::ControllerError;
 
 /// Steps per episode.
 pub const HORIZON: usize = 40;
@@ -69,11 +68,5 @@ impl ControlEnv for PointMass {
             terminal: false,
             truncated: self.t >= HORIZON,
         })
-    }
-}
-
-impl PreferenceEnv for PointMass {
-    fn pdp_error(&self) -> f64 {
-        0.0
     }
 }
