@@ -526,10 +526,7 @@ impl Pbrl {
         }
         let feedback_start = c.seed_steps + c.unsup_steps;
         let (seed_steps, interact, budget) = (c.seed_steps, c.interact, c.feedback_budget);
-        let meta = c.method == Method::Mrn
-            && t.is_multiple_of(c.mrn.meta_steps)
-            && self.progress.queries < budget
-            && self.reward.labelled() > 0;
+        let meta_step = c.method == Method::Mrn && t.is_multiple_of(c.mrn.meta_steps);
         if t == feedback_start {
             self.feedback_round(true)?;
             self.relabel()?;
@@ -542,6 +539,8 @@ impl Pbrl {
                 self.feedback_round(false)?;
                 self.relabel()?;
             }
+            // MRN's budget test comes after this step's feedback round (`train_MRN.py`).
+            let meta = meta_step && self.progress.queries < budget && self.reward.labelled() > 0;
             if meta {
                 self.meta_update()?;
                 self.relabel()?;
@@ -643,7 +642,10 @@ impl Pbrl {
             self.recent_returns.iter().sum::<f64>() / self.recent_returns.len().max(1) as f64;
         self.teacher
             .set_margin(mean_return, self.config.segment, self.longest_episode)?;
-        let left = self.config.feedback_budget - self.progress.queries;
+        let left = self
+            .config
+            .feedback_budget
+            .saturating_sub(self.progress.queries);
         let count = (self.config.per_round as u64).min(left) as usize;
         let selection = if first {
             Selection::Uniform
@@ -871,6 +873,13 @@ impl Pbrl {
                 state.obs_dim,
                 state.act_dim,
                 sac.dims()
+            )));
+        }
+        let p = &state.progress;
+        if p.queries > state.config.feedback_budget || p.labelled > p.queries {
+            return Err(bad(format!(
+                "progress: {} queries asked and {} labelled do not fit a budget of {}",
+                p.queries, p.labelled, state.config.feedback_budget
             )));
         }
         if state.episodes > state.config.kept_episodes

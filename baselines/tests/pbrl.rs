@@ -197,6 +197,12 @@ fn a_run_resumed_from_a_checkpoint_equals_the_uninterrupted_run() {
     std::fs::write(&json, text.replace("\"per_round\": 25", "\"per_round\": 0")).unwrap();
     let e = Pbrl::load(&dir).unwrap_err().to_string();
     assert!(e.contains("pbrl.json") && e.contains("per_round"), "{e}");
+    // The first "queries" is the progress's (25 asked by step 900).
+    let over = text.replacen("\"queries\": 25", "\"queries\": 151", 1);
+    assert_ne!(over, text);
+    std::fs::write(&json, over).unwrap();
+    let e = Pbrl::load(&dir).unwrap_err().to_string();
+    assert!(e.contains("151 queries asked"), "{e}");
     std::fs::write(&json, "{").unwrap();
     assert!(
         Pbrl::load(&dir)

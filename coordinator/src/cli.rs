@@ -113,16 +113,16 @@ pub struct BaselineArgs {
     /// Queries the run may ask in all.
     #[arg(long, default_value_t = 100)]
     pub feedback_budget: u64,
-    /// Queries per feedback round (default: a tenth of the budget).
+    /// Queries per feedback round (default: the `--settings` file's, or a tenth of the budget).
     #[arg(long)]
     pub per_round: Option<usize>,
     /// Steps per judged segment (default 50 for the DMC tasks, as B-Pref; 10 for the drone
     /// swarm, whose episodes are 60 PDP steps at most).
     #[arg(long)]
     pub segment: Option<usize>,
-    /// Environment steps between feedback rounds.
-    #[arg(long, default_value_t = 20_000)]
-    pub interact: u64,
+    /// Environment steps between feedback rounds (default 20 000).
+    #[arg(long)]
+    pub interact: Option<u64>,
     /// Environment steps to train to (in all, resumed runs included).
     #[arg(long, default_value_t = 100_000)]
     pub steps: u64,
@@ -133,16 +133,18 @@ pub struct BaselineArgs {
     /// `--init`, steps of the agent's behaviour collected before it, default one episode).
     #[arg(long)]
     pub unsup_steps: Option<u64>,
-    /// The teacher: oracle, mistake, noisy, skip, myopic or equal (B-Pref's six).
-    #[arg(long, default_value = "oracle")]
-    pub teacher: String,
+    /// The teacher: oracle, mistake, noisy, skip, myopic or equal (B-Pref's six; default
+    /// oracle, or the `--settings` file's).
+    #[arg(long)]
+    pub teacher: Option<String>,
     /// Judge the task reward alone (the unbiased teacher that trains a DMC baseline's
     /// initial policy).
     #[arg(long)]
     pub unbiased: bool,
     /// A JSON file of further settings (the `config.json` a run writes shows every one: the
     /// reward model, SURF's and MRN's knobs, SAC, the teacher's irrationalities); those left
-    /// out keep their defaults, and the flags above take precedence over it.
+    /// out keep their defaults; the flags given take precedence over it (the method, seed and
+    /// budget always come from the flags).
     #[arg(long)]
     pub settings: Option<PathBuf>,
     /// Start from the agent of another run's folder (its initial policy), fine-tuning it.

@@ -93,13 +93,16 @@ fn one_seed_gives_one_summary_and_a_resumed_run_the_same_one() {
 #[test]
 fn a_run_can_start_from_the_agent_an_unbiased_run_trained() {
     let settings = folder("init-settings.json");
-    std::fs::write(&settings, SETTINGS).unwrap();
+    // The file's teacher holds where no --teacher is given.
+    let with_teacher = SETTINGS.replacen('{', r#"{ "teacher": { "eps_mistake": 0.1 },"#, 1);
+    std::fs::write(&settings, with_teacher).unwrap();
     let initial = folder("initial");
     let tuned = folder("tuned");
     train_with(&initial, &settings, "pebble", 300, &["--unbiased"]);
     let run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(initial.join("run.json")).unwrap()).unwrap();
     assert_eq!(run["teacher"]["user_bias"], false, "{run}");
+    assert_eq!(run["teacher"]["eps_mistake"], 0.1, "{run}");
     let init = initial.to_str().unwrap();
     let summary: serde_json::Value = serde_json::from_str(&train_with(
         &tuned,

@@ -250,26 +250,57 @@ fn teacher(name: &str) -> anyhow::Result<TeacherConfig> {
     })
 }
 
-/// The checkpoint folder in `out`, or the one a save was about to put in its place.
-fn checkpoint_in(out: &Path) -> Option<PathBuf> {
-    [out.join("checkpoint"), out.join("checkpoint.new")]
-        .into_iter()
-        .find(|dir| dir.join("pbrl.json").is_file())
+/// Written last into a checkpoint folder: the folder is whole.
+const COMPLETE: &str = "complete";
+
+fn complete(dir: &Path) -> bool {
+    dir.join(COMPLETE).is_file()
 }
 
-/// Saves `run` into `out/checkpoint`, replacing the old one only once the new one is whole.
+/// The whole checkpoint in `out`, if any: `checkpoint/`, or — after a save that stopped
+/// between its renames — `checkpoint.new/` or `checkpoint.old/`, moved into its place first.
+fn checkpoint_in(out: &Path) -> anyhow::Result<Option<PathBuf>> {
+    let current = out.join("checkpoint");
+    if complete(&current) {
+        return Ok(Some(current));
+    }
+    for other in [out.join("checkpoint.new"), out.join("checkpoint.old")] {
+        if complete(&other) {
+            if current.exists() {
+                std::fs::remove_dir_all(&current)
+                    .with_context(|| format!("removing the partial {}", current.display()))?;
+            }
+            std::fs::rename(&other, &current)
+                .with_context(|| format!("moving {} into place", other.display()))?;
+            return Ok(Some(current));
+        }
+    }
+    Ok(None)
+}
+
+/// Saves `run` into `out/checkpoint`: written whole into `checkpoint.new` (its `complete`
+/// marker last), then the old one moved aside, the new one into place, the old one removed —
+/// at every moment one whole checkpoint is on disk.
 fn save(run: &Pbrl, out: &Path) -> Result<(), auc_baselines::BaselineError> {
     let fresh = out.join("checkpoint.new");
     let current = out.join("checkpoint");
+    let old = out.join("checkpoint.old");
     let io = |path: &Path, e: std::io::Error| auc_baselines::checkpoint::io(path, &e);
-    if fresh.exists() && current.join("pbrl.json").is_file() {
-        std::fs::remove_dir_all(&fresh).map_err(|e| io(&fresh, e))?;
+    for stale in [&fresh, &old] {
+        if stale.exists() && complete(&current) {
+            std::fs::remove_dir_all(stale).map_err(|e| io(stale, e))?;
+        }
     }
     run.save(&fresh)?;
+    std::fs::write(fresh.join(COMPLETE), "").map_err(|e| io(&fresh, e))?;
     if current.exists() {
-        std::fs::remove_dir_all(&current).map_err(|e| io(&current, e))?;
+        std::fs::rename(&current, &old).map_err(|e| io(&current, e))?;
     }
-    std::fs::rename(&fresh, &current).map_err(|e| io(&current, e))
+    std::fs::rename(&fresh, &current).map_err(|e| io(&current, e))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
+    }
+    Ok(())
 }
 
 fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
@@ -277,48 +308,77 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
         .with_context(|| format!("writing {}", path.display()))
 }
 
-/// The settings of a new run from the arguments.
-fn settings(
-    args: &BaselineArgs,
-    env: &UserBiasedEnv,
-    teacher: TeacherConfig,
-) -> anyhow::Result<PbrlConfig> {
-    let defaults: PbrlConfig = match &args.settings {
-        Some(path) => serde_json::from_str(
-            &std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?,
-        )
-        .with_context(|| format!("parsing {}", path.display()))?,
-        None => PbrlConfig::default(),
+/// The run's settings: `--settings` (or the defaults), then the flags that were given on top;
+/// where neither sets them, a tenth of the budget per round, the domain's segment length and a
+/// replay buffer of the run's steps.
+fn settings(args: &BaselineArgs, env: &UserBiasedEnv) -> anyhow::Result<PbrlConfig> {
+    let (mut config, file) = match &args.settings {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let config: PbrlConfig = serde_json::from_str(&text)
+                .with_context(|| format!("parsing {}", path.display()))?;
+            (config, serde_json::from_str(&text)?)
+        }
+        None => (PbrlConfig::default(), serde_json::Value::Null),
     };
-    let episode = (env.duration / env.dt).round().max(1.0) as u64;
-    let mut config = PbrlConfig {
-        method: args.method,
-        seed: args.seed,
-        feedback_budget: args.feedback_budget,
-        per_round: args
-            .per_round
-            .unwrap_or((args.feedback_budget / 10).max(1) as usize),
-        interact: args.interact,
-        teacher,
-        ..defaults
-    };
-    if args.settings.is_none() {
+    // What the file sets itself keeps its value; the rest gets the defaults for this run.
+    let in_file = |key: &str| !file[key].is_null();
+    config.method = args.method;
+    config.seed = args.seed;
+    config.feedback_budget = args.feedback_budget;
+    if let Some(per_round) = args.per_round {
+        config.per_round = per_round;
+    } else if !in_file("per_round") {
+        config.per_round = (args.feedback_budget / 10).max(1) as usize;
+    }
+    if let Some(interact) = args.interact {
+        config.interact = interact;
+    }
+    if let Some(name) = &args.teacher {
+        config.teacher = teacher(name)?;
+    }
+    if args.unbiased {
+        config.teacher = config.teacher.unbiased();
+    }
+    if file["sac"]["buffer_capacity"].is_null() {
         config.sac.buffer_capacity =
             args.steps.clamp(config.sac.batch_size as u64, 1_000_000) as usize;
     }
-    config.segment = args.segment.unwrap_or(match env.plant {
-        Plant::Swarm(_) => 10,
-        Plant::Dmc(_) => 50,
-    });
+    if let Some(segment) = args.segment {
+        config.segment = segment;
+    } else if !in_file("segment") {
+        config.segment = match env.plant {
+            Plant::Swarm(_) => 10,
+            Plant::Dmc(_) => 50,
+        };
+    }
     config.seed_steps = args.seed_steps.unwrap_or(config.seed_steps);
     config.unsup_steps = args.unsup_steps.unwrap_or(config.unsup_steps);
+    let episode = (env.duration / env.dt).round().max(1.0) as u64;
     if args.init.is_some() {
+        if config.method == Method::Sac {
+            bail!(
+                "--method sac learns from the task reward: an agent from --init would bring a \
+                 replay buffer of another run's learned rewards"
+            );
+        }
         // Fine-tuning a trained agent: no random actions, no state-entropy pre-training; one
         // episode of its behaviour before the first query.
         config.seed_steps = 0;
         config.unsup_steps = args.unsup_steps.unwrap_or(episode);
         config.unsupervised = false;
+    }
+    let stored = config.segment
+        + match config.method {
+            Method::Surf => 2 * config.surf.window,
+            _ => 0,
+        };
+    if config.method != Method::Sac && stored as u64 > episode {
+        bail!(
+            "segments of {stored} steps do not fit in an episode of {episode} steps: no query \
+             could be cut (--segment)"
+        );
     }
     config
         .validate()
@@ -337,20 +397,17 @@ pub fn train(
 ) -> anyhow::Result<()> {
     let mut env = UserBiasedEnv::new(config, &args.domain, args.user)?;
     let domain: Domain = args.domain.parse()?;
-    let mut teacher = teacher(&args.teacher)?;
-    if args.unbiased {
-        teacher = teacher.unbiased();
-    }
+    let settings = settings(args, &env)?;
     let id = RunId {
         method: args.method,
         domain: domain.name().to_string(),
         user: args.user,
         seed: args.seed,
         feedback_budget: args.feedback_budget,
-        teacher,
+        teacher: settings.teacher,
     };
     let out = &args.out;
-    let mut run = if let Some(dir) = checkpoint_in(out) {
+    let mut run = if let Some(dir) = checkpoint_in(out)? {
         let theirs: RunId = serde_json::from_str(
             &std::fs::read_to_string(out.join("run.json"))
                 .with_context(|| format!("reading {}", out.join("run.json").display()))?,
@@ -373,7 +430,6 @@ pub fn train(
         )?;
         run
     } else {
-        let settings = settings(args, &env, teacher)?;
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         let (obs, act) = (env.observation_dim(), env.action_dim());
         let run = match &args.init {
@@ -390,7 +446,7 @@ pub fn train(
                         id.domain
                     );
                 }
-                let dir = checkpoint_in(init)
+                let dir = checkpoint_in(init)?
                     .with_context(|| format!("{} holds no checkpoint", init.display()))?;
                 let (agent, _) = Sac::load(&dir.join("agent"))
                     .with_context(|| format!("loading the agent in {}", dir.display()))?;
