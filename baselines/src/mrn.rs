@@ -52,7 +52,7 @@ pub fn outer_gradient(
     let mut loss = 0.0;
     for critic in critics {
         let theta = weights(critic)?;
-        let (ahead, _) = look_ahead(&theta, x, &y, learning_rate)?;
+        let ahead = look_ahead(&theta, x, &y, learning_rate)?;
         let vars = ahead
             .iter()
             .map(Var::from_tensor)
@@ -146,13 +146,13 @@ fn forward(layers: &[Tensor], x: &Tensor) -> candle_core::Result<Tensor> {
     Ok(h)
 }
 
-/// `θ − η ∇θ MSE(Q(x; θ), y)` and the inner loss.
+/// `θ − η ∇θ MSE(Q(x; θ), y)`.
 fn look_ahead(
     theta: &[Tensor],
     x: &Tensor,
     y: &Tensor,
     learning_rate: f64,
-) -> candle_core::Result<(Vec<Tensor>, f32)> {
+) -> candle_core::Result<Vec<Tensor>> {
     let vars = theta
         .iter()
         .map(Var::from_tensor)
@@ -160,14 +160,12 @@ fn look_ahead(
     let q = forward(&tensors(&vars), x)?;
     let inner = (q - y)?.sqr()?.mean_all()?;
     let grads = inner.backward()?;
-    let ahead = vars
-        .iter()
+    vars.iter()
         .map(|v| match grads.get(v.as_tensor()) {
             Some(g) => v.as_tensor().detach() - (g * learning_rate)?,
             None => Ok(v.as_tensor().detach()),
         })
-        .collect::<candle_core::Result<Vec<_>>>()?;
-    Ok((ahead, inner.to_scalar::<f32>()?))
+        .collect()
 }
 
 /// `w · CE([Q(first), Q(second)], target)`, mean over the pairs.

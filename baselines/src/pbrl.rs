@@ -587,16 +587,10 @@ impl Pbrl {
         let start = Instant::now();
         let reward = &self.reward;
         let (o, a) = (self.obs_dim, self.act_dim);
-        let mut features = Vec::with_capacity(CHUNK * (o + a));
         self.sac
             .relabel(CHUNK, &mut |obs, act, rows| {
-                features.clear();
-                for i in 0..rows {
-                    features.extend_from_slice(&obs[i * o..(i + 1) * o]);
-                    features.extend_from_slice(&act[i * a..(i + 1) * a]);
-                }
                 reward
-                    .reward(&features)
+                    .reward(&features(obs, act, o, a, rows))
                     .map_err(|e| ControllerError::Config(format!("reward model: {e}")))
             })
             .map_err(controller)?;
@@ -721,14 +715,7 @@ impl Pbrl {
         let (o, a) = (self.obs_dim, self.act_dim);
         let mut batch = self.sac.sample_batch().map_err(controller)?;
         let rows = batch.rows;
-        let features: Vec<f32> = (0..rows)
-            .flat_map(|i| {
-                batch.obs[i * o..(i + 1) * o]
-                    .iter()
-                    .chain(&batch.act[i * a..(i + 1) * a])
-                    .copied()
-            })
-            .collect();
+        let features = features(&batch.obs, &batch.act, o, a, rows);
         let r = self.reward.reward(&features)?;
         let value = self.sac.soft_value(&batch.next_obs).map_err(controller)?;
         let gamma = self.sac.config().gamma as f32;
@@ -946,6 +933,17 @@ impl Pbrl {
             config: state.config,
         })
     }
+}
+
+/// The reward model's input rows `[obs, act]` of `rows` observations (`o` wide) and actions
+/// (`a` wide).
+fn features(obs: &[f32], act: &[f32], o: usize, a: usize, rows: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(rows * (o + a));
+    for i in 0..rows {
+        out.extend_from_slice(&obs[i * o..(i + 1) * o]);
+        out.extend_from_slice(&act[i * a..(i + 1) * a]);
+    }
+    out
 }
 
 /// Mean returns of deterministic episodes.

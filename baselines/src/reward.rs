@@ -339,21 +339,9 @@ impl RewardModel {
                     .pair_logits(member, &order[start..end])
                     .map_err(tensor_error)?;
                 let member_loss = cross_entropy(&logits, &target).map_err(tensor_error)?;
-                let predicted: Vec<f32> = logits
-                    .detach()
-                    .flatten_all()
-                    .and_then(|t| t.to_vec1())
-                    .map_err(tensor_error)?;
-                for (k, &i) in order[start..end].iter().enumerate() {
-                    let t = self.pairs[i].target;
-                    if t[0] != t[1] {
-                        hard += 1;
-                        let prefers_second = predicted[2 * k + 1] > predicted[2 * k];
-                        if prefers_second == (t[1] > t[0]) {
-                            correct += 1;
-                        }
-                    }
-                }
+                let (right, judged) = self.agreement(&logits, &order[start..end])?;
+                correct += right;
+                hard += judged;
                 loss = Some(match loss {
                     None => member_loss,
                     Some(l) => (l + member_loss).map_err(tensor_error)?,
@@ -368,6 +356,31 @@ impl RewardModel {
         } else {
             correct as f64 / hard as f64
         })
+    }
+
+    /// Of the labelled pairs `indices` with a hard label, how many the logits `[B, 2]` (one row
+    /// per index) prefer as the label does, and how many there are: (agreeing, hard).
+    fn agreement(
+        &self,
+        logits: &Tensor,
+        indices: &[usize],
+    ) -> Result<(usize, usize), BaselineError> {
+        let predicted: Vec<f32> = logits
+            .detach()
+            .flatten_all()
+            .and_then(|t| t.to_vec1())
+            .map_err(tensor_error)?;
+        let (mut correct, mut hard) = (0, 0);
+        for (k, &i) in indices.iter().enumerate() {
+            let t = self.pairs[i].target;
+            if t[0] != t[1] {
+                hard += 1;
+                if (predicted[2 * k + 1] > predicted[2 * k]) == (t[1] > t[0]) {
+                    correct += 1;
+                }
+            }
+        }
+        Ok((correct, hard))
     }
 
     /// Logits `[B, 2]` (summed rewards of each segment) and targets `[B, 2]` of the given
@@ -655,20 +668,9 @@ impl RewardModel {
                 let labelled_logits = cropped.narrow(0, 0, lb).map_err(tensor_error)?;
                 let mut member_loss =
                     cross_entropy(&labelled_logits, &target).map_err(tensor_error)?;
-                let predicted: Vec<f32> = labelled_logits
-                    .detach()
-                    .flatten_all()
-                    .and_then(|t| t.to_vec1())
-                    .map_err(tensor_error)?;
-                for (k, &i) in labelled.iter().enumerate() {
-                    let t = self.pairs[i].target;
-                    if t[0] != t[1] {
-                        hard += 1;
-                        if (predicted[2 * k + 1] > predicted[2 * k]) == (t[1] > t[0]) {
-                            correct += 1;
-                        }
-                    }
-                }
+                let (right, judged) = self.agreement(&labelled_logits, &labelled)?;
+                correct += right;
+                hard += judged;
                 let ub = unlabelled.len();
                 if ub > 0 {
                     let sums: Vec<f32> = central

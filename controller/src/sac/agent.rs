@@ -50,24 +50,22 @@ impl Sac {
         }
         let device = Device::Cpu;
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-        let sizes = |input: usize, output: usize| {
-            let mut s = vec![input];
-            s.extend(&config.hidden);
-            s.push(output);
-            s
-        };
-        let actor = Mlp::new(&sizes(obs_dim, 2 * act_dim), &mut rng, &device)?;
-        let q1 = Mlp::new(&sizes(obs_dim + act_dim, 1), &mut rng, &device)?;
-        let q2 = Mlp::new(&sizes(obs_dim + act_dim, 1), &mut rng, &device)?;
-        let q1_target = Mlp::new(&sizes(obs_dim + act_dim, 1), &mut rng, &device)?;
-        let q2_target = Mlp::new(&sizes(obs_dim + act_dim, 1), &mut rng, &device)?;
-        q1_target.copy_from(&q1)?;
-        q2_target.copy_from(&q2)?;
+        let actor = Mlp::new(
+            &layer_sizes(obs_dim, &config.hidden, 2 * act_dim),
+            &mut rng,
+            &device,
+        )?;
+        let Critics {
+            q1,
+            q2,
+            q1_target,
+            q2_target,
+            critic_opt,
+        } = Critics::new(obs_dim + act_dim, &config, &mut rng, &device)?;
         let log_alpha =
             Var::from_tensor(&Tensor::new(&[config.initial_alpha.ln() as f32], &device)?)?;
         let lr = config.learning_rate;
         let actor_opt = Adam::new(actor.vars(), lr);
-        let critic_opt = Adam::new(q1.vars().into_iter().chain(q2.vars()).collect(), lr);
         let alpha_opt = Adam::new(vec![&log_alpha], lr);
         Ok(Self {
             buffer: ReplayBuffer::new(config.buffer_capacity, obs_dim, act_dim),
@@ -286,10 +284,7 @@ impl Sac {
         let alpha = self.log_alpha.as_tensor().detach().exp()?;
 
         // Critics: y = r + γ (1 − terminal) (min Q'(s', a') − α log π(a'|s')).
-        let (next_action, next_log_prob) = self.sample(&next, true)?;
-        let q_next = Self::critic(&self.q1_target, &next, &next_action, true)?
-            .minimum(&Self::critic(&self.q2_target, &next, &next_action, true)?)?;
-        let soft = (q_next - next_log_prob.broadcast_mul(&alpha)?)?;
+        let soft = self.soft_value_of(&next, &alpha)?;
         let target = (reward + (not_terminal * soft)? * self.config.gamma)?.detach();
         let q1 = Self::critic(&self.q1, &obs, &act, false)?;
         let q2 = Self::critic(&self.q2, &obs, &act, false)?;
@@ -353,6 +348,52 @@ impl Sac {
     /// The widths the agent was built for: (observation, action).
     pub fn dims(&self) -> (usize, usize) {
         (self.obs_dim, self.act_dim)
+    }
+}
+
+/// Widths of a network: `input`, the hidden layers, `output`.
+fn layer_sizes(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
+    let mut sizes = vec![input];
+    sizes.extend(hidden);
+    sizes.push(output);
+    sizes
+}
+
+/// Twin critics on `input` features, their targets (copies of them) and the critics' Adam,
+/// drawn in that order from `rng` (as a fresh agent and PEBBLE's critic reset both draw them).
+struct Critics {
+    q1: Mlp,
+    q2: Mlp,
+    q1_target: Mlp,
+    q2_target: Mlp,
+    critic_opt: Adam,
+}
+
+impl Critics {
+    fn new(
+        input: usize,
+        config: &SacConfig,
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Result<Self, ControllerError> {
+        let sizes = layer_sizes(input, &config.hidden, 1);
+        let q1 = Mlp::new(&sizes, rng, device)?;
+        let q2 = Mlp::new(&sizes, rng, device)?;
+        let q1_target = Mlp::new(&sizes, rng, device)?;
+        let q2_target = Mlp::new(&sizes, rng, device)?;
+        q1_target.copy_from(&q1)?;
+        q2_target.copy_from(&q2)?;
+        let critic_opt = Adam::new(
+            q1.vars().into_iter().chain(q2.vars()).collect(),
+            config.learning_rate,
+        );
+        Ok(Self {
+            q1,
+            q2,
+            q1_target,
+            q2_target,
+            critic_opt,
+        })
     }
 }
 
@@ -452,22 +493,17 @@ impl Sac {
     /// # Errors
     /// On tensor failures.
     pub fn reset_critic(&mut self) -> Result<(), ControllerError> {
-        let sizes = {
-            let mut s = vec![self.obs_dim + self.act_dim];
-            s.extend(&self.config.hidden);
-            s.push(1);
-            s
-        };
-        self.q1 = Mlp::new(&sizes, &mut self.rng, &self.device)?;
-        self.q2 = Mlp::new(&sizes, &mut self.rng, &self.device)?;
-        self.q1_target = Mlp::new(&sizes, &mut self.rng, &self.device)?;
-        self.q2_target = Mlp::new(&sizes, &mut self.rng, &self.device)?;
-        self.q1_target.copy_from(&self.q1)?;
-        self.q2_target.copy_from(&self.q2)?;
-        self.critic_opt = Adam::new(
-            self.q1.vars().into_iter().chain(self.q2.vars()).collect(),
-            self.config.learning_rate,
-        );
+        let critics = Critics::new(
+            self.obs_dim + self.act_dim,
+            &self.config,
+            &mut self.rng,
+            &self.device,
+        )?;
+        self.q1 = critics.q1;
+        self.q2 = critics.q2;
+        self.q1_target = critics.q1_target;
+        self.q2_target = critics.q2_target;
+        self.critic_opt = critics.critic_opt;
         Ok(())
     }
 
@@ -517,11 +553,17 @@ impl Sac {
         let rows = next_obs.len() / self.obs_dim;
         let next = self.normalized(next_obs, rows)?;
         let alpha = self.log_alpha.as_tensor().detach().exp()?;
-        let (next_action, next_log_prob) = self.sample(&next, true)?;
-        let q_next = Self::critic(&self.q1_target, &next, &next_action, true)?
-            .minimum(&Self::critic(&self.q2_target, &next, &next_action, true)?)?;
-        let soft = (q_next - next_log_prob.broadcast_mul(&alpha)?)?;
+        let soft = self.soft_value_of(&next, &alpha)?;
         Ok(soft.flatten_all()?.to_vec1::<f32>()?)
+    }
+
+    /// `min Q'(s', a') − α log π(a'|s')` of normalised next observations (`[rows, 1]`, no
+    /// gradients), `a'` drawn from the policy.
+    fn soft_value_of(&mut self, next: &Tensor, alpha: &Tensor) -> Result<Tensor, ControllerError> {
+        let (next_action, next_log_prob) = self.sample(next, true)?;
+        let q_next = Self::critic(&self.q1_target, next, &next_action, true)?
+            .minimum(&Self::critic(&self.q2_target, next, &next_action, true)?)?;
+        Ok((q_next - next_log_prob.broadcast_mul(alpha)?)?)
     }
 
     /// The critics' step size.

@@ -27,6 +27,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context as _, bail};
+use auc_baselines::checkpoint::{read_json, write_json};
 use auc_baselines::{
     EpisodeLog, Evaluation, Method, Pbrl, PbrlConfig, PreferenceEnv, Progress, TeacherConfig,
     TimeSplit,
@@ -303,11 +304,6 @@ fn save(run: &Pbrl, out: &Path) -> Result<(), auc_baselines::BaselineError> {
     Ok(())
 }
 
-fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
-    std::fs::write(path, serde_json::to_string_pretty(value)? + "\n")
-        .with_context(|| format!("writing {}", path.display()))
-}
-
 /// The run's settings: `--settings` (or the defaults), then the flags that were given on top;
 /// where neither sets them, a tenth of the budget per round, the domain's segment length and a
 /// replay buffer of the run's steps.
@@ -408,11 +404,7 @@ pub fn train(
     };
     let out = &args.out;
     let mut run = if let Some(dir) = checkpoint_in(out)? {
-        let theirs: RunId = serde_json::from_str(
-            &std::fs::read_to_string(out.join("run.json"))
-                .with_context(|| format!("reading {}", out.join("run.json").display()))?,
-        )
-        .with_context(|| format!("parsing {}", out.join("run.json").display()))?;
+        let theirs: RunId = read_json(&out.join("run.json"))?;
         if theirs != id {
             bail!(
                 "{} holds another run ({}); use another --out or the same arguments",
@@ -434,10 +426,7 @@ pub fn train(
         let (obs, act) = (env.observation_dim(), env.action_dim());
         let run = match &args.init {
             Some(init) => {
-                let theirs: RunId = serde_json::from_str(
-                    &std::fs::read_to_string(init.join("run.json"))
-                        .with_context(|| format!("reading {}", init.join("run.json").display()))?,
-                )?;
+                let theirs: RunId = read_json(&init.join("run.json"))?;
                 if theirs.domain != id.domain {
                     bail!(
                         "{} holds a {} run, not {}",
