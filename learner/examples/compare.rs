@@ -132,7 +132,10 @@ fn main() -> Result<(), Box<dyn Error>> {
         sums[0] += rmse;
         let scaled: Vec<f64> = grid.iter().map(|t| t / DURATION).collect();
         let r2 = affine_fit(&fitted.latent_means(&scaled), 2, &scaled);
-        println!("{text} latents → (h1, h2) R² {r2:.3?}");
+        println!(
+            "{text} latents → (h1, h2) R² {r2:.3?} log ML {:.1}",
+            fitted.log_marginal_likelihood()
+        );
         for (k, (name, variant)) in variants.iter().enumerate() {
             let settings = match variant {
                 Variant::Icm(settings) => {
@@ -140,7 +143,10 @@ fn main() -> Result<(), Box<dyn Error>> {
                     let (rmse, text) = line(name, &grid, &fitted.predict(&grid)?, icm_rmse);
                     sums[k + 1] += rmse;
                     let r2 = affine_fit(&fitted.latent_means(&scaled), settings.rank, &scaled);
-                    println!("{text} latents → (h1, h2) R² {r2:.3?}");
+                    println!(
+                        "{text} latents → (h1, h2) R² {r2:.3?} log ML {:.1}",
+                        fitted.log_marginal_likelihood()
+                    );
                     continue;
                 }
                 Variant::Gplvm(settings) => settings,
