@@ -45,6 +45,9 @@ pub struct GplvmConfig {
     pub signal_variance: f64,
     /// Initial ARD lengthscales of the latent → PDP kernel (latent units: the latent points have
     /// about unit spread). Long ones make the nonlinear part close to a low-order polynomial.
+    /// 3 (measured on the synthetic task at N = 40, seeds 100–109: 1.29× ICM's trajectory RMSE
+    /// from 1, 1.14× from 2, 1.13× from 3, 1.20× from 5, 1.60× from 10; at N = 200 the same
+    /// from 1 and 3): the fit starts smooth and shortens them where the ELBO pays for it.
     pub latent_lengthscale: f64,
     /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all).
     pub signal_per_pdp: bool,
@@ -104,7 +107,7 @@ impl Default for GplvmConfig {
             linear_mean: false,
             signal_variance: 1.0,
             linear_prior_variance: 0.0,
-            latent_lengthscale: 1.0,
+            latent_lengthscale: 3.0,
             signal_per_pdp: false,
             supersede_window: 0.5,
             latent_inducing: 0,
@@ -122,7 +125,7 @@ impl GplvmConfig {
     /// times, so `q(X)` is a full Gaussian), ICM's mixing as the linear mean (its weights
     /// Bayesian, prior variance 1: the linear kernel), a private GP per
     /// PDP (32 inducing times) for ICM's `κ` part, a nonlinear part that starts small (signal
-    /// variance 0.01) and grows where the ELBO pays for it, a step size of 0.01 (at 0.05 the
+    /// variance 0.01, lengthscales 1) and grows where the ELBO pays for it, a step size of 0.01 (at 0.05 the
     /// first steps undo the start).
     #[must_use]
     pub fn icm_started(&self) -> Self {
@@ -133,6 +136,7 @@ impl GplvmConfig {
             latent_inducing: 32,
             private_inducing: 32,
             signal_variance: 0.01,
+            latent_lengthscale: 1.0,
             learning_rate: 0.01,
             ..self.clone()
         }
