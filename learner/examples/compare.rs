@@ -19,7 +19,7 @@
 use std::error::Error;
 
 use auc_learner::icm::{Icm, IcmConfig};
-use auc_learner::synthetic::{DURATION, Synthetic, space, truth};
+use auc_learner::synthetic::{DURATION, Synthetic, latents, space, truth};
 use auc_learner::{Gplvm, GplvmConfig, Prediction};
 use rand::SeedableRng;
 use rand_distr::Distribution;
@@ -57,36 +57,44 @@ fn line(name: &str, grid: &[f64], prediction: &Prediction, icm: f64) -> (f64, St
     (rmse, text)
 }
 
-/// How much of each ground-truth latent process (`h1`, `h2` of `learner/src/synthetic.rs`) an
-/// affine map of the latent means `x` (row-major `[T, q]` at scaled times `tau`) explains: R²
-/// of the least-squares fit.
-fn affine_fit(x: &[f64], q: usize, tau: &[f64]) -> [f64; 2] {
-    use std::f64::consts::PI;
-    let t = tau.len();
-    let design =
-        nalgebra::DMatrix::from_fn(t, q + 1, |r, c| if c == 0 { 1.0 } else { x[r * q + c - 1] });
-    let truth = [
-        tau.iter()
-            .map(|u| (2.0 * PI * 2.0 * u).sin())
-            .collect::<Vec<f64>>(),
-        tau.iter()
-            .map(|u| (2.0 * PI * 1.3 * u + 0.5).cos())
-            .collect(),
-    ];
-    truth.map(|h| {
-        let y = nalgebra::DVector::from_column_slice(&h);
-        let normal = design.transpose() * &design;
-        let Some(solution) = normal
-            .cholesky()
-            .map(|c| c.solve(&(design.transpose() * &y)))
-        else {
-            return 0.0;
-        };
-        let residual = &y - &design * solution;
+/// How much of each ground-truth latent process ([`latents`]) an affine map of the latent
+/// means `x` (row-major `[T, q]` at `times`, s) explains: R² of the least-squares fit.
+fn affine_fit(x: &[f64], q: usize, times: &[f64]) -> [f64; 2] {
+    let design = nalgebra::DMatrix::from_fn(times.len(), q + 1, |r, c| {
+        if c == 0 { 1.0 } else { x[r * q + c - 1] }
+    });
+    let Some(normal) = (design.transpose() * &design).cholesky() else {
+        return [0.0; 2];
+    };
+    [0, 1].map(|k| {
+        let y = nalgebra::DVector::from_iterator(times.len(), times.iter().map(|&t| latents(t)[k]));
+        let residual = &y - &design * normal.solve(&(design.transpose() * &y));
         let mean = y.mean();
         let total: f64 = y.iter().map(|v| (v - mean).powi(2)).sum();
         1.0 - residual.norm_squared() / total
     })
+}
+
+/// Fits an ICM and prints its line with its latents' R² and log marginal likelihood; its
+/// trajectory RMSE.
+fn icm_line(
+    name: &str,
+    settings: &IcmConfig,
+    data: &Synthetic,
+    grid: &[f64],
+    reference: Option<f64>,
+) -> Result<f64, Box<dyn Error>> {
+    let fitted = Icm::fit(&space(), &data.samples, settings)?;
+    let prediction = fitted.predict(grid)?;
+    let reference = reference.unwrap_or_else(|| Synthetic::trajectory_rmse(grid, &prediction.mean));
+    let (rmse, text) = line(name, grid, &prediction, reference);
+    let scaled: Vec<f64> = grid.iter().map(|t| t / DURATION).collect();
+    let r2 = affine_fit(&fitted.latent_means(&scaled), settings.rank, grid);
+    println!(
+        "{text} latents → (h1, h2) R² {r2:.3?} log ML {:.1}",
+        fitted.log_marginal_likelihood()
+    );
+    Ok(rmse)
 }
 
 fn main() -> Result<(), Box<dyn Error>> {
@@ -125,28 +133,12 @@ fn main() -> Result<(), Box<dyn Error>> {
             })
             .collect();
         println!("seed {seed}: each PDP named {named:?} times");
-        let fitted = Icm::fit(&space, &data.samples, &IcmConfig::default())?;
-        let icm = fitted.predict(&grid)?;
-        let icm_rmse = Synthetic::trajectory_rmse(&grid, &icm.mean);
-        let (rmse, text) = line("ICM", &grid, &icm, icm_rmse);
-        sums[0] += rmse;
-        let scaled: Vec<f64> = grid.iter().map(|t| t / DURATION).collect();
-        let r2 = affine_fit(&fitted.latent_means(&scaled), 2, &scaled);
-        println!(
-            "{text} latents → (h1, h2) R² {r2:.3?} log ML {:.1}",
-            fitted.log_marginal_likelihood()
-        );
+        let icm_rmse = icm_line("ICM", &IcmConfig::default(), &data, &grid, None)?;
+        sums[0] += icm_rmse;
         for (k, (name, variant)) in variants.iter().enumerate() {
             let settings = match variant {
                 Variant::Icm(settings) => {
-                    let fitted = Icm::fit(&space, &data.samples, settings)?;
-                    let (rmse, text) = line(name, &grid, &fitted.predict(&grid)?, icm_rmse);
-                    sums[k + 1] += rmse;
-                    let r2 = affine_fit(&fitted.latent_means(&scaled), settings.rank, &scaled);
-                    println!(
-                        "{text} latents → (h1, h2) R² {r2:.3?} log ML {:.1}",
-                        fitted.log_marginal_likelihood()
-                    );
+                    sums[k + 1] += icm_line(name, settings, &data, &grid, Some(icm_rmse))?;
                     continue;
                 }
                 Variant::Gplvm(settings) => settings,

@@ -22,11 +22,18 @@ pub const NAMED: [f64; 4] = [0.8, 0.6, 0.4, 0.2];
 /// Standard deviation of the noise on the targets users give.
 pub const TARGET_NOISE: f64 = 0.02;
 
-/// The ground-truth PDPs at time `t` (s).
-pub fn truth(t: f64) -> [f64; 4] {
+/// The two ground-truth latent processes `(h1, h2)` at time `t` (s).
+pub fn latents(t: f64) -> [f64; 2] {
     let tau = t / DURATION;
-    let h1 = (2.0 * std::f64::consts::PI * 2.0 * tau).sin();
-    let h2 = (2.0 * std::f64::consts::PI * 1.3 * tau + 0.5).cos();
+    [
+        (2.0 * std::f64::consts::PI * 2.0 * tau).sin(),
+        (2.0 * std::f64::consts::PI * 1.3 * tau + 0.5).cos(),
+    ]
+}
+
+/// The ground-truth PDPs at time `t` (s): the latent processes mixed nonlinearly.
+pub fn truth(t: f64) -> [f64; 4] {
+    let [h1, h2] = latents(t);
     [
         h1 + 0.3 * h2,
         (1.5 * h2).tanh(),

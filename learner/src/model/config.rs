@@ -125,8 +125,8 @@ impl GplvmConfig {
     /// times, so `q(X)` is a full Gaussian), ICM's mixing as the linear mean (its weights
     /// Bayesian, prior variance 1: the linear kernel), a private GP per
     /// PDP (32 inducing times) for ICM's `κ` part, a nonlinear part that starts small (signal
-    /// variance 0.01, lengthscales 1) and grows where the ELBO pays for it, a step size of 0.01 (at 0.05 the
-    /// first steps undo the start).
+    /// variance 0.01, lengthscales 1) and grows where the ELBO pays for it, a step size of 0.01
+    /// (at 0.05 the first steps undo the start).
     #[must_use]
     pub fn icm_started(&self) -> Self {
         Self {
