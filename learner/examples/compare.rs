@@ -10,19 +10,18 @@
 //! variant (keys as in `auc config`; unnamed ones keep their defaults; `supersede_window` is
 //! always 0, as in the bench), or `icm:FILE` for a multitask GP with `IcmConfig` settings
 //! (`{"rank": 3}`). For each seed it prints how often each PDP was named, then for ICM (rank 2,
-//! the bench's) and each variant the trajectory RMSE (and its ratio to ICM's), the RMSE per PDP,
-//! the mean error per PDP (a constant offset), the 95 % band's coverage per PDP; for the GPLVM
-//! the full-batch ELBO averaged over 16 draws of `ε`, for an ICM how much of each ground-truth
-//! latent process an affine map of its latent functions explains (R²); at the end the means
-//! over the seeds.
+//! the bench's) and each variant the trajectory RMSE (and its ratio to ICM's), the hidden RMSE,
+//! the RMSE per PDP, the mean error per PDP (a constant offset), the 95 % band's coverage per
+//! PDP; for the GPLVM (fitted as an [`Ensemble`] of its starts) the best start's full-batch ELBO
+//! averaged over 16 draws of `ε` and, when it keeps several, each kept start's figures; for an
+//! ICM how much of each ground-truth latent process an affine map of its latent functions
+//! explains (R²); at the end the means over the seeds. `{"restarts": []}` is one start.
 
 use std::error::Error;
 
 use auc_learner::icm::{Icm, IcmConfig};
 use auc_learner::synthetic::{DURATION, Synthetic, latents, space, truth};
-use auc_learner::{Gplvm, GplvmConfig, Prediction};
-use rand::SeedableRng;
-use rand_distr::Distribution;
+use auc_learner::{Ensemble, GplvmConfig, Prediction};
 
 /// One model to compare with ICM.
 enum Variant {
@@ -46,12 +45,12 @@ fn per_pdp(grid: &[f64], prediction: &Prediction) -> ([f64; 4], [f64; 4]) {
 }
 
 /// One line of figures for a fitted model.
-fn line(name: &str, grid: &[f64], prediction: &Prediction, icm: f64) -> (f64, String) {
+fn line(name: &str, grid: &[f64], prediction: &Prediction, icm: f64, hidden: f64) -> (f64, String) {
     let rmse = Synthetic::trajectory_rmse(grid, &prediction.mean);
     let (per, offset) = per_pdp(grid, prediction);
     let coverage = Synthetic::trajectory_coverage(grid, prediction);
     let text = format!(
-        "  {name:24} {rmse:.4} ({:.3}) per PDP {per:.3?} offset {offset:.3?} coverage {coverage:.2?}",
+        "  {name:24} {rmse:.4} ({:.3}) hidden {hidden:.4} per PDP {per:.3?} offset {offset:.3?} coverage {coverage:.2?}",
         rmse / icm
     );
     (rmse, text)
@@ -76,25 +75,27 @@ fn affine_fit(x: &[f64], q: usize, times: &[f64]) -> [f64; 2] {
 }
 
 /// Fits an ICM and prints its line with its latents' R² and log marginal likelihood; its
-/// trajectory RMSE.
+/// trajectory and hidden RMSE.
 fn icm_line(
     name: &str,
     settings: &IcmConfig,
     data: &Synthetic,
     grid: &[f64],
     reference: Option<f64>,
-) -> Result<f64, Box<dyn Error>> {
+) -> Result<(f64, f64), Box<dyn Error>> {
     let fitted = Icm::fit(&space(), &data.samples, settings)?;
     let prediction = fitted.predict(grid)?;
     let reference = reference.unwrap_or_else(|| Synthetic::trajectory_rmse(grid, &prediction.mean));
-    let (rmse, text) = line(name, grid, &prediction, reference);
+    let times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
+    let hidden = data.hidden_rmse(&fitted.predict(&times)?.mean);
+    let (rmse, text) = line(name, grid, &prediction, reference, hidden);
     let scaled: Vec<f64> = grid.iter().map(|t| t / DURATION).collect();
     let r2 = affine_fit(&fitted.latent_means(&scaled), settings.rank, grid);
     println!(
         "{text} latents → (h1, h2) R² {r2:.3?} log ML {:.1}",
         fitted.log_marginal_likelihood()
     );
-    Ok(rmse)
+    Ok((rmse, hidden))
 }
 
 fn main() -> Result<(), Box<dyn Error>> {
@@ -122,6 +123,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
     let space = space();
     let mut sums = vec![0.0; variants.len() + 1];
+    let mut hidden_sums = vec![0.0; variants.len() + 1];
     for seed in first..first + seeds {
         let data = Synthetic::generate(seed, n);
         let named: Vec<usize> = (0..4)
@@ -133,12 +135,16 @@ fn main() -> Result<(), Box<dyn Error>> {
             })
             .collect();
         println!("seed {seed}: each PDP named {named:?} times");
-        let icm_rmse = icm_line("ICM", &IcmConfig::default(), &data, &grid, None)?;
+        let times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
+        let (icm_rmse, icm_hidden) = icm_line("ICM", &IcmConfig::default(), &data, &grid, None)?;
         sums[0] += icm_rmse;
+        hidden_sums[0] += icm_hidden;
         for (k, (name, variant)) in variants.iter().enumerate() {
             let settings = match variant {
                 Variant::Icm(settings) => {
-                    sums[k + 1] += icm_line(name, settings, &data, &grid, Some(icm_rmse))?;
+                    let (rmse, hidden) = icm_line(name, settings, &data, &grid, Some(icm_rmse))?;
+                    sums[k + 1] += rmse;
+                    hidden_sums[k + 1] += hidden;
                     continue;
                 }
                 Variant::Gplvm(settings) => settings,
@@ -148,32 +154,38 @@ fn main() -> Result<(), Box<dyn Error>> {
                 supersede_window: 0.0,
                 ..settings.clone()
             };
-            let mut model = Gplvm::new(&space, &data.samples, settings.clone())?;
-            model.fit(settings.initial_iterations)?;
-            let all: Vec<usize> = (0..model.len()).collect();
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-            let mut elbo = 0.0;
-            for _ in 0..16 {
-                let eps: Vec<f64> = (0..all.len() * settings.latent_dims * settings.latent_samples)
-                    .map(|_| rand_distr::StandardNormal.sample(&mut rng))
-                    .collect();
-                elbo += model.elbo_terms(&all, &eps)?.elbo / 16.0;
-            }
-            let (rmse, text) = line(name, &grid, &model.predict(&grid)?, icm_rmse);
+            let model = Ensemble::fit_new(&space, &data.samples, &settings, None)?;
+            let hidden = data.hidden_rmse(&model.predict(&times)?.mean);
+            let (rmse, text) = line(name, &grid, &model.predict(&grid)?, icm_rmse, hidden);
             sums[k + 1] += rmse;
-            println!("{text} ELBO {elbo:.1}");
+            hidden_sums[k + 1] += hidden;
+            println!("{text} ELBO {:.1}", model.scores()[0]);
+            if model.members().len() > 1 {
+                for (member, score) in model.members().iter().zip(model.scores()) {
+                    let p = member.predict(&grid)?;
+                    let rmse = Synthetic::trajectory_rmse(&grid, &p.mean);
+                    println!(
+                        "    kept start ℓ_t {}: {rmse:.4} ({:.3}) ELBO {score:.1}",
+                        member.config().time_lengthscale,
+                        rmse / icm_rmse
+                    );
+                }
+            }
         }
     }
     println!(
-        "means over seeds {first}–{}: ICM {:.4}",
+        "means over seeds {first}–{}: ICM {:.4}, hidden {:.4}",
         first + seeds - 1,
-        sums[0] / seeds as f64
+        sums[0] / seeds as f64,
+        hidden_sums[0] / seeds as f64
     );
     for (k, (name, _)) in variants.iter().enumerate() {
         println!(
-            "  {name}: {:.4} ({:.3} × ICM)",
+            "  {name}: {:.4} ({:.3} × ICM), hidden {:.4} ({:.3} × ICM)",
             sums[k + 1] / seeds as f64,
-            sums[k + 1] / sums[0]
+            sums[k + 1] / sums[0],
+            hidden_sums[k + 1] / seeds as f64,
+            hidden_sums[k + 1] / hidden_sums[0]
         );
     }
     Ok(())

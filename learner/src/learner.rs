@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 
 use crate::feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Preference, Sample};
 use crate::space::PdpSpace;
-use crate::{Gplvm, GplvmConfig, LearnerError, Prediction, SafetyTerm};
+use crate::{Ensemble, GplvmConfig, LearnerError, Prediction, SafetyTerm};
 
 /// Feedback log plus model.
 #[derive(Debug)]
@@ -19,7 +19,7 @@ pub struct Learner {
     space: PdpSpace,
     config: GplvmConfig,
     log: FeedbackLog,
-    model: Option<Gplvm>,
+    model: Option<Ensemble>,
     safety: Option<SafetyTerm>,
     /// Per record, the step each direction it holds was (or would have been) taken with.
     steps: Vec<BTreeMap<usize, f64>>,
@@ -147,10 +147,12 @@ impl Learner {
             }
             _ => {
                 let samples: Vec<Sample> = self.log.samples().into_iter().take(count).collect();
-                let mut model = Gplvm::new(&self.space, &samples, self.config.clone())?;
-                model.set_safety(self.safety.clone())?;
-                model.fit(self.config.initial_iterations)?;
-                self.model = Some(model);
+                self.model = Some(Ensemble::fit_new(
+                    &self.space,
+                    &samples,
+                    &self.config,
+                    self.safety.as_ref(),
+                )?);
             }
         }
         Ok(())
@@ -182,8 +184,8 @@ impl Learner {
         Ok(())
     }
 
-    /// The model, once there is feedback.
-    pub fn model(&self) -> Option<&Gplvm> {
+    /// The model (its kept starts), once there is feedback.
+    pub fn model(&self) -> Option<&Ensemble> {
         self.model.as_ref()
     }
 

@@ -5,6 +5,8 @@
 //!   validation and conversion into targets, and the durable append-only log.
 //! * [`model`]: the sparse Bayesian GPLVM with a GP prior over time on its latent points,
 //!   trained by doubly-stochastic variational inference; prediction; the safety term.
+//! * [`ensemble`]: several starts of the model fitted side by side, the prediction their
+//!   mixture.
 //! * [`learner`]: log and model together; rebuilding a model from its log exactly.
 //! * [`query`]: the times where feedback would help most.
 //! * [`ops`]: Cholesky and triangular-solve custom ops for candle, with analytic backward passes.
@@ -15,6 +17,7 @@
 
 pub mod adam;
 pub mod data;
+pub mod ensemble;
 pub mod error;
 pub mod feedback;
 pub mod icm;
@@ -30,6 +33,7 @@ pub mod svgp;
 pub mod synthetic;
 
 pub use auc_ipc::PdpSpec;
+pub use ensemble::Ensemble;
 pub use error::{FeedbackError, LearnerError};
 pub use feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Preference, Sample};
 pub use learner::Learner;

@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 
 use auc_learner::query::select_queries;
-use auc_learner::{Gplvm, GplvmConfig, PdpSpace, SafetyTerm, Sample};
+use auc_learner::{Ensemble, Gplvm, GplvmConfig, PdpSpace, SafetyTerm, Sample};
 
 const DURATION: f64 = 20.0;
 
@@ -205,4 +205,101 @@ fn bad_settings_and_inputs_are_refused() {
         anchors: vec![(5.0, vec![Some(1.0)])],
     };
     assert!(sut.set_safety(Some(bad_anchor)).is_err());
+}
+
+#[test]
+fn an_ensemble_keeps_the_best_start_first_and_only_starts_near_its_elbo() {
+    let space = PdpSpace::unbounded(3, DURATION);
+    let samples = first_half(12);
+    let config = GplvmConfig {
+        restarts: vec![0.05, 0.3],
+        ..config()
+    };
+    let all = Ensemble::fit_new(&space, &samples, &config, None).unwrap();
+    let scores = all.scores().to_vec();
+    assert!(!scores.is_empty() && scores.len() <= 3);
+    assert!(scores.windows(2).all(|w| w[0] >= w[1]), "{scores:?}");
+    assert!(
+        scores
+            .iter()
+            .all(|s| *s >= scores[0] - config.ensemble_within)
+    );
+    // With no margin only the best start is kept: the same model as the best of the others.
+    let best = Ensemble::fit_new(
+        &space,
+        &samples,
+        &GplvmConfig {
+            ensemble_within: 0.0,
+            ..config.clone()
+        },
+        None,
+    )
+    .unwrap();
+    assert_eq!(best.members().len(), 1);
+    assert_eq!(best.params().unwrap()[0], all.params().unwrap()[0]);
+    // One start is the plain model.
+    let one = Ensemble::fit_new(
+        &space,
+        &samples,
+        &GplvmConfig {
+            restarts: Vec::new(),
+            ..config
+        },
+        None,
+    )
+    .unwrap();
+    assert_eq!(
+        one.params().unwrap(),
+        vec![fitted(&samples).params().unwrap()]
+    );
+}
+
+#[test]
+fn an_ensemble_predicts_the_mixture_of_its_members_and_updates_them_all() {
+    let space = PdpSpace::unbounded(3, DURATION);
+    let samples = first_half(12);
+    let members: Vec<Gplvm> = [0.1, 0.3]
+        .iter()
+        .map(|&time_lengthscale| {
+            let mut m = Gplvm::new(
+                &space,
+                &samples,
+                GplvmConfig {
+                    time_lengthscale,
+                    ..config()
+                },
+            )
+            .unwrap();
+            m.fit(100).unwrap();
+            m
+        })
+        .collect();
+    let times = [1.0, 5.0, 15.0];
+    let each: Vec<_> = members.iter().map(|m| m.predict(&times).unwrap()).collect();
+    let mut sut = Ensemble::from_members(members).unwrap();
+    let mixed = sut.predict(&times).unwrap();
+    for (r, row) in mixed.mean.iter().enumerate() {
+        for (d, m) in row.iter().enumerate() {
+            let expected = 0.5 * (each[0].mean[r][d] + each[1].mean[r][d]);
+            assert!((m - expected).abs() < 1e-12);
+            // The variance holds the members' disagreement.
+            let spread = 0.25 * (each[0].mean[r][d] - each[1].mean[r][d]).powi(2);
+            let within = 0.5 * (each[0].var[r][d] + each[1].var[r][d]);
+            assert!((mixed.var[r][d] - within - spread).abs() < 1e-9);
+        }
+    }
+    let before = sut.params().unwrap();
+    sut.add_samples(&first_half(2)[1..]).unwrap();
+    sut.fit(5).unwrap();
+    let after = sut.params().unwrap();
+    assert!(sut.members().iter().all(|m| m.len() == 13));
+    assert!(before.iter().zip(&after).all(|(b, a)| b != a));
+    // A sample outside the space reaches no member.
+    let outside = Sample {
+        t: 2.0 * DURATION,
+        targets: [(0, 1.0)].into_iter().collect(),
+    };
+    assert!(sut.add_samples(&[outside]).is_err());
+    assert!(sut.members().iter().all(|m| m.len() == 13));
+    assert!(Ensemble::from_members(Vec::new()).is_err());
 }

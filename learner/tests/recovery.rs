@@ -7,7 +7,7 @@
 
 use auc_learner::independent::IndependentGps;
 use auc_learner::synthetic::{Synthetic, space};
-use auc_learner::{Gplvm, GplvmConfig};
+use auc_learner::{Ensemble, Gplvm, GplvmConfig};
 
 #[test]
 fn the_gplvm_recovers_hidden_pdps_clearly_better_than_independent_gps_on_time() {
@@ -38,7 +38,8 @@ fn the_gplvm_recovers_hidden_pdps_clearly_better_than_independent_gps_on_time() 
     );
 }
 
-/// Mean trajectory RMSE over seeds 0–2 at `N = 40`: the GPLVM with `config`, and our ICM.
+/// Trajectory RMSE on seeds 0–2 at `N = 40`: the GPLVM with `config` (its starts as an
+/// [`Ensemble`]), and our ICM.
 fn against_icm(config: &GplvmConfig) -> (Vec<f64>, Vec<f64>) {
     use auc_learner::icm::{Icm, IcmConfig};
     use auc_learner::synthetic::DURATION;
@@ -48,16 +49,11 @@ fn against_icm(config: &GplvmConfig) -> (Vec<f64>, Vec<f64>) {
     let mut icm = Vec::new();
     for seed in 0..3 {
         let data = Synthetic::generate(seed, 40);
-        let mut sut = Gplvm::new(
-            &space,
-            &data.samples,
-            GplvmConfig {
-                seed,
-                ..config.clone()
-            },
-        )
-        .unwrap();
-        sut.fit(sut.config().initial_iterations).unwrap();
+        let config = GplvmConfig {
+            seed,
+            ..config.clone()
+        };
+        let sut = Ensemble::fit_new(&space, &data.samples, &config, None).unwrap();
         ours.push(Synthetic::trajectory_rmse(
             &grid,
             &sut.predict(&grid).unwrap().mean,
@@ -94,14 +90,14 @@ fn the_gplvm_started_from_icm_keeps_what_icm_knows() {
     );
 }
 
-/// The learner issue's goal, not met: on these seeds the GPLVM started from ICM is 1.013× ICM's
-/// trajectory RMSE. Run with `--ignored` to see the gap.
+/// The learner issue's minimum: with its defaults (three starts, the prediction the mixture of
+/// those within 10 nats of the best ELBO) the GPLVM's trajectory error is below ICM's.
 #[test]
-#[ignore = "the GPLVM does not beat ICM at N = 40 yet (1.013× on seeds 0–2)"]
 fn the_gplvm_beats_icm_on_sparse_feedback() {
-    let (ours, icm) = against_icm(&synthetic_config().icm_started());
+    let (ours, icm) = against_icm(&synthetic_config());
+    println!("trajectory RMSE: GPLVM {ours:?} vs ICM {icm:?}");
     assert!(
         mean(&ours) < mean(&icm),
-        "trajectory RMSE: GPLVM started from ICM {ours:?} vs ICM {icm:?}"
+        "trajectory RMSE: GPLVM {ours:?} vs ICM {icm:?}"
     );
 }

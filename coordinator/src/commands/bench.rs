@@ -95,8 +95,12 @@ pub struct LearnerRow {
     /// The GPLVM as configured, the GPLVM started from ICM, our ICM (a noise per PDP, and one
     /// for all as GPyTorch's), independent GPs.
     pub methods: Vec<MethodFigures>,
-    /// Mean wall time of one SVI iteration of each GPLVM (ms), first seed.
+    /// Wall time of one SVI iteration of each GPLVM (ms; its kept starts side by side), mean
+    /// over a new item's warm-start iterations, median of five items, first seed.
     pub ms_per_iteration: [f64; 2],
+    /// Starts each GPLVM kept for its prediction (within `ensemble_within` nats of the best
+    /// ELBO), mean over seeds.
+    pub members: [f64; 2],
     /// Wall time from a new feedback item to the updated prediction on the grid (ms), median of
     /// five items, first seed, each GPLVM.
     pub update_ms: [f64; 2],
@@ -139,7 +143,7 @@ pub fn learner(
     use auc_learner::icm::{Icm, IcmConfig};
     use auc_learner::independent::IndependentGps;
     use auc_learner::synthetic::{DURATION, Synthetic, space, truth};
-    use auc_learner::{Gplvm, GplvmConfig, Prediction};
+    use auc_learner::{Ensemble, GplvmConfig, Prediction};
     use std::time::Instant;
 
     anyhow::ensure!(
@@ -184,6 +188,7 @@ pub fn learner(
             .collect();
         let mut ms_per_iteration = [0.0; 2];
         let mut update_ms = [0.0; 2];
+        let mut members = [0.0; 2];
         let share = 1.0 / seeds as f64;
         for seed in first_seed..first_seed + seeds {
             let data = Synthetic::generate(seed, n);
@@ -212,19 +217,18 @@ pub fn learner(
                     ..settings.clone()
                 };
                 let started = Instant::now();
-                let mut model = Gplvm::new(&space, &data.samples, settings.clone())?;
-                let built = Instant::now();
-                model.fit(iterations)?;
-                let fitted = Instant::now();
+                let model = Ensemble::fit_new(&space, &data.samples, &settings, None)?;
+                let ms = started.elapsed().as_secs_f64() * 1e3;
                 record(
                     &mut methods[k],
                     &model.predict(&times)?,
                     &model.predict(&grid)?,
-                    (fitted - started).as_secs_f64() * 1e3,
+                    ms,
                 );
+                members[k] += share * model.members().len() as f64;
                 if seed == first_seed {
-                    ms_per_iteration[k] = (fitted - built).as_secs_f64() * 1e3 / iterations as f64;
-                    update_ms[k] = new_item_ms(&space, &data.samples, &model, &settings)?;
+                    (update_ms[k], ms_per_iteration[k]) =
+                        new_item_ms(&space, &data.samples, &model)?;
                 }
             }
             let started = Instant::now();
@@ -286,6 +290,7 @@ pub fn learner(
             methods,
             ms_per_iteration,
             update_ms,
+            members,
         };
         write_learner_row(&row, out)?;
         rows.push(row);
@@ -320,22 +325,27 @@ pub fn learner(
     Ok(())
 }
 
-/// The median time over five new items, from taking one in (after `samples` but the last, the
-/// model's parameters as fitted) to the updated prediction on the 601-point grid (ms).
+/// The median time over five new items, from taking one in (after `samples`, the models'
+/// parameters as fitted) to the updated prediction on the 601-point grid (ms); and the median
+/// wall time per warm-start SVI iteration (ms).
 fn new_item_ms(
     space: &auc_learner::PdpSpace,
     samples: &[auc_learner::Sample],
-    fitted: &auc_learner::Gplvm,
-    settings: &auc_learner::GplvmConfig,
-) -> anyhow::Result<f64> {
+    fitted: &auc_learner::Ensemble,
+) -> anyhow::Result<(f64, f64)> {
     use auc_learner::synthetic::{DURATION, truth};
     use std::time::Instant;
     let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
-    let params = fitted.params()?;
-    let mut latencies = Vec::new();
+    let iterations = fitted.best().config().update_iterations;
+    let (mut latencies, mut per_iteration) = (Vec::new(), Vec::new());
     for k in 0..5 {
-        let mut model = auc_learner::Gplvm::new(space, samples, settings.clone())?;
-        model.set_params(&params)?;
+        let mut members = Vec::new();
+        for member in fitted.members() {
+            let mut model = auc_learner::Gplvm::new(space, samples, member.config().clone())?;
+            model.set_params(&member.params()?)?;
+            members.push(model);
+        }
+        let mut model = auc_learner::Ensemble::from_members(members)?;
         let t = DURATION * (k as f64 + 0.5) / 5.0;
         let item = auc_learner::Sample {
             t,
@@ -343,12 +353,16 @@ fn new_item_ms(
         };
         let started = Instant::now();
         model.add_samples(&[item])?;
-        model.fit(settings.update_iterations)?;
+        let added = Instant::now();
+        model.fit(iterations)?;
+        let trained = Instant::now();
         let _ = model.predict(&grid)?;
         latencies.push(started.elapsed().as_secs_f64() * 1e3);
+        per_iteration.push((trained - added).as_secs_f64() * 1e3 / iterations.max(1) as f64);
     }
     latencies.sort_by(f64::total_cmp);
-    Ok(latencies[latencies.len() / 2])
+    per_iteration.sort_by(f64::total_cmp);
+    Ok((latencies[2], per_iteration[2]))
 }
 
 /// Prints one `N`'s table.
@@ -383,8 +397,8 @@ fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::
     for (k, name) in ["GPLVM", "GPLVM started from ICM"].iter().enumerate() {
         writeln!(
             out,
-            "  {name}: {:.3} ms per SVI iteration, new item -> prediction {:.1} ms",
-            row.ms_per_iteration[k], row.update_ms[k]
+            "  {name}: {:.2} starts kept, {:.3} ms per SVI iteration, new item -> prediction {:.1} ms",
+            row.members[k], row.ms_per_iteration[k], row.update_ms[k]
         )?;
     }
     Ok(())

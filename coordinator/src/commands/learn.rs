@@ -1,7 +1,7 @@
 //! `auc learn`: fit the GPLVM to a feedback file, print the predicted trajectory.
 
 use anyhow::{Context as _, bail};
-use auc_learner::{Gplvm, GplvmConfig, PdpSpace};
+use auc_learner::{Ensemble, GplvmConfig, PdpSpace};
 use auc_sim::EnvSpec;
 
 use crate::cli::LearnArgs;
@@ -63,10 +63,7 @@ pub fn run(
         seed: args.seed.unwrap_or(config.learner.seed),
         ..config.learner.clone()
     };
-    let mut model = Gplvm::new(&space, &samples, learner).context("building the model")?;
-    model
-        .fit(model.config().initial_iterations)
-        .context("fitting the model")?;
+    let model = Ensemble::fit_new(&space, &samples, &learner, None).context("fitting the model")?;
     let prediction = model.predict(&times)?;
     serde_json::to_writer(&mut *out, &prediction)?;
     writeln!(out)?;

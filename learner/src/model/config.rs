@@ -49,7 +49,9 @@ pub struct GplvmConfig {
     /// from 1, 1.14× from 2, 1.13× from 3, 1.20× from 5, 1.60× from 10; at N = 200 the same
     /// from 1 and 3): the fit starts smooth and shortens them where the ELBO pays for it.
     pub latent_lengthscale: f64,
-    /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all).
+    /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all). On
+    /// (measured on the synthetic task at N = 40, seeds 100–109, one start: 1.125× → 1.026×
+    /// ICM's trajectory RMSE): a PDP that varies little is not given the others' amplitude.
     pub signal_per_pdp: bool,
     /// A user's newer word supersedes an older one: a sample's target on a PDP masks out the
     /// targets on that PDP of the samples before it within this many seconds (0: every word is
@@ -71,6 +73,13 @@ pub struct GplvmConfig {
     pub private_variance: f64,
     /// Where the latent means (and the time lengthscale) start.
     pub initialisation: Initialisation,
+    /// Initial time lengthscales (fractions of the episode) of further starts of each first fit,
+    /// fitted beside the one from `time_lengthscale`, each on its own thread (see
+    /// [`crate::ensemble::Ensemble`]; none for a model started from ICM, which takes ICM's).
+    pub restarts: Vec<f64>,
+    /// The prediction averages every start whose full-batch ELBO is within this many nats of
+    /// the best start's (0: the best alone).
+    pub ensemble_within: f64,
     /// Seed of every random draw (minibatches, ε, initial inducing points).
     pub seed: u64,
 }
@@ -108,12 +117,14 @@ impl Default for GplvmConfig {
             signal_variance: 1.0,
             linear_prior_variance: 0.0,
             latent_lengthscale: 3.0,
-            signal_per_pdp: false,
+            signal_per_pdp: true,
             supersede_window: 0.5,
             latent_inducing: 0,
             private_inducing: 0,
             private_variance: 0.1,
             initialisation: Initialisation::Pca,
+            restarts: vec![0.15, 0.2],
+            ensemble_within: 10.0,
             seed: 0,
         }
     }
@@ -138,6 +149,8 @@ impl GplvmConfig {
             signal_variance: 0.01,
             latent_lengthscale: 1.0,
             learning_rate: 0.01,
+            signal_per_pdp: false,
+            restarts: Vec::new(),
             ..self.clone()
         }
     }
@@ -170,6 +183,10 @@ impl GplvmConfig {
         ] {
             setting::positive(key, value)?;
         }
+        for &value in &self.restarts {
+            setting::positive("restarts", value)?;
+        }
+        setting::non_negative("ensemble_within", self.ensemble_within)?;
         setting::non_negative("supersede_window", self.supersede_window)?;
         setting::non_negative("linear_prior_variance", self.linear_prior_variance)?;
         setting::fraction(
