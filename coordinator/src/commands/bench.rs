@@ -92,18 +92,18 @@ pub struct LearnerRow {
     pub samples: usize,
     /// The seeds of the data and the fits.
     pub seeds: Vec<u64>,
-    /// The GPLVM as configured, the GPLVM started from ICM, our ICM (a noise per PDP, and one
-    /// for all as GPyTorch's), independent GPs.
+    /// The GPLVM as configured, the same with `signal_per_pdp` flipped, the GPLVM started from
+    /// ICM, our ICM (a noise per PDP, and one for all as GPyTorch's), independent GPs.
     pub methods: Vec<MethodFigures>,
     /// Wall time of one SVI iteration of each GPLVM (ms; its kept starts side by side), mean
     /// over a new item's warm-start iterations, median of five items, first seed.
-    pub ms_per_iteration: [f64; 2],
+    pub ms_per_iteration: [f64; 3],
     /// Starts each GPLVM kept for its prediction (within `ensemble_within` nats of the best
     /// ELBO), mean over seeds.
-    pub members: [f64; 2],
+    pub members: [f64; 3],
     /// Wall time from a new feedback item to the updated prediction on the grid (ms), median of
     /// five items, first seed, each GPLVM.
-    pub update_ms: [f64; 2],
+    pub update_ms: [f64; 3],
 }
 
 /// What `auc bench learner` measured.
@@ -115,17 +115,22 @@ pub struct LearnerBench {
     pub update_iterations: usize,
     /// Minibatch size, latent samples, inducing points, latent and PDP dimensions.
     pub sizes: [usize; 5],
-    /// The GPLVM's settings and those of the one started from ICM.
-    pub configs: [auc_learner::GplvmConfig; 2],
+    /// The GPLVM's settings, with `signal_per_pdp` flipped, and those of the one started from
+    /// ICM.
+    pub configs: [auc_learner::GplvmConfig; 3],
     /// One row per `N`.
     pub rows: Vec<LearnerRow>,
 }
+
+/// The second GPLVM row's name: the default with its signal variance setting flipped (indexed
+/// by the default's `signal_per_pdp`).
+const GPLVM_FLIPPED: [&str; 2] = ["GPLVM, signal per PDP", "GPLVM, one signal variance"];
 
 /// The time within which a new feedback item should show in the prediction (ms).
 pub const UPDATE_TARGET_MS: f64 = 250.0;
 
 /// Runs `auc bench learner`: for each `N`, over `seeds` seeds from `first_seed`, the GPLVM as
-/// configured, the GPLVM started from ICM, our ICM and independent GPs on the same synthetic
+/// configured, the same with `signal_per_pdp` flipped, the GPLVM started from ICM, our ICM and independent GPs on the same synthetic
 /// feedback, with their errors, coverage and fit times; for the first seed, the time per SVI
 /// iteration and from a new item to the updated prediction.
 ///
@@ -160,7 +165,14 @@ pub fn learner(
         initial_iterations: iterations,
         ..config.learner.clone()
     };
-    let configs = [base.clone(), base.icm_started()];
+    let configs = [
+        base.clone(),
+        GplvmConfig {
+            signal_per_pdp: !base.signal_per_pdp,
+            ..base.clone()
+        },
+        base.icm_started(),
+    ];
     let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
     if let Some(dir) = dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -174,6 +186,7 @@ pub fn learner(
     for &n in sizes {
         let names = [
             "GPLVM",
+            GPLVM_FLIPPED[usize::from(base.signal_per_pdp)],
             "GPLVM started from ICM",
             "ICM (rank 2)",
             "ICM, one noise",
@@ -186,9 +199,9 @@ pub fn learner(
                 ..MethodFigures::default()
             })
             .collect();
-        let mut ms_per_iteration = [0.0; 2];
-        let mut update_ms = [0.0; 2];
-        let mut members = [0.0; 2];
+        let mut ms_per_iteration = [0.0; 3];
+        let mut update_ms = [0.0; 3];
+        let mut members = [0.0; 3];
         let share = 1.0 / seeds as f64;
         for seed in first_seed..first_seed + seeds {
             let data = Synthetic::generate(seed, n);
@@ -235,7 +248,7 @@ pub fn learner(
             let icm = Icm::fit(&space, &data.samples, &IcmConfig::default())?;
             let ms = started.elapsed().as_secs_f64() * 1e3;
             record(
-                &mut methods[2],
+                &mut methods[3],
                 &icm.predict(&times)?,
                 &icm.predict(&grid)?,
                 ms,
@@ -252,7 +265,7 @@ pub fn learner(
             )?;
             let ms = started.elapsed().as_secs_f64() * 1e3;
             record(
-                &mut methods[3],
+                &mut methods[4],
                 &icm.predict(&times)?,
                 &icm.predict(&grid)?,
                 ms,
@@ -261,7 +274,7 @@ pub fn learner(
             let independent = IndependentGps::fit(&space, &data.samples, 300)?;
             let ms = started.elapsed().as_secs_f64() * 1e3;
             record(
-                &mut methods[4],
+                &mut methods[5],
                 &independent.predict(&times)?,
                 &independent.predict(&grid)?,
                 ms,
@@ -367,8 +380,8 @@ fn new_item_ms(
 
 /// Prints one `N`'s table.
 fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
-    let icm = row.methods[2].mean_trajectory_rmse();
-    let icm_hidden = row.methods[2].mean_hidden_rmse();
+    let icm = row.methods[3].mean_trajectory_rmse();
+    let icm_hidden = row.methods[3].mean_hidden_rmse();
     writeln!(
         out,
         "\nN = {}, {} seeds | trajectory RMSE (× ICM) | hidden RMSE (× ICM) | coverage: trajectory (PDP 0–3) | hidden | fit ms",
@@ -394,7 +407,8 @@ fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::
             m.fit_ms
         )?;
     }
-    for (k, name) in ["GPLVM", "GPLVM started from ICM"].iter().enumerate() {
+    for (k, m) in row.methods.iter().take(3).enumerate() {
+        let name = &m.method;
         writeln!(
             out,
             "  {name}: {:.2} starts kept, {:.3} ms per SVI iteration, new item -> prediction {:.1} ms",

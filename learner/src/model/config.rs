@@ -49,9 +49,12 @@ pub struct GplvmConfig {
     /// from 1, 1.14× from 2, 1.13× from 3, 1.20× from 5, 1.60× from 10; at N = 200 the same
     /// from 1 and 3): the fit starts smooth and shortens them where the ELBO pays for it.
     pub latent_lengthscale: f64,
-    /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all). On
-    /// (measured on the synthetic task at N = 40, seeds 100–109, one start: 1.125× → 1.026×
-    /// ICM's trajectory RMSE): a PDP that varies little is not given the others' amplitude.
+    /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all). Off:
+    /// on the synthetic task it helps (N = 40, seeds 100–109: 1.125× → 1.026× ICM's trajectory
+    /// RMSE with one start, 1.066× → 0.987× with the default starts), but on the drone swarm's
+    /// closed loop it made the last episode's PDP error worse on all six seeds measured (by
+    /// 10–40 %): a PDP whose targets vary little gets a small amplitude and its reference
+    /// answers the user's directions more slowly.
     pub signal_per_pdp: bool,
     /// A user's newer word supersedes an older one: a sample's target on a PDP masks out the
     /// targets on that PDP of the samples before it within this many seconds (0: every word is
@@ -78,7 +81,9 @@ pub struct GplvmConfig {
     /// [`crate::ensemble::Ensemble`]; none for a model started from ICM, which takes ICM's).
     pub restarts: Vec<f64>,
     /// The prediction averages every start whose full-batch ELBO is within this many nats of
-    /// the best start's (0: the best alone).
+    /// the best start's (0: the best alone). 3, a likelihood ratio of about 20: on the synthetic
+    /// task (a signal variance per PDP, N = 40) 10 nats gave 0.960× ICM and 3 nats 0.987×, but
+    /// with 10 the walker's closed loop got worse (seed 0's last refit mixed in a poor start).
     pub ensemble_within: f64,
     /// Seed of every random draw (minibatches, ε, initial inducing points).
     pub seed: u64,
@@ -117,14 +122,14 @@ impl Default for GplvmConfig {
             signal_variance: 1.0,
             linear_prior_variance: 0.0,
             latent_lengthscale: 3.0,
-            signal_per_pdp: true,
+            signal_per_pdp: false,
             supersede_window: 0.5,
             latent_inducing: 0,
             private_inducing: 0,
             private_variance: 0.1,
             initialisation: Initialisation::Pca,
             restarts: vec![0.15, 0.2],
-            ensemble_within: 10.0,
+            ensemble_within: 3.0,
             seed: 0,
         }
     }
