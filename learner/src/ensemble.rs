@@ -7,8 +7,8 @@
 //! [`Ensemble::fit_new`] fits one start per initial time lengthscale (`time_lengthscale`, then
 //! each of `restarts`), each on its own thread, scores each by its full-batch ELBO, and keeps
 //! every start within `ensemble_within` nats of the best; [`Ensemble::predict`] is the equally
-//! weighted mixture of the kept starts. With more data the optima separate by more than that
-//! margin and one start is kept: the ensemble costs nothing after its first fit.
+//! weighted mixture of the kept starts. With more data the optima mostly separate by more than
+//! that margin and one start is kept, and an update then costs what one model costs.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -66,7 +66,10 @@ impl Ensemble {
                         let mut model = Gplvm::new(space, samples, start)?;
                         model.set_safety(safety.cloned())?;
                         model.fit(model.config().initial_iterations)?;
-                        let score = full_batch_elbo(&mut model, score_seed)?;
+                        // A start whose score is not a number ranks last (never first).
+                        let score = Some(full_batch_elbo(&mut model, score_seed)?)
+                            .filter(|s| !s.is_nan())
+                            .unwrap_or(f64::NEG_INFINITY);
                         Ok((model, score))
                     })
                 })
