@@ -74,14 +74,7 @@ impl Ensemble {
                     })
                 })
                 .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join().unwrap_or_else(|_| {
-                        Err(LearnerError::Model("a start's fit panicked".into()))
-                    })
-                })
-                .collect()
+            handles.into_iter().map(joined).collect()
         });
         let mut fitted = fitted.into_iter().collect::<Result<Vec<_>, _>>()?;
         // Best first; ties keep the order of the starts.
@@ -147,11 +140,9 @@ impl Ensemble {
     /// Adds samples to every member (a warm start).
     ///
     /// # Errors
-    /// [`LearnerError::Feedback`] for a sample outside the space (nothing is added then).
+    /// [`LearnerError::Feedback`] for a sample outside the space (nothing is added then: the
+    /// members share the space, and the first refuses the samples before taking any in).
     pub fn add_samples(&mut self, samples: &[Sample]) -> Result<(), LearnerError> {
-        for s in samples {
-            s.validate(self.best().space())?;
-        }
         for member in &mut self.members {
             member.add_samples(samples)?;
         }
@@ -172,20 +163,16 @@ impl Ensemble {
                 .iter_mut()
                 .map(|member| scope.spawn(move || member.fit(iterations)))
                 .collect();
-            handles.into_iter().try_for_each(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err(LearnerError::Model("a member's fit panicked".into())))
-            })
+            handles.into_iter().try_for_each(joined)
         })
     }
 
     /// Sets (or clears) every member's safety term.
     ///
     /// # Errors
-    /// An invalid term (no member is changed then).
+    /// An invalid term (no member is changed then: the first refuses it, as would every other).
     pub fn set_safety(&mut self, safety: Option<SafetyTerm>) -> Result<(), LearnerError> {
-        self.members[0].set_safety(safety.clone())?;
-        for member in &mut self.members[1..] {
+        for member in &mut self.members {
             member.set_safety(safety.clone())?;
         }
         Ok(())
@@ -207,6 +194,15 @@ impl Ensemble {
             .collect::<Result<Vec<_>, _>>()?;
         Ok(mixture(&predictions))
     }
+}
+
+/// A thread's result; a panic becomes an error naming it.
+fn joined<T>(
+    handle: std::thread::ScopedJoinHandle<'_, Result<T, LearnerError>>,
+) -> Result<T, LearnerError> {
+    handle
+        .join()
+        .unwrap_or_else(|_| Err(LearnerError::Model("a model's fit panicked".into())))
 }
 
 /// The equally weighted mixture of predictions at the same times: the mean of the means; the

@@ -130,9 +130,9 @@ const GPLVM_FLIPPED: [&str; 2] = ["GPLVM, signal per PDP", "GPLVM, one signal va
 pub const UPDATE_TARGET_MS: f64 = 250.0;
 
 /// Runs `auc bench learner`: for each `N`, over `seeds` seeds from `first_seed`, the GPLVM as
-/// configured, the same with `signal_per_pdp` flipped, the GPLVM started from ICM, our ICM and independent GPs on the same synthetic
-/// feedback, with their errors, coverage and fit times; for the first seed, the time per SVI
-/// iteration and from a new item to the updated prediction.
+/// configured, the same with `signal_per_pdp` flipped, the GPLVM started from ICM, our ICM and
+/// independent GPs on the same synthetic feedback, with their errors, coverage and fit times; for
+/// the first seed, the time per SVI iteration and from a new item to the updated prediction.
 ///
 /// # Errors
 /// A failed fit or an unwritable output folder.
@@ -375,7 +375,10 @@ fn new_item_ms(
     }
     latencies.sort_by(f64::total_cmp);
     per_iteration.sort_by(f64::total_cmp);
-    Ok((latencies[2], per_iteration[2]))
+    Ok((
+        latencies[latencies.len() / 2],
+        per_iteration[per_iteration.len() / 2],
+    ))
 }
 
 /// Prints one `N`'s table.

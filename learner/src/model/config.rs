@@ -53,7 +53,7 @@ pub struct GplvmConfig {
     /// on the synthetic task it helps (N = 40, seeds 100–109: 1.125× → 1.026× ICM's trajectory
     /// RMSE with one start, 1.066× → 0.987× with the default starts), but on the drone swarm's
     /// closed loop it made the last episode's PDP error worse on all six seeds measured (by
-    /// 10–40 %): a PDP whose targets vary little gets a small amplitude and its reference
+    /// 10–80 %): a PDP whose targets vary little gets a small amplitude and its reference
     /// answers the user's directions more slowly.
     pub signal_per_pdp: bool,
     /// A user's newer word supersedes an older one: a sample's target on a PDP masks out the
