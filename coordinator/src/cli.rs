@@ -475,9 +475,11 @@ pub enum BenchCommand {
         /// SVI iterations of each GPLVM fit.
         #[arg(long, default_value_t = 1500)]
         iterations: usize,
-        /// Seeds per size (data and fits).
-        #[arg(long, default_value_t = 10)]
-        seeds: u64,
+        /// Seeds per size (data and fits), comma-separated in the order of `--samples`, or one
+        /// count for every size. Ten are too few: over blocks of ten seeds the GPLVM's ratio to
+        /// ICM's error ranged 0.70–1.07 at N = 40 and 0.98–1.11 at N = 200.
+        #[arg(long, value_delimiter = ',', default_values_t = [30, 20])]
+        seeds: Vec<u64>,
         /// The first seed (the tests use seeds below 100).
         #[arg(long, default_value_t = 100)]
         first_seed: u64,

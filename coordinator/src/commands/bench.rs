@@ -129,7 +129,8 @@ const GPLVM_FLIPPED: [&str; 2] = ["GPLVM, signal per PDP", "GPLVM, one signal va
 /// The time within which a new feedback item should show in the prediction (ms).
 pub const UPDATE_TARGET_MS: f64 = 250.0;
 
-/// Runs `auc bench learner`: for each `N`, over `seeds` seeds from `first_seed`, the GPLVM as
+/// Runs `auc bench learner`: for each `N`, over its count of `seeds` (one count: every size's)
+/// from `first_seed`, the GPLVM as
 /// configured, the same with `signal_per_pdp` flipped, the GPLVM started from ICM, our ICM and
 /// independent GPs on the same synthetic feedback, with their errors, coverage and fit times; for
 /// the first seed, the time per SVI iteration and from a new item to the updated prediction.
@@ -140,7 +141,7 @@ pub fn learner(
     config: &AucConfig,
     sizes: &[usize],
     iterations: usize,
-    seeds: u64,
+    seeds: &[u64],
     first_seed: u64,
     dir: Option<&Path>,
     out: &mut dyn std::io::Write,
@@ -155,7 +156,13 @@ pub fn learner(
         !sizes.is_empty() && sizes.iter().all(|&n| n >= 10),
         "--samples must list sizes of at least 10"
     );
-    anyhow::ensure!(seeds >= 1, "--seeds must be at least 1");
+    anyhow::ensure!(
+        seeds.len() == 1 || seeds.len() == sizes.len(),
+        "--seeds must give one count, or one per size of --samples ({} given for {} sizes)",
+        seeds.len(),
+        sizes.len()
+    );
+    anyhow::ensure!(seeds.iter().all(|&s| s >= 1), "--seeds must be at least 1");
     anyhow::ensure!(iterations >= 1, "--iterations must be at least 1");
     let space = space();
     // Synthetic samples are independent observations, not one user's successive words: none
@@ -179,11 +186,15 @@ pub fn learner(
     }
     writeln!(
         out,
-        "Synthetic partial feedback (learner/src/synthetic.rs), seeds {first_seed}–{}; GPLVMs fit {iterations} SVI iterations",
-        first_seed + seeds - 1
+        "Synthetic partial feedback (learner/src/synthetic.rs), seeds from {first_seed}; GPLVMs fit {iterations} SVI iterations",
     )?;
     let mut rows = Vec::new();
-    for &n in sizes {
+    for (index, &n) in sizes.iter().enumerate() {
+        let seeds = if seeds.len() == 1 {
+            seeds[0]
+        } else {
+            seeds[index]
+        };
         let names = [
             "GPLVM",
             GPLVM_FLIPPED[usize::from(base.signal_per_pdp)],
@@ -387,9 +398,10 @@ fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::
     let icm_hidden = row.methods[3].mean_hidden_rmse();
     writeln!(
         out,
-        "\nN = {}, {} seeds | trajectory RMSE (× ICM) | hidden RMSE (× ICM) | coverage: trajectory (PDP 0–3) | hidden | fit ms",
+        "\nN = {}, seeds {}–{} | trajectory RMSE (× ICM) | hidden RMSE (× ICM) | coverage: trajectory (PDP 0–3) | hidden | fit ms",
         row.samples,
-        row.seeds.len()
+        row.seeds[0],
+        row.seeds[row.seeds.len() - 1]
     )?;
     for m in &row.methods {
         let coverage = m.trajectory_coverage;
@@ -412,10 +424,19 @@ fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::
     }
     for (k, m) in row.methods.iter().take(3).enumerate() {
         let name = &m.method;
+        let wins = m
+            .trajectory_rmse
+            .iter()
+            .zip(&row.methods[3].trajectory_rmse)
+            .filter(|(a, b)| a < b)
+            .count();
         writeln!(
             out,
-            "  {name}: {:.2} starts kept, {:.3} ms per SVI iteration, new item -> prediction {:.1} ms",
-            row.members[k], row.ms_per_iteration[k], row.update_ms[k]
+            "  {name}: below ICM's trajectory RMSE on {wins} of {} seeds, {:.2} starts kept, {:.3} ms per SVI iteration, new item -> prediction {:.1} ms",
+            row.seeds.len(),
+            row.members[k],
+            row.ms_per_iteration[k],
+            row.update_ms[k]
         )?;
     }
     Ok(())

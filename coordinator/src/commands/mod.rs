@@ -77,7 +77,7 @@ pub fn dispatch(
             config,
             &samples,
             iterations,
-            seeds,
+            &seeds,
             first_seed,
             dir.as_deref(),
             out,

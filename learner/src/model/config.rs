@@ -51,7 +51,8 @@ pub struct GplvmConfig {
     pub latent_lengthscale: f64,
     /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all). Off:
     /// on the synthetic task it helps (N = 40, seeds 100–109: 1.125× → 1.026× ICM's trajectory
-    /// RMSE with one start, 1.066× → 0.987× with the default starts), but on the drone swarm's
+    /// RMSE with one start, 1.066× → 0.987× with the default starts; seeds 100–129 with the
+    /// default starts 0.831× → 0.758×), but on the drone swarm's
     /// closed loop it made the last episode's PDP error worse on all six seeds measured (by
     /// 10–80 %): a PDP whose targets vary little gets a small amplitude and its reference
     /// answers the user's directions more slowly.
