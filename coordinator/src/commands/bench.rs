@@ -130,10 +130,10 @@ const GPLVM_FLIPPED: [&str; 2] = ["GPLVM, signal per PDP", "GPLVM, one signal va
 pub const UPDATE_TARGET_MS: f64 = 250.0;
 
 /// Runs `auc bench learner`: for each `N`, over its count of `seeds` (one count: every size's)
-/// from `first_seed`, the GPLVM as
-/// configured, the same with `signal_per_pdp` flipped, the GPLVM started from ICM, our ICM and
-/// independent GPs on the same synthetic feedback, with their errors, coverage and fit times; for
-/// the first seed, the time per SVI iteration and from a new item to the updated prediction.
+/// from `first_seed`, the GPLVM as configured, the same with `signal_per_pdp` flipped, the GPLVM
+/// started from ICM, our ICM and independent GPs on the same synthetic feedback, with their
+/// errors, coverage, fit times and the seeds on which each GPLVM beats ICM; for the first seed,
+/// the time per SVI iteration and from a new item to the updated prediction.
 ///
 /// # Errors
 /// A failed fit or an unwritable output folder.
