@@ -97,13 +97,13 @@ pub struct LearnerRow {
     pub methods: Vec<MethodFigures>,
     /// Wall time of one SVI iteration of each GPLVM (ms; its kept starts side by side), mean
     /// over a new item's warm-start iterations, median of five items, first seed.
-    pub ms_per_iteration: [f64; 3],
+    pub ms_per_iteration: [f64; GPLVMS],
     /// Starts each GPLVM kept for its prediction (within `ensemble_within` nats of the best
     /// ELBO), mean over seeds.
-    pub members: [f64; 3],
+    pub members: [f64; GPLVMS],
     /// Wall time from a new feedback item to the updated prediction on the grid (ms), median of
     /// five items, first seed, each GPLVM.
-    pub update_ms: [f64; 3],
+    pub update_ms: [f64; GPLVMS],
 }
 
 /// What `auc bench learner` measured.
@@ -117,10 +117,18 @@ pub struct LearnerBench {
     pub sizes: [usize; 5],
     /// The GPLVM's settings, with `signal_per_pdp` flipped, and those of the one started from
     /// ICM.
-    pub configs: [auc_learner::GplvmConfig; 3],
+    pub configs: [auc_learner::GplvmConfig; GPLVMS],
     /// One row per `N`.
     pub rows: Vec<LearnerRow>,
 }
+
+/// GPLVM rows, first in each table, one per configuration: as configured, with
+/// `signal_per_pdp` flipped, started from ICM.
+const GPLVMS: usize = 3;
+
+/// The row of our ICM (rank 2, a noise per PDP), the reference of every ratio; the ICM with one
+/// noise and the independent GPs follow it.
+const ICM_ROW: usize = GPLVMS;
 
 /// The second GPLVM row's name: the default with its signal variance setting flipped (indexed
 /// by the default's `signal_per_pdp`).
@@ -210,9 +218,9 @@ pub fn learner(
                 ..MethodFigures::default()
             })
             .collect();
-        let mut ms_per_iteration = [0.0; 3];
-        let mut update_ms = [0.0; 3];
-        let mut members = [0.0; 3];
+        let mut ms_per_iteration = [0.0; GPLVMS];
+        let mut update_ms = [0.0; GPLVMS];
+        let mut members = [0.0; GPLVMS];
         let share = 1.0 / seeds as f64;
         for seed in first_seed..first_seed + seeds {
             let data = Synthetic::generate(seed, n);
@@ -259,7 +267,7 @@ pub fn learner(
             let icm = Icm::fit(&space, &data.samples, &IcmConfig::default())?;
             let ms = started.elapsed().as_secs_f64() * 1e3;
             record(
-                &mut methods[3],
+                &mut methods[ICM_ROW],
                 &icm.predict(&times)?,
                 &icm.predict(&grid)?,
                 ms,
@@ -276,7 +284,7 @@ pub fn learner(
             )?;
             let ms = started.elapsed().as_secs_f64() * 1e3;
             record(
-                &mut methods[4],
+                &mut methods[ICM_ROW + 1],
                 &icm.predict(&times)?,
                 &icm.predict(&grid)?,
                 ms,
@@ -285,7 +293,7 @@ pub fn learner(
             let independent = IndependentGps::fit(&space, &data.samples, 300)?;
             let ms = started.elapsed().as_secs_f64() * 1e3;
             record(
-                &mut methods[5],
+                &mut methods[ICM_ROW + 2],
                 &independent.predict(&times)?,
                 &independent.predict(&grid)?,
                 ms,
@@ -394,8 +402,8 @@ fn new_item_ms(
 
 /// Prints one `N`'s table.
 fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
-    let icm = row.methods[3].mean_trajectory_rmse();
-    let icm_hidden = row.methods[3].mean_hidden_rmse();
+    let icm = row.methods[ICM_ROW].mean_trajectory_rmse();
+    let icm_hidden = row.methods[ICM_ROW].mean_hidden_rmse();
     writeln!(
         out,
         "\nN = {}, seeds {}–{} | trajectory RMSE (× ICM) | hidden RMSE (× ICM) | coverage: trajectory (PDP 0–3) | hidden | fit ms",
@@ -422,12 +430,12 @@ fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::
             m.fit_ms
         )?;
     }
-    for (k, m) in row.methods.iter().take(3).enumerate() {
+    for (k, m) in row.methods.iter().take(GPLVMS).enumerate() {
         let name = &m.method;
         let wins = m
             .trajectory_rmse
             .iter()
-            .zip(&row.methods[3].trajectory_rmse)
+            .zip(&row.methods[ICM_ROW].trajectory_rmse)
             .filter(|(a, b)| a < b)
             .count();
         writeln!(

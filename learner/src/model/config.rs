@@ -52,10 +52,10 @@ pub struct GplvmConfig {
     /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all). Off:
     /// on the synthetic task it helps (N = 40, seeds 100–109: 1.125× → 1.026× ICM's trajectory
     /// RMSE with one start, 1.066× → 0.987× with the default starts; seeds 100–129 with the
-    /// default starts 0.831× → 0.758×), but on the drone swarm's
-    /// closed loop it made the last episode's PDP error worse on all six seeds measured (by
-    /// 10–80 %): a PDP whose targets vary little gets a small amplitude and its reference
-    /// answers the user's directions more slowly.
+    /// default starts 0.831× → 0.758×), but on the drone swarm's closed loop it made the last
+    /// episode's PDP error worse on all six seeds measured (by 10–80 %): a PDP whose targets
+    /// vary little gets a small amplitude and its reference answers the user's directions more
+    /// slowly.
     pub signal_per_pdp: bool,
     /// A user's newer word supersedes an older one: a sample's target on a PDP masks out the
     /// targets on that PDP of the samples before it within this many seconds (0: every word is
