@@ -472,9 +472,9 @@ pub enum BenchCommand {
         /// Feedback sizes `N`, comma-separated.
         #[arg(long, value_delimiter = ',', default_values_t = [40, 200])]
         samples: Vec<usize>,
-        /// SVI iterations of each GPLVM fit.
-        #[arg(long, default_value_t = 1500)]
-        iterations: usize,
+        /// SVI iterations of each GPLVM fit (default: the learner's `initial_iterations`).
+        #[arg(long)]
+        iterations: Option<usize>,
         /// Seeds per size (data and fits), comma-separated in the order of `--samples`, or one
         /// count for every size. Ten are too few: over blocks of ten seeds the GPLVM's ratio to
         /// ICM's error ranged 0.70–1.07 at N = 40 and 0.98–1.11 at N = 200.

@@ -1,6 +1,6 @@
 //! The sparse GP from latent space to the PDPs: `P` outputs sharing one ARD squared-exponential
-//! kernel, `M` inducing points `Z`, and whitened inducing variables `q(u_p) = N(m_p, S_p)`
-//! with `S_p = L_p L_pᵀ` (Hensman et al. 2013/2015).
+//! kernel (or each with its own lengthscales), `M` inducing points `Z`, and whitened inducing
+//! variables `q(u_p) = N(m_p, S_p)` with `S_p = L_p L_pᵀ` (Hensman et al. 2013/2015).
 //!
 //! With `Lz = chol(Kzz)` and `A = Lz⁻¹ Kzx`, the marginals of `q(f_p(x))` are
 //! `mean = Aᵀ m_p` and `var = k(x, x) − ‖A‖² + ‖L_pᵀ A‖²` (column norms), and
@@ -31,9 +31,13 @@ pub fn rbf(
     )
 }
 
-/// [`rbf`] of inputs already divided by the lengthscales, with the variance given.
+/// [`rbf`] of inputs already divided by the lengthscales, with the variance given; batched over
+/// leading dims (`[…, Na, Q]` and `[…, Nb, Q]` give `[…, Na, Nb]`).
 fn rbf_scaled(a: &Tensor, b: &Tensor, variance: &Tensor) -> candle_core::Result<Tensor> {
-    let diff = a.unsqueeze(1)?.broadcast_sub(&b.unsqueeze(0)?)?;
+    let rank = a.rank();
+    let diff = a
+        .unsqueeze(rank - 1)?
+        .broadcast_sub(&b.unsqueeze(rank - 2)?)?;
     let squared = diff.sqr()?.sum(D::Minus1)?;
     (squared * -0.5)?.exp()?.broadcast_mul(variance)
 }
@@ -49,7 +53,8 @@ pub struct Svgp {
     pub q_sqrt_raw: Var,
     /// Logs of their diagonals `[P, M]`.
     pub q_sqrt_log_diag: Var,
-    /// Log ARD lengthscales `[Q]`.
+    /// Log ARD lengthscales: `[Q]` shared by every output, or `[P, Q]`, a kernel per output
+    /// (then `Kzz` and its factor are `[P, M, M]`).
     pub log_lengthscales: Var,
     /// Log signal variance `[1]`.
     pub log_variance: Var,
@@ -106,7 +111,7 @@ struct Constants {
 /// once per ELBO.
 #[derive(Debug)]
 pub struct Factors {
-    /// `chol(Kzz + jitter I)`.
+    /// `chol(Kzz + jitter I)` (`[M, M]`, or `[P, M, M]` with a kernel per output).
     pub lz: Tensor,
     /// The whitened square roots `L_p` `[P, M, M]`.
     pub l: Tensor,
@@ -236,6 +241,22 @@ impl Svgp {
         Ok(self)
     }
 
+    /// Whether each output has its own lengthscales.
+    pub fn per_output_kernel(&self) -> bool {
+        self.log_lengthscales.rank() == 2
+    }
+
+    /// Gives each output its own ARD lengthscales, all starting at the shared ones.
+    ///
+    /// # Errors
+    /// On tensor failures.
+    pub fn with_lengthscale_per_output(mut self) -> candle_core::Result<Self> {
+        let shared = self.log_lengthscales.as_tensor().unsqueeze(0)?;
+        let per_output = shared.broadcast_as((self.outputs(), shared.dim(1)?))?;
+        self.log_lengthscales = Var::from_tensor(&per_output.contiguous()?)?;
+        Ok(self)
+    }
+
     /// Number of inducing points.
     pub fn inducing(&self) -> usize {
         self.q_mu.dims()[1]
@@ -252,10 +273,13 @@ impl Svgp {
     /// When `Kzz` is not positive definite.
     pub fn factors(&self) -> candle_core::Result<Factors> {
         let c = &self.constants;
-        let inverse_lengthscales = self.log_lengthscales.neg()?.exp()?;
+        let mut inverse_lengthscales = self.log_lengthscales.neg()?.exp()?;
+        if self.per_output_kernel() {
+            inverse_lengthscales = inverse_lengthscales.unsqueeze(1)?; // [P, 1, Q]
+        }
         let variance = self.log_variance.exp()?;
         let z_scaled = self.z.broadcast_mul(&inverse_lengthscales)?;
-        let kzz = (rbf_scaled(&z_scaled, &z_scaled, &variance)? + &c.jitter_eye)?;
+        let kzz = rbf_scaled(&z_scaled, &z_scaled, &variance)?.broadcast_add(&c.jitter_eye)?;
         let lz = cholesky(&kzz)?;
         let diag = self
             .q_sqrt_log_diag
@@ -287,19 +311,29 @@ impl Svgp {
     pub fn marginals_with(&self, f: &Factors, x: &Tensor) -> candle_core::Result<Marginals> {
         let (p, m) = (self.outputs(), self.inducing());
         let n = x.dim(0)?;
+        if self.per_output_kernel() {
+            let kzx = rbf_scaled(
+                &f.z_scaled,
+                &x.unsqueeze(0)?.broadcast_mul(&f.inverse_lengthscales)?,
+                &f.variance,
+            )?; // [P, M, N]
+            let a = solve_lower(&f.lz, &kzx)?;
+            let ones = self.constants.ones_row.unsqueeze(0)?; // [1, 1, M]
+            let mean = self.q_mu.unsqueeze(1)?.matmul(&a)?.squeeze(1)?;
+            let explained = ones
+                .broadcast_matmul(&f.l.transpose(1, 2)?.matmul(&a)?.sqr()?)?
+                .squeeze(1)?;
+            let reduction = ones.broadcast_matmul(&a.sqr()?)?.squeeze(1)?;
+            let var = explained.broadcast_add(&f.variance.broadcast_sub(&reduction)?)?;
+            return self.finish_marginals(mean, var, x);
+        }
         let kzx = rbf_scaled(
             &f.z_scaled,
             &x.broadcast_mul(&f.inverse_lengthscales)?,
             &f.variance,
         )?;
         let a = solve_lower(&f.lz, &kzx)?;
-        let mut mean = self.q_mu.matmul(&a)?;
-        if let Some(scales) = &self.log_output_scales {
-            mean = mean.broadcast_mul(&(scales.as_tensor() * 0.5)?.exp()?.unsqueeze(1)?)?;
-        }
-        if let Some(w) = &self.linear_mean {
-            mean = (mean + w.t()?.matmul(&x.t()?)?)?;
-        }
+        let mean = self.q_mu.matmul(&a)?;
         // ‖L_pᵀ a_n‖² for every p and n at once: Aᵀ [L_1 … L_P] is [N, P·M]; its squares summed
         // over each block of M columns (a contiguous reduction) are the explained variances.
         let blocks = f.l.permute((1, 0, 2))?.reshape((m, p * m))?;
@@ -313,6 +347,24 @@ impl Svgp {
         // Column sums as a product: a strided reduction is slow in candle.
         let reduction = self.constants.ones_row.matmul(&a.sqr()?)?;
         let var = explained.broadcast_add(&f.variance.unsqueeze(0)?.broadcast_sub(&reduction)?)?;
+        self.finish_marginals(mean, var, x)
+    }
+
+    /// Adds the output scales, the linear mean and its weights' spread to the GP's marginals
+    /// (`[P, N]` each) at `x` (`[N, Q]`).
+    fn finish_marginals(
+        &self,
+        mut mean: Tensor,
+        var: Tensor,
+        x: &Tensor,
+    ) -> candle_core::Result<Marginals> {
+        let (p, n) = (self.outputs(), x.dim(0)?);
+        if let Some(scales) = &self.log_output_scales {
+            mean = mean.broadcast_mul(&(scales.as_tensor() * 0.5)?.exp()?.unsqueeze(1)?)?;
+        }
+        if let Some(w) = &self.linear_mean {
+            mean = (mean + w.t()?.matmul(&x.t()?)?)?;
+        }
         let var = match &self.log_output_scales {
             Some(scales) => var.broadcast_mul(&scales.exp()?.unsqueeze(1)?)?,
             None => var,
@@ -383,6 +435,52 @@ mod tests {
             .unwrap()
             .with_linear_mean(w)
             .unwrap()
+    }
+
+    #[test]
+    fn a_kernel_per_output_matches_the_shared_one_until_its_lengthscales_part() {
+        let device = Device::Cpu;
+        let x = Tensor::from_vec(vec![0.3, -1.2, 2.0, 0.5, -0.7, 0.1], (3, 2), &device).unwrap();
+        let shared = layer();
+        shared
+            .q_sqrt_raw
+            .set(&Tensor::full(0.2, (2, 3, 3), &device).unwrap())
+            .unwrap();
+        let per_output = layer().with_lengthscale_per_output().unwrap();
+        per_output
+            .q_sqrt_raw
+            .set(shared.q_sqrt_raw.as_tensor())
+            .unwrap();
+        let values = |m: &Marginals| {
+            [&m.mean, &m.var].map(|t| t.flatten_all().unwrap().to_vec1::<f64>().unwrap())
+        };
+        let (a, b) = (
+            values(&shared.marginals(&x).unwrap()),
+            values(&per_output.marginals(&x).unwrap()),
+        );
+        for (a, b) in a.iter().flatten().zip(b.iter().flatten()) {
+            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        }
+        // Output 1's lengthscales changed: output 0 stays as it was, output 1 moves, and it is
+        // what a shared kernel with those lengthscales gives for that output.
+        let log_ls = vec![0.0, 0.0, 0.4, -0.3];
+        per_output
+            .log_lengthscales
+            .set(&Tensor::from_vec(log_ls, (2, 2), &device).unwrap())
+            .unwrap();
+        let moved = values(&per_output.marginals(&x).unwrap());
+        shared
+            .log_lengthscales
+            .set(&Tensor::from_vec(vec![0.4, -0.3], 2, &device).unwrap())
+            .unwrap();
+        let other = values(&shared.marginals(&x).unwrap());
+        for k in 0..2 {
+            for n in 0..3 {
+                assert!((moved[k][n] - a[k][n]).abs() < 1e-12);
+                assert!((moved[k][3 + n] - other[k][3 + n]).abs() < 1e-12);
+                assert!((moved[k][3 + n] - a[k][3 + n]).abs() > 1e-6);
+            }
+        }
     }
 
     #[test]

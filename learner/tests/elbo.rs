@@ -41,11 +41,29 @@ fn tiny_samples() -> Vec<Sample> {
 
 #[test]
 fn the_elbo_of_a_tiny_problem_equals_a_dense_written_out_computation() {
+    assert_tiny_elbo_is_dense(GplvmConfig::default());
+}
+
+/// With a kernel per PDP, each PDP's GP has its own lengthscales in the dense computation, and
+/// their hyperprior is a Gaussian on the log lengthscales around their mean, counted in the
+/// KL terms.
+#[test]
+fn with_a_kernel_per_pdp_the_elbo_equals_the_dense_computation_and_its_hyperprior() {
+    for spread in [0.0, 0.3] {
+        assert_tiny_elbo_is_dense(GplvmConfig {
+            lengthscale_per_pdp: true,
+            lengthscale_spread: spread,
+            ..GplvmConfig::default()
+        });
+    }
+}
+
+fn assert_tiny_elbo_is_dense(base: GplvmConfig) {
     let space = PdpSpace::unbounded(2, 10.0);
     let config = GplvmConfig {
         latent_dims: 1,
         inducing: 2,
-        ..GplvmConfig::default()
+        ..base
     };
     let mut sut = Gplvm::new(&space, &tiny_samples(), config.clone()).unwrap();
     // Non-trivial parameters everywhere.
@@ -57,7 +75,11 @@ fn the_elbo_of_a_tiny_problem_equals_a_dense_written_out_computation() {
     p.q_mu = vec![0.2, -0.1, 0.4, 0.7];
     p.q_sqrt_raw = vec![0.0, 0.0, 0.3, 0.0, 0.0, 0.0, -0.2, 0.0];
     p.q_sqrt_log_diag = vec![-0.3, -0.6, -0.1, -0.9];
-    p.log_lengthscales = vec![(0.9f64).ln()];
+    p.log_lengthscales = if config.lengthscale_per_pdp {
+        vec![(0.9f64).ln(), (1.7f64).ln()]
+    } else {
+        vec![(0.9f64).ln()]
+    };
     p.log_variance = (1.3f64).ln();
     p.log_noise = vec![(0.05f64).ln(), (0.2f64).ln()];
     sut.set_params(&p).unwrap();
@@ -70,25 +92,28 @@ fn the_elbo_of_a_tiny_problem_equals_a_dense_written_out_computation() {
     let x: Vec<f64> = (0..n)
         .map(|i| p.mu[i] + (0.5 * p.log_s[i]).exp() * eps[i])
         .collect();
-    let kzz = DMatrix::from_fn(m, m, |r, c| {
-        se(
-            &p.z[r..=r],
-            &p.z[c..=c],
-            &p.log_lengthscales,
-            p.log_variance,
-        ) + if r == c { config.jitter } else { 0.0 }
-    });
-    let lz = kzz.cholesky().unwrap().l();
+    let log_ls = |d: usize| {
+        if config.lengthscale_per_pdp {
+            &p.log_lengthscales[d * q..(d + 1) * q]
+        } else {
+            &p.log_lengthscales[..]
+        }
+    };
     let mut expected_ll = 0.0;
     for i in 0..n {
-        let kzx = DVector::from_fn(m, |r, _| {
-            se(&p.z[r..=r], &x[i..=i], &p.log_lengthscales, p.log_variance)
-        });
-        let a = lz.solve_lower_triangular(&kzx).unwrap();
         for d in 0..dims {
             if data.mask[i * dims + d] == 0.0 {
                 continue;
             }
+            let kzz = DMatrix::from_fn(m, m, |r, c| {
+                se(&p.z[r..=r], &p.z[c..=c], log_ls(d), p.log_variance)
+                    + if r == c { config.jitter } else { 0.0 }
+            });
+            let lz = kzz.cholesky().unwrap().l();
+            let kzx = DVector::from_fn(m, |r, _| {
+                se(&p.z[r..=r], &x[i..=i], log_ls(d), p.log_variance)
+            });
+            let a = lz.solve_lower_triangular(&kzx).unwrap();
             let m_d = DVector::from_column_slice(&p.q_mu[d * m..(d + 1) * m]);
             let l_d = lower(
                 &p.q_sqrt_raw[d * m * m..(d + 1) * m * m],
@@ -112,6 +137,14 @@ fn the_elbo_of_a_tiny_problem_equals_a_dense_written_out_computation() {
         );
         let s = &l_d * l_d.transpose();
         kl_u += 0.5 * (s.trace() + m_d.norm_squared() - m as f64 - s.determinant().ln());
+    }
+    if config.lengthscale_per_pdp && config.lengthscale_spread > 0.0 {
+        let mean = p.log_lengthscales.iter().sum::<f64>() / dims as f64;
+        kl_u += p
+            .log_lengthscales
+            .iter()
+            .map(|v| (v - mean).powi(2) / (2.0 * config.lengthscale_spread.powi(2)))
+            .sum::<f64>();
     }
     let kt = DMatrix::from_fn(n, n, |r, c| {
         se(

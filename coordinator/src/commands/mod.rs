@@ -76,7 +76,7 @@ pub fn dispatch(
         }) => bench::learner(
             config,
             &samples,
-            iterations,
+            iterations.unwrap_or(config.learner.initial_iterations),
             &seeds,
             first_seed,
             dir.as_deref(),

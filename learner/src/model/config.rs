@@ -57,6 +57,17 @@ pub struct GplvmConfig {
     /// vary little gets a small amplitude and its reference answers the user's directions more
     /// slowly.
     pub signal_per_pdp: bool,
+    /// Whether each PDP's latent → PDP GP has its own ARD lengthscales (else one set for all):
+    /// a PDP that follows the latents nonlinearly (the synthetic task's product term) can then
+    /// bend where the others stay nearly linear. Off: see `lengthscale_spread`.
+    pub lengthscale_per_pdp: bool,
+    /// With a lengthscale per PDP, the standard deviation of a normal prior on each PDP's log
+    /// lengthscales around their mean over the PDPs (0: none): a PDP named a few times keeps
+    /// the others' lengthscales unless its data pull it away. Without it a PDP named 8 times
+    /// at N = 40 fitted its own and its error doubled (synthetic task, seeds 100–109: 1.24× ICM
+    /// with a lengthscale per PDP, 1.35× with a signal per PDP too); with 0.3 and a signal per
+    /// PDP 0.93× (0.1: 1.05×, 1.0: 1.14×). The README's GPLVM bench section has the rest.
+    pub lengthscale_spread: f64,
     /// A user's newer word supersedes an older one: a sample's target on a PDP masks out the
     /// targets on that PDP of the samples before it within this many seconds (0: every word is
     /// kept). Without it, directions taken relative to the reference flown average with the
@@ -124,6 +135,8 @@ impl Default for GplvmConfig {
             linear_prior_variance: 0.0,
             latent_lengthscale: 3.0,
             signal_per_pdp: false,
+            lengthscale_per_pdp: false,
+            lengthscale_spread: 0.0,
             supersede_window: 0.5,
             latent_inducing: 0,
             private_inducing: 0,
@@ -156,6 +169,7 @@ impl GplvmConfig {
             latent_lengthscale: 1.0,
             learning_rate: 0.01,
             signal_per_pdp: false,
+            lengthscale_per_pdp: false,
             restarts: Vec::new(),
             ..self.clone()
         }
@@ -193,6 +207,7 @@ impl GplvmConfig {
             setting::positive("restarts", value)?;
         }
         setting::non_negative("ensemble_within", self.ensemble_within)?;
+        setting::non_negative("lengthscale_spread", self.lengthscale_spread)?;
         setting::non_negative("supersede_window", self.supersede_window)?;
         setting::non_negative("linear_prior_variance", self.linear_prior_variance)?;
         setting::fraction(

@@ -152,6 +152,9 @@ impl Gplvm {
                 svgp.with_output_scales(&Tensor::full(config.signal_variance, dims, &device)?)?;
             svgp.log_variance = Var::from_tensor(&Tensor::zeros(1, DType::F64, &device)?)?;
         }
+        if config.lengthscale_per_pdp {
+            svgp = svgp.with_lengthscale_per_output()?;
+        }
         if config.linear_mean {
             svgp = svgp.with_linear_mean(Tensor::from_vec(linear, (q, dims), &device)?)?;
         }

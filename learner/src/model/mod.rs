@@ -73,7 +73,8 @@ pub struct SafetyTerm {
 pub struct ElboTerms {
     /// Scaled expected log-likelihood of the observed entries.
     pub expected_log_likelihood: f64,
-    /// `KL(q(U) ‖ p(U))`.
+    /// `KL(q(U) ‖ p(U))`, with a kernel per PDP plus the negative log hyperprior of its
+    /// lengthscales (without its constant).
     pub kl_inducing: f64,
     /// `KL(q(X) ‖ p(X))`.
     pub kl_latent: f64,
@@ -110,7 +111,7 @@ pub struct GplvmParams {
     pub q_sqrt_raw: Vec<f64>,
     /// Logs of their diagonals `[D, M]`.
     pub q_sqrt_log_diag: Vec<f64>,
-    /// Log ARD lengthscales `[Q]`.
+    /// Log ARD lengthscales `[Q]`, or `[D, Q]` with a kernel per PDP.
     pub log_lengthscales: Vec<f64>,
     /// Log signal variance.
     pub log_variance: f64,
