@@ -68,6 +68,9 @@ pub struct Svgp {
     /// Log variances `[P]` scaling each output's GP part (its mean by the square root), if
     /// each output has its own: a PDP the latent explains linearly needs none of it.
     pub log_output_scales: Option<Var>,
+    /// With a kernel per output, the standard deviation of a normal prior on each output's log
+    /// lengthscales around their mean over the outputs (none: no prior).
+    pub lengthscale_spread: Option<f64>,
     /// Added to `Kzz`'s diagonal.
     pub jitter: f64,
     constants: Constants,
@@ -174,6 +177,7 @@ impl Svgp {
             linear_mean: None,
             linear_posterior: None,
             log_output_scales: None,
+            lengthscale_spread: None,
             jitter,
             constants,
         })
@@ -246,14 +250,17 @@ impl Svgp {
         self.log_lengthscales.rank() == 2
     }
 
-    /// Gives each output its own ARD lengthscales, all starting at the shared ones.
+    /// Gives each output its own ARD lengthscales, all starting at the shared ones, with a
+    /// normal prior of standard deviation `spread` on their logs around the mean over the
+    /// outputs (none or 0: no prior), counted in [`Self::kl_with`].
     ///
     /// # Errors
     /// On tensor failures.
-    pub fn with_lengthscale_per_output(mut self) -> candle_core::Result<Self> {
+    pub fn with_lengthscale_per_output(mut self, spread: Option<f64>) -> candle_core::Result<Self> {
         let shared = self.log_lengthscales.as_tensor().unsqueeze(0)?;
         let per_output = shared.broadcast_as((self.outputs(), shared.dim(1)?))?;
         self.log_lengthscales = Var::from_tensor(&per_output.contiguous()?)?;
+        self.lengthscale_spread = spread.filter(|s| *s > 0.0);
         Ok(self)
     }
 
@@ -383,7 +390,8 @@ impl Svgp {
         Ok(Marginals { mean, var })
     }
 
-    /// `KL(q(u) ‖ p(u))`, summed over outputs.
+    /// `KL(q(u) ‖ p(u))`, summed over outputs (plus the KL of the linear weights and the
+    /// lengthscales' negative log prior, without its constant, where the layer has them).
     ///
     /// # Errors
     /// On tensor failures.
@@ -400,7 +408,13 @@ impl Svgp {
         let trace = f.l.sqr()?.sum_all()?;
         let mahalanobis = self.q_mu.sqr()?.sum_all()?;
         let log_det = (self.q_sqrt_log_diag.sum_all()? * 2.0)?;
-        let kl = ((trace + mahalanobis)? - log_det)?.affine(0.5, -0.5 * (p * m) as f64)?;
+        let mut kl = ((trace + mahalanobis)? - log_det)?.affine(0.5, -0.5 * (p * m) as f64)?;
+        if let Some(spread) = self.lengthscale_spread {
+            // −log N(log ℓ_pq; mean_p log ℓ_pq, s²) up to its constant.
+            let log_ls = self.log_lengthscales.as_tensor();
+            let deviation = log_ls.broadcast_sub(&log_ls.mean_keepdim(0)?)?;
+            kl = (kl + (deviation.sqr()?.sum_all()? / (2.0 * spread * spread))?)?;
+        }
         match (&self.linear_posterior, &self.linear_mean) {
             (Some(posterior), Some(w)) => {
                 // KL(N(w_p, L_p L_pᵀ) ‖ N(0, α I)), summed over p.
@@ -446,7 +460,7 @@ mod tests {
             .q_sqrt_raw
             .set(&Tensor::full(0.2, (2, 3, 3), &device).unwrap())
             .unwrap();
-        let per_output = layer().with_lengthscale_per_output().unwrap();
+        let per_output = layer().with_lengthscale_per_output(None).unwrap();
         per_output
             .q_sqrt_raw
             .set(shared.q_sqrt_raw.as_tensor())

@@ -271,15 +271,7 @@ impl Gplvm {
             .broadcast_sub(&(self.log_noise.unsqueeze(1)? * 0.5)?)?
             .affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?;
         let log_lik = ((log_lik * mask_b)?.sum_all()? * (n as f64 / b as f64 / j as f64))?;
-        let mut kl_u = (self.svgp.kl_with(&factors)? + kl_private)?;
-        if self.svgp.per_output_kernel() && self.config.lengthscale_spread > 0.0 {
-            // −log N(log ℓ_dq; mean_d log ℓ_dq, s²) up to a constant: a hyperprior, counted
-            // with the KL terms.
-            let log_ls = self.svgp.log_lengthscales.as_tensor();
-            let spread = log_ls.broadcast_sub(&log_ls.mean_keepdim(0)?)?;
-            let s2 = self.config.lengthscale_spread.powi(2);
-            kl_u = (kl_u + (spread.sqr()?.sum_all()? / (2.0 * s2))?)?;
-        }
+        let kl_u = (self.svgp.kl_with(&factors)? + kl_private)?;
         let (kl_x, l_time) = match &self.layer {
             Some(layer) => (layer.kl()?, self.prior_factor()?.l.clone()),
             None => self.kl_latent(refresh)?,

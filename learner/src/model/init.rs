@@ -153,7 +153,7 @@ impl Gplvm {
             svgp.log_variance = Var::from_tensor(&Tensor::zeros(1, DType::F64, &device)?)?;
         }
         if config.lengthscale_per_pdp {
-            svgp = svgp.with_lengthscale_per_output()?;
+            svgp = svgp.with_lengthscale_per_output(Some(config.lengthscale_spread))?;
         }
         if config.linear_mean {
             svgp = svgp.with_linear_mean(Tensor::from_vec(linear, (q, dims), &device)?)?;
