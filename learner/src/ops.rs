@@ -1,5 +1,6 @@
 //! The two linear-algebra operations candle lacks, as custom ops: a Cholesky factorisation and a
-//! lower-triangular solve, each with its analytic backward pass.
+//! lower-triangular solve, each with its analytic backward pass; and a kernel's squared
+//! distances, which candle can build only through a broadcast difference per input dimension.
 //!
 //! With whitened inducing variables these are the only matrix decompositions the ELBO needs.
 //! Forward and backward passes both run in nalgebra on contiguous f64 data (the backward
@@ -13,8 +14,13 @@
 //! * [`solve_lower`] / [`solve_lower_transposed`]: `X = L⁻¹B` / `X = L⁻ᵀB`. Backward of
 //!   `X = L⁻¹B`: `B̄ = L⁻ᵀ X̄`, `L̄ = −tril(B̄ Xᵀ)`; of `X = L⁻ᵀB`: `B̄ = L⁻¹ X̄`,
 //!   `L̄ = −tril(X B̄ᵀ)`.
+//! * [`squared_distances`]: `D_mn = ‖a_m − b_n‖²`. Backward: `ā_m = 2 Σ_n D̄_mn (a_m − b_n)`,
+//!   `b̄_n = 2 Σ_m D̄_mn (b_n − a_m)`.
 //!
 //! Inputs may carry leading batch dimensions: `[.., n, n]` for `L`/`A`, `[.., n, k]` for `B`.
+//! A batch of solves (a kernel per output) runs row-major substitutions, a row of `B` at a time;
+//! one system keeps nalgebra's column-at-a-time solve, which the recorded figures of the
+//! shared-kernel model were produced with (the two agree to rounding).
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor};
 use nalgebra::DMatrix;
@@ -106,6 +112,19 @@ impl CustomOp1 for Cholesky {
         let (batch, n, _) = batch_dims(&dims, "cholesky backward")?;
         let l_data = host(l)?;
         let g_data = host(grad_l)?;
+        if batch > 1 {
+            let mut out = vec![0.0; l_data.len()];
+            for b in 0..batch {
+                let range = b * n * n..(b + 1) * n * n;
+                cholesky_backward(
+                    &l_data[range.clone()],
+                    &g_data[range.clone()],
+                    &mut out[range],
+                    n,
+                )?;
+            }
+            return Ok(Some(Tensor::from_vec(out, dims, l.device())?));
+        }
         let mut out = Vec::with_capacity(l_data.len());
         for b in 0..batch {
             let l = matrix(&l_data[b * n * n..(b + 1) * n * n], n, n);
@@ -158,6 +177,24 @@ impl CustomOp2 for SolveLower {
                 "{name}: shapes {l_dims:?} and {b_dims:?} do not match"
             )));
         }
+        if batch > 1 {
+            let mut out = b_data.to_vec();
+            for b in 0..batch {
+                let l = &l_data[b * n * n..(b + 1) * n * n];
+                let x = &mut out[b * n * k..(b + 1) * n * k];
+                let solved = if self.transposed {
+                    substitute_transposed(l, x, n, k)
+                } else {
+                    substitute(l, x, n, k)
+                };
+                if !solved {
+                    return Err(op_error(format!(
+                        "{name}: matrix {b} of {batch} is singular"
+                    )));
+                }
+            }
+            return Ok((CpuStorage::F64(out), Shape::from_dims(&b_dims)));
+        }
         let mut out = Vec::with_capacity(b_data.len());
         for b in 0..batch {
             let l = matrix(&l_data[b * n * n..(b + 1) * n * n], n, n);
@@ -189,6 +226,13 @@ impl CustomOp2 for SolveLower {
         let (batch, n, _) = batch_dims(&l_dims, "solve backward")?;
         let (_, _, k) = batch_dims(&x_dims, "solve backward")?;
         let (l_data, x_data, g_data) = (host(l)?, host(x)?, host(grad_x)?);
+        if batch > 1 {
+            let (grad_l, grad_b) = self.batched_bwd(&l_data, &x_data, g_data, (batch, n, k))?;
+            return Ok((
+                Some(Tensor::from_vec(grad_l, l_dims, l.device())?),
+                Some(Tensor::from_vec(grad_b, x_dims, l.device())?),
+            ));
+        }
         let mut grad_l = Vec::with_capacity(l_data.len());
         let mut grad_b = Vec::with_capacity(x_data.len());
         for b in 0..batch {
@@ -213,6 +257,234 @@ impl CustomOp2 for SolveLower {
         Ok((
             Some(Tensor::from_vec(grad_l, l_dims, l.device())?),
             Some(Tensor::from_vec(grad_b, x_dims, l.device())?),
+        ))
+    }
+}
+
+impl SolveLower {
+    /// The backward pass on row-major data for a batch of systems: `(L̄, B̄)`.
+    fn batched_bwd(
+        &self,
+        l_data: &[f64],
+        x_data: &[f64],
+        mut g_data: Vec<f64>,
+        (batch, n, k): (usize, usize, usize),
+    ) -> candle_core::Result<(Vec<f64>, Vec<f64>)> {
+        let mut grad_l = vec![0.0; l_data.len()];
+        for b in 0..batch {
+            let l = &l_data[b * n * n..(b + 1) * n * n];
+            let x = &x_data[b * n * k..(b + 1) * n * k];
+            let gb = &mut g_data[b * n * k..(b + 1) * n * k];
+            // X = L⁻¹B: B̄ = L⁻ᵀ X̄, L̄ = −tril(B̄ Xᵀ); X = L⁻ᵀB: B̄ = L⁻¹ X̄, L̄ = −tril(X B̄ᵀ).
+            let solved = if self.transposed {
+                substitute(l, gb, n, k)
+            } else {
+                substitute_transposed(l, gb, n, k)
+            };
+            if !solved {
+                return Err(op_error("solve backward: singular factor".into()));
+            }
+            let (left, right): (&[f64], &[f64]) = if self.transposed { (x, gb) } else { (gb, x) };
+            let out = &mut grad_l[b * n * n..(b + 1) * n * n];
+            for r in 0..n {
+                let row = &left[r * k..(r + 1) * k];
+                for c in 0..=r {
+                    let other = &right[c * k..(c + 1) * k];
+                    out[r * n + c] = -dot(row, other);
+                }
+            }
+        }
+        Ok((grad_l, g_data))
+    }
+}
+
+/// [`Cholesky`]'s backward pass for one row-major `n × n` factor `l` and its gradient `g`,
+/// written into `out`: `sym(L⁻ᵀ Φ(Lᵀ tril(L̄)) L⁻¹)`.
+fn cholesky_backward(l: &[f64], g: &[f64], out: &mut [f64], n: usize) -> candle_core::Result<()> {
+    // P = Lᵀ tril(L̄): row i of P gathers L[k, i] · row k of tril(L̄), k ≥ i.
+    let mut p = vec![0.0; n * n];
+    for k in 0..n {
+        let g_row = &g[k * n..k * n + k + 1];
+        for i in 0..=k {
+            let factor = l[k * n + i];
+            for (y, x) in p[i * n..i * n + k + 1].iter_mut().zip(g_row) {
+                *y += factor * x;
+            }
+        }
+    }
+    // Φ: the lower triangle with its diagonal halved.
+    for i in 0..n {
+        p[i * n + i] *= 0.5;
+        p[i * n + i + 1..(i + 1) * n].fill(0.0);
+    }
+    // X = L⁻ᵀ (L⁻ᵀ P)ᵀ is the transpose of L⁻ᵀ P L⁻¹, whose symmetric part is the gradient.
+    if !substitute_transposed(l, &mut p, n, n) {
+        return Err(op_error("cholesky backward: singular factor".into()));
+    }
+    let mut x: Vec<f64> = (0..n * n).map(|i| p[(i % n) * n + i / n]).collect();
+    if !substitute_transposed(l, &mut x, n, n) {
+        return Err(op_error("cholesky backward: singular factor".into()));
+    }
+    for r in 0..n {
+        for c in 0..n {
+            out[r * n + c] = 0.5 * (x[r * n + c] + x[c * n + r]);
+        }
+    }
+    Ok(())
+}
+
+/// `Σ_t a_t b_t` with four running sums (so it vectorises).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut lanes = [0.0; 4];
+    let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = a4
+        .remainder()
+        .iter()
+        .zip(b4.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in a4.zip(b4) {
+        for k in 0..4 {
+            lanes[k] += x[k] * y[k];
+        }
+    }
+    (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail
+}
+
+/// `B ← L⁻¹ B` in place for a lower-triangular `L` (`n × n`) and `B` (`n × k`), both
+/// row-major: forward substitution one row of `B` at a time (contiguous, so it vectorises,
+/// unlike nalgebra's column-at-a-time solve on row-major data converted to column-major).
+/// False for a zero on the diagonal.
+fn substitute(l: &[f64], b: &mut [f64], n: usize, k: usize) -> bool {
+    for i in 0..n {
+        let (done, rest) = b.split_at_mut(i * k);
+        let row = &mut rest[..k];
+        for j in 0..i {
+            let factor = l[i * n + j];
+            for (y, x) in row.iter_mut().zip(&done[j * k..(j + 1) * k]) {
+                *y -= factor * x;
+            }
+        }
+        let diag = l[i * n + i];
+        if diag == 0.0 {
+            return false;
+        }
+        row.iter_mut().for_each(|y| *y /= diag);
+    }
+    true
+}
+
+/// `B ← L⁻ᵀ B` in place, as [`substitute`] (back substitution with `Lᵀ`).
+fn substitute_transposed(l: &[f64], b: &mut [f64], n: usize, k: usize) -> bool {
+    for i in (0..n).rev() {
+        let (head, done) = b.split_at_mut((i + 1) * k);
+        let row = &mut head[i * k..];
+        for j in i + 1..n {
+            let factor = l[j * n + i];
+            for (y, x) in row.iter_mut().zip(&done[(j - i - 1) * k..(j - i) * k]) {
+                *y -= factor * x;
+            }
+        }
+        let diag = l[i * n + i];
+        if diag == 0.0 {
+            return false;
+        }
+        row.iter_mut().for_each(|y| *y /= diag);
+    }
+    true
+}
+
+/// `D[b, m, n] = ‖A[b, m] − B[b, n]‖²` for `A` `[.., M, Q]` and `B` `[.., N, Q]` (the same
+/// batch dims): a kernel's squared distances without the `[.., M, N, Q]` differences that
+/// broadcasting would build (and reduce again in the backward pass).
+#[derive(Debug, Clone, Copy)]
+struct SquaredDistances;
+
+/// Splits two operands' dims into (batch count, rows of `A`, rows of `B`, columns).
+fn distance_dims(
+    a: &[usize],
+    b: &[usize],
+    op: &str,
+) -> candle_core::Result<(usize, usize, usize, usize)> {
+    let (batch, m, q) = batch_dims(a, op)?;
+    let (batch_b, n, q_b) = batch_dims(b, op)?;
+    if batch != batch_b || q != q_b || a[..a.len() - 2] != b[..b.len() - 2] {
+        return Err(op_error(format!(
+            "{op}: shapes {a:?} and {b:?} do not match"
+        )));
+    }
+    Ok((batch, m, n, q))
+}
+
+impl CustomOp2 for SquaredDistances {
+    fn name(&self) -> &'static str {
+        "squared_distances"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let name = self.name();
+        let (a, a_dims) = contiguous_f64(s1, l1, name)?;
+        let (b, b_dims) = contiguous_f64(s2, l2, name)?;
+        let (batch, m, n, q) = distance_dims(&a_dims, &b_dims, name)?;
+        let mut out = Vec::with_capacity(batch * m * n);
+        for k in 0..batch {
+            let (a, b) = (
+                &a[k * m * q..(k + 1) * m * q],
+                &b[k * n * q..(k + 1) * n * q],
+            );
+            for row in a.chunks_exact(q) {
+                for other in b.chunks_exact(q) {
+                    out.push(
+                        row.iter()
+                            .zip(other)
+                            .fold(0.0, |s, (x, y)| s + (x - y) * (x - y)),
+                    );
+                }
+            }
+        }
+        let mut dims = a_dims[..a_dims.len() - 1].to_vec();
+        dims.push(n);
+        Ok((CpuStorage::F64(out), Shape::from_dims(&dims)))
+    }
+
+    fn bwd(
+        &self,
+        a: &Tensor,
+        b: &Tensor,
+        _d: &Tensor,
+        grad_d: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        // ∂/∂A[m] = 2 Σ_n G[m, n] (A[m] − B[n]); ∂/∂B[n] = 2 Σ_m G[m, n] (B[n] − A[m]).
+        let (batch, m, n, q) = distance_dims(a.dims(), b.dims(), "squared_distances backward")?;
+        let (a_data, b_data, g) = (host(a)?, host(b)?, host(grad_d)?);
+        let mut grad_a = vec![0.0; a_data.len()];
+        let mut grad_b = vec![0.0; b_data.len()];
+        for k in 0..batch {
+            let a = &a_data[k * m * q..(k + 1) * m * q];
+            let b = &b_data[k * n * q..(k + 1) * n * q];
+            let g = &g[k * m * n..(k + 1) * m * n];
+            let ga = &mut grad_a[k * m * q..(k + 1) * m * q];
+            let gb = &mut grad_b[k * n * q..(k + 1) * n * q];
+            for i in 0..m {
+                for j in 0..n {
+                    let w = 2.0 * g[i * n + j];
+                    for c in 0..q {
+                        let d = w * (a[i * q + c] - b[j * q + c]);
+                        ga[i * q + c] += d;
+                        gb[j * q + c] -= d;
+                    }
+                }
+            }
+        }
+        Ok((
+            Some(Tensor::from_vec(grad_a, a.shape(), a.device())?),
+            Some(Tensor::from_vec(grad_b, b.shape(), b.device())?),
         ))
     }
 }
@@ -257,10 +529,20 @@ pub fn solve_lower_transposed(l: &Tensor, b: &Tensor) -> candle_core::Result<Ten
         .apply_op2(&b.contiguous()?, SolveLower { transposed: true })
 }
 
+/// Squared Euclidean distances `[.., M, N]` between the rows of `a` (`[.., M, Q]`) and `b`
+/// (`[.., N, Q]`), with the same batch dims.
+///
+/// # Errors
+/// On mismatched shapes or data that is not f64.
+pub fn squared_distances(a: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    a.contiguous()?
+        .apply_op2(&b.contiguous()?, SquaredDistances)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::{Device, Var};
+    use candle_core::{DType, Device, Var};
 
     fn tensor(rows: usize, cols: usize, data: &[f64]) -> Tensor {
         Tensor::from_slice(data, (rows, cols), &Device::Cpu).unwrap()
@@ -438,6 +720,134 @@ mod tests {
     }
 
     #[test]
+    fn squared_distances_and_their_gradients_match_the_broadcast_form() {
+        let (batch, m, n, q) = (2, 3, 4, 2);
+        let a: Vec<f64> = (0..batch * m * q)
+            .map(|i| (i as f64 * 0.91).sin())
+            .collect();
+        let b: Vec<f64> = (0..batch * n * q)
+            .map(|i| (i as f64 * 0.53).cos())
+            .collect();
+        let at = Tensor::from_vec(a.clone(), (batch, m, q), &Device::Cpu).unwrap();
+        let bt = Tensor::from_vec(b.clone(), (batch, n, q), &Device::Cpu).unwrap();
+        let broadcast = |a: &Tensor, b: &Tensor| {
+            let diff = a
+                .unsqueeze(2)
+                .unwrap()
+                .broadcast_sub(&b.unsqueeze(1).unwrap())
+                .unwrap();
+            diff.sqr().unwrap().sum(3).unwrap()
+        };
+        assert_eq!(
+            to_vec(&squared_distances(&at, &bt).unwrap()),
+            to_vec(&broadcast(&at, &bt))
+        );
+        let av = Var::from_tensor(&at).unwrap();
+        let bv = Var::from_tensor(&bt).unwrap();
+        let grads = loss(&squared_distances(av.as_tensor(), bv.as_tensor()).unwrap())
+            .backward()
+            .unwrap();
+        let reference = loss(&broadcast(av.as_tensor(), bv.as_tensor()))
+            .backward()
+            .unwrap();
+        for var in [&av, &bv] {
+            let ours = to_vec(grads.get(var.as_tensor()).unwrap());
+            let theirs = to_vec(reference.get(var.as_tensor()).unwrap());
+            for (x, y) in ours.iter().zip(&theirs) {
+                assert!((x - y).abs() < 1e-12, "{x} vs {y}");
+            }
+        }
+        // One operand twice (a kernel's Kzz): both gradients land on it.
+        let grads = loss(&squared_distances(av.as_tensor(), av.as_tensor()).unwrap())
+            .backward()
+            .unwrap();
+        let reference = loss(&broadcast(av.as_tensor(), av.as_tensor()))
+            .backward()
+            .unwrap();
+        let ours = to_vec(grads.get(av.as_tensor()).unwrap());
+        let theirs = to_vec(reference.get(av.as_tensor()).unwrap());
+        for (x, y) in ours.iter().zip(&theirs) {
+            assert!((x - y).abs() < 1e-12, "{x} vs {y}");
+        }
+        let mismatched = Tensor::zeros((batch, n, q + 1), DType::F64, &Device::Cpu).unwrap();
+        let message = squared_distances(&at, &mismatched).unwrap_err().to_string();
+        assert!(message.contains("do not match"), "{message}");
+    }
+
+    #[test]
+    fn batched_solves_and_their_gradients_match_one_at_a_time() {
+        // A batch runs row-major substitutions, one system nalgebra's solves.
+        let (n, k) = (5, 7);
+        let factors = [
+            lower_factor(n),
+            to_vec(&cholesky(&tensor(n, n, &spd(n, 5.0))).unwrap()),
+        ];
+        let rhs: Vec<Vec<f64>> = (0..2)
+            .map(|b| {
+                (0..n * k)
+                    .map(|i| ((i + 31 * b) as f64 * 0.29).sin())
+                    .collect()
+            })
+            .collect();
+        for transposed in [false, true] {
+            let solve = |l: &Tensor, b: &Tensor| {
+                if transposed {
+                    solve_lower_transposed(l, b)
+                } else {
+                    solve_lower(l, b)
+                }
+                .unwrap()
+            };
+            let lv = Var::from_tensor(
+                &Tensor::from_vec(factors.concat(), (2, n, n), &Device::Cpu).unwrap(),
+            )
+            .unwrap();
+            let bv =
+                Var::from_tensor(&Tensor::from_vec(rhs.concat(), (2, n, k), &Device::Cpu).unwrap())
+                    .unwrap();
+            let x = solve(lv.as_tensor(), bv.as_tensor());
+            let w = Tensor::from_vec(weights(2 * n * k), (2, n, k), &Device::Cpu).unwrap();
+            let grads = (&x * &w).unwrap().sum_all().unwrap().backward().unwrap();
+            let (x, grad_l, grad_b) = (
+                to_vec(&x),
+                to_vec(grads.get(lv.as_tensor()).unwrap()),
+                to_vec(grads.get(bv.as_tensor()).unwrap()),
+            );
+            for b in 0..2 {
+                let l1 = Var::from_tensor(&tensor(n, n, &factors[b])).unwrap();
+                let b1 = Var::from_tensor(&tensor(n, k, &rhs[b])).unwrap();
+                let x1 = solve(l1.as_tensor(), b1.as_tensor());
+                let w1 = w.get(b).unwrap();
+                let g1 = (&x1 * &w1).unwrap().sum_all().unwrap().backward().unwrap();
+                let pairs = [
+                    (&x[b * n * k..(b + 1) * n * k], to_vec(&x1)),
+                    (
+                        &grad_l[b * n * n..(b + 1) * n * n],
+                        to_vec(g1.get(l1.as_tensor()).unwrap()),
+                    ),
+                    (
+                        &grad_b[b * n * k..(b + 1) * n * k],
+                        to_vec(g1.get(b1.as_tensor()).unwrap()),
+                    ),
+                ];
+                for (batched, single) in pairs {
+                    for (p, q) in batched.iter().zip(&single) {
+                        assert!((p - q).abs() < 1e-12, "transposed {transposed}: {p} vs {q}");
+                    }
+                }
+            }
+        }
+        let singular = Tensor::zeros((2, n, n), DType::F64, &Device::Cpu).unwrap();
+        let b = Tensor::ones((2, n, k), DType::F64, &Device::Cpu).unwrap();
+        assert!(
+            solve_lower(&singular, &b)
+                .unwrap_err()
+                .to_string()
+                .contains("singular")
+        );
+    }
+
+    #[test]
     fn batched_factorisations_match_one_at_a_time() {
         let n = 3;
         let a0 = spd(n, 3.0);
@@ -453,5 +863,31 @@ mod tests {
             &l[n * n..],
             &to_vec(&cholesky(&tensor(n, n, &a1)).unwrap())[..]
         );
+        // The batched backward pass (row-major) agrees with one matrix's (nalgebra's).
+        let n = 6;
+        let (a0, a1) = (spd(n, 6.0), spd(n, 7.0));
+        let var = Var::from_tensor(
+            &Tensor::from_vec([a0.clone(), a1.clone()].concat(), (2, n, n), &Device::Cpu).unwrap(),
+        )
+        .unwrap();
+        let grads = loss(&cholesky(var.as_tensor()).unwrap())
+            .backward()
+            .unwrap();
+        let batched = to_vec(grads.get(var.as_tensor()).unwrap());
+        let w = weights(2 * n * n);
+        for (b, a) in [a0, a1].iter().enumerate() {
+            let single = Var::from_tensor(&tensor(n, n, a)).unwrap();
+            let wb = tensor(n, n, &w[b * n * n..(b + 1) * n * n]);
+            let g = (cholesky(single.as_tensor()).unwrap() * wb)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let single = to_vec(g.get(single.as_tensor()).unwrap());
+            for (p, q) in batched[b * n * n..(b + 1) * n * n].iter().zip(&single) {
+                assert!((p - q).abs() < 1e-12, "{p} vs {q}");
+            }
+        }
     }
 }

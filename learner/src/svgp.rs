@@ -11,7 +11,7 @@
 
 use candle_core::{D, DType, Tensor, Var};
 
-use crate::ops::{cholesky, solve_lower};
+use crate::ops::{cholesky, solve_lower, squared_distances};
 
 /// `σ² exp(−½ Σ_q (a_q − b_q)² / ℓ_q²)` between the rows of `a` (`[Na, Q]`) and `b` (`[Nb, Q]`).
 ///
@@ -35,6 +35,11 @@ pub fn rbf(
 /// leading dims (`[…, Na, Q]` and `[…, Nb, Q]` give `[…, Na, Nb]`).
 fn rbf_scaled(a: &Tensor, b: &Tensor, variance: &Tensor) -> candle_core::Result<Tensor> {
     let rank = a.rank();
+    if rank > 2 {
+        // A kernel per output: one op instead of `[P, M, N, Q]` differences.
+        let squared = squared_distances(a, b)?;
+        return (squared * -0.5)?.exp()?.broadcast_mul(variance);
+    }
     let diff = a
         .unsqueeze(rank - 1)?
         .broadcast_sub(&b.unsqueeze(rank - 2)?)?;

@@ -39,20 +39,27 @@ fn tiny_samples() -> Vec<Sample> {
     ]
 }
 
+/// One kernel for all PDPs: shared lengthscales and one signal variance.
 #[test]
 fn the_elbo_of_a_tiny_problem_equals_a_dense_written_out_computation() {
-    assert_tiny_elbo_is_dense(GplvmConfig::default());
+    assert_tiny_elbo_is_dense(GplvmConfig {
+        lengthscale_per_pdp: false,
+        lengthscale_spread: 0.0,
+        signal_per_pdp: false,
+        ..GplvmConfig::default()
+    });
 }
 
-/// With a kernel per PDP, each PDP's GP has its own lengthscales in the dense computation, and
-/// their hyperprior is a Gaussian on the log lengthscales around their mean, counted in the
-/// KL terms.
+/// With a kernel per PDP (the default), each PDP's GP has its own lengthscales and signal
+/// variance in the dense computation, and the lengthscales' hyperprior is a Gaussian on their
+/// logs around their mean, counted in the KL terms.
 #[test]
 fn with_a_kernel_per_pdp_the_elbo_equals_the_dense_computation_and_its_hyperprior() {
-    for spread in [0.0, 0.3] {
+    for (spread, signal_per_pdp) in [(0.0, false), (0.3, false), (0.3, true)] {
         assert_tiny_elbo_is_dense(GplvmConfig {
             lengthscale_per_pdp: true,
             lengthscale_spread: spread,
+            signal_per_pdp,
             ..GplvmConfig::default()
         });
     }
@@ -82,6 +89,9 @@ fn assert_tiny_elbo_is_dense(base: GplvmConfig) {
     };
     p.log_variance = (1.3f64).ln();
     p.log_noise = vec![(0.05f64).ln(), (0.2f64).ln()];
+    if config.signal_per_pdp {
+        p.log_output_scales = vec![(0.6f64).ln(), (2.5f64).ln()];
+    }
     sut.set_params(&p).unwrap();
     let eps = [0.4, -1.2, 0.7];
     let got = sut.elbo_terms(&[0, 1, 2], &eps).unwrap();
@@ -120,8 +130,11 @@ fn assert_tiny_elbo_is_dense(base: GplvmConfig) {
                 &p.q_sqrt_log_diag[d * m..(d + 1) * m],
                 m,
             );
-            let mean = a.dot(&m_d);
-            let var = p.log_variance.exp() - a.dot(&a) + (l_d.transpose() * &a).norm_squared();
+            // A PDP's own signal variance scales its GP: the mean by its square root.
+            let scale = p.log_output_scales.get(d).map_or(1.0, |v| v.exp());
+            let mean = scale.sqrt() * a.dot(&m_d);
+            let var =
+                scale * (p.log_variance.exp() - a.dot(&a) + (l_d.transpose() * &a).norm_squared());
             let eta = p.log_noise[d].exp();
             let y = data.y[i * dims + d];
             expected_ll += -0.5 * (2.0 * PI * eta).ln() - ((y - mean).powi(2) + var) / (2.0 * eta);
@@ -201,9 +214,13 @@ fn with_every_pdp_observed_at_known_inputs_the_elbo_is_sparse_gp_regression() {
         })
         .collect();
     let space = PdpSpace::unbounded(dims, n as f64);
+    // Titsias's bound is for one kernel shared by the outputs.
     let config = GplvmConfig {
         latent_dims: 1,
         inducing: m,
+        lengthscale_per_pdp: false,
+        lengthscale_spread: 0.0,
+        signal_per_pdp: false,
         ..GplvmConfig::default()
     };
     let mut sut = Gplvm::new(&space, &samples, config.clone()).unwrap();

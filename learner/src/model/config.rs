@@ -17,7 +17,9 @@ pub struct GplvmConfig {
     pub latent_samples: usize,
     /// Adam's step size.
     pub learning_rate: f64,
-    /// Iterations of the first fit.
+    /// Iterations of the first fit (and of each refit as the log doubles). 3000: with a kernel
+    /// per PDP the fit at N = 200 was still short of its optimum at 1500 (synthetic task, seeds
+    /// 110–119: 1.029× ICM's trajectory RMSE at 1500, 0.986× at 3000).
     pub initial_iterations: usize,
     /// Iterations after each new feedback item (warm start).
     pub update_iterations: usize,
@@ -49,17 +51,19 @@ pub struct GplvmConfig {
     /// from 1, 1.14× from 2, 1.13× from 3, 1.20× from 5, 1.60× from 10; at N = 200 the same
     /// from 1 and 3): the fit starts smooth and shortens them where the ELBO pays for it.
     pub latent_lengthscale: f64,
-    /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all). Off:
-    /// on the synthetic task it helps (N = 40, seeds 100–109: 1.125× → 1.026× ICM's trajectory
-    /// RMSE with one start, 1.066× → 0.987× with the default starts; seeds 100–129 with the
-    /// default starts 0.831× → 0.758×), but on the drone swarm's closed loop it made the last
-    /// episode's PDP error worse on all six seeds measured (by 10–80 %): a PDP whose targets
-    /// vary little gets a small amplitude and its reference answers the user's directions more
-    /// slowly.
+    /// Whether each PDP's latent → PDP GP has its own signal variance (else one for all). On:
+    /// on the synthetic task it helps (with one shared kernel, N = 40, seeds 100–129: 0.831× →
+    /// 0.758× ICM's trajectory RMSE; with a kernel per PDP 0.765× → 0.734×, and at N = 200 it
+    /// is what keeps the hidden RMSE below ICM's). With one shared kernel it made the drone
+    /// swarm's closed loop worse on all six seeds measured (a PDP whose targets vary little got
+    /// a small amplitude, and its reference answered the user's directions more slowly); with
+    /// a kernel per PDP the swarm's last-episode PDP error over seeds 0–11 is within the
+    /// seed-to-seed spread of the shared kernel's (README, "What it learns").
     pub signal_per_pdp: bool,
     /// Whether each PDP's latent → PDP GP has its own ARD lengthscales (else one set for all):
     /// a PDP that follows the latents nonlinearly (the synthetic task's product term) can then
-    /// bend where the others stay nearly linear. Off: see `lengthscale_spread`.
+    /// bend where the others stay nearly linear. On, with `lengthscale_spread`: the only
+    /// setting measured that beats ICM at both sizes of the synthetic task.
     pub lengthscale_per_pdp: bool,
     /// With a lengthscale per PDP, the standard deviation of a normal prior on each PDP's log
     /// lengthscales around their mean over the PDPs (0: none): a PDP named a few times keeps
@@ -121,7 +125,7 @@ impl Default for GplvmConfig {
             batch_size: 100,
             latent_samples: 1,
             learning_rate: 0.05,
-            initial_iterations: 1500,
+            initial_iterations: 3000,
             update_iterations: 100,
             prior_refresh: 100,
             time_lengthscale: 0.1,
@@ -134,9 +138,9 @@ impl Default for GplvmConfig {
             signal_variance: 1.0,
             linear_prior_variance: 0.0,
             latent_lengthscale: 3.0,
-            signal_per_pdp: false,
-            lengthscale_per_pdp: false,
-            lengthscale_spread: 0.0,
+            signal_per_pdp: true,
+            lengthscale_per_pdp: true,
+            lengthscale_spread: 0.3,
             supersede_window: 0.5,
             latent_inducing: 0,
             private_inducing: 0,
@@ -156,7 +160,9 @@ impl GplvmConfig {
     /// Bayesian, prior variance 1: the linear kernel), a private GP per
     /// PDP (32 inducing times) for ICM's `κ` part, a nonlinear part that starts small (signal
     /// variance 0.01, lengthscales 1) and grows where the ELBO pays for it, a step size of 0.01
-    /// (at 0.05 the first steps undo the start).
+    /// (at 0.05 the first steps undo the start). One kernel for all PDPs, as ICM has; the
+    /// iterations are these settings' (at the default's 3000 it ends further from ICM than at
+    /// 1500: 1.06× against under 1.03× its trajectory error on the tests' seeds 0–2).
     #[must_use]
     pub fn icm_started(&self) -> Self {
         Self {
