@@ -3,8 +3,9 @@
 //! distances, which candle can build only through a broadcast difference per input dimension.
 //!
 //! With whitened inducing variables these are the only matrix decompositions the ELBO needs.
-//! Forward and backward passes both run in nalgebra on contiguous f64 data (the backward
-//! passes return plain tensors: first derivatives are all the ELBO needs).
+//! Forward and backward passes run on contiguous f64 data — in nalgebra for one matrix, as
+//! row-major loops for a batch (below) — and the backward passes return plain tensors: first
+//! derivatives are all the ELBO needs.
 //!
 //! * [`cholesky`]: `A = L Lᵀ`. Backward (Murray 2016, "Differentiation of the Cholesky
 //!   decomposition", eq. 10): with `Φ(X)` the lower triangle of `X` with its diagonal halved,
@@ -18,9 +19,10 @@
 //!   `b̄_n = 2 Σ_m D̄_mn (b_n − a_m)`.
 //!
 //! Inputs may carry leading batch dimensions: `[.., n, n]` for `L`/`A`, `[.., n, k]` for `B`.
-//! A batch of solves (a kernel per output) runs row-major substitutions, a row of `B` at a time;
-//! one system keeps nalgebra's column-at-a-time solve, which the recorded figures of the
-//! shared-kernel model were produced with (the two agree to rounding).
+//! A batch of solves or Cholesky backward passes (a kernel per output) runs row-major
+//! substitutions, a row of `B` at a time; one matrix keeps nalgebra's column-at-a-time solve,
+//! which the recorded figures of the shared-kernel model were produced with (the two agree to
+//! rounding, not bit for bit).
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor};
 use nalgebra::DMatrix;

@@ -57,8 +57,8 @@ pub struct GplvmConfig {
     /// is what keeps the hidden RMSE below ICM's). With one shared kernel it made the drone
     /// swarm's closed loop worse on all six seeds measured (a PDP whose targets vary little got
     /// a small amplitude, and its reference answered the user's directions more slowly); with
-    /// a kernel per PDP the swarm's last-episode PDP error over seeds 0–11 is within the
-    /// seed-to-seed spread of the shared kernel's (README, "What it learns").
+    /// a kernel per PDP the swarm's last-episode PDP error over seeds 0–11 is higher on average
+    /// (0.0498 against 0.0459) but within the seed-to-seed spread (README, "What it learns").
     pub signal_per_pdp: bool,
     /// Whether each PDP's latent → PDP GP has its own ARD lengthscales (else one set for all):
     /// a PDP that follows the latents nonlinearly (the synthetic task's product term) can then
