@@ -409,8 +409,8 @@ fn distance_dims(
     op: &str,
 ) -> candle_core::Result<(usize, usize, usize, usize)> {
     let (batch, m, q) = batch_dims(a, op)?;
-    let (batch_b, n, q_b) = batch_dims(b, op)?;
-    if batch != batch_b || q != q_b || a[..a.len() - 2] != b[..b.len() - 2] {
+    let (_, n, q_b) = batch_dims(b, op)?;
+    if q != q_b || a[..a.len() - 2] != b[..b.len() - 2] {
         return Err(op_error(format!(
             "{op}: shapes {a:?} and {b:?} do not match"
         )));

@@ -35,15 +35,15 @@ pub fn rbf(
 /// leading dims (`[…, Na, Q]` and `[…, Nb, Q]` give `[…, Na, Nb]`).
 fn rbf_scaled(a: &Tensor, b: &Tensor, variance: &Tensor) -> candle_core::Result<Tensor> {
     let rank = a.rank();
-    if rank > 2 {
+    let squared = if rank > 2 {
         // A kernel per output: one op instead of `[P, M, N, Q]` differences.
-        let squared = squared_distances(a, b)?;
-        return (squared * -0.5)?.exp()?.broadcast_mul(variance);
-    }
-    let diff = a
-        .unsqueeze(rank - 1)?
-        .broadcast_sub(&b.unsqueeze(rank - 2)?)?;
-    let squared = diff.sqr()?.sum(D::Minus1)?;
+        squared_distances(a, b)?
+    } else {
+        let diff = a
+            .unsqueeze(rank - 1)?
+            .broadcast_sub(&b.unsqueeze(rank - 2)?)?;
+        diff.sqr()?.sum(D::Minus1)?
+    };
     (squared * -0.5)?.exp()?.broadcast_mul(variance)
 }
 
