@@ -13,7 +13,7 @@ use common::{Scratch, saved_agent};
 use proptest::prelude::*;
 
 proptest! {
-    #![proptest_config(fuzz::config(600))]
+    #![proptest_config(fuzz::config("a_mutated_policy_file_loads_or_is_refused", 600))]
 
     #[test]
     fn a_mutated_policy_file_loads_or_is_refused(edits in fuzz::edits(5)) {

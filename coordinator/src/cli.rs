@@ -12,7 +12,8 @@ pub struct Cli {
     /// A TOML configuration (see `auc config` for every field and its default).
     #[arg(long, global = true)]
     pub config: Option<PathBuf>,
-    /// Say more: MuJoCo's warnings, and per-episode rows in the tables of `policy eval`.
+    /// Say more: MuJoCo's and iceoryx2's warnings, and per-episode rows in the tables of
+    /// `policy eval`.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
     pub verbose: u8,
     /// What to do.

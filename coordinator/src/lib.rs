@@ -26,6 +26,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     // SAFETY: no thread exists yet, nothing has used MuJoCo.
     unsafe { auc_sim::physics::route_mujoco_log(cli.verbose > 0) };
+    auc_ipc::link::route_iceoryx2_log(cli.verbose > 0);
     // The learner's tensors are small: candle's thread pool costs more than it saves. One
     // thread unless the user says otherwise (RAYON_NUM_THREADS is read when the pool starts).
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {

@@ -13,14 +13,14 @@ use auc_controller::tracking::{
     VelocityMrac, VelocitySettings,
 };
 use auc_ipc::link::{
-    ACK, CONTROL, HELLO, Inbox, Link, Outbox, REFERENCE, REQUEST, SIM_STATE, Service,
+    CONTROL, HELLO, Inbox, Link, Outbox, REFERENCE, REQUEST, SIM_STATE, Service, TALLY,
 };
 use auc_ipc::message::{
-    Ack, AckStatus, Control, ControlKind, Hello, Reference, Request, RequestKind, Role, RunDomain,
-    SimState,
+    Control, ControlKind, Hello, Reference, Request, RequestKind, Role, RunDomain, SimState, Tally,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress};
 use auc_learner::node::LearnerNode;
+use auc_learner::tally::FeedbackTally;
 use auc_learner::{GplvmConfig, Learner};
 use auc_sim::node::SimNode;
 use auc_sim::swarm::FieldGains;
@@ -45,7 +45,7 @@ pub struct EpisodeResult {
     pub episode: u32,
     /// The reference version it was flown with.
     pub reference_version: u64,
-    /// Feedback messages the user sent during it.
+    /// Feedback items the learner took in about it (its tally).
     pub feedback: u64,
     /// RMS gap between the PDPs the user judged (the swarm's as applied, a DMC task's velocity
     /// as the user perceives it: measured, averaged over half a second) and its target, over
@@ -72,12 +72,47 @@ pub struct RunResults {
     pub seed: u64,
     /// Per episode.
     pub episodes: Vec<EpisodeResult>,
-    /// Feedback messages over the run.
+    /// Feedback items the learner took in over the run.
     pub feedback_total: u64,
+    /// Of those, per source.
+    pub feedback_by_source: std::collections::BTreeMap<u64, u64>,
     /// The last episode's PDP error.
     pub final_pdp_error: f64,
-    /// Messages the nodes refused (simulator, controller, learner, user).
-    pub refused: [u64; 4],
+    /// Messages refused, by reason and by node.
+    pub refused: Refusals,
+}
+
+/// What a run's nodes refused: the learner's feedback by reason (its tally), the other
+/// messages by the node that refused them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Refusals {
+    /// Feedback that failed a message check.
+    pub malformed: u64,
+    /// Feedback that passed the checks but could not be used.
+    pub unusable: u64,
+    /// Feedback over the rate limit.
+    pub rate_limited: u64,
+    /// Simulator states the learner refused.
+    pub learner_states: u64,
+    /// Messages the simulator refused (controls, commands, commands out of step).
+    pub simulator: u64,
+    /// Messages the controller refused.
+    pub controller: u64,
+    /// Messages the simulated user refused.
+    pub user: u64,
+    /// Clients' requests the coordinator refused.
+    pub requests: u64,
+}
+
+/// What the nodes other than the learner refused (simulator, controller, user).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NodeRefusals {
+    /// The simulator's.
+    pub simulator: u64,
+    /// The controller's.
+    pub controller: u64,
+    /// The simulated user's.
+    pub user: u64,
 }
 
 /// Where whoever watches the node processes reports one that ended: what happened, and whether
@@ -97,9 +132,9 @@ pub struct EpisodeDriver<'a, S: Service> {
     failure: Failure,
     control: Outbox<S, Control>,
     states: Inbox<S, SimState>,
-    acks: Inbox<S, Ack>,
-    /// The feedback messages counted, by source and sequence.
-    counted: std::collections::BTreeSet<(u64, u64)>,
+    tallies: Inbox<S, Tally>,
+    /// Per episode, the items the learner's latest tally of it says it took in.
+    tallied: std::collections::BTreeMap<u32, u64>,
     references: Inbox<S, Reference>,
     user: TargetTrajectory,
     domain: &'static str,
@@ -280,19 +315,20 @@ impl<S: Service> PipelineNode for EpisodeDriver<'_, S> {
             worked = true;
             self.latest = Some(r);
         }
-        // The feedback an episode counts is what the learner took in about it (a client's
-        // refused or rate-limited messages are counted as refusals, not as feedback).
-        // An item a restarted learner is sent again is acknowledged as a duplicate: each
-        // (source, sequence) counts once, whichever acknowledgement arrives.
-        while let Some(a) = self.acks.receive().map_err(fail)? {
+        // The feedback an episode counts is what the learner took in about it: its tally, sent
+        // once it has seen the episode's last state and every message that arrived before.
+        while let Some(t) = self.tallies.receive().map_err(fail)? {
             worked = true;
-            let taken = matches!(a.status(), Ok(AckStatus::Accepted | AckStatus::Duplicate));
-            if let Some(current) = &mut self.current
-                && taken
-                && a.episode == current.episode
-                && self.counted.insert((a.source, a.sequence))
-            {
-                current.feedback += 1;
+            match t.validate(RUN_ID) {
+                Ok(()) => {
+                    self.tallied.insert(t.episode, t.accepted);
+                }
+                Err(e) => {
+                    return Err(NodeError::new(
+                        "coordinator",
+                        format!("the learner's tally: {e}"),
+                    ));
+                }
             }
         }
         while let Some(s) = self.states.receive().map_err(fail)? {
@@ -308,12 +344,19 @@ impl<S: Service> PipelineNode for EpisodeDriver<'_, S> {
             }
         }
         let latest = self.latest.map_or(0, |r| r.version);
+        // The episode under way closes once the learner has tallied it.
+        let tallied = self
+            .current
+            .as_ref()
+            .is_none_or(|c| self.tallied.contains_key(&c.episode));
         if let Some(next) = self.pending
             && (latest > u64::from(next) || !self.await_references)
+            && tallied
         {
             self.pending = None;
             worked = true;
-            if let Some(done) = self.current.take() {
+            if let Some(mut done) = self.current.take() {
+                done.feedback = self.tallied[&done.episode];
                 let line = format!(
                     "episode {}: {} steps, {} feedback, PDP error {:.4}, return {:.3}",
                     done.episode, done.steps, done.feedback, done.pdp_error, done.episode_return
@@ -603,8 +646,8 @@ pub fn driver<'a, S: Service>(
         failure: std::sync::Arc::default(),
         control: link.outbox(&CONTROL)?,
         states: link.inbox(&SIM_STATE)?,
-        acks: link.inbox(&ACK)?,
-        counted: std::collections::BTreeSet::new(),
+        tallies: link.inbox(&TALLY)?,
+        tallied: std::collections::BTreeMap::new(),
         references: link.inbox(&REFERENCE)?,
         user: setup.target.clone(),
         domain: setup.domain.name(),
@@ -637,12 +680,16 @@ impl<S: Service> EpisodeDriver<'_, S> {
         self.failure.clone()
     }
 
-    /// The results of the finished run, and its last reference; `refused` counts each node's
-    /// refusals (simulator, controller, learner, user).
+    /// The results of the finished run, and its last reference: the feedback counts are the
+    /// learner's final `tally`, the other refusals the nodes' own.
     ///
     /// # Errors
     /// A run that published no reference.
-    pub fn finish(&self, refused: [u64; 4]) -> anyhow::Result<(RunResults, serde_json::Value)> {
+    pub fn finish(
+        &self,
+        tally: &FeedbackTally,
+        nodes: NodeRefusals,
+    ) -> anyhow::Result<(RunResults, serde_json::Value)> {
         let reference = self
             .latest
             .ok_or_else(|| anyhow::anyhow!("no reference was published"))?;
@@ -658,13 +705,33 @@ impl<S: Service> EpisodeDriver<'_, S> {
             "mean": knots.iter().map(|k| k.0.clone()).collect::<Vec<_>>(),
             "var": knots.iter().map(|k| k.1.clone()).collect::<Vec<_>>(),
         });
+        let mut episodes = self.results.clone();
+        for e in &mut episodes {
+            e.feedback = tally.accepted_in(e.episode);
+        }
+        let mut by_source = std::collections::BTreeMap::new();
+        for per_source in tally.accepted.values() {
+            for (&source, &n) in per_source {
+                *by_source.entry(source).or_insert(0) += n;
+            }
+        }
         let results = RunResults {
             domain: self.domain.into(),
             seed: self.seed,
-            episodes: self.results.clone(),
-            feedback_total: self.results.iter().map(|e| e.feedback).sum(),
+            episodes,
+            feedback_total: tally.accepted_total(),
+            feedback_by_source: by_source,
             final_pdp_error: self.results.last().map_or(f64::NAN, |e| e.pdp_error),
-            refused,
+            refused: Refusals {
+                malformed: tally.refused.malformed,
+                unusable: tally.refused.unusable,
+                rate_limited: tally.refused.rate_limited,
+                learner_states: tally.refused_states,
+                simulator: nodes.simulator,
+                controller: nodes.controller,
+                user: nodes.user,
+                requests: self.refused_requests,
+            },
         };
         Ok((results, final_reference))
     }
@@ -707,9 +774,19 @@ impl<S: Service> EpisodeDriver<'_, S> {
                 e.min_obstacle_clearance
             ));
         }
+        let r = &results.refused;
         md.push_str(&format!(
-            "\nMessages refused (simulator, controller, learner, user): {:?}.\n",
-            results.refused
+            "\nFeedback refused: {} malformed, {} unusable, {} over the rate limit. Other \
+             messages refused: {} states by the learner, {} by the simulator, {} by the \
+             controller, {} by the user, {} client requests.\n",
+            r.malformed,
+            r.unusable,
+            r.rate_limited,
+            r.learner_states,
+            r.simulator,
+            r.controller,
+            r.user,
+            r.requests
         ));
         if let Some((reference, shown)) = &self.last_episode {
             md.push_str("\n## The last episode, PDP by PDP\n\n");

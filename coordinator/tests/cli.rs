@@ -532,7 +532,17 @@ fn single_runs_the_swarm_pipeline_and_the_same_seed_gives_the_same_results_to_th
         .sum();
     assert_eq!(results["feedback_total"], total);
     assert!(total > 0);
-    assert_eq!(results["refused"], serde_json::json!([0, 0, 0, 0]));
+    assert_eq!(
+        results["refused"],
+        serde_json::json!({
+            "malformed": 0, "unusable": 0, "rate_limited": 0, "learner_states": 0,
+            "simulator": 0, "controller": 0, "user": 0, "requests": 0
+        })
+    );
+    assert_eq!(
+        results["feedback_by_source"],
+        serde_json::json!({ "1": total })
+    );
     // The report: the episodes' table and a plot per PDP of the last episode.
     let report = std::fs::read_to_string(a.join("report.md")).unwrap();
     assert!(report.contains("| 1 | v2 |"), "{report}");

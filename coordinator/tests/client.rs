@@ -1,6 +1,9 @@
 //! A person's client on a running pipeline (`auc client`, `auc runs`), and a run that ends
 //! cleanly on Ctrl-C and keeps its pace under a flood of feedback. Every `auc` runs under the
-//! watchdog; nothing asserts wall-clock time.
+//! watchdog; nothing asserts wall-clock time, and no outcome waits on a sleep: each test waits
+//! for the event it is about (a registration, a pause taking hold, an episode ending), each
+//! wait under its own deadline. Tests that need the learner to answer quickly say so with
+//! [`FAST_LEARNER`] instead of depending on the default's speed.
 
 #![allow(clippy::unwrap_used)]
 
@@ -12,19 +15,50 @@ use std::time::{Duration, Instant};
 
 use common::{output_within, stderr, watchdog_limit};
 
-/// A scratch folder with its own registry of running pipelines.
-struct Scratch(PathBuf);
+/// Settings of a learner that fits in moments (one start, few iterations): for tests about
+/// the pipeline, not about what the model learns.
+const FAST_LEARNER: &str =
+    "[learner]\ninitial_iterations = 150\nupdate_iterations = 20\nrestarts = []\n";
+
+/// How long one wait for an event may take: well inside the watchdog.
+fn patience() -> Duration {
+    watchdog_limit() / 3
+}
+
+/// Polls `done` until it holds, failing the test naming `what` after [`patience`].
+fn wait_until(what: &str, mut done: impl FnMut() -> bool) {
+    let deadline = Instant::now() + patience();
+    while !done() {
+        assert!(Instant::now() < deadline, "deadline: {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// A scratch folder with its own registry of running pipelines, and a configuration file when
+/// the test gives one.
+struct Scratch(PathBuf, Option<PathBuf>);
 
 impl Scratch {
     fn new(name: &str) -> Self {
         let dir = std::env::temp_dir().join(format!("auc-client-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(dir.join("runs")).unwrap();
-        Self(dir)
+        Self(dir, None)
+    }
+
+    /// The scratch with every `auc` run under the settings `toml`.
+    fn with_config(mut self, toml: &str) -> Self {
+        let file = self.0.join("auc.toml");
+        std::fs::write(&file, toml).unwrap();
+        self.1 = Some(file);
+        self
     }
 
     fn command(&self, args: &[&str]) -> Command {
         let mut command = Command::new(env!("CARGO_BIN_EXE_auc"));
+        if let Some(config) = &self.1 {
+            command.arg("--config").arg(config);
+        }
         command.args(args).env("AUC_RUNS_DIR", self.0.join("runs"));
         command
     }
@@ -35,7 +69,12 @@ impl Scratch {
 
     /// Starts `auc run ARGS --out <scratch>/run` in the background.
     fn start(&self, args: &[&str]) -> (Child, PathBuf) {
-        let out = self.0.join("run");
+        self.start_in("run", args)
+    }
+
+    /// Starts `auc run ARGS --out <scratch>/<name>` in the background.
+    fn start_in(&self, name: &str, args: &[&str]) -> (Child, PathBuf) {
+        let out = self.0.join(name);
         let mut all = vec!["run"];
         all.extend_from_slice(args);
         all.extend_from_slice(&["--out", out.to_str().unwrap()]);
@@ -54,7 +93,7 @@ impl Scratch {
         let dir = std::fs::canonicalize(dir.parent().unwrap())
             .unwrap()
             .join(dir.file_name().unwrap());
-        let deadline = Instant::now() + watchdog_limit();
+        let deadline = Instant::now() + patience();
         loop {
             let runs = self.auc(&["runs"]);
             let text = String::from_utf8_lossy(&runs.stdout).into_owned();
@@ -126,9 +165,26 @@ fn moved(text: &str, name: &str) -> (f64, f64) {
 
 #[test]
 fn a_client_attached_mid_run_moves_the_next_reference_the_way_it_said() {
-    let scratch = Scratch::new("send");
+    let scratch = Scratch::new("send").with_config(FAST_LEARNER);
     let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "2"]);
     let id = scratch.run_id(&dir);
+    // Held while the bad words are tried, so the run is still there to refuse them.
+    let paused = scratch.auc(&["client", "--run", &id, "--pause"]);
+    assert!(paused.status.success(), "{}", stderr(&paused));
+    // Bad words are refused here, naming the problem, and nothing is sent.
+    let bad = scratch.auc(&["client", "--run", &id, "--send", "T_XX=+"]);
+    assert!(!bad.status.success());
+    assert!(
+        stderr(&bad).contains("\"T_XX\" is not a PDP of this run (its PDPs: T_CA, T_CR, T_OR, N)"),
+        "{}",
+        stderr(&bad)
+    );
+    let bad = scratch.auc(&["client", "--run", &id, "--send", "T_CA=2+"]);
+    assert!(
+        !bad.status.success() && stderr(&bad).contains("say +, - or ="),
+        "{}",
+        stderr(&bad)
+    );
     let sent = scratch.auc(&[
         "client",
         "--run",
@@ -147,24 +203,20 @@ fn a_client_attached_mid_run_moves_the_next_reference_the_way_it_said() {
     assert!(after > before, "T_CA=+ moved it {before} → {after}");
     let (before, after) = moved(&text, "T_OR");
     assert!(after < before, "T_OR=- moved it {before} → {after}");
-    // Bad words are refused here, naming the problem, and nothing is sent.
-    let bad = scratch.auc(&["client", "--run", &id, "--send", "T_XX=+"]);
-    assert!(!bad.status.success());
-    assert!(
-        stderr(&bad).contains("\"T_XX\" is not a PDP of this run (its PDPs: T_CA, T_CR, T_OR, N)"),
-        "{}",
-        stderr(&bad)
-    );
-    let bad = scratch.auc(&["client", "--run", &id, "--send", "T_CA=2+"]);
-    assert!(!bad.status.success() && stderr(&bad).contains("say +, - or ="));
+    let resumed = scratch.auc(&["client", "--run", &id, "--resume"]);
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
     let ended = finish(run);
     assert!(
         ended.status.success(),
         "{}",
         String::from_utf8_lossy(&ended.stderr)
     );
-    // The run counted the one item it took in; it is in the log; the run is listed no more.
-    assert_eq!(results(&dir)["feedback_total"], 1);
+    // The run counted the one item it took in, and nothing it refused; it is in the log; the
+    // run is listed no more.
+    let r = results(&dir);
+    assert_eq!(r["feedback_total"], 1, "{r}");
+    assert_eq!(r["episodes"][0]["feedback"], 1, "{r}");
+    assert_eq!(r["refused"]["malformed"], 0, "{r}");
     let log = std::fs::read_to_string(dir.join("feedback.jsonl")).unwrap();
     assert_eq!(log.lines().count(), 1, "{log}");
     let runs = scratch.auc(&["runs"]);
@@ -198,36 +250,44 @@ fn step_now(scratch: &Scratch, id: &str) -> u64 {
 
 #[test]
 fn pausing_from_a_client_holds_the_simulator_and_resuming_lets_it_go_on() {
-    let scratch = Scratch::new("pause");
+    let scratch = Scratch::new("pause").with_config(FAST_LEARNER);
     let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "1"]);
     let id = scratch.run_id(&dir);
+    // Under way first, so that a held step means the pause, not a run yet to start.
+    let first = step_now(&scratch, &id);
+    wait_until("the run got going", || step_now(&scratch, &id) > first);
+    // `--pause` returns once the coordinator has passed the pause on; the simulator takes it
+    // when it next looks at its controls: the step stops moving.
     let paused = scratch.auc(&["client", "--run", &id, "--pause"]);
     assert!(paused.status.success(), "{}", stderr(&paused));
-    std::thread::sleep(Duration::from_millis(500));
-    let held = step_now(&scratch, &id);
-    std::thread::sleep(Duration::from_millis(500));
-    assert_eq!(
-        step_now(&scratch, &id),
-        held,
-        "the simulator stepped while paused"
-    );
+    let mut held = step_now(&scratch, &id);
+    wait_until("the pause took hold", || {
+        let now = step_now(&scratch, &id);
+        std::mem::replace(&mut held, now) == now
+    });
+    // Held: however long it is looked at (a paced simulator steps every 20-50 ms).
+    for _ in 0..10 {
+        std::thread::sleep(Duration::from_millis(100));
+        assert_eq!(
+            step_now(&scratch, &id),
+            held,
+            "the simulator stepped while paused"
+        );
+    }
     let resumed = scratch.auc(&["client", "--run", &id, "--resume"]);
     assert!(resumed.status.success(), "{}", stderr(&resumed));
-    let deadline = Instant::now() + watchdog_limit();
-    while step_now(&scratch, &id) == held {
-        assert!(Instant::now() < deadline, "watchdog: the run never resumed");
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    wait_until("the run resumed", || step_now(&scratch, &id) > held);
     assert!(finish(run).status.success());
 }
 
 #[test]
 fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
-    let scratch = Scratch::new("sigint");
-    let (run, dir) = scratch.start(&["--episodes", "3", "--pace", "1"]);
+    let scratch = Scratch::new("sigint").with_config(FAST_LEARNER);
+    let (run, dir) = scratch.start(&["--episodes", "3", "--pace", "4"]);
     let id = scratch.run_id(&dir);
-    // Let the episode get going, then Ctrl-C the coordinator.
-    let _ = step_now(&scratch, &id);
+    // Once the first episode's feedback is in (the second episode has begun), Ctrl-C the
+    // coordinator.
+    wait_until("the second episode", || where_now(&scratch, &id).0 >= 1);
     let pid = run.id().to_string();
     assert!(
         Command::new("kill")
@@ -246,53 +306,122 @@ fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
     assert!(String::from_utf8_lossy(&ended.stderr).contains("stopped by SIGINT"));
     assert_eq!(shm_files(&id), Vec::<String>::new());
     assert!(scratch.auc(&["runs"]).stdout.is_empty());
-    // What was taken in before the interruption is in the log.
-    assert!(dir.join("feedback.jsonl").exists());
+    // What was taken in before the interruption is in the log: the first episode's items.
+    let log = std::fs::read_to_string(dir.join("feedback.jsonl")).unwrap();
+    assert!(
+        log.lines().any(|l| l.contains("\"from\":[1,")),
+        "no item of the first episode in the log: {log}"
+    );
 }
 
-#[test]
-fn a_flood_of_feedback_is_rate_limited_and_counted_and_the_run_goes_on() {
+/// Sends `count` feedback messages of source `source` straight onto run `id`'s feedback topic,
+/// the `k`-th about moment `at(k)` of episode 0.
+fn flood(id: &str, source: u64, count: u64, at: impl Fn(u64) -> f64) {
     use auc_ipc::link::{FEEDBACK, Link, ipc};
     use auc_ipc::message::{Feedback, Said};
-    let scratch = Scratch::new("flood");
+    let link = Link::<ipc::Service>::join(id, "flood").unwrap();
+    let outbox = link.outbox(&FEEDBACK).unwrap();
+    for k in 0..count {
+        let f = Feedback::new(1, (source, k), (0, at(k)), &[(0, Said::Increase)]).unwrap();
+        outbox.send(f).unwrap();
+    }
+}
+
+/// Runs a one-episode pipeline with no simulated user under `config`, floods it through
+/// `send`, and returns its results once it has ended.
+fn flooded(name: &str, config: &str, send: impl FnOnce(&Scratch, &str)) -> serde_json::Value {
+    let scratch = Scratch::new(name).with_config(config);
     let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "4"]);
     let id = scratch.run_id(&dir);
     let _ = step_now(&scratch, &id);
-    let link = Link::<ipc::Service>::join(&id, "flood").unwrap();
-    let outbox = link.outbox(&FEEDBACK).unwrap();
-    let began = Instant::now();
-    for k in 0..10_000u64 {
-        let f = Feedback::new(1, (77, k), (0, 5.0), &[(0, Said::Increase)]).unwrap();
-        outbox.send(f).unwrap();
-    }
-    drop(outbox);
-    drop(link);
-    let flooded = Instant::now();
+    send(&scratch, &id);
     let ended = finish(run);
-    // A figure for the README, not a check: the paced episode's remaining wall time.
-    eprintln!(
-        "flood: sent in {:?}; the run ended {:?} after it",
-        flooded - began,
-        flooded.elapsed()
-    );
     assert!(
         ended.status.success(),
         "{}",
         String::from_utf8_lossy(&ended.stderr)
     );
     let r = results(&dir);
-    // One item of the flood is taken in; of the rest, all that reached the learner (its queue
-    // holds 1024) are refused as too soon after it, and counted.
-    assert_eq!(r["feedback_total"], 1, "{r}");
-    let refused = r["refused"][2].as_u64().unwrap();
-    assert!(refused >= 1000, "{r}");
     // The episode ran to its end.
     assert!(r["episodes"][0]["steps"].as_u64().unwrap() > 300, "{r}");
+    r
+}
+
+#[test]
+fn a_flood_of_feedback_is_rate_limited_and_counted_and_the_run_goes_on() {
+    let r = flooded("flood", FAST_LEARNER, |_, id| {
+        flood(id, 77, 10_000, |_| 5.0);
+    });
+    // One item of the flood is taken in (a source's burst is one); of the rest, all that
+    // reached the learner (its queue holds 1024: at least that many do) are refused as over
+    // the rate limit, and counted as such — a check each, not a fit.
+    assert_eq!(r["feedback_total"], 1, "{r}");
+    assert_eq!(
+        r["feedback_by_source"],
+        serde_json::json!({ "77": 1 }),
+        "{r}"
+    );
+    let limited = r["refused"]["rate_limited"].as_u64().unwrap();
+    assert!((1023..10_000).contains(&limited), "{r}");
+    assert_eq!(r["refused"]["malformed"], 0, "{r}");
+}
+
+#[test]
+fn a_flood_alternating_between_two_moments_is_held_to_the_rate() {
+    // A burst of 2 per source at 1 item per s: 2 items about 3 s, then the move to 4 s
+    // refills one, then nothing (the clock does not go back to 3 s to refill again).
+    let config = format!("{FAST_LEARNER}feedback_burst = 2\nfeedback_rate = 1\n");
+    let r = flooded("alternating", &config, |_, id| {
+        flood(id, 78, 4000, |k| if k % 2 == 0 { 3.0 } else { 4.0 });
+    });
+    assert_eq!(r["feedback_total"], 3, "{r}");
+    let limited = r["refused"]["rate_limited"].as_u64().unwrap();
+    assert!((1021..4000).contains(&limited), "{r}");
+}
+
+#[test]
+fn fifty_clients_are_held_to_the_rate_over_every_source() {
+    // Each `auc client --send` is a source of its own, with a full bucket: the common bucket
+    // (3 items at once) is what holds them.
+    let config = format!("{FAST_LEARNER}feedback_burst_all = 3\nfeedback_rate_all = 1\n");
+    let r = flooded("fifty", &config, |scratch, id| {
+        // Held, so all fifty speak about one moment of a run that is still there.
+        let paused = scratch.auc(&["client", "--run", id, "--pause"]);
+        assert!(paused.status.success(), "{}", stderr(&paused));
+        // Six at a time: a run's topics take so many clients at once (a subscriber's queue
+        // is reserved per subscriber).
+        let mut outputs: Vec<Output> = Vec::new();
+        for wave in (0..50).collect::<Vec<_>>().chunks(6) {
+            let clients: Vec<_> = wave
+                .iter()
+                .map(|_| {
+                    scratch
+                        .command(&["client", "--run", id, "--send", "t=6 T_CA=+"])
+                        .stdin(Stdio::null())
+                        .stdout(Stdio::piped())
+                        .stderr(Stdio::piped())
+                        .spawn()
+                        .unwrap()
+                })
+                .collect();
+            outputs.extend(clients.into_iter().map(finish));
+        }
+        let accepted = outputs.iter().filter(|o| o.status.success()).count();
+        let limited = outputs
+            .iter()
+            .filter(|o| stderr(o).contains("over its rate limit"))
+            .count();
+        assert_eq!((accepted, limited), (3, 47));
+        let resumed = scratch.auc(&["client", "--run", id, "--resume"]);
+        assert!(resumed.status.success(), "{}", stderr(&resumed));
+    });
+    assert_eq!(r["feedback_total"], 3, "{r}");
+    assert_eq!(r["refused"]["rate_limited"], 47, "{r}");
 }
 
 /// The pid of run `id`'s `role` process (`sim run`, `learner`, …).
 fn child_pid(id: &str, role: &str) -> String {
-    let deadline = Instant::now() + watchdog_limit();
+    let deadline = Instant::now() + patience();
     loop {
         let found = Command::new("pgrep")
             .args(["-f", &format!("auc.* {role} --run {id} ")])
@@ -335,9 +464,7 @@ fn killed_mid_run_ends_as_undisturbed(role: &str, (domain, episodes): (&str, &st
     run_args.extend_from_slice(&["--pace", "8"]);
     let (run, dir) = scratch.start(&run_args);
     let id = scratch.run_id(&dir);
-    while where_now(&scratch, &id).0 < 1 {
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    wait_until("the second episode", || where_now(&scratch, &id).0 >= 1);
     let pid = child_pid(&id, role);
     assert!(
         Command::new("kill")
@@ -394,29 +521,27 @@ fn a_user_killed_mid_run_is_restarted_from_the_journals_and_says_the_same() {
 
 #[test]
 fn a_node_that_keeps_dying_ends_the_run_with_an_error_naming_it() {
-    let scratch = Scratch::new("keeps-dying");
-    let (run, dir) = scratch.start(&["--episodes", "3", "--pace", "2"]);
+    // Episodes enough that the run cannot end before the fourth death.
+    let scratch = Scratch::new("keeps-dying").with_config(FAST_LEARNER);
+    let (run, dir) = scratch.start(&["--episodes", "20", "--pace", "2"]);
     let id = scratch.run_id(&dir);
     // Four deaths: three restarts, then the run gives up.
     for _ in 0..4 {
         let _ = step_now(&scratch, &id);
         let pid = child_pid(&id, "learner");
         let _ = Command::new("kill").args(["-9", &pid]).status();
-        // The next learner is a new process.
-        let deadline = Instant::now() + watchdog_limit();
-        while Command::new("kill")
-            .args(["-0", &pid])
-            .status()
-            .unwrap()
-            .success()
-        {
-            assert!(Instant::now() < deadline, "watchdog");
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        // The next learner is a new process (the old one gone, reaped by the coordinator).
+        wait_until("the killed learner was reaped", || {
+            !Command::new("kill")
+                .args(["-0", &pid])
+                .stderr(Stdio::null())
+                .status()
+                .unwrap()
+                .success()
+        });
         if scratch.auc(&["runs"]).stdout.is_empty() {
             break;
         }
-        std::thread::sleep(Duration::from_millis(300));
     }
     let ended = finish(run);
     let err = String::from_utf8_lossy(&ended.stderr).into_owned();
@@ -424,4 +549,84 @@ fn a_node_that_keeps_dying_ends_the_run_with_an_error_naming_it() {
     assert!(err.contains("restarted it (3 of 3 restarts)"), "{err}");
     assert!(err.contains("the learner process failed"), "{err}");
     assert_eq!(shm_files(&id), Vec::<String>::new());
+}
+
+/// The feedback log's lines in `dir` (none before it exists).
+fn log_lines(dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("feedback.jsonl"))
+        .map(|t| t.lines().map(str::to_string).collect())
+        .unwrap_or_default()
+}
+
+/// Kill -9 at many moments of a run: the learner just after its k-th item reached the log
+/// (while it fits the item, before its answer goes out), for 20 values of k spread over the
+/// run, then the simulator as soon as the learner is back. Each run ends as the undisturbed
+/// one, byte for byte, and its log never holds a message twice.
+#[test]
+#[ignore = "a soak of 20 runs, several minutes: cargo xtask test --test client -- --ignored kills_at"]
+fn kills_at_twenty_moments_leave_every_run_as_the_undisturbed_one() {
+    let scratch = Scratch::new("soak");
+    let calm = scratch.0.join("calm");
+    let policies = concat!(env!("CARGO_MANIFEST_DIR"), "/../policies");
+    let common = ["--episodes", "3", "--seed", "4", "--policies", policies];
+    let mut single = vec!["single"];
+    single.extend_from_slice(&common);
+    single.extend_from_slice(&["--out", calm.to_str().unwrap()]);
+    let undisturbed = scratch.auc(&single);
+    assert!(undisturbed.status.success(), "{}", stderr(&undisturbed));
+    let items = log_lines(&calm).len();
+    assert!(
+        items >= 20,
+        "the undisturbed run took {items} items: too few moments"
+    );
+    let mut run_args = common.to_vec();
+    run_args.extend_from_slice(&["--pace", "8"]);
+    for k in 0..20 {
+        let moment = 1 + k * (items - 1) / 19;
+        let (run, dir) = scratch.start_in(&format!("run-{k}"), &run_args);
+        let id = scratch.run_id(&dir);
+        wait_until("the moment's item", || log_lines(&dir).len() >= moment);
+        let learner = child_pid(&id, "learner");
+        assert!(
+            Command::new("kill")
+                .args(["-9", &learner])
+                .status()
+                .unwrap()
+                .success()
+        );
+        wait_until("a new learner", || child_pid(&id, "learner") != learner);
+        let sim = child_pid(&id, "sim run");
+        assert!(
+            Command::new("kill")
+                .args(["-9", &sim])
+                .status()
+                .unwrap()
+                .success()
+        );
+        let ended = finish(run);
+        let err = String::from_utf8_lossy(&ended.stderr).into_owned();
+        assert!(ended.status.success(), "moment {moment}: {err}");
+        for file in [
+            "results.json",
+            "feedback.jsonl",
+            "reference.json",
+            "report.md",
+        ] {
+            let (a, b) = (
+                std::fs::read(calm.join(file)).unwrap(),
+                std::fs::read(dir.join(file)).unwrap(),
+            );
+            assert!(
+                a == b,
+                "killed after item {moment}: {file} differs from the undisturbed run's"
+            );
+        }
+        let froms: Vec<String> = log_lines(&dir)
+            .iter()
+            .map(|l| l.split("\"from\":").nth(1).unwrap_or_default().to_string())
+            .collect();
+        let unique: std::collections::BTreeSet<&String> = froms.iter().collect();
+        assert_eq!(unique.len(), froms.len(), "a message logged twice");
+        assert_eq!(shm_files(&id), Vec::<String>::new());
+    }
 }

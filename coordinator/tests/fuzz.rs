@@ -19,7 +19,7 @@ const CONFIG: &str = "seed = 3\n\n[swarm]\nepisode_steps = 200\n\n[swarm.layout]
                       min_agent_distance = 0.1\n";
 
 proptest! {
-    #![proptest_config(fuzz::config(3000))]
+    #![proptest_config(fuzz::config("a_mutated_configuration_parses_or_is_refused", 3000))]
 
     #[test]
     fn a_mutated_configuration_parses_or_is_refused(edits in fuzz::edits(6)) {
@@ -52,7 +52,7 @@ fn replay_input() -> (String, String) {
 }
 
 proptest! {
-    #![proptest_config(fuzz::config(250))]
+    #![proptest_config(fuzz::config("mutated_state_and_actions_files_replay_or_are_refused", 250))]
 
     #[test]
     fn mutated_state_and_actions_files_replay_or_are_refused(

@@ -255,9 +255,10 @@ fn run_with<S: Service>(run: &str, poison: Option<u32>) -> Outcome {
     assert_eq!(user.sent() as usize, driver.heard.len());
     // Every answer, and one end-of-episode word per episode.
     assert_eq!(user.counts().answered + 2, user.sent());
-    let counts = learner.counts();
-    assert_eq!(counts.accepted, user.counts().answered, "{counts:?}");
-    assert_eq!((counts.refused_feedback, counts.refused_states), (0, 0));
+    let tally = learner.tally().clone();
+    assert_eq!(tally.accepted_total(), user.counts().answered, "{tally:?}");
+    assert_eq!((tally.refused.total(), tally.refused_states), (0, 0));
+    assert_eq!(tally.episode_ends, 2);
     let log_records = learner.learner().log().records().to_vec();
     drop(learner);
     let _ = std::fs::remove_file(&log);

@@ -107,15 +107,28 @@ pub fn apply(text: &str, edits: &[Edit]) -> String {
     chars.into_iter().collect()
 }
 
-/// proptest settings for a fuzz test: `cases` cases, no failure files written into the source
-/// tree, and shrinking bounded so a failure reports quickly.
-pub fn config(cases: u32) -> ProptestConfig {
+/// proptest settings for the fuzz target `target`: `cases` cases from a seed of its own that is
+/// the same on every run (a failure in CI fails the same way on any machine), failures kept
+/// in `proptest-regressions/` beside the test's source file (proptest tries them first next
+/// time; commit one to keep it), and shrinking bounded so a failure reports quickly.
+pub fn config(target: &str, cases: u32) -> ProptestConfig {
+    use proptest::test_runner::{FileFailurePersistence, RngSeed};
     ProptestConfig {
         cases,
-        failure_persistence: None,
+        rng_seed: RngSeed::Fixed(seed_of(target)),
+        failure_persistence: Some(Box::new(FileFailurePersistence::WithSource(
+            "proptest-regressions",
+        ))),
         max_shrink_iters: 2000,
         ..ProptestConfig::default()
     }
+}
+
+/// A target's seed: FNV-1a of its name.
+pub fn seed_of(target: &str) -> u64 {
+    target.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
 }
 
 #[cfg(test)]
@@ -123,11 +136,32 @@ mod tests {
     use super::*;
 
     proptest! {
-        #![proptest_config(config(500))]
+        #![proptest_config(config("edits", 500))]
         #[test]
-        fn edits_land_on_character_boundaries(edits in edits(6)) {
-            let out = apply("{\"é\": [1, 2.5, \"ü\"]}", &edits);
-            prop_assert!(out.chars().count() < 400);
+        fn each_edit_changes_the_text_where_and_as_it_says(edits in edits(6)) {
+            // Places are taken on character boundaries (a byte place inside "é" would panic),
+            // and each edit keeps what comes before its place and changes the length by what
+            // it inserts, removes or repeats.
+            let mut text = "{\"é\": [1, 2.5, \"ü\"]}".to_string();
+            for e in &edits {
+                let chars: Vec<char> = text.chars().collect();
+                let len = chars.len();
+                let (place, expected) = match *e {
+                    Edit::Insert(i, t) => (i, len + t.chars().count()),
+                    Edit::Replace(i, n, t) => {
+                        let p = i as usize % (len + 1);
+                        (i, len - n.min(len - p) + t.chars().count())
+                    }
+                    Edit::Delete(i, n) => (i, len - n.min(len - i as usize % (len + 1))),
+                    Edit::Repeat(i, n) => (i, len + n.min(len - i as usize % (len + 1))),
+                };
+                let out = apply(&text, std::slice::from_ref(e));
+                let kept: String = chars[..place as usize % (len + 1)].iter().collect();
+                prop_assert!(out.starts_with(&kept), "{e:?} on {text:?} gave {out:?}");
+                prop_assert_eq!(out.chars().count(), expected, "{:?} on {:?}", e, text);
+                text = out;
+            }
+            prop_assert_eq!(text, apply("{\"é\": [1, 2.5, \"ü\"]}", &edits));
         }
     }
 

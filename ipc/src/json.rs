@@ -146,7 +146,11 @@ mod tests {
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2000))]
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            // A seed of its own, the same on every run: a failure replays anywhere.
+            rng_seed: proptest::test_runner::RngSeed::Fixed(0x6a73_6f6e),
+            ..proptest::prelude::ProptestConfig::with_cases(2000)
+        })]
         #[test]
         fn any_text_parses_or_is_refused_without_panicking(text in "\\PC{0,64}") {
             let _ = from_str::<serde_json::Value>(&text);

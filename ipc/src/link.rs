@@ -24,7 +24,7 @@ use iceoryx2::prelude::{
 pub use iceoryx2::prelude::{ipc, local};
 pub use iceoryx2::service::Service;
 
-use crate::message::{Ack, Command, Control, Feedback, Hello, Reference, Request, SimState};
+use crate::message::{Ack, Command, Control, Feedback, Hello, Reference, Request, SimState, Tally};
 
 /// A transport failure: what was being done and iceoryx2's reason.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -73,6 +73,18 @@ impl<T> Topic<T> {
     }
 }
 
+/// Sets how much iceoryx2 itself reports (on standard error, in its own format): its errors,
+/// and with `verbose` its warnings too (such as that no iceoryx2 config file was found: the
+/// runs set their own configuration). `IOX2_LOG_LEVEL` in the environment wins.
+pub fn route_iceoryx2_log(verbose: bool) {
+    use iceoryx2::prelude::{LogLevel, set_log_level_from_env_or};
+    set_log_level_from_env_or(if verbose {
+        LogLevel::Warn
+    } else {
+        LogLevel::Error
+    });
+}
+
 /// Greetings of every node.
 pub const HELLO: Topic<Hello> = Topic::new("auc/hello", 16, 64, 16);
 /// The simulator's state, every control step (the latest for late joiners). A subscriber holds
@@ -88,6 +100,8 @@ pub const FEEDBACK: Topic<Feedback> = Topic::new("auc/feedback", 0, 1024, 8);
 pub const CONTROL: Topic<Control> = Topic::new("auc/control", 1, 16, 4);
 /// The learner's answers to feedback.
 pub const ACK: Topic<Ack> = Topic::new("auc/ack", 0, 1024, 1);
+/// The learner's tallies of finished episodes (the latest for late joiners).
+pub const TALLY: Topic<Tally> = Topic::new("auc/tally", 1, 64, 1);
 /// Clients' requests to the coordinator.
 pub const REQUEST: Topic<Request> = Topic::new("auc/request", 0, 64, 8);
 

@@ -11,6 +11,7 @@
 //! | [`Feedback`] | users and clients → learner | at moments they pick |
 //! | [`Control`] | coordinator → all | start / reset / stop an episode, pause |
 //! | [`Ack`] | learner → users and clients | for every feedback message: taken in or refused |
+//! | [`Tally`] | learner → coordinator | once an episode's feedback is in: what it took in |
 //! | [`Request`] | clients → coordinator | pause or resume the run |
 //!
 //! Vectors are stored in arrays of a fixed capacity with their length beside them; entries past
@@ -19,7 +20,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The protocol every node speaks; a message of another version is refused.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 /// The widest observation a [`SimState`] carries (a swarm of 40 drones, 4 numbers each).
 pub const MAX_OBSERVATION: usize = 160;
 /// The widest action a [`Command`] carries.
@@ -833,8 +834,8 @@ pub enum AckStatus {
     Accepted = 1,
     /// Refused: malformed, of another run, out of sequence, or naming what the domain lacks.
     Refused = 2,
-    /// Refused: its source sent another too soon (at most one per [`Ack::SPACING`] seconds of
-    /// episode time).
+    /// Refused: over the learner's rate limit (its source, or every source together, sent more
+    /// than its settings allow per second of episode time).
     RateLimited = 3,
     /// A message the learner had already handled (a sender repeating what a restarted learner
     /// may have missed): nothing more is done with it.
@@ -866,10 +867,6 @@ pub struct Ack {
 }
 
 impl Ack {
-    /// The shortest episode time between two feedback items of one source that are both taken
-    /// in (s).
-    pub const SPACING: f64 = 0.25;
-
     /// The status.
     ///
     /// # Errors
@@ -888,6 +885,42 @@ impl Ack {
                 });
             }
         })
+    }
+}
+
+/// The learner's word that it has taken in every feedback message about an episode that had
+/// arrived by the time it saw the episode's last state: the coordinator closes an episode only
+/// once it has one. Sent again when a later message changes the episode's count (the latest
+/// for late joiners); the learner's persisted tally, not this, is what a run's results count.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("auc::Tally")]
+pub struct Tally {
+    /// The run.
+    pub run_id: u64,
+    /// Feedback items taken in about the episode, over every source.
+    pub accepted: u64,
+    /// Items the learner holds now (over the run).
+    pub items: u64,
+    /// The episode.
+    pub episode: u32,
+    /// Padding (zero).
+    pub reserved: u32,
+}
+
+impl Tally {
+    /// Checks the run.
+    ///
+    /// # Errors
+    /// [`MessageError::OtherRun`].
+    pub fn validate(&self, run_id: u64) -> Result<(), MessageError> {
+        if self.run_id != run_id {
+            return Err(MessageError::OtherRun {
+                got: self.run_id,
+                expected: run_id,
+            });
+        }
+        Ok(())
     }
 }
 

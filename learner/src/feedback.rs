@@ -292,9 +292,37 @@ pub struct LogRecord {
     pub item: FeedbackItem,
     /// What it was turned into.
     pub sample: Sample,
-    /// The message it came in, `(source, sequence)`, when it came over the pipeline: a
-    /// restarted learner knows from the log which messages it has already taken in.
-    pub from: Option<(u64, u64)>,
+    /// The message it came in, when it came over the pipeline: a restarted learner knows from
+    /// the log which messages it has already taken in, and what they were about.
+    pub from: Option<Origin>,
+}
+
+/// The pipeline message a logged item came in (written `"from": [source, sequence, episode]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(from = "(u64, u64, u32)", into = "(u64, u64, u32)")]
+pub struct Origin {
+    /// The sender.
+    pub source: u64,
+    /// Its sequence number.
+    pub sequence: u64,
+    /// The episode it was about.
+    pub episode: u32,
+}
+
+impl From<(u64, u64, u32)> for Origin {
+    fn from((source, sequence, episode): (u64, u64, u32)) -> Self {
+        Self {
+            source,
+            sequence,
+            episode,
+        }
+    }
+}
+
+impl From<Origin> for (u64, u64, u32) {
+    fn from(o: Origin) -> Self {
+        (o.source, o.sequence, o.episode)
+    }
 }
 
 #[derive(Serialize)]
@@ -304,7 +332,7 @@ struct LogLine<'a> {
     observed: &'a BTreeMap<usize, Preference>,
     targets: &'a BTreeMap<usize, f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    from: Option<(u64, u64)>,
+    from: Option<Origin>,
 }
 
 /// The append-only, synced feedback log.
@@ -382,7 +410,7 @@ impl FeedbackLog {
         &mut self,
         item: FeedbackItem,
         sample: Sample,
-        from: Option<(u64, u64)>,
+        from: Option<Origin>,
     ) -> Result<&LogRecord, LearnerError> {
         let seq = self.records.len() as u64;
         let line = LogLine {
@@ -463,10 +491,9 @@ fn parse_record(
     sample.validate(space)?;
     let from = match value.get("from") {
         None => None,
-        Some(v) => Some(
-            serde_json::from_value::<(u64, u64)>(v.clone())
-                .map_err(|_| LearnerError::Parse("\"from\" is not [source, sequence]".into()))?,
-        ),
+        Some(v) => Some(serde_json::from_value::<Origin>(v.clone()).map_err(|_| {
+            LearnerError::Parse("\"from\" is not [source, sequence, episode]".into())
+        })?),
     };
     Ok(LogRecord {
         seq: expected_seq,

@@ -68,7 +68,7 @@ impl Learner {
         self.receive_from(item, run_at_t, None)
     }
 
-    /// [`Self::receive`] for the item of message `from` (`(source, sequence)`), kept in the log.
+    /// [`Self::receive`] for the item of pipeline message `from`, kept in the log.
     ///
     /// # Errors
     /// As [`Self::receive`].
@@ -76,7 +76,7 @@ impl Learner {
         &mut self,
         item: FeedbackItem,
         run_at_t: Option<&[f64]>,
-        from: Option<(u64, u64)>,
+        from: Option<crate::feedback::Origin>,
     ) -> Result<&LogRecord, LearnerError> {
         let steps = self.steps_for(&item);
         let sample = item.resolve_stepped(&self.space, run_at_t, &|i| {
@@ -187,6 +187,11 @@ impl Learner {
     /// The model (its kept starts), once there is feedback.
     pub fn model(&self) -> Option<&Ensemble> {
         self.model.as_ref()
+    }
+
+    /// Its settings.
+    pub fn config(&self) -> &GplvmConfig {
+        &self.config
     }
 
     /// The log.

@@ -8,6 +8,7 @@
 //! * [`ensemble`]: several starts of the model fitted side by side, the prediction their
 //!   mixture.
 //! * [`learner`]: log and model together; rebuilding a model from its log exactly.
+//! * [`node`]: the learner on the pipeline, with its tally and the feedback rate limit ([`limit`]).
 //! * [`query`]: the times where feedback would help most.
 //! * [`ops`]: Cholesky and triangular-solve custom ops for candle, with analytic backward passes.
 //! * [`synthetic`]: feedback from a known correlated ground truth, for tests and benchmarks.
@@ -23,6 +24,7 @@ pub mod feedback;
 pub mod icm;
 pub mod independent;
 pub mod learner;
+pub mod limit;
 pub mod model;
 pub mod node;
 pub mod ops;
@@ -31,11 +33,12 @@ pub mod query;
 pub mod space;
 pub mod svgp;
 pub mod synthetic;
+pub mod tally;
 
 pub use auc_ipc::PdpSpec;
 pub use ensemble::Ensemble;
 pub use error::{FeedbackError, LearnerError};
-pub use feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Preference, Sample};
+pub use feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Origin, Preference, Sample};
 pub use learner::Learner;
 pub use model::{ElboTerms, Gplvm, GplvmConfig, GplvmParams, Prediction, SafetyTerm};
 pub use space::PdpSpace;

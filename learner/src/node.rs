@@ -1,36 +1,56 @@
 //! The learner on the pipeline: partial feedback in, through the durable log and the GPLVM, the
 //! predicted PDP trajectory out as a [`Reference`].
 //!
-//! Every message is checked first; a bad one is counted and never acted on. In deterministic
+//! Every message is checked first; a bad one is counted and never acted on, and a flood is held
+//! by the rate limit ([`crate::limit`]) at a check per message. What the node takes in and
+//! refuses is its tally ([`crate::tally`]), kept in its state file; once it has seen an
+//! episode's last state and every message that had arrived by then, it sends the episode's
+//! [`Tally`], and the coordinator closes the episode only then. In deterministic
 //! mode a new reference goes out when a source says it has finished an episode (its
 //! end-of-episode word, which arrives after all its feedback about it), so a run is the same
 //! however the processes are scheduled; in interactive mode, after every item the model takes
 //! in. Before any feedback the reference is every PDP at its default.
 
 use auc_ipc::link::{
-    ACK, CONTROL, FEEDBACK, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, Wakeup,
+    ACK, CONTROL, FEEDBACK, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, TALLY,
+    Wakeup,
 };
 use auc_ipc::message::{
     Ack, AckStatus, Control, Expect, Feedback, MAX_KNOTS, MAX_PDPS, Reference, RunDomain, Said,
-    Sequences, SimState, between_knots, fill,
+    Sequences, SimState, Tally, between_knots, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
 use crate::SafetyTerm;
-use crate::feedback::{Direction, FeedbackItem, Preference};
+use crate::feedback::{Direction, FeedbackItem, Origin, Preference};
 use crate::learner::Learner;
+use crate::limit::{LimitState, RateLimit};
+use crate::tally::FeedbackTally;
 
 /// Turns an episode's `(time, observation)` states into the learner's safety term (the safety
 /// model's `p_safe` there); an error says why it cannot.
 pub type SafetyHook = Box<dyn FnMut(&[(f64, Vec<f64>)]) -> Result<SafetyTerm, String>>;
 
-/// What the node keeps across a restart of its process (the model is rebuilt from the log).
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-struct NodeState {
-    version: u64,
-    published: Option<(Vec<f64>, Vec<Vec<f64>>)>,
-    sequences: std::collections::BTreeMap<u64, u64>,
-    last_item: std::collections::BTreeMap<u64, (u32, f64)>,
+/// What the node keeps across a restart of its process (the model, and the items it took in,
+/// are rebuilt from the log). Written when the node starts and after every message, before the
+/// message is answered.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeState {
+    /// The version of the last reference published.
+    pub version: u64,
+    /// That reference: knot times and means.
+    pub published: Option<(Vec<f64>, Vec<Vec<f64>>)>,
+    /// Per source, the smallest sequence number still acceptable.
+    pub sequences: std::collections::BTreeMap<u64, u64>,
+    /// The rate limit's buckets, as of the log's first `logged` items.
+    pub limit: LimitState,
+    /// Log items the rate limit and the tally have counted.
+    pub logged: usize,
+    /// The latest episode whose last state the node has seen.
+    pub ended: Option<u32>,
+    /// What it took in and refused.
+    pub tally: FeedbackTally,
 }
 
 /// The safety term's source and the episode's states it is anchored at.
@@ -38,22 +58,6 @@ struct Safety {
     hook: SafetyHook,
     every: f64,
     states: Vec<(f64, Vec<f64>)>,
-}
-
-/// What the learner node has refused and taken in.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct LearnerCounts {
-    /// Feedback items learned from.
-    pub accepted: u64,
-    /// Feedback messages refused (failed checks, repeats, items the learner refused).
-    pub refused_feedback: u64,
-    /// States refused.
-    pub refused_states: u64,
-    /// References published.
-    pub references: u64,
-    /// Of the refused feedback, items that came too soon after their source's last (at most
-    /// one per [`Ack::SPACING`] s of episode time): a flood is refused, not fitted.
-    pub rate_limited: u64,
 }
 
 /// The learner node.
@@ -68,8 +72,8 @@ pub struct LearnerNode<S: Service> {
     control: Inbox<S, Control>,
     references: Outbox<S, Reference>,
     acks: Outbox<S, Ack>,
-    /// Per source, the episode and time of its last item taken in.
-    last_item: std::collections::BTreeMap<u64, (u32, f64)>,
+    tallies: Outbox<S, Tally>,
+    limit: RateLimit,
     wakeups: Vec<Wakeup<S>>,
     sequences: Sequences,
     /// The last reference published: knot times and means.
@@ -77,7 +81,13 @@ pub struct LearnerNode<S: Service> {
     safety: Option<Safety>,
     state_file: Option<std::path::PathBuf>,
     version: u64,
-    counts: LearnerCounts,
+    tally: FeedbackTally,
+    /// The latest episode whose last state the node has seen.
+    ended: Option<u32>,
+    /// The last [`Tally`] sent: episode and count.
+    told: Option<(u32, u64)>,
+    /// References published by this process.
+    references_published: u64,
 }
 
 impl<S: Service> std::fmt::Debug for LearnerNode<S> {
@@ -85,7 +95,7 @@ impl<S: Service> std::fmt::Debug for LearnerNode<S> {
         f.debug_struct("LearnerNode")
             .field("run_id", &self.run_id)
             .field("version", &self.version)
-            .field("counts", &self.counts)
+            .field("tally", &self.tally)
             .finish_non_exhaustive()
     }
 }
@@ -133,7 +143,8 @@ impl<S: Service> LearnerNode<S> {
             control: link.inbox(&CONTROL).map_err(link_error)?,
             references: link.outbox(&REFERENCE).map_err(link_error)?,
             acks: link.outbox(&ACK).map_err(link_error)?,
-            last_item: std::collections::BTreeMap::new(),
+            tallies: link.outbox(&TALLY).map_err(link_error)?,
+            limit: RateLimit::new(learner.config().feedback_limit()),
             wakeups: vec![
                 link.wakeup(&FEEDBACK).map_err(link_error)?,
                 link.wakeup(&SIM_STATE).map_err(link_error)?,
@@ -148,13 +159,18 @@ impl<S: Service> LearnerNode<S> {
             published: None,
             safety: None,
             version: 0,
-            counts: LearnerCounts::default(),
+            tally: FeedbackTally::default(),
+            ended: None,
+            told: None,
+            references_published: 0,
             state_file,
         };
-        match node.restore()? {
-            true => {}
-            false => node.publish()?,
+        if !node.restore()? {
+            node.publish()?;
         }
+        // From here on a state file exists: a process that dies before its first message has
+        // one to take up.
+        node.persist()?;
         Ok(node)
     }
 
@@ -164,9 +180,15 @@ impl<S: Service> LearnerNode<S> {
         std::mem::take(&mut self.wakeups)
     }
 
-    /// What the node has refused and taken in.
-    pub fn counts(&self) -> LearnerCounts {
-        self.counts
+    /// What the node has taken in and refused over the run (a restart's predecessors
+    /// included).
+    pub fn tally(&self) -> &FeedbackTally {
+        &self.tally
+    }
+
+    /// References this process has published.
+    pub fn references_published(&self) -> u64 {
+        self.references_published
     }
 
     /// The learner (log and model).
@@ -229,7 +251,7 @@ impl<S: Service> LearnerNode<S> {
                 })
                 .collect(),
         ));
-        self.counts.references += 1;
+        self.references_published += 1;
         Ok(())
     }
 
@@ -241,23 +263,27 @@ impl<S: Service> LearnerNode<S> {
         if !path.exists() {
             return Ok(false);
         }
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| NodeError::new("learner", format!("reading {}: {e}", path.display())))?;
-        let state: NodeState = serde_json::from_str(&text)
-            .map_err(|e| NodeError::new("learner", format!("{}: {e}", path.display())))?;
+        let state = read_state(path).map_err(|e| NodeError::new("learner", e))?;
         self.version = state.version;
         self.published = state.published;
+        self.ended = state.ended;
+        self.tally = state.tally;
         // The log is ahead of the state file when the process died between taking an item in
-        // and writing the file (during the fit): the log's word is final.
+        // and writing the file (during the fit): the log's word is final. The items taken in
+        // are counted from the log, and the rate limit goes on over those it had not counted.
         let mut next = state.sequences;
-        for record in self.learner.log().records() {
-            if let Some((source, sequence)) = record.from {
-                let n = next.entry(source).or_insert(0);
-                *n = (*n).max(sequence + 1);
+        self.tally.accepted.clear();
+        self.limit = RateLimit::resume(self.learner.config().feedback_limit(), state.limit);
+        for (k, record) in self.learner.log().records().iter().enumerate() {
+            let Some(from) = record.from else { continue };
+            let n = next.entry(from.source).or_insert(0);
+            *n = (*n).max(from.sequence + 1);
+            self.tally.accept(from.episode, from.source);
+            if k >= state.logged {
+                self.limit.admit(from.source, (from.episode, record.item.t));
             }
         }
         self.sequences = Sequences::resume(next);
-        self.last_item = state.last_item;
         Ok(true)
     }
 
@@ -270,7 +296,10 @@ impl<S: Service> LearnerNode<S> {
             version: self.version,
             published: self.published.clone(),
             sequences: self.sequences.next().clone(),
-            last_item: self.last_item.clone(),
+            limit: self.limit.state().clone(),
+            logged: self.learner.log().records().len(),
+            ended: self.ended,
+            tally: self.tally.clone(),
         };
         let fail = |e: &dyn std::fmt::Display| {
             NodeError::new("learner", format!("writing {}: {e}", path.display()))
@@ -296,10 +325,10 @@ impl<S: Service> LearnerNode<S> {
         self
     }
 
-    fn watch(&mut self, state: &SimState) {
+    fn watch(&mut self, state: &SimState) -> Result<(), NodeError> {
         if state.validate(&self.expect()).is_err() {
-            self.counts.refused_states += 1;
-            return;
+            self.tally.refused_states += 1;
+            return Ok(());
         }
         if let Some(safety) = &mut self.safety {
             if state.step == 0 {
@@ -315,6 +344,11 @@ impl<S: Service> LearnerNode<S> {
                     .push((state.time, state.observation().to_vec()));
             }
         }
+        if state.done == 1 && self.ended.is_none_or(|e| state.episode > e) {
+            self.ended = Some(state.episode);
+            self.persist()?;
+        }
+        Ok(())
     }
 
     /// The safety term of the episode just ended, into the model.
@@ -350,9 +384,6 @@ impl<S: Service> LearnerNode<S> {
 
     /// Answers feedback message `feedback` with `status`.
     fn ack(&mut self, feedback: &Feedback, status: AckStatus) -> Result<(), NodeError> {
-        if matches!(status, AckStatus::Refused | AckStatus::RateLimited) {
-            self.counts.refused_feedback += 1;
-        }
         let ack = Ack {
             run_id: self.run_id,
             source: feedback.source,
@@ -366,37 +397,67 @@ impl<S: Service> LearnerNode<S> {
         self.acks.send(ack).map(|_| ()).map_err(link_error)
     }
 
-    fn take(&mut self, feedback: &Feedback) -> Result<(), NodeError> {
-        self.take_one(feedback)?;
-        self.persist()
+    /// Tells the coordinator what the node took in about `episode`, unless it has said so
+    /// already.
+    fn tell(&mut self, episode: u32) -> Result<(), NodeError> {
+        let accepted = self.tally.accepted_in(episode);
+        if self.told == Some((episode, accepted)) {
+            return Ok(());
+        }
+        let tally = Tally {
+            run_id: self.run_id,
+            accepted,
+            items: self.learner.log().records().len() as u64,
+            episode,
+            reserved: 0,
+        };
+        self.tallies.send(tally).map_err(link_error)?;
+        self.told = Some((episode, accepted));
+        Ok(())
     }
 
-    fn take_one(&mut self, feedback: &Feedback) -> Result<(), NodeError> {
-        let valid = feedback.validate(&self.expect());
-        if valid.is_ok() && self.sequences.seen(feedback.source, feedback.sequence) {
-            return self.ack(feedback, AckStatus::Duplicate);
+    /// Handles one feedback message: the node's state is on disk before the answer goes out,
+    /// so no sender hears of anything a restarted node would not know.
+    fn take(&mut self, feedback: &Feedback) -> Result<(), NodeError> {
+        let status = self.take_one(feedback)?;
+        self.persist()?;
+        self.ack(feedback, status)
+    }
+
+    fn take_one(&mut self, feedback: &Feedback) -> Result<AckStatus, NodeError> {
+        if feedback.validate(&self.expect()).is_err() {
+            self.tally.refused.malformed += 1;
+            return Ok(AckStatus::Refused);
         }
-        let checked =
-            valid.and_then(|()| self.sequences.accept(feedback.source, feedback.sequence));
-        if checked.is_err() {
-            return self.ack(feedback, AckStatus::Refused);
+        // A valid message not after its source's last is one handled already (a sender
+        // repeating what a restarted node may have missed).
+        if self
+            .sequences
+            .accept(feedback.source, feedback.sequence)
+            .is_err()
+        {
+            self.tally.duplicates += 1;
+            return Ok(AckStatus::Duplicate);
         }
         if feedback.is_end_of_episode() {
+            self.tally.episode_ends += 1;
             self.refresh_safety()?;
+            // The coordinator hears what the episode gave before the reference fitted to it.
+            if self.ended == Some(feedback.episode) {
+                self.tell(feedback.episode)?;
+            }
             if !self.interactive || self.safety.is_some() {
                 self.publish()?;
             }
-            return self.ack(feedback, AckStatus::EpisodeEnd);
+            return Ok(AckStatus::EpisodeEnd);
         }
-        // A source's items come at least `Ack::SPACING` s of episode time apart (a person's
-        // answers do; a flood does not), so a flood costs a check each, not a fit each.
-        let slot = (feedback.episode, feedback.time);
-        if let Some(&(episode, time)) = self.last_item.get(&feedback.source)
-            && episode == slot.0
-            && (slot.1 - time).abs() < Ack::SPACING
+        // A flood — from one source or many — costs a check each, not a fit each.
+        if !self
+            .limit
+            .admit(feedback.source, (feedback.episode, feedback.time))
         {
-            self.counts.rate_limited += 1;
-            return self.ack(feedback, AckStatus::RateLimited);
+            self.tally.refused.rate_limited += 1;
+            return Ok(AckStatus::RateLimited);
         }
         let said = feedback.said().map_err(|e| NodeError::new("learner", e))?;
         let observed = said
@@ -416,20 +477,36 @@ impl<S: Service> LearnerNode<S> {
             observed,
         };
         let run_at = self.run_at(feedback.time);
-        let from = Some((feedback.source, feedback.sequence));
+        let from = Some(Origin {
+            source: feedback.source,
+            sequence: feedback.sequence,
+            episode: feedback.episode,
+        });
         match self.learner.receive_from(item, run_at.as_deref(), from) {
             Ok(_) => {
-                self.counts.accepted += 1;
-                self.last_item.insert(feedback.source, slot);
+                self.tally.accept(feedback.episode, feedback.source);
                 if self.interactive {
                     self.publish()?;
                 }
-                self.ack(feedback, AckStatus::Accepted)
+                Ok(AckStatus::Accepted)
             }
-            Err(crate::LearnerError::Feedback(_)) => self.ack(feedback, AckStatus::Refused),
+            Err(crate::LearnerError::Feedback(_)) => {
+                self.tally.refused.unusable += 1;
+                Ok(AckStatus::Refused)
+            }
             Err(e) => Err(NodeError::new("learner", e)),
         }
     }
+}
+
+/// The state a learner node left in `path`.
+///
+/// # Errors
+/// A file that cannot be read, or does not hold a node's state.
+pub fn read_state(path: &std::path::Path) -> Result<NodeState, String> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 impl<S: Service> PipelineNode for LearnerNode<S> {
@@ -439,23 +516,30 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
 
     fn step(&mut self) -> Result<Progress, NodeError> {
         let mut worked = false;
-        let (controlled, stop) = stop_requested(&self.control, self.run_id).map_err(link_error)?;
-        if stop {
-            return Ok(Progress::Finished);
-        }
-        worked |= controlled;
         // A feedback item refers to a state that was sent before it: take in every state that
         // has arrived before each item (between processes, more may come in the meantime).
+        // A stop is looked for before each item, so a queue of them does not hold it up.
         loop {
+            let (controlled, stop) =
+                stop_requested(&self.control, self.run_id).map_err(link_error)?;
+            if stop {
+                self.persist()?;
+                return Ok(Progress::Finished);
+            }
+            worked |= controlled;
             while let Some(state) = self.states.receive().map_err(link_error)? {
                 worked = true;
-                self.watch(&state);
+                self.watch(&state)?;
             }
             let Some(feedback) = self.feedback.receive().map_err(link_error)? else {
                 break;
             };
             worked = true;
             self.take(&feedback)?;
+        }
+        // Every message that had arrived is in: what the latest finished episode gave.
+        if let Some(episode) = self.ended {
+            self.tell(episode)?;
         }
         if worked {
             Ok(Progress::Worked)
@@ -464,5 +548,173 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
             self.references.update_connections().map_err(link_error)?;
             Ok(Progress::Waiting)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use auc_ipc::PdpSpec;
+    use auc_ipc::link::{ACK, FEEDBACK, SIM_STATE, TALLY, local};
+
+    use super::*;
+    use crate::{GplvmConfig, PdpSpace};
+
+    const RUN: u64 = 1;
+
+    fn domain() -> RunDomain {
+        RunDomain {
+            specs: vec![
+                PdpSpec::bounded("a", (0.0, 1.0), 0.5, "m"),
+                PdpSpec::bounded("b", (0.0, 2.0), 1.0, "m"),
+            ],
+            observation_dim: 2,
+            action_dim: 2,
+            duration: 10.0,
+        }
+    }
+
+    /// A learner that fits in moments.
+    fn learner(log: &std::path::Path) -> Learner {
+        let config = GplvmConfig {
+            latent_dims: 1,
+            initial_iterations: 30,
+            update_iterations: 5,
+            restarts: Vec::new(),
+            ..GplvmConfig::default()
+        };
+        let space = PdpSpace {
+            axes: domain().specs,
+            episode_duration: domain().duration,
+        };
+        Learner::open(log, space, config).unwrap()
+    }
+
+    struct Fixture {
+        dir: std::path::PathBuf,
+        link: Link<local::Service>,
+    }
+
+    impl Fixture {
+        fn new(name: &str) -> Self {
+            let dir = std::env::temp_dir()
+                .join(format!("auc-learner-node-{name}-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&dir);
+            std::fs::create_dir_all(&dir).unwrap();
+            let link = Link::<local::Service>::join(&format!("node-{name}"), "test").unwrap();
+            Self { dir, link }
+        }
+
+        fn state(&self) -> std::path::PathBuf {
+            self.dir.join("learner.state.json")
+        }
+
+        fn node(&self) -> LearnerNode<local::Service> {
+            LearnerNode::resumable(
+                learner(&self.dir.join("feedback.jsonl")),
+                RUN,
+                domain(),
+                (5, false),
+                Some(self.state()),
+                &self.link,
+            )
+            .unwrap()
+        }
+    }
+
+    impl Drop for Fixture {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+
+    fn item(sequence: u64, time: f64) -> Feedback {
+        Feedback::new(RUN, (9, sequence), (0, time), &[(0, Said::Increase)]).unwrap()
+    }
+
+    #[test]
+    fn a_node_that_died_between_logging_an_item_and_its_state_takes_nothing_twice() {
+        let f = Fixture::new("died");
+        let feedback = f.link.outbox(&FEEDBACK).unwrap();
+        let acks = f.link.inbox(&ACK).unwrap();
+        let mut first = f.node();
+        // A state file from the start: a process that dies before its first message has one.
+        assert!(f.state().exists());
+        feedback.send(item(0, 1.0)).unwrap();
+        first.step().unwrap();
+        let before = std::fs::read(f.state()).unwrap();
+        feedback.send(item(1, 2.0)).unwrap();
+        first.step().unwrap();
+        let tally = first.tally().clone();
+        assert_eq!(tally.accepted_in(0), 2);
+        // Its process dies after the log append, before the state file is written.
+        drop(first);
+        std::fs::write(f.state(), before).unwrap();
+        let mut restarted = f.node();
+        assert_eq!(restarted.tally(), &tally, "counted from the log");
+        // The sender repeats what it had no answer to; an item 0.1 s after the logged one is
+        // over the rate limit (one per 0.25 s), as it was for the node that died.
+        feedback.send(item(1, 2.0)).unwrap();
+        feedback.send(item(2, 2.1)).unwrap();
+        restarted.step().unwrap();
+        let statuses: Vec<_> = std::iter::from_fn(|| acks.receive().unwrap())
+            .map(|a| (a.sequence, a.status().unwrap()))
+            .collect();
+        assert_eq!(
+            &statuses[statuses.len() - 2..],
+            [(1, AckStatus::Duplicate), (2, AckStatus::RateLimited)]
+        );
+        assert_eq!(restarted.learner().log().records().len(), 2);
+        assert_eq!(restarted.tally().accepted_in(0), 2);
+        assert_eq!(restarted.tally().duplicates, 1);
+        assert_eq!(restarted.tally().refused.rate_limited, 1);
+    }
+
+    #[test]
+    fn an_episode_is_tallied_once_its_last_state_and_its_feedback_are_in() {
+        let f = Fixture::new("tally");
+        let feedback = f.link.outbox(&FEEDBACK).unwrap();
+        let states = f.link.outbox(&SIM_STATE).unwrap();
+        let tallies = f.link.inbox(&TALLY).unwrap();
+        let mut node = f.node();
+        let state = |step: u32, done: bool| {
+            let mut s = SimState::new(
+                RUN,
+                (0, step, f64::from(step)),
+                &[0.0, 0.0],
+                (&[0.5, 1.0], &[0.5, 1.0]),
+            )
+            .unwrap();
+            s.done = u32::from(done);
+            s
+        };
+        states.send(state(1, false)).unwrap();
+        feedback.send(item(0, 1.0)).unwrap();
+        node.step().unwrap();
+        assert!(
+            tallies.receive().unwrap().is_none(),
+            "the episode has not ended"
+        );
+        // The last state, and an item that arrived with it (a bad one too): one tally, after
+        // both.
+        states.send(state(2, true)).unwrap();
+        feedback.send(item(1, 2.0)).unwrap();
+        let mut bad = item(2, 3.0);
+        bad.time = f64::NAN;
+        feedback.send(bad).unwrap();
+        node.step().unwrap();
+        let t = tallies.receive().unwrap().unwrap();
+        assert_eq!((t.episode, t.accepted, t.items), (0, 2, 2));
+        assert!(tallies.receive().unwrap().is_none());
+        // A late item about the episode: told again.
+        feedback.send(item(3, 5.0)).unwrap();
+        node.step().unwrap();
+        assert_eq!(tallies.receive().unwrap().unwrap().accepted, 3);
+        node.step().unwrap();
+        assert!(tallies.receive().unwrap().is_none(), "nothing new to tell");
+        assert_eq!(node.tally().refused.malformed, 1);
+        // What it says is what its state file says.
+        assert_eq!(&read_state(&f.state()).unwrap().tally, node.tally());
     }
 }

@@ -52,7 +52,7 @@ fn valid_log() -> String {
 }
 
 proptest! {
-    #![proptest_config(fuzz::config(4000))]
+    #![proptest_config(fuzz::config("a_mutated_feedback_item_parses_or_is_refused", 4000))]
 
     #[test]
     fn a_mutated_feedback_item_parses_or_is_refused(
@@ -74,7 +74,7 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(fuzz::config(300))]
+    #![proptest_config(fuzz::config("a_mutated_log_file_opens_or_is_refused", 300))]
 
     #[test]
     fn a_mutated_log_file_opens_or_is_refused(edits in fuzz::edits(4)) {

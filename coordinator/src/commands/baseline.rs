@@ -376,6 +376,22 @@ fn settings(args: &BaselineArgs, env: &UserBiasedEnv) -> anyhow::Result<PbrlConf
              could be cut (--segment)"
         );
     }
+    if args.steps == 0 {
+        bail!("--steps 0: a run of no steps trains nothing; give at least one episode's");
+    }
+    let first_query = config.seed_steps + config.unsup_steps;
+    if config.method != Method::Sac && args.feedback_budget > 0 && args.steps <= first_query {
+        bail!(
+            "--steps {}: {:?} asks its first query after {} steps ({} random, {} pre-training: \
+             --seed-steps, --unsup-steps), so this run would ask none; give more steps or \
+             fewer before the first query",
+            args.steps,
+            config.method,
+            first_query,
+            config.seed_steps,
+            config.unsup_steps
+        );
+    }
     config
         .validate()
         .context("the run's settings (flags and --settings)")?;

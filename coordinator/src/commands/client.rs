@@ -206,9 +206,10 @@ pub fn send(
             bail!("the learner refused the feedback")
         }
         AckStatus::RateLimited => bail!(
-            "the learner refused the feedback: it came too soon after this client's last \
-             (at most one per {} s of episode time)",
-            auc_ipc::message::Ack::SPACING
+            "the learner refused the feedback: over its rate limit (the [learner] settings \
+             feedback_burst and feedback_rate per client, feedback_burst_all and \
+             feedback_rate_all over every client, in items and items per second of episode \
+             time)"
         ),
     }
     if follow {

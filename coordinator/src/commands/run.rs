@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use auc_ipc::link::{
-    ACK, HELLO, Link, REFERENCE, REQUEST, SIM_STATE, ipc, remove_dead_nodes, remove_run_leftovers,
+    HELLO, Link, REFERENCE, REQUEST, SIM_STATE, TALLY, ipc, remove_dead_nodes, remove_run_leftovers,
 };
 use auc_ipc::message::{Hello, Role};
 use auc_ipc::node::run_process;
@@ -24,8 +24,10 @@ use crate::pipeline::{self, RUN_ID, Setup};
 
 /// How often a sleeping node looks again whatever woke it (late joiners, failed peers).
 const TICK: Duration = Duration::from_millis(100);
-/// How long the children may take to exit once the run has stopped.
-const EXIT_PATIENCE: Duration = Duration::from_secs(20);
+/// How long the children may take to exit once the run has stopped: long, since the learner
+/// ends the fit it is in before it looks for the stop (a busy machine may slow one down a
+/// lot), and a run's outcome must not depend on the machine's load.
+const EXIT_PATIENCE: Duration = Duration::from_secs(300);
 /// How long they may take once the run is interrupted.
 const INTERRUPT_PATIENCE: Duration = Duration::from_millis(1500);
 
@@ -81,7 +83,12 @@ impl NodeRole {
     }
 }
 
-/// The file a node writes its refusal count to when it ends.
+/// The learner's state file (its tally with it).
+fn learner_state_file(dir: &Path) -> PathBuf {
+    dir.join("nodes").join("learner.state.json")
+}
+
+/// The file a node other than the learner writes its refusal count to when it ends.
 fn refusals_file(dir: &Path, role: NodeRole) -> PathBuf {
     dir.join("nodes").join(format!("{}.refused", role.name()))
 }
@@ -119,8 +126,8 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
             let wakeups = node.take_wakeups();
             hello.send(Hello::new(role.role(), RUN_ID))?;
             run_process(&mut node, &wakeups, TICK)?;
-            let c = node.counts();
-            c.refused_feedback + c.refused_states
+            // Its tally is in its state file, written before it finished.
+            return Ok(());
         }
         NodeRole::User => {
             let nodes = args.out.join("nodes");
@@ -340,7 +347,7 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         let wakeups = vec![
             link.wakeup(&HELLO)?,
             link.wakeup(&SIM_STATE)?,
-            link.wakeup(&ACK)?,
+            link.wakeup(&TALLY)?,
             link.wakeup(&REFERENCE)?,
             link.wakeup(&REQUEST)?,
         ];
@@ -416,25 +423,32 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
     super::single::report(&results, &dir, out)
 }
 
-/// The run's results from the driver and the refusal counts the nodes wrote as they ended.
+/// The run's results from the driver, the learner's tally and the refusal counts the other
+/// nodes wrote as they ended.
 fn finish(
     driver: &pipeline::EpisodeDriver<'_, ipc::Service>,
     dir: &Path,
 ) -> anyhow::Result<(pipeline::RunResults, serde_json::Value)> {
-    let mut refused = [0u64; 4];
-    for (slot, role) in refused.iter_mut().zip(NodeRole::ALL) {
+    let count = |role: NodeRole| -> anyhow::Result<u64> {
         let file = refusals_file(dir, role);
         if !file.exists() && role == NodeRole::User {
-            continue;
+            return Ok(0);
         }
-        *slot = std::fs::read_to_string(&file)
+        std::fs::read_to_string(&file)
             .with_context(|| format!("reading {}", file.display()))?
             .trim()
             .parse()
-            .with_context(|| format!("{} holds no count", file.display()))?;
-    }
+            .with_context(|| format!("{} holds no count", file.display()))
+    };
+    let nodes = pipeline::NodeRefusals {
+        simulator: count(NodeRole::Sim)?,
+        controller: count(NodeRole::Controller)?,
+        user: count(NodeRole::User)?,
+    };
+    let state = auc_learner::node::read_state(&learner_state_file(dir))
+        .map_err(|e| anyhow::anyhow!("the learner's tally: {e}"))?;
     let _ = std::fs::remove_dir_all(dir.join("nodes"));
-    let (results, reference) = driver.finish(refused)?;
+    let (results, reference) = driver.finish(&state.tally, nodes)?;
     driver.write_report(dir, &results)?;
     Ok((results, reference))
 }

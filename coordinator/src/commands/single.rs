@@ -86,13 +86,14 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
     }
     run_round_robin(&mut nodes)?;
     let s = sim.refusals();
-    let l = learner.counts();
-    let (results, reference) = driver.finish([
-        s.control + s.command + s.out_of_step,
-        controller.refused(),
-        l.refused_feedback + l.refused_states,
-        user.as_ref().map_or(0, |u| u.refused()),
-    ])?;
+    let (results, reference) = driver.finish(
+        learner.tally(),
+        pipeline::NodeRefusals {
+            simulator: s.control + s.command + s.out_of_step,
+            controller: controller.refused(),
+            user: user.as_ref().map_or(0, |u| u.refused()),
+        },
+    )?;
     driver.write_report(&dir, &results)?;
     drop(driver);
     pipeline::write_run(config, &dir, &results, &reference)?;

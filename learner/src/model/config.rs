@@ -77,6 +77,16 @@ pub struct GplvmConfig {
     /// kept). Without it, directions taken relative to the reference flown average with the
     /// older targets at the same moment, and the reference moves by ever smaller amounts.
     pub supersede_window: f64,
+    /// The pipeline's feedback rate limit (`crate::limit`), per source: items it may send at
+    /// once. With `feedback_rate` 4 and a burst of 1, one item per 0.25 s of episode time.
+    pub feedback_burst: f64,
+    /// Per source: items per second of episode time, past the burst.
+    pub feedback_rate: f64,
+    /// Over every source together (many clients, or one `auc client --send` process each
+    /// time): items at once.
+    pub feedback_burst_all: f64,
+    /// Over every source together: items per second of episode time, past the burst.
+    pub feedback_rate_all: f64,
     /// Inducing times of a sparse GP layer from time to the latent points (0: a latent point
     /// per sample, tied to time by the prior only). With the layer, `q(X)` is a full Gaussian
     /// over time — the latent points of nearby samples are correlated in the posterior, not
@@ -142,6 +152,10 @@ impl Default for GplvmConfig {
             lengthscale_per_pdp: true,
             lengthscale_spread: 0.3,
             supersede_window: 0.5,
+            feedback_burst: 1.0,
+            feedback_rate: 4.0,
+            feedback_burst_all: 4.0,
+            feedback_rate_all: 8.0,
             latent_inducing: 0,
             private_inducing: 0,
             private_variance: 0.1,
@@ -154,6 +168,16 @@ impl Default for GplvmConfig {
 }
 
 impl GplvmConfig {
+    /// The feedback rate limit these settings ask for.
+    pub fn feedback_limit(&self) -> crate::limit::LimitSettings {
+        crate::limit::LimitSettings {
+            burst: self.feedback_burst,
+            rate: self.feedback_rate,
+            burst_all: self.feedback_burst_all,
+            rate_all: self.feedback_rate_all,
+        }
+    }
+
     /// These settings with the model started from a fitted multitask GP ([`crate::icm::Icm`]):
     /// ICM's latent functions as the latent points (a GP layer from time with 32 inducing
     /// times, so `q(X)` is a full Gaussian), ICM's mixing as the linear mean (its weights
@@ -215,6 +239,21 @@ impl GplvmConfig {
         setting::non_negative("ensemble_within", self.ensemble_within)?;
         setting::non_negative("lengthscale_spread", self.lengthscale_spread)?;
         setting::non_negative("supersede_window", self.supersede_window)?;
+        for (key, value) in [
+            ("feedback_burst", self.feedback_burst),
+            ("feedback_burst_all", self.feedback_burst_all),
+        ] {
+            setting::finite(key, value)?;
+            if value < 1.0 {
+                return Err(SettingError::new(
+                    key,
+                    value,
+                    "must be at least 1 (one item at a time)",
+                ));
+            }
+        }
+        setting::positive("feedback_rate", self.feedback_rate)?;
+        setting::positive("feedback_rate_all", self.feedback_rate_all)?;
         setting::non_negative("linear_prior_variance", self.linear_prior_variance)?;
         setting::fraction(
             "final_learning_rate_fraction",
