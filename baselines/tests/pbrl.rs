@@ -65,27 +65,43 @@ fn score(agent: &mut Sac) -> f64 {
         .true_return
 }
 
-fn sac_on_the_true_reward(seed: u64) -> f64 {
-    let mut agent = Sac::new(4, 2, SacConfig { seed, ..sac() }).unwrap();
-    train(
-        &mut agent,
-        &mut PointMass::new(),
-        &mut TrainerState::default(),
-        STEPS,
-        &mut |_, _, _| Ok(()),
-    )
-    .unwrap();
-    score(&mut agent)
+/// SEED's SAC trained on the true reward for [`STEPS`], scored: trained once for every test
+/// that compares with it (they run side by side; the others wait for the first's).
+fn sac_on_the_true_reward() -> f64 {
+    static SCORE: std::sync::OnceLock<f64> = std::sync::OnceLock::new();
+    *SCORE.get_or_init(|| {
+        let mut agent = Sac::new(
+            4,
+            2,
+            SacConfig {
+                seed: SEED,
+                ..sac()
+            },
+        )
+        .unwrap();
+        train(
+            &mut agent,
+            &mut PointMass::new(),
+            &mut TrainerState::default(),
+            STEPS,
+            &mut |_, _, _| Ok(()),
+        )
+        .unwrap();
+        score(&mut agent)
+    })
 }
 
+/// The seed of the learning tests.
+const SEED: u64 = 7;
+
 fn learns_from_an_oracle(method: Method) {
-    let seed = 7;
+    let seed = SEED;
     let mut run = Pbrl::new(config(method, seed), 4, 2).unwrap();
     let before = score(run.agent());
     run.train(&mut PointMass::new(), STEPS, &mut |_, _| Ok(()))
         .unwrap();
     let after = score(run.agent());
-    let reference = sac_on_the_true_reward(seed);
+    let reference = sac_on_the_true_reward();
     let progress = run.progress();
     assert_eq!(progress.queries, 150, "{progress:?}");
     assert!(progress.labelled > 0 && progress.labelled <= 150);
@@ -117,6 +133,23 @@ fn surf_learns_the_task_from_an_oracle_teacher() {
 #[test]
 fn mrn_learns_the_task_from_an_oracle_teacher() {
     learns_from_an_oracle(Method::Mrn);
+}
+
+#[test]
+fn a_teacher_that_flips_every_label_drives_pebble_away_from_the_task() {
+    // What the oracle teaches, reversed: the learned reward is the task's opposite, and the
+    // policy ends worse than it started (it learns from the labels, not from the task).
+    let mut config = config(Method::Pebble, SEED);
+    config.teacher.eps_mistake = 1.0;
+    let mut run = Pbrl::new(config, 4, 2).unwrap();
+    let before = score(run.agent());
+    run.train(&mut PointMass::new(), STEPS, &mut |_, _| Ok(()))
+        .unwrap();
+    let after = score(run.agent());
+    assert!(
+        after < before,
+        "untrained {before:.2}, after learning from flipped labels {after:.2}"
+    );
 }
 
 fn short_run(method: Method, seed: u64, steps: u64) -> (Pbrl, Vec<f32>) {

@@ -106,11 +106,36 @@ fn informed_selection_picks_the_pairs_the_members_disagree_on() {
     for k in (0..50).filter(|k| !picked.contains(k)) {
         assert!(std(k) <= threshold);
     }
+    // Entropy: the members' mean entropy of their preference, highest first.
+    let entropy_of = |k: usize| {
+        p.iter()
+            .map(|m| {
+                let (a, b) = (m[k].clamp(1e-12, 1.0), (1.0 - m[k]).clamp(1e-12, 1.0));
+                -(a * a.ln() + b * b.ln())
+            })
+            .sum::<f64>()
+            / p.len() as f64
+    };
     let entropy = model.select(Selection::Entropy, &candidates, 5).unwrap();
     assert_eq!(entropy.len(), 5);
-    let uniform = model.select(Selection::Uniform, &candidates, 5).unwrap();
-    assert_eq!(uniform.len(), 5);
-    assert!(uniform.iter().all(|&k| k < 50));
+    assert!(
+        entropy
+            .windows(2)
+            .all(|w| entropy_of(w[0]) >= entropy_of(w[1]))
+    );
+    for k in (0..50).filter(|k| !entropy.contains(k)) {
+        assert!(entropy_of(k) <= entropy_of(entropy[4]));
+    }
+    assert!(entropy_of(entropy[0]) > entropy_of(entropy[4]) || entropy != picked);
+    // Uniform: five different pairs each time, and over many draws every pair comes up.
+    let mut seen = std::collections::BTreeSet::new();
+    for _ in 0..100 {
+        let uniform = model.select(Selection::Uniform, &candidates, 5).unwrap();
+        let distinct: std::collections::BTreeSet<_> = uniform.iter().copied().collect();
+        assert_eq!(distinct.len(), 5, "{uniform:?}");
+        seen.extend(distinct);
+    }
+    assert_eq!(seen.len(), 50, "uniform selection never picked some pairs");
 }
 
 #[test]

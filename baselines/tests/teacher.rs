@@ -134,13 +134,18 @@ fn a_myopic_teacher_weighs_late_steps_more() {
 
 #[test]
 fn the_biased_return_prefers_pdps_closer_to_the_target_even_at_a_lower_task_return() {
-    // First: task reward 1.0 per step, PDPs 0.5 off in each of two PDPs; second: 0.8 per step,
-    // on target.
+    // First: task reward 1.0 per step, two PDPs 0.4 and 0.6 off; second: 0.8 per step, on
+    // target. The step's distance is the sum of squares (0.52), not the mean (0.5), the
+    // largest (0.6) or the sum (1.0) of the gaps.
     let targets = vec![vec![1.0, 2.0]; 50];
-    let off: Vec<Vec<f64>> = vec![vec![1.5, 1.5]; 50];
+    let off: Vec<Vec<f64>> = vec![vec![1.4, 1.4]; 50];
     let first = Segment::from_pdps(vec![1.0; 50], &targets, &off).unwrap();
     let second = Segment::from_pdps(vec![0.8; 50], &targets, &targets).unwrap();
-    assert!((first.pdp_error()[0] - 0.5).abs() < 1e-15);
+    assert!(
+        (first.pdp_error()[0] - 0.52).abs() < 1e-12,
+        "{}",
+        first.pdp_error()[0]
+    );
     let pairs = vec![(first, second)];
     let mut biased = Teacher::new(TeacherConfig::oracle(), 0).unwrap();
     assert_eq!(labels(&mut biased, &pairs), [Label::Second]);

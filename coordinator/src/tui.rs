@@ -12,7 +12,7 @@ use std::time::Duration;
 use auc_dm_assets::SwarmLayout;
 use auc_ipc::PdpSpec;
 use auc_ipc::link::{ACK, FEEDBACK, Link, REFERENCE, REQUEST, SIM_STATE, ipc};
-use auc_ipc::message::{AckStatus, Feedback, Reference, Request, RequestKind, Said, SimState};
+use auc_ipc::message::{Ack, AckStatus, Feedback, Reference, Request, RequestKind, Said, SimState};
 use ratatui::Frame;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind};
 use ratatui::layout::{Constraint, Layout, Rect};
@@ -117,6 +117,85 @@ impl View {
             .filter_map(|(i, s)| s.map(|s| (i, s)))
             .collect()
     }
+
+    /// Takes in the learner's answer `ack`: news when it answers this client (`source`).
+    pub fn hear(&mut self, ack: &Ack, source: u64) {
+        if ack.source != source {
+            return;
+        }
+        self.news = match ack.status() {
+            Ok(AckStatus::Accepted) => format!(
+                "feedback {} accepted: the learner holds {} items",
+                ack.sequence, ack.items
+            ),
+            Ok(AckStatus::RateLimited) => format!(
+                "feedback {} refused: over the learner's rate limit",
+                ack.sequence
+            ),
+            _ => format!("feedback {} refused", ack.sequence),
+        };
+    }
+}
+
+/// What the UI's loop is to do after a key.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Nothing more (the view may have changed).
+    Nothing,
+    /// End the client.
+    Quit,
+    /// Send one message saying this, about this moment (episode, time).
+    Send(Vec<(usize, Said)>, (u32, f64)),
+    /// Ask the coordinator to pause or resume the run.
+    Request(RequestKind),
+}
+
+/// What a key does: to the view, and what the loop then does. ↑/↓ (and Tab) pick a PDP, `+`
+/// `-` `=` say more, less, keep about it, Backspace clears that, Enter sends what is said (and
+/// clears it), `p` pauses and resumes, `q` and Esc quit.
+pub fn press(view: &mut View, code: KeyCode) -> Action {
+    let n = view.specs.len();
+    match code {
+        KeyCode::Char('q') | KeyCode::Esc => return Action::Quit,
+        KeyCode::Char('p') => {
+            view.paused = !view.paused;
+            return Action::Request(if view.paused {
+                RequestKind::Pause
+            } else {
+                RequestKind::Resume
+            });
+        }
+        KeyCode::Up => view.selected = (view.selected + n - 1) % n,
+        KeyCode::Down | KeyCode::Tab => view.selected = (view.selected + 1) % n,
+        KeyCode::Char('+') => view.pending[view.selected] = Some(Said::Increase),
+        KeyCode::Char('-') => view.pending[view.selected] = Some(Said::Decrease),
+        KeyCode::Char('=') => view.pending[view.selected] = Some(Said::Keep),
+        KeyCode::Backspace => view.pending[view.selected] = None,
+        KeyCode::Enter => {
+            let said = view.said();
+            let Some(state) = view.state else {
+                view.news = "nothing from the run yet: no moment to speak about".into();
+                return Action::Nothing;
+            };
+            if said.is_empty() {
+                view.news = "say something first: + more, - less, = keep".into();
+                return Action::Nothing;
+            }
+            let names: Vec<String> = said
+                .iter()
+                .map(|(i, _)| short_name(&view.specs[*i], *i))
+                .collect();
+            view.news = format!(
+                "sent feedback on {} at t = {:.1} s",
+                names.join(", "),
+                state.time
+            );
+            view.pending = vec![None; n];
+            return Action::Send(said, (state.episode, state.time));
+        }
+        _ => {}
+    }
+    Action::Nothing
 }
 
 fn said_mark(said: Option<Said>) -> &'static str {
@@ -325,23 +404,6 @@ fn draw_pdp(frame: &mut Frame<'_>, area: Rect, view: &View, i: usize) {
     frame.render_widget(chart, area);
 }
 
-/// What a key does to the view; `Some(true)` asks to quit, `Some(false)` to send.
-pub fn key(view: &mut View, code: KeyCode) -> Option<bool> {
-    let n = view.specs.len();
-    match code {
-        KeyCode::Char('q') | KeyCode::Esc => return Some(true),
-        KeyCode::Up => view.selected = (view.selected + n - 1) % n,
-        KeyCode::Down | KeyCode::Tab => view.selected = (view.selected + 1) % n,
-        KeyCode::Char('+') => view.pending[view.selected] = Some(Said::Increase),
-        KeyCode::Char('-') => view.pending[view.selected] = Some(Said::Decrease),
-        KeyCode::Char('=') => view.pending[view.selected] = Some(Said::Keep),
-        KeyCode::Backspace => view.pending[view.selected] = None,
-        KeyCode::Enter => return Some(false),
-        _ => {}
-    }
-    None
-}
-
 /// Runs the UI on run `run` until the person quits or the run ends.
 ///
 /// # Errors
@@ -378,18 +440,7 @@ pub fn run(run: &str) -> anyhow::Result<()> {
                 view.take_reference(r);
             }
             while let Some(a) = acks.receive()? {
-                if a.source == source {
-                    view.news = match a.status() {
-                        Ok(AckStatus::Accepted) => format!(
-                            "feedback {} accepted: the learner holds {} items",
-                            a.sequence, a.items
-                        ),
-                        Ok(AckStatus::RateLimited) => {
-                            format!("feedback {} refused: too soon after the last", a.sequence)
-                        }
-                        _ => format!("feedback {} refused", a.sequence),
-                    };
-                }
+                view.hear(&a, source);
             }
             // Whether the run is still going: once a second, not every frame (it reads the
             // registry's folder).
@@ -409,45 +460,16 @@ pub fn run(run: &str) -> anyhow::Result<()> {
             if k.kind != KeyEventKind::Press {
                 continue;
             }
-            if k.code == KeyCode::Char('p') {
-                view.paused = !view.paused;
-                let kind = if view.paused {
-                    RequestKind::Pause
-                } else {
-                    RequestKind::Resume
-                };
-                requests.send(Request::new(RUN_ID, source, kind))?;
-                continue;
-            }
-            match key(&mut view, k.code) {
-                Some(true) => return Ok(()),
-                Some(false) => {
-                    let said = view.said();
-                    let Some(state) = view.state else { continue };
-                    if said.is_empty() {
-                        view.news = "say something first: + more, - less, = keep".into();
-                        continue;
-                    }
-                    let message = Feedback::new(
-                        RUN_ID,
-                        (source, sequence),
-                        (state.episode, state.time),
-                        &said,
-                    )?;
-                    feedback.send(message)?;
-                    sequence += 1;
-                    let names: Vec<String> = said
-                        .iter()
-                        .map(|(i, _)| short_name(&view.specs[*i], *i))
-                        .collect();
-                    view.news = format!(
-                        "sent feedback on {} at t = {:.1} s",
-                        names.join(", "),
-                        state.time
-                    );
-                    view.pending = vec![None; view.specs.len()];
+            match press(&mut view, k.code) {
+                Action::Quit => return Ok(()),
+                Action::Request(kind) => {
+                    requests.send(Request::new(RUN_ID, source, kind))?;
                 }
-                None => {}
+                Action::Send(said, moment) => {
+                    feedback.send(Feedback::new(RUN_ID, (source, sequence), moment, &said)?)?;
+                    sequence += 1;
+                }
+                Action::Nothing => {}
             }
         }
     })();

@@ -9,9 +9,12 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-/// Small networks and a short schedule, so a run takes seconds.
+/// Small networks and a short schedule, so a run takes seconds: what these tests check (one
+/// seed one run, a resumed run the same, the arguments' effects) does not depend on how well
+/// the rewards are learned, so each feedback round trains little.
 const SETTINGS: &str = r#"{
-    "reward": { "hidden": 32, "layers": 2 },
+    "reward": { "hidden": 32, "layers": 2, "max_epochs": 10 },
+    "surf": { "reward_update": 50, "inv_label_ratio": 10 },
     "sac": { "hidden": [32, 32], "batch_size": 32, "buffer_capacity": 5000 }
 }"#;
 
@@ -26,6 +29,17 @@ fn train(out: &Path, settings: &Path, method: &str, steps: u64) -> String {
 }
 
 fn train_with(out: &Path, settings: &Path, method: &str, steps: u64, extra: &[&str]) -> String {
+    train_saying(out, settings, method, steps, extra).0
+}
+
+/// [`train_with`], and what the run printed.
+fn train_saying(
+    out: &Path,
+    settings: &Path,
+    method: &str,
+    steps: u64,
+    extra: &[&str],
+) -> (String, String) {
     let steps = steps.to_string();
     let mut args = vec![
         "baseline",
@@ -63,7 +77,10 @@ fn train_with(out: &Path, settings: &Path, method: &str, steps: u64, extra: &[&s
     let output = common::auc(&args);
     let stderr = common::stderr(&output);
     assert!(output.status.success(), "auc baseline train: {stderr}");
-    std::fs::read_to_string(out.join("summary.json")).unwrap()
+    (
+        std::fs::read_to_string(out.join("summary.json")).unwrap(),
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+    )
 }
 
 #[test]
@@ -98,20 +115,27 @@ fn a_run_can_start_from_the_agent_an_unbiased_run_trained() {
     std::fs::write(&settings, with_teacher).unwrap();
     let initial = folder("initial");
     let tuned = folder("tuned");
-    train_with(&initial, &settings, "pebble", 300, &["--unbiased"]);
+    let first: serde_json::Value = serde_json::from_str(&train_with(
+        &initial,
+        &settings,
+        "pebble",
+        300,
+        &["--unbiased"],
+    ))
+    .unwrap();
+    let collected = first["progress"]["env_steps"].as_u64().unwrap();
     let run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(initial.join("run.json")).unwrap()).unwrap();
     assert_eq!(run["teacher"]["user_bias"], false, "{run}");
     assert_eq!(run["teacher"]["eps_mistake"], 0.1, "{run}");
     let init = initial.to_str().unwrap();
-    let summary: serde_json::Value = serde_json::from_str(&train_with(
-        &tuned,
-        &settings,
-        "pebble",
-        300,
-        &["--init", init],
-    ))
-    .unwrap();
+    let (summary, said) = train_saying(&tuned, &settings, "pebble", 300, &["--init", init]);
+    let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    // The agent came with every transition its run had collected.
+    assert!(
+        said.contains(&format!("its replay buffer holds {collected} transitions")),
+        "{said}"
+    );
     assert_eq!(summary["run"]["teacher"]["user_bias"], true, "{summary}");
     assert_eq!(summary["progress"]["queries"], 12, "{summary}");
     let config: serde_json::Value =
@@ -187,4 +211,65 @@ fn bad_arguments_are_refused_with_the_problem_named() {
     );
     let _ = std::fs::remove_file(settings);
     let _ = std::fs::remove_dir_all(out);
+}
+
+#[test]
+fn every_method_runs_on_a_dmc_domain() {
+    // Two walker episodes (1000 steps each: the DMC tasks' length; queries are cut from
+    // finished episodes) per method, with a few queries about the measured forward velocity:
+    // the joints' actions, the user-biased return and the summary for a DMC plant, end to end.
+    let settings = folder("dmc-settings.json");
+    std::fs::write(&settings, SETTINGS).unwrap();
+    for method in ["pebble", "surf", "mrn", "sac"] {
+        let out = folder(&format!("dmc-{method}"));
+        let output = common::auc(&[
+            "baseline",
+            "train",
+            "--method",
+            method,
+            "--domain",
+            "walker-walk",
+            "--feedback-budget",
+            "4",
+            "--per-round",
+            "2",
+            "--interact",
+            "200",
+            "--seed-steps",
+            "100",
+            "--unsup-steps",
+            "100",
+            "--segment",
+            "20",
+            "--steps",
+            "1001",
+            "--eval-episodes",
+            "1",
+            "--settings",
+            settings.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(
+            output.status.success(),
+            "{method}: {}",
+            common::stderr(&output)
+        );
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(
+            summary["progress"]["env_steps"], 2000,
+            "{method}: {summary}"
+        );
+        let queries = summary["progress"]["queries"].as_u64().unwrap();
+        assert_eq!(queries, if method == "sac" { 0 } else { 4 }, "{summary}");
+        let evaluation = &summary["evaluation"];
+        assert!(
+            evaluation["pdp_error"].as_f64().is_some_and(f64::is_finite),
+            "{method}: {summary}"
+        );
+        std::fs::remove_dir_all(out).unwrap();
+    }
+    std::fs::remove_file(settings).unwrap();
 }

@@ -3,7 +3,7 @@
 //! watchdog; nothing asserts wall-clock time, and no outcome waits on a sleep: each test waits
 //! for the event it is about (a registration, a pause taking hold, an episode ending), each
 //! wait under its own deadline. Tests that need the learner to answer quickly say so with
-//! [`FAST_LEARNER`] instead of depending on the default's speed.
+//! [`QUICK_LEARNER`] instead of depending on the default's speed.
 
 #![allow(clippy::unwrap_used)]
 
@@ -13,12 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{output_within, stderr, watchdog_limit};
-
-/// Settings of a learner that fits in moments (one start, few iterations): for tests about
-/// the pipeline, not about what the model learns.
-const FAST_LEARNER: &str =
-    "[learner]\ninitial_iterations = 150\nupdate_iterations = 20\nrestarts = []\n";
+use common::{QUICK_LEARNER, output_within, stderr, watchdog_limit};
 
 /// How long one wait for an event may take: well inside the watchdog.
 fn patience() -> Duration {
@@ -165,7 +160,7 @@ fn moved(text: &str, name: &str) -> (f64, f64) {
 
 #[test]
 fn a_client_attached_mid_run_moves_the_next_reference_the_way_it_said() {
-    let scratch = Scratch::new("send").with_config(FAST_LEARNER);
+    let scratch = Scratch::new("send").with_config(QUICK_LEARNER);
     let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "2"]);
     let id = scratch.run_id(&dir);
     // Held while the bad words are tried, so the run is still there to refuse them.
@@ -250,7 +245,7 @@ fn step_now(scratch: &Scratch, id: &str) -> u64 {
 
 #[test]
 fn pausing_from_a_client_holds_the_simulator_and_resuming_lets_it_go_on() {
-    let scratch = Scratch::new("pause").with_config(FAST_LEARNER);
+    let scratch = Scratch::new("pause").with_config(QUICK_LEARNER);
     let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "1"]);
     let id = scratch.run_id(&dir);
     // Under way first, so that a held step means the pause, not a run yet to start.
@@ -282,7 +277,7 @@ fn pausing_from_a_client_holds_the_simulator_and_resuming_lets_it_go_on() {
 
 #[test]
 fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
-    let scratch = Scratch::new("sigint").with_config(FAST_LEARNER);
+    let scratch = Scratch::new("sigint").with_config(QUICK_LEARNER);
     let (run, dir) = scratch.start(&["--episodes", "3", "--pace", "4"]);
     let id = scratch.run_id(&dir);
     // Once the first episode's feedback is in (the second episode has begun), Ctrl-C the
@@ -349,7 +344,7 @@ fn flooded(name: &str, config: &str, send: impl FnOnce(&Scratch, &str)) -> serde
 
 #[test]
 fn a_flood_of_feedback_is_rate_limited_and_counted_and_the_run_goes_on() {
-    let r = flooded("flood", FAST_LEARNER, |_, id| {
+    let r = flooded("flood", QUICK_LEARNER, |_, id| {
         flood(id, 77, 10_000, |_| 5.0);
     });
     // One item of the flood is taken in (a source's burst is one); of the rest, all that
@@ -370,7 +365,7 @@ fn a_flood_of_feedback_is_rate_limited_and_counted_and_the_run_goes_on() {
 fn a_flood_alternating_between_two_moments_is_held_to_the_rate() {
     // A burst of 2 per source at 1 item per s: 2 items about 3 s, then the move to 4 s
     // refills one, then nothing (the clock does not go back to 3 s to refill again).
-    let config = format!("{FAST_LEARNER}feedback_burst = 2\nfeedback_rate = 1\n");
+    let config = format!("{QUICK_LEARNER}feedback_burst = 2\nfeedback_rate = 1\n");
     let r = flooded("alternating", &config, |_, id| {
         flood(id, 78, 4000, |k| if k % 2 == 0 { 3.0 } else { 4.0 });
     });
@@ -383,7 +378,7 @@ fn a_flood_alternating_between_two_moments_is_held_to_the_rate() {
 fn fifty_clients_are_held_to_the_rate_over_every_source() {
     // Each `auc client --send` is a source of its own, with a full bucket: the common bucket
     // (3 items at once) is what holds them.
-    let config = format!("{FAST_LEARNER}feedback_burst_all = 3\nfeedback_rate_all = 1\n");
+    let config = format!("{QUICK_LEARNER}feedback_burst_all = 3\nfeedback_rate_all = 1\n");
     let r = flooded("fifty", &config, |scratch, id| {
         // Held, so all fifty speak about one moment of a run that is still there.
         let paused = scratch.auc(&["client", "--run", id, "--pause"]);
@@ -442,7 +437,8 @@ fn child_pid(id: &str, role: &str) -> String {
 /// Kills `role` of a 3-episode run of seed 4 in its second episode and checks that the run
 /// ends as an undisturbed `auc single` of the same seed, byte for byte.
 fn killed_mid_run_ends_as_undisturbed(role: &str, (domain, episodes): (&str, &str)) {
-    let scratch = Scratch::new(&format!("kill-{}", role.replace(' ', "-")));
+    let scratch =
+        Scratch::new(&format!("kill-{}", role.replace(' ', "-"))).with_config(QUICK_LEARNER);
     let calm = scratch.0.join("calm");
     let policies = concat!(env!("CARGO_MANIFEST_DIR"), "/../policies");
     let common = [
@@ -522,7 +518,7 @@ fn a_user_killed_mid_run_is_restarted_from_the_journals_and_says_the_same() {
 #[test]
 fn a_node_that_keeps_dying_ends_the_run_with_an_error_naming_it() {
     // Episodes enough that the run cannot end before the fourth death.
-    let scratch = Scratch::new("keeps-dying").with_config(FAST_LEARNER);
+    let scratch = Scratch::new("keeps-dying").with_config(QUICK_LEARNER);
     let (run, dir) = scratch.start(&["--episodes", "20", "--pace", "2"]);
     let id = scratch.run_id(&dir);
     // Four deaths: three restarts, then the run gives up.
@@ -549,6 +545,86 @@ fn a_node_that_keeps_dying_ends_the_run_with_an_error_naming_it() {
     assert!(err.contains("restarted it (3 of 3 restarts)"), "{err}");
     assert!(err.contains("the learner process failed"), "{err}");
     assert_eq!(shm_files(&id), Vec::<String>::new());
+}
+
+#[test]
+fn runs_at_once_keep_to_themselves_and_one_interrupted_leaves_the_others_be() {
+    let scratch = Scratch::new("at-once").with_config(QUICK_LEARNER);
+    let files = [
+        "results.json",
+        "feedback.jsonl",
+        "reference.json",
+        "report.md",
+    ];
+    let seeds = ["5", "6"];
+    for seed in seeds {
+        let calm = scratch.0.join(format!("calm-{seed}"));
+        let single = scratch.auc(&[
+            "single",
+            "--episodes",
+            "2",
+            "--seed",
+            seed,
+            "--out",
+            calm.to_str().unwrap(),
+        ]);
+        assert!(single.status.success(), "{}", stderr(&single));
+    }
+    let runs: Vec<(Child, PathBuf, String)> = seeds
+        .iter()
+        .map(|seed| {
+            let (child, dir) = scratch.start_in(
+                &format!("run-{seed}"),
+                &["--episodes", "2", "--seed", seed, "--pace", "4"],
+            );
+            let id = scratch.run_id(&dir);
+            (child, dir, id)
+        })
+        .collect();
+    // Held, so that neither can end while the third comes and goes.
+    for (_, _, id) in &runs {
+        let paused = scratch.auc(&["client", "--run", id, "--pause"]);
+        assert!(paused.status.success(), "{}", stderr(&paused));
+    }
+    let (third, third_dir) =
+        scratch.start_in("run-7", &["--episodes", "3", "--seed", "7", "--pace", "1"]);
+    let third_id = scratch.run_id(&third_dir);
+    let _ = step_now(&scratch, &third_id);
+    let pid = third.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-INT", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    assert_eq!(finish(third).status.code(), Some(130));
+    assert_eq!(shm_files(&third_id), Vec::<String>::new());
+    // The other two are still there, listed, answering, their shared memory in place.
+    let listed = String::from_utf8_lossy(&scratch.auc(&["runs"]).stdout).into_owned();
+    for (_, _, id) in &runs {
+        assert!(listed.contains(id.as_str()), "{listed}");
+        assert!(!shm_files(id).is_empty());
+        let resumed = scratch.auc(&["client", "--run", id, "--resume"]);
+        assert!(resumed.status.success(), "{}", stderr(&resumed));
+    }
+    // Each ends as its own undisturbed single-process run.
+    for ((child, dir, id), seed) in runs.into_iter().zip(seeds) {
+        let ended = finish(child);
+        assert!(
+            ended.status.success(),
+            "{}",
+            String::from_utf8_lossy(&ended.stderr)
+        );
+        for file in files {
+            let calm = std::fs::read(scratch.0.join(format!("calm-{seed}")).join(file)).unwrap();
+            assert!(
+                calm == std::fs::read(dir.join(file)).unwrap(),
+                "seed {seed}: {file} differs from its auc single's"
+            );
+        }
+        assert_eq!(shm_files(&id), Vec::<String>::new());
+    }
 }
 
 /// The feedback log's lines in `dir` (none before it exists).

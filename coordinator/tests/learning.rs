@@ -3,7 +3,8 @@
 //! its one PDP, and the first few episodes' gains are within the stride-to-stride noise of what
 //! the user perceives), the PDP error against the simulated user's target falls from the first
 //! episode to the last, averaged over three seeds (one seed's error can rise: a mistaken
-//! answer, a stumble). The figures are in the README.
+//! answer, a stumble). The figures are in the README. The walker's check takes minutes and is
+//! not part of the suite CI runs (`--ignored`; the README lists it).
 
 #![allow(clippy::unwrap_used)]
 
@@ -69,6 +70,7 @@ fn on_the_drone_swarm_the_pdp_error_falls_from_the_first_episode_to_the_last() {
 }
 
 #[test]
+#[ignore = "3 seeds × 10 walker episodes with full refits, minutes: cargo xtask test --test learning -- --ignored"]
 fn on_walker_walk_the_pdp_error_falls_from_the_first_episode_to_the_last() {
     assert_falls("walker-walk", 10);
 }

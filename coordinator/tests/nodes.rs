@@ -166,14 +166,37 @@ struct Outcome {
     log: Vec<auc_learner::LogRecord>,
 }
 
-/// Two episodes of the 4-drone swarm: what the driver saw and heard.
+/// Two episodes of the 4-drone swarm: what the driver saw and heard. The controller flies the
+/// defaults whatever the references say, so a learner that fits in moments does.
 fn run<S: Service>(run: &str) -> (Vec<SimState>, Vec<Feedback>) {
-    let outcome = run_with::<S>(run, None);
+    let outcome = run_with::<S>(run, None, quick_learner());
     assert_eq!(outcome.refusals, auc_sim::node::Refusals::default());
     (outcome.states, outcome.feedback)
 }
 
-fn run_with<S: Service>(run: &str, poison: Option<u32>) -> Outcome {
+/// A learner that fits in moments (one start, few iterations): for the tests whose states and
+/// feedback do not depend on what it learns.
+fn quick_learner() -> GplvmConfig {
+    GplvmConfig {
+        latent_dims: 2,
+        initial_iterations: 100,
+        update_iterations: 10,
+        restarts: Vec::new(),
+        ..GplvmConfig::default()
+    }
+}
+
+/// The learner the learning test needs.
+fn full_learner() -> GplvmConfig {
+    GplvmConfig {
+        latent_dims: 2,
+        initial_iterations: 1500,
+        update_iterations: 100,
+        ..GplvmConfig::default()
+    }
+}
+
+fn run_with<S: Service>(run: &str, poison: Option<u32>, learner_config: GplvmConfig) -> Outcome {
     let env = SwarmEnv::new(swarm()).unwrap();
     let spec = env.spec().clone();
     let duration = spec.episode_steps as f64 * spec.control_timestep;
@@ -208,12 +231,6 @@ fn run_with<S: Service>(run: &str, poison: Option<u32>) -> Outcome {
     };
     let log = std::env::temp_dir().join(format!("auc-nodes-{run}.jsonl"));
     let _ = std::fs::remove_file(&log);
-    let learner_config = GplvmConfig {
-        latent_dims: 2,
-        initial_iterations: 1500,
-        update_iterations: 100,
-        ..GplvmConfig::default()
-    };
     let space = PdpSpace {
         axes: spec.pdps.clone(),
         episode_duration: duration,
@@ -349,7 +366,7 @@ fn a_command_with_nan_is_refused_counted_and_answered_with_the_same_state_again(
     let (clean, _) = run::<local::Service>(&format!("nodes-clean-{}", std::process::id()));
     let Outcome {
         states, refusals, ..
-    } = run_with::<local::Service>(&name, Some(3));
+    } = run_with::<local::Service>(&name, Some(3), quick_learner());
     assert_eq!(refusals.command, 1, "{refusals:?}");
     // Step 3 was published twice (the refusal's answer); apart from that, the same run.
     let step3 = states
@@ -365,7 +382,7 @@ fn a_command_with_nan_is_refused_counted_and_answered_with_the_same_state_again(
 #[test]
 fn the_learner_logs_every_item_and_its_next_reference_moves_the_way_the_user_said() {
     let name = format!("nodes-learner-{}", std::process::id());
-    let outcome = run_with::<local::Service>(&name, None);
+    let outcome = run_with::<local::Service>(&name, None, full_learner());
     // Version 1 before any feedback, then one per finished episode.
     let versions: Vec<u64> = outcome.references.iter().map(|r| r.version).collect();
     assert_eq!(versions, [1, 2, 3]);
@@ -409,7 +426,7 @@ fn the_learner_logs_every_item_and_its_next_reference_moves_the_way_the_user_sai
         "{agree} of {total} directions followed"
     );
     // And the whole run, learner included, is the same twice.
-    let again = run_with::<local::Service>(&name, None);
+    let again = run_with::<local::Service>(&name, None, full_learner());
     assert_eq!(again.references, outcome.references);
     assert_eq!(again.log, outcome.log);
 }

@@ -4,9 +4,9 @@
 
 #![allow(clippy::unwrap_used)]
 
-use auc_coordinator::tui::{View, draw, key};
+use auc_coordinator::tui::{Action, View, draw, press};
 use auc_dm_assets::SwarmLayout;
-use auc_ipc::message::{MAX_KNOTS, MAX_PDPS, Reference, Said, SimState};
+use auc_ipc::message::{MAX_KNOTS, MAX_PDPS, Reference, RequestKind, Said, SimState};
 use auc_ipc::pdp::swarm;
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
@@ -108,10 +108,10 @@ fn the_swarm_screen_shows_drones_obstacles_goal_and_each_pdp_with_what_will_be_s
         KeyCode::Up,
         KeyCode::Up,
     ] {
-        assert_eq!(key(&mut view, code), None);
+        assert_eq!(press(&mut view, code), Action::Nothing);
     }
     assert_eq!(view.said(), vec![(1, Said::Increase), (3, Said::Decrease)]);
-    assert_eq!(key(&mut view, KeyCode::Enter), Some(false));
+    // The snapshot shows what is about to be said: drawn before Enter sends (and clears) it.
     view.news = "feedback 0 accepted: the learner holds 7 items".into();
     let mut terminal = Terminal::new(TestBackend::new(110, 34)).unwrap();
     terminal.draw(|f| draw(f, &view)).unwrap();
@@ -131,6 +131,16 @@ fn the_swarm_screen_shows_drones_obstacles_goal_and_each_pdp_with_what_will_be_s
     assert!(frame.contains("N local cluster size [-]"), "{frame}");
     assert!(frame.contains("o"), "drones: {frame}");
     matches_snapshot("tui-swarm", &frame);
+    // Enter sends what is said, about the moment now, and clears it.
+    assert_eq!(
+        press(&mut view, KeyCode::Enter),
+        Action::Send(
+            vec![(1, Said::Increase), (3, Said::Decrease)],
+            (2, 199.0 * 0.05)
+        )
+    );
+    assert_eq!(view.said(), vec![]);
+    assert_eq!(view.news, "sent feedback on T_CR, N at t = 10.0 s");
 }
 
 #[test]
@@ -149,7 +159,7 @@ fn the_walker_screen_shows_commanded_and_measured_velocity() {
         view.see(s);
     }
     view.take_reference(reference(2, 25.0, &[1.0]));
-    assert_eq!(key(&mut view, KeyCode::Char('=')), None);
+    assert_eq!(press(&mut view, KeyCode::Char('=')), Action::Nothing);
     view.paused = true;
     let mut terminal = Terminal::new(TestBackend::new(100, 24)).unwrap();
     terminal.draw(|f| draw(f, &view)).unwrap();
@@ -161,6 +171,100 @@ fn the_walker_screen_shows_commanded_and_measured_velocity() {
     assert!(frame.contains("PAUSED"), "{frame}");
     assert!(frame.contains("forward velocity (m/s)"), "{frame}");
     assert!(frame.contains("▶ v forward velocity [=]"), "{frame}");
-    assert_eq!(key(&mut view, KeyCode::Char('q')), Some(true));
+    assert_eq!(press(&mut view, KeyCode::Char('q')), Action::Quit);
     matches_snapshot("tui-walker", &frame);
+}
+
+fn swarm_view() -> View {
+    let layout = SwarmLayout::default();
+    View::new(
+        "run-1",
+        "drone-swarm",
+        swarm::specs(layout.n_drones),
+        Some(layout),
+        30.0,
+    )
+}
+
+#[test]
+fn each_key_does_what_the_help_line_says() {
+    let mut view = swarm_view();
+    // Enter before the run has said anything: no moment to speak about, nothing sent.
+    assert_eq!(press(&mut view, KeyCode::Enter), Action::Nothing);
+    assert!(
+        view.news.contains("nothing from the run yet"),
+        "{}",
+        view.news
+    );
+    view.see(state(0, 10, 0.5, &[0.0; 4], &[1.2, 0.7, 1.0, 4.0]));
+    // Enter with nothing said: a word on what to do, nothing sent.
+    assert_eq!(press(&mut view, KeyCode::Enter), Action::Nothing);
+    assert_eq!(view.news, "say something first: + more, - less, = keep");
+    // ↑ from the first PDP wraps to the last; Tab and ↓ go down and wrap to the first.
+    assert_eq!(press(&mut view, KeyCode::Up), Action::Nothing);
+    assert_eq!(view.selected, 3);
+    assert_eq!(press(&mut view, KeyCode::Tab), Action::Nothing);
+    assert_eq!(view.selected, 0);
+    assert_eq!(press(&mut view, KeyCode::Down), Action::Nothing);
+    assert_eq!(view.selected, 1);
+    // + - = set the selected PDP's word, the last one holds; Backspace clears it.
+    press(&mut view, KeyCode::Char('+'));
+    press(&mut view, KeyCode::Char('-'));
+    assert_eq!(view.said(), vec![(1, Said::Decrease)]);
+    press(&mut view, KeyCode::Down);
+    press(&mut view, KeyCode::Char('='));
+    assert_eq!(view.said(), vec![(1, Said::Decrease), (2, Said::Keep)]);
+    press(&mut view, KeyCode::Backspace);
+    assert_eq!(view.said(), vec![(1, Said::Decrease)]);
+    // Other keys do nothing.
+    let before = view.said();
+    assert_eq!(press(&mut view, KeyCode::Char('x')), Action::Nothing);
+    assert_eq!((view.said(), view.selected), (before, 2));
+    // p asks for a pause, then for the run to go on.
+    assert_eq!(
+        press(&mut view, KeyCode::Char('p')),
+        Action::Request(RequestKind::Pause)
+    );
+    assert!(view.paused);
+    assert_eq!(
+        press(&mut view, KeyCode::Char('p')),
+        Action::Request(RequestKind::Resume)
+    );
+    assert!(!view.paused);
+    // Enter sends, about the latest state's moment, and clears what was said.
+    assert_eq!(
+        press(&mut view, KeyCode::Enter),
+        Action::Send(vec![(1, Said::Decrease)], (0, 0.5))
+    );
+    assert!(view.said().is_empty());
+    assert_eq!(view.news, "sent feedback on T_CR at t = 0.5 s");
+    // Esc quits, as q does.
+    assert_eq!(press(&mut view, KeyCode::Esc), Action::Quit);
+}
+
+#[test]
+fn the_news_line_says_what_the_learner_made_of_this_clients_message() {
+    use auc_ipc::message::{Ack, AckStatus};
+    let mut view = swarm_view();
+    let ack = |source: u64, status: AckStatus| Ack {
+        run_id: 1,
+        source,
+        sequence: 4,
+        status: status as u32,
+        episode: 0,
+        items: 7,
+        reference_version: 3,
+    };
+    view.hear(&ack(9, AckStatus::Accepted), 9);
+    assert_eq!(view.news, "feedback 4 accepted: the learner holds 7 items");
+    view.hear(&ack(9, AckStatus::RateLimited), 9);
+    assert_eq!(
+        view.news,
+        "feedback 4 refused: over the learner's rate limit"
+    );
+    view.hear(&ack(9, AckStatus::Refused), 9);
+    assert_eq!(view.news, "feedback 4 refused");
+    // Another client's answers are not news here.
+    view.hear(&ack(8, AckStatus::Accepted), 9);
+    assert_eq!(view.news, "feedback 4 refused");
 }

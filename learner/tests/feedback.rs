@@ -245,3 +245,33 @@ fn a_model_rebuilt_from_its_log_is_the_live_model_bit_for_bit() {
         live.predict(&times).unwrap()
     );
 }
+
+#[test]
+fn the_model_is_refitted_from_scratch_each_time_the_log_doubles_and_warm_started_between() {
+    let dir = scratch("schedule");
+    let config = quick();
+    let (first, update) = (config.initial_iterations, config.update_iterations);
+    let mut sut = Learner::open(&dir.join("feedback.jsonl"), space(), config).unwrap();
+    for n in 1..=9usize {
+        let t = 1.0 + 3.0 * n as f64;
+        sut.receive(
+            item(t, &[(0, Preference::Value(1.0 + 0.2 * n as f64))]),
+            None,
+        )
+        .unwrap();
+        // A fresh fit at 1, 2, 4 and 8 items; an update's iterations on top for each item
+        // since.
+        let since = n - (1 << n.ilog2());
+        let iterations: Vec<usize> = sut
+            .model()
+            .unwrap()
+            .members()
+            .iter()
+            .map(|m| m.iterations())
+            .collect();
+        assert!(
+            iterations.iter().all(|&i| i == first + since * update),
+            "after {n} items: {iterations:?}"
+        );
+    }
+}

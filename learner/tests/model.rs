@@ -120,7 +120,11 @@ fn a_warm_start_keeps_what_was_learned_and_takes_in_the_new_item() {
         );
     }
     samples.push(new);
-    assert!(sut.iterations() > sut.config().initial_iterations);
+    // The warm start went on from the first fit: its iterations add up.
+    assert_eq!(
+        sut.iterations(),
+        sut.config().initial_iterations + sut.config().update_iterations
+    );
 }
 
 #[test]

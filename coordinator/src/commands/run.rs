@@ -12,11 +12,15 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
+use auc_controller::node::ControllerNode;
 use auc_ipc::link::{
-    HELLO, Link, REFERENCE, REQUEST, SIM_STATE, TALLY, ipc, remove_dead_nodes, remove_run_leftovers,
+    HELLO, Link, Outbox, REFERENCE, REQUEST, SIM_STATE, TALLY, Wakeup, ipc, remove_dead_nodes,
+    remove_run_leftovers,
 };
 use auc_ipc::message::{Hello, Role};
-use auc_ipc::node::run_process;
+use auc_ipc::node::{NodeError, PipelineNode, Progress, run_process};
+use auc_sim::node::SimNode;
+use auc_users::node::UserNode;
 
 use crate::cli::{NodeArgs, RunArgs};
 use crate::config::AucConfig;
@@ -88,9 +92,86 @@ fn learner_state_file(dir: &Path) -> PathBuf {
     dir.join("nodes").join("learner.state.json")
 }
 
-/// The file a node other than the learner writes its refusal count to when it ends.
+/// The file a node other than the learner keeps its refusal count in (its restarts count on).
 fn refusals_file(dir: &Path, role: NodeRole) -> PathBuf {
     dir.join("nodes").join(format!("{}.refused", role.name()))
+}
+
+/// A node whose refusal count is kept in a file as it changes, counted on from what a
+/// predecessor that died left there: a restart loses none of the run's refusals.
+struct Counting<'a, N> {
+    node: &'a mut N,
+    count: fn(&N) -> u64,
+    /// What the file said when this process started.
+    base: u64,
+    written: u64,
+    file: PathBuf,
+}
+
+impl<'a, N: PipelineNode> Counting<'a, N> {
+    fn new(node: &'a mut N, count: fn(&N) -> u64, file: PathBuf) -> anyhow::Result<Self> {
+        let base = match std::fs::read_to_string(&file) {
+            Ok(text) => text
+                .trim()
+                .parse()
+                .with_context(|| format!("{} holds no count", file.display()))?,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => 0,
+            Err(e) => {
+                return Err(anyhow::Error::new(e).context(format!("reading {}", file.display())));
+            }
+        };
+        if let Some(folder) = file.parent() {
+            std::fs::create_dir_all(folder)
+                .with_context(|| format!("creating {}", folder.display()))?;
+        }
+        Ok(Self {
+            node,
+            count,
+            base,
+            written: base,
+            file,
+        })
+    }
+
+    fn write(&mut self) -> Result<(), NodeError> {
+        let now = self.base + (self.count)(self.node);
+        if now != self.written || !self.file.exists() {
+            std::fs::write(&self.file, now.to_string()).map_err(|e| {
+                NodeError::new(
+                    self.node.name(),
+                    format!("writing {}: {e}", self.file.display()),
+                )
+            })?;
+            self.written = now;
+        }
+        Ok(())
+    }
+}
+
+impl<N: PipelineNode> PipelineNode for Counting<'_, N> {
+    fn name(&self) -> &str {
+        self.node.name()
+    }
+
+    fn step(&mut self) -> Result<Progress, NodeError> {
+        let progress = self.node.step()?;
+        self.write()?;
+        Ok(progress)
+    }
+}
+
+/// Runs `node`, greeted as `role`, until the run stops, its refusals counted in its file.
+fn run_counting<N: PipelineNode>(
+    node: &mut N,
+    (role, count): (NodeRole, fn(&N) -> u64),
+    (wakeups, hello, out): (&[Wakeup<ipc::Service>], &Outbox<ipc::Service, Hello>, &Path),
+) -> anyhow::Result<()> {
+    let mut counting = Counting::new(node, count, refusals_file(out, role))?;
+    counting.write()?;
+    hello.send(Hello::new(role.role(), RUN_ID))?;
+    run_process(&mut counting, wakeups, TICK)?;
+    counting.write()?;
+    Ok(())
 }
 
 /// Runs one node until the run stops.
@@ -101,51 +182,51 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
     let setup = Setup::new(config, &args.domain, args.seed, &args.policies)?;
     let link = Link::<ipc::Service>::join(&args.run, role.name())?;
     let hello = link.outbox(&HELLO)?;
-    let refused = match role {
+    let nodes = args.out.join("nodes");
+    match role {
         NodeRole::Sim => {
             let mut node = pipeline::sim_node(config, &setup, &link)?
                 .with_pace(args.pace)?
-                .with_journal(&args.out.join("nodes").join("sim.journal"))?;
+                .with_journal(&nodes.join("sim.journal"))?;
             let wakeups = node.take_wakeups();
-            hello.send(Hello::new(role.role(), RUN_ID))?;
-            run_process(&mut node, &wakeups, TICK)?;
-            let r = node.refusals();
-            r.control + r.command + r.out_of_step
+            let count: fn(&SimNode<ipc::Service>) -> u64 = |n| {
+                let r = n.refusals();
+                r.control + r.command + r.out_of_step
+            };
+            run_counting(&mut node, (role, count), (&wakeups, &hello, &args.out))
         }
         NodeRole::Controller => {
             let mut node = pipeline::controller_node(&setup, &link)?
-                .with_journal(&args.out.join("nodes").join("controller.journal"))?;
+                .with_journal(&nodes.join("controller.journal"))?;
             let wakeups = node.take_wakeups();
-            hello.send(Hello::new(role.role(), RUN_ID))?;
-            run_process(&mut node, &wakeups, TICK)?;
-            node.refused()
+            run_counting(
+                &mut node,
+                (role, ControllerNode::refused),
+                (&wakeups, &hello, &args.out),
+            )
         }
         NodeRole::Learner => {
+            // Its tally is in its state file, written as it goes.
             let mut node =
                 pipeline::learner_node(config, &setup, (&args.out, args.interactive, true), &link)?;
             let wakeups = node.take_wakeups();
             hello.send(Hello::new(role.role(), RUN_ID))?;
             run_process(&mut node, &wakeups, TICK)?;
-            // Its tally is in its state file, written before it finished.
-            return Ok(());
+            Ok(())
         }
         NodeRole::User => {
-            let nodes = args.out.join("nodes");
             let mut node = pipeline::user_node(&setup, &link)?.with_journal(
                 &nodes.join("user.journal"),
                 &nodes.join("controller.journal"),
             )?;
             let wakeups = node.take_wakeups();
-            hello.send(Hello::new(role.role(), RUN_ID))?;
-            run_process(&mut node, &wakeups, TICK)?;
-            node.refused()
+            run_counting(
+                &mut node,
+                (role, UserNode::refused),
+                (&wakeups, &hello, &args.out),
+            )
         }
-    };
-    let file = refusals_file(&args.out, role);
-    std::fs::create_dir_all(file.parent().unwrap_or(&args.out))?;
-    std::fs::write(&file, refused.to_string())
-        .with_context(|| format!("writing {}", file.display()))?;
-    Ok(())
+    }
 }
 
 /// How many times a run restarts its learner or simulator before a death ends the run.
@@ -415,9 +496,13 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         // The driver's ports and the link go here, before the leftovers are removed.
     };
     drop(registered);
+    // A node that died and was not restarted (the last of too many deaths, or one killed
+    // while the run ended) left its resources: every node of the run is dead by now.
+    let dead = remove_dead_nodes::<ipc::Service>(&run);
     // SAFETY: every child has exited and this process's nodes of the run are dropped.
     let cleaned = unsafe { remove_run_leftovers::<ipc::Service>(&run) };
     let (results, reference) = outcome?;
+    dead?;
     cleaned?;
     pipeline::write_run(config, &dir, &results, &reference)?;
     super::single::report(&results, &dir, out)

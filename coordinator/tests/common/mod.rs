@@ -8,6 +8,12 @@ use std::io::Read;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+/// Settings of a learner that fits in moments (few iterations; its three starts still fitted
+/// side by side): for tests about the pipeline — its bytes, counts, faults and clients — not
+/// about what the model learns, which `learning.rs` and the learner's own tests check with the
+/// defaults.
+pub const QUICK_LEARNER: &str = "[learner]\ninitial_iterations = 150\nupdate_iterations = 20\n";
+
 /// How long one `auc` run may take before the watchdog kills it: far above what any test's run
 /// needs (a few seconds to a minute or two here). `AUC_TEST_WATCHDOG_S` sets another limit.
 pub fn watchdog_limit() -> Duration {
