@@ -678,18 +678,7 @@ impl RewardModel {
                         .and_then(|t| t.flatten_all())
                         .and_then(|t| t.to_vec1())
                         .map_err(tensor_error)?;
-                    let mut pseudo = Vec::with_capacity(2 * ub);
-                    for k in 0..ub {
-                        let (a, b) = (f64::from(sums[2 * k]), f64::from(sums[2 * k + 1]));
-                        let p_second = 1.0 / (1.0 + (a - b).exp());
-                        let confident = p_second.max(1.0 - p_second) >= surf.threshold;
-                        let w = if confident { 1.0f32 } else { 0.0 };
-                        if p_second > 0.5 {
-                            pseudo.extend([0.0, w]);
-                        } else {
-                            pseudo.extend([w, 0.0]);
-                        }
-                    }
+                    let pseudo = pseudo_labels(&sums, surf.threshold);
                     let pseudo =
                         Tensor::from_vec(pseudo, (ub, 2), &self.device).map_err(tensor_error)?;
                     let logits = cropped.narrow(0, lb, ub).map_err(tensor_error)?;
@@ -1025,6 +1014,25 @@ fn crop_masks(
     masks
 }
 
+/// SURF's pseudo-labels of unlabelled pairs from a member's summed rewards of each pair's two
+/// segments (`[a₀, b₀, a₁, b₁, …]`): one-hot on the segment it prefers, or a zero row (the pair
+/// counts for nothing) where its preference `σ(b − a)` is less sure than `threshold`.
+fn pseudo_labels(sums: &[f32], threshold: f64) -> Vec<f32> {
+    let mut pseudo = Vec::with_capacity(sums.len());
+    for pair in sums.chunks_exact(2) {
+        let (a, b) = (f64::from(pair[0]), f64::from(pair[1]));
+        let p_second = 1.0 / (1.0 + (a - b).exp());
+        let confident = p_second.max(1.0 - p_second) >= threshold;
+        let w = if confident { 1.0f32 } else { 0.0 };
+        if p_second > 0.5 {
+            pseudo.extend([0.0, w]);
+        } else {
+            pseudo.extend([w, 0.0]);
+        }
+    }
+    pseudo
+}
+
 /// Mean soft-target cross-entropy of logits `[B, 2]`.
 fn cross_entropy(logits: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
     let max = logits.max_keepdim(D::Minus1)?;
@@ -1040,4 +1048,54 @@ fn invalid(message: impl Into<String>) -> BaselineError {
 
 fn tensor_error(error: candle_core::Error) -> BaselineError {
     BaselineError::Numerical(error.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pseudo_labels_are_the_sure_preference_and_nothing_where_it_is_unsure() {
+        // σ(5) ≈ 0.993 ≥ 0.99: sure; σ(1) ≈ 0.73: not.
+        let pseudo = pseudo_labels(&[0.0, 5.0, 5.0, 0.0, 0.0, 1.0, 1.0, 0.0], 0.99);
+        assert_eq!(pseudo, [0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        // A lower threshold takes the unsure ones too.
+        let pseudo = pseudo_labels(&[0.0, 1.0, 1.0, 0.0], 0.7);
+        assert_eq!(pseudo, [0.0, 1.0, 1.0, 0.0]);
+    }
+
+    #[test]
+    fn a_crop_is_one_window_per_segment_of_one_length_per_pair_within_the_bounds() {
+        let (h, crop, stored) = (10, 3, 16);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let pairs = 400;
+        let masks = crop_masks(pairs, h, stored, crop, &mut rng);
+        let (mut lengths, mut starts_differ) = (std::collections::BTreeSet::new(), 0);
+        for p in 0..pairs {
+            let window = |s: usize| {
+                let row = &masks[(2 * p + s) * stored..(2 * p + s + 1) * stored];
+                let first = row.iter().position(|&m| m == 1.0).unwrap();
+                let length = row.iter().filter(|&&m| m == 1.0).count();
+                // One run of ones, nothing else.
+                assert!(row[first..first + length].iter().all(|&m| m == 1.0));
+                assert!(row.iter().all(|&m| m == 0.0 || m == 1.0));
+                (first, length)
+            };
+            let ((a, la), (b, lb)) = (window(0), window(1));
+            assert_eq!(la, lb, "one length per pair");
+            assert!((h - crop..=h + crop).contains(&la), "{la}");
+            lengths.insert(la);
+            starts_differ += usize::from(a != b);
+        }
+        // Every length of h ± crop comes up, and the two segments' starts are drawn apart.
+        assert_eq!(lengths.len(), 2 * crop + 1);
+        assert!(starts_differ > pairs / 2, "{starts_differ}");
+        // Where h + crop passes what is stored, lengths stop at the stored length.
+        let masks = crop_masks(200, 14, 16, 4, &mut rng);
+        let lengths: std::collections::BTreeSet<usize> = masks
+            .chunks(16)
+            .map(|row| row.iter().filter(|&&m| m == 1.0).count())
+            .collect();
+        assert_eq!(lengths, (10..=16).collect());
+    }
 }

@@ -42,13 +42,20 @@ fn walker() -> DmcEnv {
     DmcEnv::new(DmcTask::WalkerWalk, &Layout::from_env()).unwrap()
 }
 
-/// A state and two action rows that replay.
+/// A state and two action rows that replay (made once: each case compiles only the walker it
+/// replays on).
 fn replay_input() -> (String, String) {
-    let mut env = walker();
-    env.reset(1).unwrap();
-    let state = serde_json::json!({ "integration_state": env.integration_state() }).to_string();
-    let actions = "[[0.1, -0.2, 0.3, 0, 0.5, -1], [1, 1, -1, 0.25, 0, 0]]".to_string();
-    (state, actions)
+    static INPUT: std::sync::OnceLock<(String, String)> = std::sync::OnceLock::new();
+    INPUT
+        .get_or_init(|| {
+            let mut env = walker();
+            env.reset(1).unwrap();
+            let state =
+                serde_json::json!({ "integration_state": env.integration_state() }).to_string();
+            let actions = "[[0.1, -0.2, 0.3, 0, 0.5, -1], [1, 1, -1, 0.25, 0, 0]]".to_string();
+            (state, actions)
+        })
+        .clone()
 }
 
 proptest! {

@@ -254,6 +254,7 @@ fn the_news_line_says_what_the_learner_made_of_this_clients_message() {
         episode: 0,
         items: 7,
         reference_version: 3,
+        serial: 1,
     };
     view.hear(&ack(9, AckStatus::Accepted), 9);
     assert_eq!(view.news, "feedback 4 accepted: the learner holds 7 items");

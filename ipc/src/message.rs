@@ -864,6 +864,9 @@ pub struct Ack {
     /// The version of the first reference that takes the item in (published as soon as it is
     /// fitted in interactive mode, once the episode's feedback is in otherwise).
     pub reference_version: u64,
+    /// The learner's count of answers sent over the run, this one included (from 1): a
+    /// subscriber that sees it jump by more than one knows how many answers its queue lost.
+    pub serial: u64,
 }
 
 impl Ack {

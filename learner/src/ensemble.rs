@@ -66,24 +66,15 @@ impl Ensemble {
                         let mut model = Gplvm::new(space, samples, start)?;
                         model.set_safety(safety.cloned())?;
                         model.fit(model.config().initial_iterations)?;
-                        // A start whose score is not a number ranks last (never first).
-                        let score = Some(full_batch_elbo(&mut model, score_seed)?)
-                            .filter(|s| !s.is_nan())
-                            .unwrap_or(f64::NEG_INFINITY);
+                        let score = full_batch_elbo(&mut model, score_seed)?;
                         Ok((model, score))
                     })
                 })
                 .collect();
             handles.into_iter().map(joined).collect()
         });
-        let mut fitted = fitted.into_iter().collect::<Result<Vec<_>, _>>()?;
-        // Best first; ties keep the order of the starts.
-        fitted.sort_by(|a, b| b.1.total_cmp(&a.1));
-        let best = fitted.first().map_or(f64::NEG_INFINITY, |f| f.1);
-        let (members, scores) = fitted
-            .into_iter()
-            .filter(|(_, score)| *score >= best - config.ensemble_within)
-            .unzip();
+        let fitted = fitted.into_iter().collect::<Result<Vec<_>, _>>()?;
+        let (members, scores) = kept(fitted, config.ensemble_within);
         Ok(Self { members, scores })
     }
 
@@ -247,9 +238,40 @@ fn full_batch_elbo(model: &mut Gplvm, seed: u64) -> Result<f64, LearnerError> {
     Ok(total / SCORE_DRAWS as f64)
 }
 
+/// The starts kept, best score first (ties in the order of the starts): those within
+/// `within` of the best. A start whose score is not a number ranks last, never first.
+fn kept<T>(scored: Vec<(T, f64)>, within: f64) -> (Vec<T>, Vec<f64>) {
+    let mut scored: Vec<(T, f64)> = scored
+        .into_iter()
+        .map(|(m, s)| (m, if s.is_nan() { f64::NEG_INFINITY } else { s }))
+        .collect();
+    scored.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let best = scored.first().map_or(f64::NEG_INFINITY, |f| f.1);
+    scored
+        .into_iter()
+        .filter(|(_, score)| *score >= best - within)
+        .unzip()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_start_scored_nan_ranks_last_and_the_others_are_kept_by_their_margin() {
+        let (kept_starts, scores) = kept(vec![("a", f64::NAN), ("b", -10.0), ("c", -12.0)], 3.0);
+        assert_eq!(kept_starts, ["b", "c"]);
+        assert_eq!(scores, [-10.0, -12.0]);
+        // Ties keep the order of the starts; past the margin a start is dropped.
+        let (kept_starts, _) = kept(
+            vec![("a", -5.0), ("b", -1.0), ("c", -1.0), ("d", -4.5)],
+            3.0,
+        );
+        assert_eq!(kept_starts, ["b", "c"]);
+        // Every start NaN: all kept, none preferred (the first start first).
+        let (kept_starts, _) = kept(vec![("a", f64::NAN), ("b", f64::NAN)], 3.0);
+        assert_eq!(kept_starts, ["a", "b"]);
+    }
 
     fn prediction(mean: f64, var: f64) -> Prediction {
         Prediction {

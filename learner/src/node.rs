@@ -51,6 +51,8 @@ pub struct NodeState {
     pub ended: Option<u32>,
     /// What it took in and refused.
     pub tally: FeedbackTally,
+    /// Answers sent before this state was written.
+    pub acks_sent: u64,
 }
 
 /// The safety term's source and the episode's states it is anchored at.
@@ -88,6 +90,11 @@ pub struct LearnerNode<S: Service> {
     told: Option<(u32, u64)>,
     /// References published by this process.
     references_published: u64,
+    /// Answers sent over the run (a restart's predecessors included).
+    acks_sent: u64,
+    /// A restarted node's sources whose messages it has not yet had in order: the sequence
+    /// number it waits for of each.
+    recovering: std::collections::BTreeMap<u64, u64>,
 }
 
 impl<S: Service> std::fmt::Debug for LearnerNode<S> {
@@ -163,6 +170,8 @@ impl<S: Service> LearnerNode<S> {
             ended: None,
             told: None,
             references_published: 0,
+            acks_sent: 0,
+            recovering: std::collections::BTreeMap::new(),
             state_file,
         };
         if !node.restore()? {
@@ -268,6 +277,7 @@ impl<S: Service> LearnerNode<S> {
         self.published = state.published;
         self.ended = state.ended;
         self.tally = state.tally;
+        self.acks_sent = state.acks_sent;
         // The log is ahead of the state file when the process died between taking an item in
         // and writing the file (during the fit): the log's word is final. The items taken in
         // are counted from the log, and the rate limit goes on over those it had not counted.
@@ -283,6 +293,7 @@ impl<S: Service> LearnerNode<S> {
                 self.limit.admit(from.source, (from.episode, record.item.t));
             }
         }
+        self.recovering = next.clone();
         self.sequences = Sequences::resume(next);
         Ok(true)
     }
@@ -300,6 +311,7 @@ impl<S: Service> LearnerNode<S> {
             logged: self.learner.log().records().len(),
             ended: self.ended,
             tally: self.tally.clone(),
+            acks_sent: self.acks_sent,
         };
         let fail = |e: &dyn std::fmt::Display| {
             NodeError::new("learner", format!("writing {}: {e}", path.display()))
@@ -393,8 +405,11 @@ impl<S: Service> LearnerNode<S> {
             items: self.learner.log().records().len() as u64,
             reference_version: self.version
                 + u64::from(status != AckStatus::Accepted || !self.interactive),
+            serial: self.acks_sent + 1,
         };
-        self.acks.send(ack).map(|_| ()).map_err(link_error)
+        self.acks.send(ack).map_err(link_error)?;
+        self.acks_sent += 1;
+        Ok(())
     }
 
     /// Tells the coordinator what the node took in about `episode`, unless it has said so
@@ -419,9 +434,31 @@ impl<S: Service> LearnerNode<S> {
     /// Handles one feedback message: the node's state is on disk before the answer goes out,
     /// so no sender hears of anything a restarted node would not know.
     fn take(&mut self, feedback: &Feedback) -> Result<(), NodeError> {
+        if self.ahead_of_a_gap(feedback) {
+            self.tally.held_back += 1;
+            return Ok(());
+        }
         let status = self.take_one(feedback)?;
         self.persist()?;
         self.ack(feedback, status)
+    }
+
+    /// Whether `feedback` comes after a gap in what a restarted node expects of its source: a
+    /// message the sender sent before it heard the new node greet (once subscribed, the node
+    /// can receive before it greets), ahead of those it will now send again. Left unanswered
+    /// and uncounted — the sender sends it again after the gap — so the node takes every
+    /// source's messages in the order they were sent; the first in order ends the wait.
+    fn ahead_of_a_gap(&mut self, feedback: &Feedback) -> bool {
+        let Some(&expected) = self.recovering.get(&feedback.source) else {
+            return false;
+        };
+        if feedback.sequence > expected && feedback.validate(&self.expect()).is_ok() {
+            return true;
+        }
+        if feedback.sequence == expected {
+            self.recovering.remove(&feedback.source);
+        }
+        false
     }
 
     fn take_one(&mut self, feedback: &Feedback) -> Result<AckStatus, NodeError> {
@@ -669,6 +706,43 @@ mod tests {
         assert_eq!(restarted.tally().accepted_in(0), 2);
         assert_eq!(restarted.tally().duplicates, 1);
         assert_eq!(restarted.tally().refused.rate_limited, 1);
+    }
+
+    #[test]
+    fn a_restarted_node_takes_a_sources_messages_in_the_order_they_were_sent() {
+        let f = Fixture::new("order");
+        let feedback = f.link.outbox(&FEEDBACK).unwrap();
+        let acks = f.link.inbox(&ACK).unwrap();
+        let mut first = f.node();
+        feedback.send(item(0, 1.0)).unwrap();
+        first.step().unwrap();
+        drop(first);
+        // Item 1 was lost with the node that died; the sender's next, item 2, reaches the new
+        // node before the sender has heard it greet and sends item 1 again (then 2).
+        let mut restarted = f.node();
+        feedback.send(item(2, 3.0)).unwrap();
+        restarted.step().unwrap();
+        assert!(
+            std::iter::from_fn(|| acks.receive().unwrap()).all(|a| a.sequence == 0),
+            "item 2 is left unanswered"
+        );
+        feedback.send(item(1, 2.0)).unwrap();
+        feedback.send(item(2, 3.0)).unwrap();
+        restarted.step().unwrap();
+        let logged: Vec<u64> = restarted
+            .learner()
+            .log()
+            .records()
+            .iter()
+            .map(|r| r.from.unwrap().sequence)
+            .collect();
+        assert_eq!(logged, [0, 1, 2]);
+        assert_eq!(restarted.tally().held_back, 1);
+        assert_eq!(restarted.tally().duplicates, 0);
+        // In order again, a gap is taken as lost messages are (accepted, counted in sequence).
+        feedback.send(item(9, 8.0)).unwrap();
+        restarted.step().unwrap();
+        assert_eq!(restarted.learner().log().records().len(), 4);
     }
 
     #[test]

@@ -40,6 +40,10 @@ pub struct FeedbackTally {
     pub duplicates: u64,
     /// End-of-episode words taken.
     pub episode_ends: u64,
+    /// Messages a restarted node left for their sender to send again: they came after a gap
+    /// in that source's sequence, ahead of the messages the sender sends again to a new node.
+    #[serde(default)]
+    pub held_back: u64,
     /// Feedback refused, by reason.
     pub refused: RefusedFeedback,
     /// Simulator states refused (failed their checks).

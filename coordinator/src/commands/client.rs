@@ -184,8 +184,25 @@ pub fn send(
         before = r;
     }
     feedback.send(message)?;
+    // The learner numbers its answers: a jump means this client's queue lost some (a flood of
+    // other answers), which a missing answer is then put down to.
+    let (mut last, mut lost) = (None::<u64>, 0);
     let ack = wait_for((&acks, run), "acknowledgement", |a| {
+        if let Some(l) = last
+            && a.serial > l + 1
+        {
+            lost += a.serial - l - 1;
+        }
+        last = Some(a.serial);
         a.source == message.source && a.sequence == message.sequence
+    })
+    .map_err(|e| match lost {
+        0 => e,
+        n => e.context(format!(
+            "{n} of the learner's answers were overwritten before this client read them (its \
+             queue holds {}): this message's may have been one",
+            ACK.buffer
+        )),
     })?;
     let names: Vec<String> = said
         .pdps
