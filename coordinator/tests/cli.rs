@@ -488,7 +488,7 @@ fn the_ipc_benchmark_runs_both_transports_between_two_processes_and_cleans_up() 
 #[test]
 fn single_runs_the_swarm_pipeline_and_the_same_seed_gives_the_same_results_to_the_byte() {
     let scratch = Scratch::new("single");
-    let config = scratch.file("quick.toml", common::QUICK_LEARNER);
+    let config = scratch.file("quick.toml", &common::quick_learner());
     let run = |name: &str| {
         let dir = scratch.0.join(name);
         let output = auc(&[
@@ -593,7 +593,7 @@ fn policies() -> String {
 /// directory is the same, and that the processes left nothing in /dev/shm.
 fn run_equals_single(domain: &str, episodes: u32, seed: u64) {
     let scratch = Scratch::new(&format!("run-{domain}"));
-    let config = scratch.file("quick.toml", common::QUICK_LEARNER);
+    let config = scratch.file("quick.toml", &common::quick_learner());
     let go = |command: &str, name: &str| {
         let dir = scratch.0.join(name);
         let output = auc(&[
@@ -670,7 +670,7 @@ fn walker_walk_run_as_processes_gives_the_same_results_as_single_to_the_byte() {
 #[test]
 fn the_pipeline_benchmark_times_both_modes_on_the_same_work() {
     let scratch = Scratch::new("bench-pipeline");
-    let config = scratch.file("quick.toml", common::QUICK_LEARNER);
+    let config = scratch.file("quick.toml", &common::quick_learner());
     let json = scratch.0.join("pipeline.json");
     let output = auc(&[
         "--config",
@@ -1179,7 +1179,7 @@ fn with_safety_enabled_the_safety_models_term_enters_the_learner_on_the_swarm_on
         "safe.toml",
         &format!(
             "{}[safety]\nenabled = true\nlambda = 1.0\n",
-            common::QUICK_LEARNER
+            common::quick_learner()
         ),
     );
     let run = |name: &str, extra: &[&str]| {
@@ -1191,7 +1191,7 @@ fn with_safety_enabled_the_safety_models_term_enters_the_learner_on_the_swarm_on
         let output = auc(&args);
         (output, dir)
     };
-    let quick = scratch.file("quick.toml", common::QUICK_LEARNER);
+    let quick = scratch.file("quick.toml", &common::quick_learner());
     let (plain, a) = run("plain", &["--config", &quick]);
     assert!(plain.status.success(), "{}", stderr(&plain));
     let (safe, b) = run("safe", &["--config", &config]);

@@ -3,7 +3,7 @@
 //! watchdog; nothing asserts wall-clock time, and no outcome waits on a sleep: each test waits
 //! for the event it is about (a registration, a pause taking hold, an episode ending), each
 //! wait under its own deadline. Tests that need the learner to answer quickly say so with
-//! [`QUICK_LEARNER`] instead of depending on the default's speed.
+//! [`quick_learner`] instead of depending on the default's speed.
 
 #![allow(clippy::unwrap_used)]
 
@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{QUICK_LEARNER, output_within, stderr, watchdog_limit};
+use common::{output_within, quick_learner, stderr, watchdog_limit};
 
 /// How long one wait for an event may take: well inside the watchdog.
 fn patience() -> Duration {
@@ -160,7 +160,7 @@ fn moved(text: &str, name: &str) -> (f64, f64) {
 
 #[test]
 fn a_client_attached_mid_run_moves_the_next_reference_the_way_it_said() {
-    let scratch = Scratch::new("send").with_config(QUICK_LEARNER);
+    let scratch = Scratch::new("send").with_config(&quick_learner());
     let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "2"]);
     let id = scratch.run_id(&dir);
     // Held while the bad words are tried, so the run is still there to refuse them.
@@ -245,7 +245,7 @@ fn step_now(scratch: &Scratch, id: &str) -> u64 {
 
 #[test]
 fn pausing_from_a_client_holds_the_simulator_and_resuming_lets_it_go_on() {
-    let scratch = Scratch::new("pause").with_config(QUICK_LEARNER);
+    let scratch = Scratch::new("pause").with_config(&quick_learner());
     let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "1"]);
     let id = scratch.run_id(&dir);
     // Under way first, so that a held step means the pause, not a run yet to start.
@@ -277,7 +277,7 @@ fn pausing_from_a_client_holds_the_simulator_and_resuming_lets_it_go_on() {
 
 #[test]
 fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
-    let scratch = Scratch::new("sigint").with_config(QUICK_LEARNER);
+    let scratch = Scratch::new("sigint").with_config(&quick_learner());
     let (run, dir) = scratch.start(&["--episodes", "3", "--pace", "4"]);
     let id = scratch.run_id(&dir);
     // Once the first episode's feedback is in (the second episode has begun), Ctrl-C the
@@ -344,7 +344,7 @@ fn flooded(name: &str, config: &str, send: impl FnOnce(&Scratch, &str)) -> serde
 
 #[test]
 fn a_flood_of_feedback_is_rate_limited_and_counted_and_the_run_goes_on() {
-    let r = flooded("flood", QUICK_LEARNER, |_, id| {
+    let r = flooded("flood", &quick_learner(), |_, id| {
         flood(id, 77, 10_000, |_| 5.0);
     });
     // One item of the flood is taken in (a source's burst is one); of the rest, all that
@@ -362,10 +362,44 @@ fn a_flood_of_feedback_is_rate_limited_and_counted_and_the_run_goes_on() {
 }
 
 #[test]
+fn a_learner_killed_while_a_flood_is_queued_counts_what_it_took_as_an_undisturbed_one() {
+    // The learner is killed once the flood's one item is in the log (while it fits it, the
+    // rest queued): the restarted learner counts the item from the log, and the run's counts
+    // of what was taken in are the undisturbed run's. (Messages queued for the dead process
+    // are gone with it: the flood's sender does not send again, so fewer are refused.)
+    let r = flooded("flood-kill", &quick_learner(), |scratch, id| {
+        flood(id, 77, 10_000, |_| 5.0);
+        let dir = scratch.0.join("run");
+        wait_until("the flood's item in the log", || {
+            !log_lines(&dir).is_empty()
+        });
+        let pid = child_pid(id, "learner");
+        assert!(
+            Command::new("kill")
+                .args(["-9", &pid])
+                .status()
+                .unwrap()
+                .success()
+        );
+    });
+    assert_eq!(r["feedback_total"], 1, "{r}");
+    assert_eq!(
+        r["feedback_by_source"],
+        serde_json::json!({ "77": 1 }),
+        "{r}"
+    );
+    assert_eq!(r["episodes"][0]["feedback"], 1, "{r}");
+    assert!(
+        r["refused"]["rate_limited"].as_u64().unwrap() < 10_000,
+        "{r}"
+    );
+}
+
+#[test]
 fn a_flood_alternating_between_two_moments_is_held_to_the_rate() {
     // A burst of 2 per source at 1 item per s: 2 items about 3 s, then the move to 4 s
     // refills one, then nothing (the clock does not go back to 3 s to refill again).
-    let config = format!("{QUICK_LEARNER}feedback_burst = 2\nfeedback_rate = 1\n");
+    let config = format!("{}feedback_burst = 2\nfeedback_rate = 1\n", quick_learner());
     let r = flooded("alternating", &config, |_, id| {
         flood(id, 78, 4000, |k| if k % 2 == 0 { 3.0 } else { 4.0 });
     });
@@ -378,7 +412,10 @@ fn a_flood_alternating_between_two_moments_is_held_to_the_rate() {
 fn fifty_clients_are_held_to_the_rate_over_every_source() {
     // Each `auc client --send` is a source of its own, with a full bucket: the common bucket
     // (3 items at once) is what holds them.
-    let config = format!("{QUICK_LEARNER}feedback_burst_all = 3\nfeedback_rate_all = 1\n");
+    let config = format!(
+        "{}feedback_burst_all = 3\nfeedback_rate_all = 1\n",
+        quick_learner()
+    );
     let r = flooded("fifty", &config, |scratch, id| {
         // Held, so all fifty speak about one moment of a run that is still there.
         let paused = scratch.auc(&["client", "--run", id, "--pause"]);
@@ -438,7 +475,7 @@ fn child_pid(id: &str, role: &str) -> String {
 /// ends as an undisturbed `auc single` of the same seed, byte for byte.
 fn killed_mid_run_ends_as_undisturbed(role: &str, (domain, episodes): (&str, &str)) {
     let scratch =
-        Scratch::new(&format!("kill-{}", role.replace(' ', "-"))).with_config(QUICK_LEARNER);
+        Scratch::new(&format!("kill-{}", role.replace(' ', "-"))).with_config(&quick_learner());
     let calm = scratch.0.join("calm");
     let policies = concat!(env!("CARGO_MANIFEST_DIR"), "/../policies");
     let common = [
@@ -518,13 +555,27 @@ fn a_user_killed_mid_run_is_restarted_from_the_journals_and_says_the_same() {
 #[test]
 fn a_node_that_keeps_dying_ends_the_run_with_an_error_naming_it() {
     // Episodes enough that the run cannot end before the fourth death.
-    let scratch = Scratch::new("keeps-dying").with_config(QUICK_LEARNER);
+    let scratch = Scratch::new("keeps-dying").with_config(&quick_learner());
     let (run, dir) = scratch.start(&["--episodes", "20", "--pace", "2"]);
     let id = scratch.run_id(&dir);
     // Four deaths: three restarts, then the run gives up.
+    // Four deaths: three restarts, then the run gives up. A run that ends sooner says why in
+    // its messages, checked below.
+    let listed = || !scratch.auc(&["runs"]).stdout.is_empty();
     for _ in 0..4 {
-        let _ = step_now(&scratch, &id);
-        let pid = child_pid(&id, "learner");
+        let mut pid = None;
+        wait_until("a learner process, or the run's end", || {
+            let found = Command::new("pgrep")
+                .args(["-f", &format!("auc.* learner --run {id} ")])
+                .output()
+                .unwrap();
+            pid = String::from_utf8_lossy(&found.stdout)
+                .split_whitespace()
+                .next()
+                .map(str::to_string);
+            pid.is_some() || !listed()
+        });
+        let Some(pid) = pid else { break };
         let _ = Command::new("kill").args(["-9", &pid]).status();
         // The next learner is a new process (the old one gone, reaped by the coordinator).
         wait_until("the killed learner was reaped", || {
@@ -535,7 +586,7 @@ fn a_node_that_keeps_dying_ends_the_run_with_an_error_naming_it() {
                 .unwrap()
                 .success()
         });
-        if scratch.auc(&["runs"]).stdout.is_empty() {
+        if !listed() {
             break;
         }
     }
@@ -549,7 +600,7 @@ fn a_node_that_keeps_dying_ends_the_run_with_an_error_naming_it() {
 
 #[test]
 fn runs_at_once_keep_to_themselves_and_one_interrupted_leaves_the_others_be() {
-    let scratch = Scratch::new("at-once").with_config(QUICK_LEARNER);
+    let scratch = Scratch::new("at-once").with_config(&quick_learner());
     let files = [
         "results.json",
         "feedback.jsonl",

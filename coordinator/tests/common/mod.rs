@@ -11,8 +11,15 @@ use std::time::{Duration, Instant};
 /// Settings of a learner that fits in moments (few iterations; its three starts still fitted
 /// side by side): for tests about the pipeline — its bytes, counts, faults and clients — not
 /// about what the model learns, which `learning.rs` and the learner's own tests check with the
-/// defaults.
-pub const QUICK_LEARNER: &str = "[learner]\ninitial_iterations = 150\nupdate_iterations = 20\n";
+/// defaults. `AUC_TEST_DEFAULT_LEARNER=1` runs those tests with the default learner instead
+/// (slower; what they check must hold all the same).
+/// The `[learner]` section, so a test may add settings of its own below it.
+pub fn quick_learner() -> String {
+    if std::env::var_os("AUC_TEST_DEFAULT_LEARNER").is_some() {
+        return "[learner]\n".into();
+    }
+    "[learner]\ninitial_iterations = 150\nupdate_iterations = 20\n".into()
+}
 
 /// How long one `auc` run may take before the watchdog kills it: far above what any test's run
 /// needs (a few seconds to a minute or two here). `AUC_TEST_WATCHDOG_S` sets another limit.
