@@ -283,14 +283,7 @@ fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
     // Once the first episode's feedback is in (the second episode has begun), Ctrl-C the
     // coordinator.
     wait_until("the second episode", || where_now(&scratch, &id).0 >= 1);
-    let pid = run.id().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-INT", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    signal("-INT", &run.id().to_string());
     let ended = finish(run);
     assert_eq!(
         ended.status.code(),
@@ -373,14 +366,7 @@ fn a_learner_killed_while_a_flood_is_queued_counts_what_it_took_as_an_undisturbe
         wait_until("the flood's item in the log", || {
             !log_lines(&dir).is_empty()
         });
-        let pid = child_pid(id, "learner");
-        assert!(
-            Command::new("kill")
-                .args(["-9", &pid])
-                .status()
-                .unwrap()
-                .success()
-        );
+        kill9(&child_pid(id, "learner"));
     });
     assert_eq!(r["feedback_total"], 1, "{r}");
     assert_eq!(
@@ -471,6 +457,42 @@ fn child_pid(id: &str, role: &str) -> String {
     }
 }
 
+/// Sends process `pid` signal `signal` (`-9`, `-INT`).
+fn signal(signal: &str, pid: &str) {
+    assert!(
+        Command::new("kill")
+            .args([signal, pid])
+            .status()
+            .unwrap()
+            .success(),
+        "kill {signal} {pid}"
+    );
+}
+
+/// Kills process `pid` with SIGKILL.
+fn kill9(pid: &str) {
+    signal("-9", pid);
+}
+
+/// The run directory files that must be the undisturbed run's, byte for byte.
+const SAME_FILES: [&str; 4] = [
+    "results.json",
+    "feedback.jsonl",
+    "reference.json",
+    "report.md",
+];
+
+/// Checks that run directory `dir` holds `calm`'s files, byte for byte.
+fn assert_same_run(calm: &Path, dir: &Path, what: &str) {
+    for file in SAME_FILES {
+        let (a, b) = (
+            std::fs::read(calm.join(file)).unwrap(),
+            std::fs::read(dir.join(file)).unwrap(),
+        );
+        assert!(a == b, "{what}: {file} differs from the undisturbed run's");
+    }
+}
+
 /// Kills `role` of a 3-episode run of seed 4 in its second episode and checks that the run
 /// ends as an undisturbed `auc single` of the same seed, byte for byte.
 fn killed_mid_run_ends_as_undisturbed(role: &str, (domain, episodes): (&str, &str)) {
@@ -498,32 +520,14 @@ fn killed_mid_run_ends_as_undisturbed(role: &str, (domain, episodes): (&str, &st
     let (run, dir) = scratch.start(&run_args);
     let id = scratch.run_id(&dir);
     wait_until("the second episode", || where_now(&scratch, &id).0 >= 1);
-    let pid = child_pid(&id, role);
-    assert!(
-        Command::new("kill")
-            .args(["-9", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    kill9(&child_pid(&id, role));
     let ended = finish(run);
     let err = String::from_utf8_lossy(&ended.stderr).into_owned();
     assert!(ended.status.success(), "{err}");
     let name = role.split_whitespace().next().unwrap();
     assert!(err.contains(&format!("the {name} process died")), "{err}");
     // Nothing acknowledged is lost, nothing is taken twice: the same log, the same figures.
-    for file in [
-        "results.json",
-        "feedback.jsonl",
-        "reference.json",
-        "report.md",
-    ] {
-        let (a, b) = (
-            std::fs::read(calm.join(file)).unwrap(),
-            std::fs::read(dir.join(file)).unwrap(),
-        );
-        assert!(a == b, "{role}: {file} differs from the undisturbed run's");
-    }
+    assert_same_run(&calm, &dir, role);
     assert_eq!(shm_files(&id), Vec::<String>::new());
 }
 
@@ -601,12 +605,6 @@ fn a_node_that_keeps_dying_ends_the_run_with_an_error_naming_it() {
 #[test]
 fn runs_at_once_keep_to_themselves_and_one_interrupted_leaves_the_others_be() {
     let scratch = Scratch::new("at-once").with_config(&quick_learner());
-    let files = [
-        "results.json",
-        "feedback.jsonl",
-        "reference.json",
-        "report.md",
-    ];
     let seeds = ["5", "6"];
     for seed in seeds {
         let calm = scratch.0.join(format!("calm-{seed}"));
@@ -641,14 +639,7 @@ fn runs_at_once_keep_to_themselves_and_one_interrupted_leaves_the_others_be() {
         scratch.start_in("run-7", &["--episodes", "3", "--seed", "7", "--pace", "1"]);
     let third_id = scratch.run_id(&third_dir);
     let _ = step_now(&scratch, &third_id);
-    let pid = third.id().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-INT", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    signal("-INT", &third.id().to_string());
     assert_eq!(finish(third).status.code(), Some(130));
     assert_eq!(shm_files(&third_id), Vec::<String>::new());
     // The other two are still there, listed, answering, their shared memory in place.
@@ -667,13 +658,11 @@ fn runs_at_once_keep_to_themselves_and_one_interrupted_leaves_the_others_be() {
             "{}",
             String::from_utf8_lossy(&ended.stderr)
         );
-        for file in files {
-            let calm = std::fs::read(scratch.0.join(format!("calm-{seed}")).join(file)).unwrap();
-            assert!(
-                calm == std::fs::read(dir.join(file)).unwrap(),
-                "seed {seed}: {file} differs from its auc single's"
-            );
-        }
+        assert_same_run(
+            &scratch.0.join(format!("calm-{seed}")),
+            &dir,
+            &format!("seed {seed}"),
+        );
         assert_eq!(shm_files(&id), Vec::<String>::new());
     }
 }
@@ -714,40 +703,13 @@ fn kills_at_twenty_moments_leave_every_run_as_the_undisturbed_one() {
         let id = scratch.run_id(&dir);
         wait_until("the moment's item", || log_lines(&dir).len() >= moment);
         let learner = child_pid(&id, "learner");
-        assert!(
-            Command::new("kill")
-                .args(["-9", &learner])
-                .status()
-                .unwrap()
-                .success()
-        );
+        kill9(&learner);
         wait_until("a new learner", || child_pid(&id, "learner") != learner);
-        let sim = child_pid(&id, "sim run");
-        assert!(
-            Command::new("kill")
-                .args(["-9", &sim])
-                .status()
-                .unwrap()
-                .success()
-        );
+        kill9(&child_pid(&id, "sim run"));
         let ended = finish(run);
         let err = String::from_utf8_lossy(&ended.stderr).into_owned();
         assert!(ended.status.success(), "moment {moment}: {err}");
-        for file in [
-            "results.json",
-            "feedback.jsonl",
-            "reference.json",
-            "report.md",
-        ] {
-            let (a, b) = (
-                std::fs::read(calm.join(file)).unwrap(),
-                std::fs::read(dir.join(file)).unwrap(),
-            );
-            assert!(
-                a == b,
-                "killed after item {moment}: {file} differs from the undisturbed run's"
-            );
-        }
+        assert_same_run(&calm, &dir, &format!("killed after item {moment}"));
         let froms: Vec<String> = log_lines(&dir)
             .iter()
             .map(|l| l.split("\"from\":").nth(1).unwrap_or_default().to_string())

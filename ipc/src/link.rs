@@ -169,31 +169,28 @@ pub unsafe fn remove_run_leftovers<S: Service>(run: &str) -> Result<bool, LinkEr
 }
 
 /// Removes the stale resources of every dead node of run `run` (a process killed without
-/// cleaning up), so that a node restarted in its place finds a clean run. Returns how many.
+/// cleaning up), so that a node restarted in its place finds a clean run. Returns how many were
+/// removed, and why each of the others could not be: iceoryx2 cannot clean a node killed while
+/// it was being made (before it had written its details, it falls back to the global
+/// configuration's prefix); such a node holds no port, and a new node can start beside it.
 ///
 /// # Errors
-/// A bad run name, or nodes iceoryx2 cannot list or clean.
-pub fn remove_dead_nodes<S: Service>(run: &str) -> Result<usize, LinkError> {
+/// A bad run name, or nodes iceoryx2 cannot list.
+pub fn remove_dead_nodes<S: Service>(run: &str) -> Result<(usize, Vec<String>), LinkError> {
     let config = run_config(run)?;
     let mut removed = 0;
-    let mut failure = None;
+    let mut failures = Vec::new();
     Node::<S>::list(&config, |state| {
         if let iceoryx2::node::NodeState::Dead(view) = state {
             match view.blocking_remove_stale_resources(std::time::Duration::from_secs(2)) {
                 Ok(()) => removed += 1,
-                Err(e) => failure = Some(format!("{e:?}")),
+                Err(e) => failures.push(format!("{e:?}")),
             }
         }
         iceoryx2::prelude::CallbackProgression::Continue
     })
     .map_err(|e| link_error(format!("listing the nodes of run {run}"))(&e))?;
-    match failure {
-        Some(e) => Err(LinkError {
-            action: format!("removing a dead node's resources of run {run}"),
-            reason: e,
-        }),
-        None => Ok(removed),
-    }
+    Ok((removed, failures))
 }
 
 /// A topic's data service and the event service beside it.

@@ -336,12 +336,22 @@ impl Children {
         if self.restarts.len() >= RESTARTS {
             return Ok(None);
         }
-        remove_dead_nodes::<ipc::Service>(&self.recipe.run)?;
+        let (_, unremoved) = remove_dead_nodes::<ipc::Service>(&self.recipe.run)?;
         let child = self.recipe.start(role)?;
         self.children[i].1 = child;
         self.restarts.push(role);
+        // A node that died while it was being made cannot be cleaned; it holds no port, and the
+        // new one starts beside it.
+        let left = match unremoved.as_slice() {
+            [] => String::new(),
+            reasons => format!(
+                "; the resources of {} dead node(s) could not be removed ({})",
+                reasons.len(),
+                reasons.join(", ")
+            ),
+        };
         Ok(Some(format!(
-            "the {} process died ({}); restarted it ({} of {RESTARTS} restarts)",
+            "the {} process died ({}); restarted it ({} of {RESTARTS} restarts){left}",
             role.name(),
             status.map_or("?".into(), |s| s.to_string()),
             self.restarts.len()
@@ -498,11 +508,18 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
     drop(registered);
     // A node that died and was not restarted (the last of too many deaths, or one killed
     // while the run ended) left its resources: every node of the run is dead by now.
-    let dead = remove_dead_nodes::<ipc::Service>(&run);
+    if let Ok((_, unremoved)) = remove_dead_nodes::<ipc::Service>(&run)
+        && !unremoved.is_empty()
+    {
+        eprintln!(
+            "auc: the resources of {} dead node(s) of run {run} could not be removed ({})",
+            unremoved.len(),
+            unremoved.join(", ")
+        );
+    }
     // SAFETY: every child has exited and this process's nodes of the run are dropped.
     let cleaned = unsafe { remove_run_leftovers::<ipc::Service>(&run) };
     let (results, reference) = outcome?;
-    dead?;
     cleaned?;
     pipeline::write_run(config, &dir, &results, &reference)?;
     super::single::report(&results, &dir, out)
