@@ -302,28 +302,50 @@ fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
     );
 }
 
-/// Sends `count` feedback messages of source `source` straight onto run `id`'s feedback topic,
-/// the `k`-th about moment `at(k)` of episode 0.
-fn flood(id: &str, source: u64, count: u64, at: impl Fn(u64) -> f64) {
-    use auc_ipc::link::{FEEDBACK, Link, ipc};
-    use auc_ipc::message::{Feedback, Said};
-    let link = Link::<ipc::Service>::join(id, "flood").unwrap();
-    let outbox = link.outbox(&FEEDBACK).unwrap();
-    for k in 0..count {
-        let f = Feedback::new(1, (source, k), (0, at(k)), &[(0, Said::Increase)]).unwrap();
-        outbox.send(f).unwrap();
+/// A sender straight onto a run's feedback topic, kept until the run has ended: a sample lives
+/// in its publisher's memory, and a publisher dropped too soon takes with it what the learner
+/// has not yet read.
+struct Flooder {
+    outbox: auc_ipc::link::Outbox<auc_ipc::link::ipc::Service, auc_ipc::message::Feedback>,
+    _link: auc_ipc::link::Link<auc_ipc::link::ipc::Service>,
+}
+
+impl Flooder {
+    fn new(id: &str) -> Self {
+        use auc_ipc::link::{FEEDBACK, Link, ipc};
+        let link = Link::<ipc::Service>::join(id, "flood").unwrap();
+        Self {
+            outbox: link.outbox(&FEEDBACK).unwrap(),
+            _link: link,
+        }
+    }
+
+    /// Sends messages of source `source` with `sequences`, message `k` about moment `at(k)`
+    /// of episode 0.
+    fn send(&self, source: u64, sequences: std::ops::Range<u64>, at: impl Fn(u64) -> f64) {
+        use auc_ipc::message::{Feedback, Said};
+        for k in sequences {
+            let f = Feedback::new(1, (source, k), (0, at(k)), &[(0, Said::Increase)]).unwrap();
+            self.outbox.send(f).unwrap();
+        }
     }
 }
 
 /// Runs a one-episode pipeline with no simulated user under `config`, floods it through
 /// `send`, and returns its results once it has ended.
-fn flooded(name: &str, config: &str, send: impl FnOnce(&Scratch, &str)) -> serde_json::Value {
+fn flooded(
+    name: &str,
+    config: &str,
+    send: impl FnOnce(&Scratch, &str, &Flooder),
+) -> serde_json::Value {
     let scratch = Scratch::new(name).with_config(config);
     let (run, dir) = scratch.start(&["--user", "none", "--episodes", "1", "--pace", "4"]);
     let id = scratch.run_id(&dir);
     let _ = step_now(&scratch, &id);
-    send(&scratch, &id);
+    let flooder = Flooder::new(&id);
+    send(&scratch, &id, &flooder);
     let ended = finish(run);
+    drop(flooder);
     assert!(
         ended.status.success(),
         "{}",
@@ -337,8 +359,8 @@ fn flooded(name: &str, config: &str, send: impl FnOnce(&Scratch, &str)) -> serde
 
 #[test]
 fn a_flood_of_feedback_is_rate_limited_and_counted_and_the_run_goes_on() {
-    let r = flooded("flood", &quick_learner(), |_, id| {
-        flood(id, 77, 10_000, |_| 5.0);
+    let r = flooded("flood", &quick_learner(), |_, _, flooder| {
+        flooder.send(77, 0..10_000, |_| 5.0);
     });
     // One item of the flood is taken in (a source's burst is one); of the rest, all that
     // reached the learner (its queue holds 1024: at least that many do) are refused as over
@@ -360,8 +382,8 @@ fn a_learner_killed_while_a_flood_is_queued_counts_what_it_took_as_an_undisturbe
     // rest queued): the restarted learner counts the item from the log, and the run's counts
     // of what was taken in are the undisturbed run's. (Messages queued for the dead process
     // are gone with it: the flood's sender does not send again, so fewer are refused.)
-    let r = flooded("flood-kill", &quick_learner(), |scratch, id| {
-        flood(id, 77, 10_000, |_| 5.0);
+    let r = flooded("flood-kill", &quick_learner(), |scratch, id, flooder| {
+        flooder.send(77, 0..10_000, |_| 5.0);
         let dir = scratch.0.join("run");
         wait_until("the flood's item in the log", || {
             !log_lines(&dir).is_empty()
@@ -383,11 +405,17 @@ fn a_learner_killed_while_a_flood_is_queued_counts_what_it_took_as_an_undisturbe
 
 #[test]
 fn a_flood_alternating_between_two_moments_is_held_to_the_rate() {
-    // A burst of 2 per source at 1 item per s: 2 items about 3 s, then the move to 4 s
-    // refills one, then nothing (the clock does not go back to 3 s to refill again).
+    // A burst of 2 per source at 1 item per s. The first item, about 3 s, is taken in
+    // before the flood (which of a flood's messages reach the learner depends on when its
+    // queue overflows: had the first it saw been about 4 s, the clock would never have been
+    // at 3 s to refill from); then, whichever reach it, one more of the burst and the one
+    // the move to 4 s refills are taken, and nothing else: the clock does not go back.
     let config = format!("{}feedback_burst = 2\nfeedback_rate = 1\n", quick_learner());
-    let r = flooded("alternating", &config, |_, id| {
-        flood(id, 78, 4000, |k| if k % 2 == 0 { 3.0 } else { 4.0 });
+    let r = flooded("alternating", &config, |scratch, _, flooder| {
+        flooder.send(78, 0..1, |_| 3.0);
+        let dir = scratch.0.join("run");
+        wait_until("the first item in the log", || !log_lines(&dir).is_empty());
+        flooder.send(78, 1..4000, |k| if k % 2 == 0 { 3.0 } else { 4.0 });
     });
     assert_eq!(r["feedback_total"], 3, "{r}");
     let limited = r["refused"]["rate_limited"].as_u64().unwrap();
@@ -402,7 +430,7 @@ fn fifty_clients_are_held_to_the_rate_over_every_source() {
         "{}feedback_burst_all = 3\nfeedback_rate_all = 1\n",
         quick_learner()
     );
-    let r = flooded("fifty", &config, |scratch, id| {
+    let r = flooded("fifty", &config, |scratch, id, _| {
         // Held, so all fifty speak about one moment of a run that is still there.
         let paused = scratch.auc(&["client", "--run", id, "--pause"]);
         assert!(paused.status.success(), "{}", stderr(&paused));
