@@ -291,7 +291,8 @@ fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
         "{}",
         String::from_utf8_lossy(&ended.stderr)
     );
-    assert!(String::from_utf8_lossy(&ended.stderr).contains("stopped by SIGINT"));
+    let err = String::from_utf8_lossy(&ended.stderr).into_owned();
+    assert!(err.contains("stopped by SIGINT"), "{err}");
     assert_eq!(shm_files(&id), Vec::<String>::new());
     assert!(scratch.auc(&["runs"]).stdout.is_empty());
     // What was taken in before the interruption is in the log: the first episode's items.
