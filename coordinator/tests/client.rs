@@ -282,7 +282,10 @@ fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
     let id = scratch.run_id(&dir);
     // Once the first episode's feedback is in (the second episode has begun), Ctrl-C the
     // coordinator.
-    wait_until("the second episode", || where_now(&scratch, &id).0 >= 1);
+    wait_until("the second episode under way", || {
+        let (episode, step) = where_now(&scratch, &id);
+        episode >= 1 && step >= 10
+    });
     signal("-INT", &run.id().to_string());
     let ended = finish(run);
     assert_eq!(
