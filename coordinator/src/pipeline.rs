@@ -709,18 +709,12 @@ impl<S: Service> EpisodeDriver<'_, S> {
         for e in &mut episodes {
             e.feedback = tally.accepted_in(e.episode);
         }
-        let mut by_source = std::collections::BTreeMap::new();
-        for per_source in tally.accepted.values() {
-            for (&source, &n) in per_source {
-                *by_source.entry(source).or_insert(0) += n;
-            }
-        }
         let results = RunResults {
             domain: self.domain.into(),
             seed: self.seed,
             episodes,
             feedback_total: tally.accepted_total(),
-            feedback_by_source: by_source,
+            feedback_by_source: tally.accepted_by_source(),
             final_pdp_error: self.results.last().map_or(f64::NAN, |e| e.pdp_error),
             refused: Refusals {
                 malformed: tally.refused.malformed,

@@ -1007,11 +1007,6 @@ impl Sequences {
         Self { next, gaps: 0 }
     }
 
-    /// Whether `sequence` from `source` came before (was accepted or skipped already).
-    pub fn seen(&self, source: u64, sequence: u64) -> bool {
-        self.next.get(&source).is_some_and(|&n| sequence < n)
-    }
-
     /// Accepts `sequence` from `source`, or refuses a repeat or an earlier one.
     ///
     /// # Errors

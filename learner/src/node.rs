@@ -88,8 +88,6 @@ pub struct LearnerNode<S: Service> {
     ended: Option<u32>,
     /// The last [`Tally`] sent: episode and count.
     told: Option<(u32, u64)>,
-    /// References published by this process.
-    references_published: u64,
     /// Answers sent over the run (a restart's predecessors included).
     acks_sent: u64,
     /// A restarted node's sources whose messages it has not yet had in order: the sequence
@@ -169,7 +167,6 @@ impl<S: Service> LearnerNode<S> {
             tally: FeedbackTally::default(),
             ended: None,
             told: None,
-            references_published: 0,
             acks_sent: 0,
             recovering: std::collections::BTreeMap::new(),
             state_file,
@@ -193,11 +190,6 @@ impl<S: Service> LearnerNode<S> {
     /// included).
     pub fn tally(&self) -> &FeedbackTally {
         &self.tally
-    }
-
-    /// References this process has published.
-    pub fn references_published(&self) -> u64 {
-        self.references_published
     }
 
     /// The learner (log and model).
@@ -260,7 +252,6 @@ impl<S: Service> LearnerNode<S> {
                 })
                 .collect(),
         ));
-        self.references_published += 1;
         Ok(())
     }
 

@@ -66,6 +66,17 @@ impl FeedbackTally {
         self.accepted.get(&episode).map_or(0, |s| s.values().sum())
     }
 
+    /// Items taken in over the run, per source.
+    pub fn accepted_by_source(&self) -> BTreeMap<u64, u64> {
+        let mut out = BTreeMap::new();
+        for per_source in self.accepted.values() {
+            for (&source, &n) in per_source {
+                *out.entry(source).or_insert(0) += n;
+            }
+        }
+        out
+    }
+
     /// Items taken in over the run.
     pub fn accepted_total(&self) -> u64 {
         self.accepted.values().flat_map(|s| s.values()).sum()
