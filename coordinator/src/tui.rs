@@ -11,8 +11,9 @@ use std::time::Duration;
 
 use auc_dm_assets::SwarmLayout;
 use auc_ipc::PdpSpec;
-use auc_ipc::link::{ACK, FEEDBACK, Link, REFERENCE, REQUEST, SIM_STATE, ipc};
+use auc_ipc::link::{Link, REFERENCE, REQUEST, SIM_STATE, ipc};
 use auc_ipc::message::{Ack, AckStatus, Feedback, Reference, Request, RequestKind, Said, SimState};
+use auc_ipc::sender::FeedbackSender;
 use ratatui::Frame;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind};
 use ratatui::layout::{Constraint, Layout, Rect};
@@ -132,6 +133,8 @@ impl View {
                 "feedback {} refused: over the learner's rate limit",
                 ack.sequence
             ),
+            // Sent again to a restarted learner that had it from its predecessor.
+            Ok(AckStatus::Duplicate) => format!("feedback {} was taken in already", ack.sequence),
             _ => format!("feedback {} refused", ack.sequence),
         };
     }
@@ -424,11 +427,10 @@ pub fn run(run: &str) -> anyhow::Result<()> {
     let link = Link::<ipc::Service>::join(run, "client")?;
     let states = link.inbox(&SIM_STATE)?;
     let references = link.inbox(&REFERENCE)?;
-    let acks = link.inbox(&ACK)?;
-    let feedback = link.outbox(&FEEDBACK)?;
-    let requests = link.outbox(&REQUEST)?;
     let source = source_id();
-    let mut sequence = 0u64;
+    // What the learner has not answered is sent again should it restart.
+    let mut feedback = FeedbackSender::new(&link, RUN_ID, source)?;
+    let requests = link.outbox(&REQUEST)?;
     let mut looked = std::time::Instant::now();
     let mut terminal = ratatui::init();
     let outcome = (|| -> anyhow::Result<()> {
@@ -439,9 +441,7 @@ pub fn run(run: &str) -> anyhow::Result<()> {
             while let Some(r) = references.receive()? {
                 view.take_reference(r);
             }
-            while let Some(a) = acks.receive()? {
-                view.hear(&a, source);
-            }
+            feedback.follow(|a| view.hear(a, source))?;
             // Whether the run is still going: once a second, not every frame (it reads the
             // registry's folder).
             if looked.elapsed() > Duration::from_secs(1) {
@@ -466,8 +466,7 @@ pub fn run(run: &str) -> anyhow::Result<()> {
                     requests.send(Request::new(RUN_ID, source, kind))?;
                 }
                 Action::Send(said, moment) => {
-                    feedback.send(Feedback::new(RUN_ID, (source, sequence), moment, &said)?)?;
-                    sequence += 1;
+                    feedback.send(Feedback::new(RUN_ID, feedback.next(), moment, &said)?)?;
                 }
                 Action::Nothing => {}
             }

@@ -481,7 +481,14 @@ fn the_ipc_benchmark_runs_both_transports_between_two_processes_and_cleans_up() 
         assert!(r["median_us"].as_f64().unwrap() > 0.0);
         assert!(r["p99_us"].as_f64().unwrap() >= r["median_us"].as_f64().unwrap());
     }
-    let left = shm_files_starting("auc_bench-ipc-");
+    // This benchmark's own files, not those of another one running beside it.
+    let run = text
+        .split("(run ")
+        .nth(1)
+        .and_then(|rest| rest.split(')').next())
+        .unwrap_or_else(|| panic!("no run name in {text}"));
+    assert!(run.starts_with("bench-ipc-"), "{run}");
+    let left = shm_files_starting(&format!("auc_{run}_"));
     assert!(left.is_empty(), "{left:?}");
 }
 
@@ -1197,6 +1204,9 @@ fn with_safety_enabled_the_safety_models_term_enters_the_learner_on_the_swarm_on
     let (safe, b) = run("safe", &["--config", &config]);
     assert!(safe.status.success(), "{}", stderr(&safe));
     // The first episode flies the reference fitted before the term; the second the one after.
+    // That the term pulls the trajectory towards the safe values (its direction) is
+    // learner/tests/model.rs's `the_safety_term_pulls_the_trajectory_towards_safe_values`;
+    // here, that the pipeline hands the safety model's values to the learner at all.
     let reference = |dir: &Path| std::fs::read_to_string(dir.join("reference.json")).unwrap();
     assert_ne!(
         reference(&a),

@@ -197,3 +197,91 @@ fn a_run_name_that_cannot_be_part_of_a_file_name_is_refused() {
     let error = Link::<ipc::Service>::join("a/b", "sim").unwrap_err();
     assert!(error.to_string().contains("letters, digits"), "{error}");
 }
+
+/// Everything `inbox` holds now, once `wakeup` has said something came (or `expected` is 0).
+fn drain<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
+    inbox: &auc_ipc::link::Inbox<ipc::Service, T>,
+    wakeup: &auc_ipc::link::Wakeup<ipc::Service>,
+    expected: usize,
+) -> Vec<T> {
+    let mut got = Vec::new();
+    while got.len() < expected {
+        wakeup.wait(Duration::from_secs(10)).unwrap();
+        while let Some(m) = inbox.receive().unwrap() {
+            got.push(m);
+        }
+    }
+    while let Some(m) = inbox.receive().unwrap() {
+        got.push(m);
+    }
+    got
+}
+
+#[test]
+fn a_feedback_sender_sends_again_what_is_unanswered_when_a_learner_greets_the_run() {
+    use auc_ipc::link::{ACK, FEEDBACK, HELLO};
+    use auc_ipc::message::{Ack, AckStatus, Feedback, Hello, Role, Said};
+    use auc_ipc::sender::FeedbackSender;
+    let run = run("sender");
+    let _leftovers = Leftovers::<ipc::Service>::of(&run);
+    let (run_id, source) = (7, 42);
+    let learner = Link::<ipc::Service>::join(&run, "learner").unwrap();
+    let inbox = learner.inbox(&FEEDBACK).unwrap();
+    let woken = learner.wakeup(&FEEDBACK).unwrap();
+    let acks = learner.outbox(&ACK).unwrap();
+    let hellos = learner.outbox(&HELLO).unwrap();
+    let client = Link::<ipc::Service>::join(&run, "client").unwrap();
+    let mut sut = FeedbackSender::new(&client, run_id, source).unwrap();
+    let said = |s: &FeedbackSender<ipc::Service>, t: f64| {
+        Feedback::new(run_id, s.next(), (0, t), &[(0, Said::Increase)]).unwrap()
+    };
+    // A message numbered out of turn is refused, and nothing is sent.
+    let wrong = Feedback::new(run_id, (source, 5), (0, 0.1), &[(0, Said::Keep)]).unwrap();
+    assert!(sut.send(wrong).is_err());
+    assert_eq!(sut.next(), (source, 0));
+    for t in [0.5, 1.0, 1.5] {
+        let f = said(&sut, t);
+        sut.send(f).unwrap();
+    }
+    let first = drain(&inbox, &woken, 3);
+    assert_eq!(
+        first.iter().map(|f| f.sequence).collect::<Vec<_>>(),
+        [0, 1, 2]
+    );
+    // The learner answers the first and another source's message; the client hears both.
+    let answer = |source, sequence| Ack {
+        run_id,
+        source,
+        sequence,
+        status: AckStatus::Accepted as u32,
+        episode: 0,
+        items: 1,
+        reference_version: 1,
+        serial: 1,
+    };
+    acks.send(answer(source, 0)).unwrap();
+    acks.send(answer(source + 1, 1)).unwrap();
+    let mut heard = Vec::new();
+    while heard.len() < 2 {
+        sut.follow(|a| heard.push((a.source, a.sequence))).unwrap();
+    }
+    assert_eq!(heard, [(source, 0), (source + 1, 1)]);
+    assert_eq!(
+        sut.unanswered()
+            .iter()
+            .map(|f| f.sequence)
+            .collect::<Vec<_>>(),
+        [1, 2],
+        "another source's answer answers nothing of this one's"
+    );
+    // Another role's greeting sends nothing again; a learner's (of this run) sends what is
+    // unanswered, in order.
+    hellos.send(Hello::new(Role::Simulator, run_id)).unwrap();
+    hellos.send(Hello::new(Role::Learner, run_id + 1)).unwrap();
+    while !sut.follow(|_| {}).unwrap() {}
+    assert!(drain(&inbox, &woken, 0).is_empty());
+    hellos.send(Hello::new(Role::Learner, run_id)).unwrap();
+    while !sut.follow(|_| {}).unwrap() {}
+    let again = drain(&inbox, &woken, 2);
+    assert_eq!(again, first[1..]);
+}

@@ -2,11 +2,10 @@
 //! teacher's answers as [`Feedback`].
 
 use auc_ipc::journal::{self, Journal, StateEntry};
-use auc_ipc::link::{
-    ACK, CONTROL, FEEDBACK, HELLO, Inbox, Link, LinkError, Outbox, SIM_STATE, Service, Wakeup,
-};
-use auc_ipc::message::{Ack, Control, Feedback, Hello, Role, RunDomain, SimState};
+use auc_ipc::link::{CONTROL, Inbox, Link, LinkError, SIM_STATE, Service, Wakeup};
+use auc_ipc::message::{Control, Feedback, RunDomain, SimState};
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
+use auc_ipc::sender::FeedbackSender;
 
 use crate::teacher::{PartialTeacher, TeacherCounts};
 
@@ -53,16 +52,11 @@ pub struct UserNode<S: Service> {
     teacher: PartialTeacher,
     watches: Watches,
     run_id: u64,
-    source: u64,
     domain: RunDomain,
     states: Inbox<S, SimState>,
     control: Inbox<S, Control>,
-    feedback: Outbox<S, Feedback>,
-    acks: Inbox<S, Ack>,
-    hellos: Inbox<S, Hello>,
-    /// What it sent that the learner has not acknowledged yet, in order: sent again when a
-    /// (restarted) learner greets the run.
-    unacknowledged: Vec<Feedback>,
+    /// Its feedback, kept until the learner has answered it (sent again to a restarted one).
+    feedback: FeedbackSender<S>,
     wakeups: Vec<Wakeup<S>>,
     episode: Option<u32>,
     /// The measured PDPs as perceived so far this episode.
@@ -74,7 +68,6 @@ pub struct UserNode<S: Service> {
     /// A restart's journals (its own, the controller's): the states to watch again before
     /// going on, built once the first live state is in.
     restart: Option<(std::path::PathBuf, std::path::PathBuf)>,
-    sequence: u64,
     refused: u64,
 }
 
@@ -82,8 +75,7 @@ impl<S: Service> std::fmt::Debug for UserNode<S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("UserNode")
             .field("run_id", &self.run_id)
-            .field("source", &self.source)
-            .field("sent", &self.sequence)
+            .field("feedback", &self.feedback)
             .finish_non_exhaustive()
     }
 }
@@ -107,10 +99,7 @@ impl<S: Service> UserNode<S> {
         Ok(Self {
             states: link.inbox(&SIM_STATE).map_err(link_error)?,
             control: link.inbox(&CONTROL).map_err(link_error)?,
-            feedback: link.outbox(&FEEDBACK).map_err(link_error)?,
-            acks: link.inbox(&ACK).map_err(link_error)?,
-            hellos: link.inbox(&HELLO).map_err(link_error)?,
-            unacknowledged: Vec::new(),
+            feedback: FeedbackSender::new(link, run_id, source).map_err(link_error)?,
             wakeups: vec![
                 link.wakeup(&SIM_STATE).map_err(link_error)?,
                 link.wakeup(&CONTROL).map_err(link_error)?,
@@ -118,14 +107,12 @@ impl<S: Service> UserNode<S> {
             teacher,
             watches,
             run_id,
-            source,
             domain,
             episode: None,
             perceived: Perception::default(),
             last_step: None,
             journal: None,
             restart: None,
-            sequence: 0,
             refused: 0,
         })
     }
@@ -138,7 +125,7 @@ impl<S: Service> UserNode<S> {
 
     /// Messages sent so far (feedback and end-of-episode words).
     pub fn sent(&self) -> u64 {
-        self.sequence
+        self.feedback.next().1
     }
 
     /// States refused so far.
@@ -246,33 +233,13 @@ impl<S: Service> UserNode<S> {
     }
 
     fn send(&mut self, feedback: Feedback) -> Result<(), NodeError> {
-        self.feedback.send(feedback).map_err(link_error)?;
-        self.unacknowledged.push(feedback);
-        self.sequence += 1;
-        Ok(())
+        self.feedback.send(feedback).map_err(link_error)
     }
 
     /// Takes in the learner's acknowledgements and, when a learner greets the run (restarted
     /// after its process died), sends again what it has not acknowledged.
     fn follow_learner(&mut self) -> Result<bool, NodeError> {
-        let mut worked = false;
-        while let Some(ack) = self.acks.receive().map_err(link_error)? {
-            worked = true;
-            if ack.source == self.source && ack.run_id == self.run_id {
-                self.unacknowledged.retain(|f| f.sequence != ack.sequence);
-            }
-        }
-        let mut greeted = false;
-        while let Some(hello) = self.hellos.receive().map_err(link_error)? {
-            worked = true;
-            greeted |= hello.validate(self.run_id) == Ok(Role::Learner);
-        }
-        if greeted {
-            for f in self.unacknowledged.clone() {
-                self.feedback.send(f).map_err(link_error)?;
-            }
-        }
-        Ok(worked)
+        self.feedback.follow(|_| {}).map_err(link_error)
     }
 
     fn watch(&mut self, state: &SimState) -> Result<(), NodeError> {
@@ -293,8 +260,7 @@ impl<S: Service> UserNode<S> {
         self.last_step = Some(state.step);
         self.journal_state(state)?;
         if state.done == 1 {
-            let end =
-                Feedback::end_of_episode(self.run_id, (self.source, self.sequence), state.episode);
+            let end = Feedback::end_of_episode(self.run_id, self.feedback.next(), state.episode);
             self.send(end)?;
             return Ok(());
         }
@@ -305,7 +271,7 @@ impl<S: Service> UserNode<S> {
         if let Some(said) = self.teacher.observe(state.time, &shown) {
             let feedback = Feedback::new(
                 self.run_id,
-                (self.source, self.sequence),
+                self.feedback.next(),
                 (state.episode, state.time),
                 &said,
             )

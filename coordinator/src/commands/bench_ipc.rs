@@ -174,7 +174,8 @@ pub fn run(
 
     writeln!(
         out,
-        "SimState ({} B) → Command ({} B) round trips between two processes, {round_trips} timed",
+        "SimState ({} B) → Command ({} B) round trips between two processes (run {run}), \
+         {round_trips} timed",
         sizes[0], sizes[1]
     )?;
     writeln!(
