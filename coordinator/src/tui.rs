@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use auc_dm_assets::SwarmLayout;
 use auc_ipc::PdpSpec;
-use auc_ipc::link::{Link, REFERENCE, REQUEST, SIM_STATE, ipc};
+use auc_ipc::link::{REFERENCE, REQUEST, SIM_STATE};
 use auc_ipc::message::{Ack, AckStatus, Feedback, Reference, Request, RequestKind, Said, SimState};
 use auc_ipc::sender::FeedbackSender;
 use ratatui::Frame;
@@ -424,7 +424,7 @@ pub fn run(run: &str) -> anyhow::Result<()> {
         layout,
         domain.duration,
     );
-    let link = Link::<ipc::Service>::join(run, "client")?;
+    let link = crate::commands::client::attach(run)?;
     let states = link.inbox(&SIM_STATE)?;
     let references = link.inbox(&REFERENCE)?;
     let source = source_id();

@@ -306,6 +306,29 @@ fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
     );
 }
 
+#[test]
+fn a_client_still_attached_when_the_run_ends_keeps_its_shared_memory_and_removes_it_as_it_leaves() {
+    let scratch = Scratch::new("attached").with_config(&quick_learner());
+    let (run, dir) = scratch.start(&["--episodes", "1", "--user", "none"]);
+    let id = scratch.run_id(&dir);
+    let client = auc_coordinator::commands::client::attach(&id).unwrap();
+    let states = client.inbox(&auc_ipc::link::SIM_STATE).unwrap();
+    let ended = finish(run);
+    let err = String::from_utf8_lossy(&ended.stderr).into_owned();
+    assert!(ended.status.success(), "{err}");
+    assert!(
+        err.contains("1 client node(s) still attached"),
+        "the coordinator did not leave the memory to the client: {err}"
+    );
+    assert!(dir.join("results.json").exists());
+    // The client can still read what the run published; the run's node bookkeeping is there.
+    assert!(states.receive().is_ok());
+    assert!(!shm_files(&id).is_empty());
+    drop(states);
+    drop(client);
+    assert_eq!(shm_files(&id), Vec::<String>::new());
+}
+
 /// A sender straight onto a run's feedback topic, kept until the run has ended: a sample lives
 /// in its publisher's memory, and a publisher dropped too soon takes with it what the learner
 /// has not yet read.

@@ -168,6 +168,62 @@ pub unsafe fn remove_run_leftovers<S: Service>(run: &str) -> Result<bool, LinkEr
         .map_err(|e| link_error(format!("removing the leftovers of run {run}"))(&e))
 }
 
+/// What [`remove_unused_run_leftovers`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Cleanup {
+    /// The run's node-management segment is gone.
+    Removed,
+    /// There was nothing to remove.
+    Nothing,
+    /// This many nodes of the run are still alive (clients attached after its end): the
+    /// segment is theirs, and the last to leave removes it.
+    InUse(usize),
+}
+
+/// The nodes of run `run` that are not known dead (alive, or whose state this process cannot
+/// read).
+///
+/// # Errors
+/// A bad run name, or nodes iceoryx2 cannot list.
+pub fn live_nodes<S: Service>(run: &str) -> Result<usize, LinkError> {
+    let config = run_config(run)?;
+    let mut live = 0;
+    Node::<S>::list(&config, |state| {
+        if !matches!(state, iceoryx2::node::NodeState::Dead(_)) {
+            live += 1;
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    })
+    .map_err(|e| link_error(format!("listing the nodes of run {run}"))(&e))?;
+    Ok(live)
+}
+
+/// Removes what run `run` left behind, as [`remove_run_leftovers`], unless a node of it is
+/// still alive: the run's coordinator calls it once its own nodes and children are gone, and a
+/// client attached to the run when it ended calls it as it leaves.
+///
+/// # Safety
+/// No node of the run may be created while it runs (iceoryx2's condition for removing the
+/// segment, checked here for the nodes that exist already): call it once the run has left the
+/// registry, whose entry a client needs to join.
+///
+/// # Errors
+/// A bad run name, nodes iceoryx2 cannot list, or a segment it cannot remove.
+pub unsafe fn remove_unused_run_leftovers<S: Service>(run: &str) -> Result<Cleanup, LinkError> {
+    match live_nodes::<S>(run)? {
+        0 => {
+            // SAFETY: no node of the run exists, and the caller guarantees none is being made.
+            let removed = unsafe { remove_run_leftovers::<S>(run) }?;
+            Ok(if removed {
+                Cleanup::Removed
+            } else {
+                Cleanup::Nothing
+            })
+        }
+        n => Ok(Cleanup::InUse(n)),
+    }
+}
+
 /// Removes the stale resources of every dead node of run `run` (a process killed without
 /// cleaning up), so that a node restarted in its place finds a clean run. Returns how many were
 /// removed, and why each of the others could not be: iceoryx2 cannot clean a node killed while

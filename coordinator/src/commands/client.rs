@@ -115,6 +115,45 @@ pub fn setup_of(entry: &RunEntry) -> anyhow::Result<Setup> {
     Setup::new(&config, &entry.domain, entry.seed, "policies".as_ref())
 }
 
+/// A client's node on a run. When it goes, a run that has ended meanwhile loses the last of its
+/// shared memory with it (the coordinator leaves that to the clients still attached at its end).
+pub struct Attached {
+    link: std::mem::ManuallyDrop<Link<ipc::Service>>,
+    run: String,
+}
+
+impl std::ops::Deref for Attached {
+    type Target = Link<ipc::Service>;
+
+    fn deref(&self) -> &Self::Target {
+        &self.link
+    }
+}
+
+impl Drop for Attached {
+    fn drop(&mut self) {
+        // SAFETY: the link is not used again.
+        unsafe { std::mem::ManuallyDrop::drop(&mut self.link) };
+        if crate::registry::find(&self.run).is_err() {
+            // SAFETY: the run has left the registry, so no client joins it any more; the nodes
+            // that remain are counted, and while any does nothing is removed.
+            let _ =
+                unsafe { auc_ipc::link::remove_unused_run_leftovers::<ipc::Service>(&self.run) };
+        }
+    }
+}
+
+/// Joins run `run` as a client. Declare the returned node before its ports: they must go first.
+///
+/// # Errors
+/// A bad run name, or a node iceoryx2 cannot create.
+pub fn attach(run: &str) -> anyhow::Result<Attached> {
+    Ok(Attached {
+        link: std::mem::ManuallyDrop::new(Link::<ipc::Service>::join(run, "client")?),
+        run: run.into(),
+    })
+}
+
 /// The client's id as a feedback source: one per process.
 pub fn source_id() -> u64 {
     1_000_000 + u64::from(std::process::id())
@@ -166,7 +205,7 @@ pub fn send(
     let setup = setup_of(&entry)?;
     let domain: RunDomain = setup.domain();
     let said = parse(text, &domain.specs)?;
-    let link = Link::<ipc::Service>::join(run, "client")?;
+    let link = attach(run)?;
     let acks = link.inbox(&ACK)?;
     let references = link.inbox(&REFERENCE)?;
     let states = link.inbox(&SIM_STATE)?;
@@ -252,7 +291,7 @@ pub fn send(
 /// No such run, or no state within the patience.
 pub fn status(run: &str, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
     crate::registry::find(run)?;
-    let link = Link::<ipc::Service>::join(run, "client")?;
+    let link = attach(run)?;
     let states = link.inbox(&SIM_STATE)?;
     let mut state: SimState = wait_for((&states, run), "simulator state", |_| true)?;
     while let Some(s) = states.receive()? {
@@ -272,7 +311,7 @@ pub fn status(run: &str, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
 /// No such run, or a failed send.
 pub fn request(run: &str, kind: RequestKind) -> anyhow::Result<()> {
     crate::registry::find(run)?;
-    let link = Link::<ipc::Service>::join(run, "client")?;
+    let link = attach(run)?;
     let requests = link.outbox(&REQUEST)?;
     let control = link.inbox(&CONTROL)?;
     let wanted = match kind {

@@ -14,8 +14,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use auc_controller::node::ControllerNode;
 use auc_ipc::link::{
-    HELLO, Link, Outbox, REFERENCE, REQUEST, SIM_STATE, TALLY, Wakeup, ipc, remove_dead_nodes,
-    remove_run_leftovers,
+    Cleanup, HELLO, Link, Outbox, REFERENCE, REQUEST, SIM_STATE, TALLY, Wakeup, ipc,
+    remove_dead_nodes, remove_unused_run_leftovers,
 };
 use auc_ipc::message::{Hello, Role};
 use auc_ipc::node::{NodeError, PipelineNode, Progress, run_process};
@@ -517,8 +517,15 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
             unremoved.join(", ")
         );
     }
-    // SAFETY: every child has exited and this process's nodes of the run are dropped.
-    let cleaned = unsafe { remove_run_leftovers::<ipc::Service>(&run) };
+    // SAFETY: every child has exited, this process's nodes of the run are dropped, and the run
+    // has left the registry (no client joins it any more).
+    let cleaned = unsafe { remove_unused_run_leftovers::<ipc::Service>(&run) };
+    if let Ok(Cleanup::InUse(n)) = cleaned {
+        eprintln!(
+            "auc: {n} client node(s) still attached to run {run}; the last to leave removes its \
+             shared memory"
+        );
+    }
     let (results, reference) = outcome?;
     cleaned?;
     pipeline::write_run(config, &dir, &results, &reference)?;
