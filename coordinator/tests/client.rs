@@ -276,7 +276,7 @@ fn pausing_from_a_client_holds_the_simulator_and_resuming_lets_it_go_on() {
 }
 
 #[test]
-fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
+fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory_and_other_signals_do_not() {
     let scratch = Scratch::new("sigint").with_config(&quick_learner());
     let (run, dir) = scratch.start(&["--episodes", "3", "--pace", "4"]);
     let id = scratch.run_id(&dir);
@@ -286,7 +286,16 @@ fn sigint_ends_the_run_and_leaves_nothing_in_shared_memory() {
         let (episode, step) = where_now(&scratch, &id);
         episode >= 1 && step >= 10
     });
-    signal("-INT", &run.id().to_string());
+    // Signals other than SIGINT and SIGTERM cut a WaitSet's wait short too (iceoryx2 catches
+    // a dozen): the run goes on through them.
+    let pid = run.id().to_string();
+    signal("-CONT", &pid);
+    signal("-USR1", &pid);
+    let (episode, step) = where_now(&scratch, &id);
+    wait_until("the run going on after SIGCONT and SIGUSR1", || {
+        where_now(&scratch, &id) >= (episode, step + 5)
+    });
+    signal("-INT", &pid);
     let ended = finish(run);
     assert_eq!(
         ended.status.code(),
@@ -326,6 +335,22 @@ fn a_client_still_attached_when_the_run_ends_keeps_its_shared_memory_and_removes
     assert!(!shm_files(&id).is_empty());
     drop(states);
     drop(client);
+    assert_eq!(shm_files(&id), Vec::<String>::new());
+}
+
+#[test]
+fn sigterm_ends_the_run_as_sigint_does_and_says_which_signal_it_was() {
+    let scratch = Scratch::new("sigterm").with_config(&quick_learner());
+    let (run, dir) = scratch.start(&["--episodes", "2", "--pace", "4"]);
+    let id = scratch.run_id(&dir);
+    wait_until("the first episode under way", || {
+        where_now(&scratch, &id) >= (0, 10)
+    });
+    signal("-TERM", &run.id().to_string());
+    let ended = finish(run);
+    let err = String::from_utf8_lossy(&ended.stderr).into_owned();
+    assert_eq!(ended.status.code(), Some(130), "{err}");
+    assert!(err.contains("stopped by SIGTERM"), "{err}");
     assert_eq!(shm_files(&id), Vec::<String>::new());
 }
 

@@ -12,7 +12,9 @@
 use std::time::Duration;
 
 use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
+use iceoryx2::signal_handling_mode::SignalHandlingMode;
 use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2_bb_posix::signal::{NonFatalFetchableSignal, SignalHandler};
 
 use crate::link::{LinkError, Wakeup};
 
@@ -89,6 +91,22 @@ pub fn stop_requested<S: iceoryx2::service::Service>(
     Ok((any, false))
 }
 
+/// The stop signal (SIGINT, SIGTERM) that has arrived since the last look, if one has.
+///
+/// iceoryx2's handler catches a dozen signals (SIGCONT, SIGURG, SIGPROF, … as well) and keeps
+/// the last one; any of them cuts a WaitSet's wait short, which the WaitSet calls an
+/// "interrupt", and its own termination check takes the signal without saying which of the two
+/// it was. So the WaitSet leaves signals alone and a node looks itself, before each wait and
+/// after one cut short: it stops for these two and sleeps on through the others. (A signal that
+/// lands between the look and the wait is seen at the next tick.)
+fn stop_signal() -> Option<&'static str> {
+    match SignalHandler::last_signal() {
+        Some(NonFatalFetchableSignal::Interrupt) => Some("SIGINT"),
+        Some(NonFatalFetchableSignal::Terminate) => Some("SIGTERM"),
+        _ => None,
+    }
+}
+
 /// Runs `node` until it finishes, asleep on `wakeups` (and waking at least every `tick` to look
 /// again) whenever it is waiting. Process mode is `ipc::Service`'s: its wake-ups are file
 /// descriptors a WaitSet can sleep on.
@@ -103,7 +121,13 @@ pub fn run_process(
     let name = node.name().to_string();
     let fail =
         |what: &str, e: &dyn std::fmt::Debug| NodeError::new(&name, format!("{what}: {e:?}"));
+    // Signals are looked at here (`stop_signal`), not by the WaitSet; the first look installs
+    // iceoryx2's handler, before the first wait.
+    if let Some(signal) = stop_signal() {
+        return Err(NodeError::interrupted(&name, signal));
+    }
     let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| fail("creating its WaitSet", &e))?;
     let mut guards = Vec::with_capacity(wakeups.len());
@@ -122,19 +146,24 @@ pub fn run_process(
             Progress::Worked => {}
             Progress::Finished => return Ok(()),
             Progress::Waiting => {
-                // iceoryx2 catches SIGINT and SIGTERM once a WaitSet exists; the node stops
-                // (its caller cleans up) instead of waiting on.
+                // On SIGINT or SIGTERM the node stops (its caller cleans up) instead of
+                // waiting on.
+                if let Some(signal) = stop_signal() {
+                    return Err(NodeError::interrupted(&name, signal));
+                }
                 match waitset
                     .wait_and_process_once(|_| CallbackProgression::Stop)
                     .map_err(|e| fail("waiting", &e))?
                 {
+                    // Some signal cut the wait short: which?
                     WaitSetRunResult::Interrupt => {
-                        return Err(NodeError::interrupted(&name, "SIGINT"));
+                        if let Some(signal) = stop_signal() {
+                            return Err(NodeError::interrupted(&name, signal));
+                        }
                     }
-                    WaitSetRunResult::TerminationRequest => {
-                        return Err(NodeError::interrupted(&name, "SIGTERM"));
-                    }
-                    WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
+                    WaitSetRunResult::TerminationRequest
+                    | WaitSetRunResult::StopRequest
+                    | WaitSetRunResult::AllEventsHandled => {}
                 }
                 for wakeup in wakeups {
                     wakeup
