@@ -38,20 +38,8 @@ pub trait VelocityPlant {
     fn forward_speed(&self) -> f64;
 }
 
-/// Where commands are drawn from.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CommandRange {
-    /// Slowest command (m/s).
-    pub low: f64,
-    /// Fastest command (m/s).
-    pub high: f64,
-    /// Mean time a command is held before it is re-drawn (s); the holding times are
-    /// exponentially distributed.
-    pub mean_hold: f64,
-    /// Width of the tracking term (m/s).
-    pub margin: f64,
-}
+/// The commands a behaviour policy is trained to follow (its domain says).
+pub use auc_domains::CommandRange;
 
 /// A piecewise-constant command over an episode: `(start time, command)`, starts ascending.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

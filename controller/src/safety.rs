@@ -155,7 +155,7 @@ impl SafetyModel {
     /// [`ControllerError::Shape`] for a policy trained on another swarm.
     pub fn new(policy: Policy, layout: &SwarmLayout) -> Result<Self, ControllerError> {
         let n = layout.n_drones;
-        let specs = pdp::swarm::specs(n);
+        let specs = auc_domains::drone_swarm::specs(n);
         let wanted = (6 * n, specs.len());
         if policy.dims() != wanted {
             return Err(ControllerError::Shape(format!(

@@ -19,7 +19,7 @@
 //! (the swarm's own speed there); the plant's actual `A` and gain (the fields interact, the goal
 //! attraction compresses the swarm) are what the adaptive law does not need to know.
 
-use auc_ipc::pdp::swarm;
+use auc_domains::drone_swarm as swarm;
 use nalgebra::{DMatrix, DVector};
 
 use crate::mrac::ReferenceModel;

@@ -16,8 +16,8 @@
 //! * [`ReferenceFollower`]: the segment's PDPs applied as they are (the swarm without adaptation,
 //!   for comparison).
 
+use auc_domains::drone_swarm as swarm;
 use auc_ipc::message::SimState;
-use auc_ipc::pdp::swarm;
 use auc_ipc::{PdpSpec, SettingError, setting};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};

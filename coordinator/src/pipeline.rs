@@ -12,6 +12,7 @@ use auc_controller::tracking::{
     ReferenceFollower, SwarmMrac, SwarmMracSettings, Tracking, TrackingConfig, TrackingKind,
     VelocityMrac, VelocitySettings,
 };
+use auc_domains::Physics;
 use auc_ipc::link::{
     CONTROL, HELLO, Inbox, Link, Outbox, REFERENCE, REQUEST, SIM_STATE, Service, TALLY,
 };
@@ -26,7 +27,7 @@ use auc_sim::node::SimNode;
 use auc_sim::swarm::FieldGains;
 use auc_sim::{Domain, EnvSpec};
 use auc_users::node::{Perception, UserNode, Watches};
-use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig, Wish};
+use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig};
 use serde::Serialize;
 
 use crate::config::AucConfig;
@@ -421,21 +422,24 @@ impl Setup {
         seed: u64,
         policies: &Path,
     ) -> anyhow::Result<Self> {
-        let (domain, env) = crate::commands::make_env(config, domain)?;
+        Self::of(config, domain.parse()?, seed, policies)
+    }
+
+    /// The run of `seed` on `domain` (one of the registry's, or any other definition).
+    ///
+    /// # Errors
+    /// An environment that cannot be built, or a user that cannot be drawn.
+    pub fn of(
+        config: &AucConfig,
+        domain: Domain,
+        seed: u64,
+        policies: &Path,
+    ) -> anyhow::Result<Self> {
+        let env = auc_sim::make_env(domain, &auc_dm_assets::Layout::from_env(), &config.swarm)
+            .with_context(|| format!("building the {domain} environment"))?;
         let spec = env.spec().clone();
         let duration = spec.episode_steps as f64 * spec.control_timestep;
-        let (wish, watches) = match domain {
-            Domain::DroneSwarm => (Wish::drone_swarm(&spec.pdps), Watches::Applied),
-            Domain::Dmc(task) => {
-                // Velocities well inside those the behaviour policy was trained to follow.
-                let range = crate::plants::command_range(task);
-                let margin = 0.15 * (range.high - range.low);
-                (
-                    Wish::forward_velocity((range.low + margin, range.high - margin)),
-                    Watches::Measured,
-                )
-            }
-        };
+        let wish = domain.wish(&spec.pdps);
         let target = TargetTrajectory::generate(seed, &spec.pdps, &wish, duration)?;
         Ok(Self {
             domain,
@@ -443,14 +447,11 @@ impl Setup {
             duration,
             seed,
             target,
-            watches,
+            watches: domain.watches(),
             policies: policies.to_path_buf(),
             controller: config.controller,
             gains: config.swarm.gains.clone(),
-            settle: match domain {
-                Domain::DroneSwarm => 0.0,
-                Domain::Dmc(_) => 3.0,
-            },
+            settle: domain.settle(),
         })
     }
 
@@ -506,9 +507,9 @@ pub fn tracking(setup: &Setup) -> anyhow::Result<Box<dyn Tracking>> {
     let c = &setup.controller;
     let dt = setup.spec.control_timestep;
     let adapt = c.tracking == TrackingKind::Mrac;
-    Ok(match setup.domain {
-        Domain::DroneSwarm if !adapt => Box::new(ReferenceFollower::new(setup.spec.pdps.clone())),
-        Domain::DroneSwarm => {
+    Ok(match setup.domain.physics() {
+        Physics::Swarm if !adapt => Box::new(ReferenceFollower::new(setup.spec.pdps.clone())),
+        Physics::Swarm => {
             let g = &setup.gains;
             let slopes = FieldSlopes {
                 centroid_attraction: g.centroid_attraction,
@@ -532,15 +533,18 @@ pub fn tracking(setup: &Setup) -> anyhow::Result<Box<dyn Tracking>> {
                 },
             )?)
         }
-        Domain::Dmc(task) => {
-            let dir = setup.policies.join(task.name());
-            let policy = crate::commands::train::load_policy(&dir, setup.domain)?;
+        Physics::Dmc(_) => {
+            let domain = setup.domain;
+            let dir = setup.policies.join(domain.name());
+            let policy = crate::commands::train::load_policy(&dir, domain)?;
             anyhow::ensure!(
                 policy.dims() == (setup.spec.observation_dim + 1, setup.spec.action_dim),
-                "{} was not trained on {task}",
+                "{} was not trained on {domain}",
                 dir.display()
             );
-            let range = crate::plants::command_range(task);
+            let range = domain
+                .commands()
+                .with_context(|| format!("{domain} has no commands for a behaviour policy"))?;
             Box::new(VelocityMrac::new(
                 policy,
                 setup.spec.action_bounds.clone(),
@@ -612,12 +616,12 @@ pub fn learner_node<S: Service>(
         return Ok(node);
     }
     anyhow::ensure!(
-        setup.domain == Domain::DroneSwarm,
+        setup.domain.is_swarm(),
         "[safety] enabled: the safety model is the drone swarm's, not {}'s",
         setup.domain
     );
-    let dir = setup.policies.join(Domain::DroneSwarm.name());
-    let policy = crate::commands::train::load_policy(&dir, Domain::DroneSwarm)?;
+    let dir = setup.policies.join(Domain::DRONE_SWARM.name());
+    let policy = crate::commands::train::load_policy(&dir, Domain::DRONE_SWARM)?;
     let model = SafetyModel::new(policy, &config.swarm.layout)
         .with_context(|| format!("the safety model in {}", dir.display()))?;
     let (lambda, epsilon) = (safety.lambda, safety.epsilon);

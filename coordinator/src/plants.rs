@@ -2,10 +2,9 @@
 //! `controller`, which do not know each other).
 
 use auc_controller::ControllerError;
-use auc_controller::behaviour::{CommandRange, VelocityPlant};
+use auc_controller::behaviour::VelocityPlant;
 use auc_controller::sac::{ControlEnv, EnvStep};
 use auc_controller::safety::{SafetyTask, SwarmStepOutcome, safety_observation, safety_reward};
-use auc_dm_assets::DmcTask;
 use auc_sim::dmc::DmcEnv;
 use auc_sim::swarm::SwarmEnv;
 use auc_sim::{Env, Step};
@@ -46,32 +45,6 @@ impl VelocityPlant for DmcPlant {
 
     fn forward_speed(&self) -> f64 {
         self.0.forward_speed()
-    }
-}
-
-/// The commands each task's behaviour policy is trained to follow.
-pub fn command_range(task: DmcTask) -> CommandRange {
-    match task {
-        DmcTask::WalkerWalk => CommandRange {
-            low: 0.0,
-            high: 2.0,
-            mean_hold: 5.0,
-            margin: 0.5,
-        },
-        // Up to 4 m/s: SAC's cheetah reaches 6 m/s only after several hundred thousand steps,
-        // and commands it cannot reach give a tracking reward of ~0 (no gradient).
-        DmcTask::CheetahRun => CommandRange {
-            low: 0.0,
-            high: 4.0,
-            mean_hold: 3.0,
-            margin: 1.5,
-        },
-        DmcTask::QuadrupedWalk => CommandRange {
-            low: 0.0,
-            high: 1.0,
-            mean_hold: 5.0,
-            margin: 0.25,
-        },
     }
 }
 

@@ -186,7 +186,7 @@ pub fn press(view: &mut View, code: KeyCode) -> Action {
             }
             let names: Vec<String> = said
                 .iter()
-                .map(|(i, _)| short_name(&view.specs[*i], *i))
+                .map(|(i, _)| short_name(&view.domain, *i))
                 .collect();
             view.news = format!(
                 "sent feedback on {} at t = {:.1} s",
@@ -355,7 +355,7 @@ fn draw_pdp(frame: &mut Frame<'_>, area: Rect, view: &View, i: usize) {
     let title = format!(
         "{}{} {}{}",
         if selected { "▶ " } else { "" },
-        short_name(spec, i),
+        short_name(&view.domain, i),
         spec.name,
         said_mark(view.pending[i])
     );
@@ -415,7 +415,7 @@ pub fn run(run: &str) -> anyhow::Result<()> {
     let entry = crate::registry::find(run)?;
     let setup = crate::commands::client::setup_of(&entry)?;
     let config = crate::config::AucConfig::load(Some(&entry.dir.join("config.toml")))?;
-    let layout = (setup.domain == auc_sim::Domain::DroneSwarm).then(|| config.swarm.layout.clone());
+    let layout = setup.domain.is_swarm().then(|| config.swarm.layout.clone());
     let domain = setup.domain();
     let mut view = View::new(
         run,

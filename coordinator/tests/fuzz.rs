@@ -6,7 +6,7 @@
 
 use auc_coordinator::AucConfig;
 use auc_coordinator::commands::sim::replay_texts;
-use auc_dm_assets::{DmcTask, Layout};
+use auc_dm_assets::Layout;
 use auc_ipc::fuzz;
 use auc_sim::Env as _;
 use auc_sim::dmc::DmcEnv;
@@ -39,7 +39,7 @@ fn the_fuzzed_configuration_is_valid_to_begin_with() {
 }
 
 fn walker() -> DmcEnv {
-    DmcEnv::new(DmcTask::WalkerWalk, &Layout::from_env()).unwrap()
+    DmcEnv::new(auc_sim::Domain::WALKER_WALK, &Layout::from_env()).unwrap()
 }
 
 /// A state and two action rows that replay (made once: each case compiles only the walker it

@@ -20,7 +20,7 @@ use auc_sim::Env as _;
 use auc_sim::node::SimNode;
 use auc_sim::swarm::{SwarmConfig, SwarmEnv};
 use auc_users::node::{UserNode, Watches};
-use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig, Wish};
+use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig};
 
 /// Starts episodes, records what the simulator publishes, what the user says and what the
 /// learner predicts, and stops the run after `episodes`. Each episode after the first starts
@@ -202,8 +202,13 @@ fn run_with<S: Service>(run: &str, poison: Option<u32>, learner_config: GplvmCon
     let duration = spec.episode_steps as f64 * spec.control_timestep;
     let link = Link::<S>::join(run, "single").unwrap();
     let mut sim = SimNode::<S>::new(Box::new(env), 1, &link).unwrap();
-    let user = TargetTrajectory::generate(5, &spec.pdps, &Wish::drone_swarm(&spec.pdps), duration)
-        .unwrap();
+    let user = TargetTrajectory::generate(
+        5,
+        &spec.pdps,
+        &auc_sim::Domain::DRONE_SWARM.wish(&spec.pdps),
+        duration,
+    )
+    .unwrap();
     let teacher = TeacherConfig {
         interval: 0.5,
         ..TeacherConfig::default()

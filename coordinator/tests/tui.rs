@@ -6,8 +6,8 @@
 
 use auc_coordinator::tui::{Action, View, draw, press};
 use auc_dm_assets::SwarmLayout;
+use auc_domains::drone_swarm as swarm;
 use auc_ipc::message::{MAX_KNOTS, MAX_PDPS, Reference, RequestKind, Said, SimState};
-use auc_ipc::pdp::swarm;
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 use ratatui::crossterm::event::KeyCode;

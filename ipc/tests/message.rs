@@ -4,11 +4,11 @@
 
 #![allow(clippy::unwrap_used)]
 
+use auc_domains::drone_swarm as swarm;
 use auc_ipc::message::{
     Command, Control, ControlKind, Expect, Feedback, Hello, MAX_ACTION, MAX_KNOTS, MAX_OBSERVATION,
     MAX_PDPS, MessageError, PROTOCOL_VERSION, Reference, Role, Said, Sequences, SimState, fill,
 };
-use auc_ipc::pdp::swarm;
 
 fn expect(pdps: &[auc_ipc::PdpSpec]) -> Expect<'_> {
     Expect {

@@ -19,56 +19,16 @@
 //! actuator's control range.
 
 use auc_dm_assets::{DmcTask, Layout};
+use auc_domains::Domain;
+use auc_domains::dmc::DmcPhysics;
 use mujoco_rs::mujoco_c::{mjtJoint, mjtSensor};
 use mujoco_rs::prelude::MjtObjBase;
 
-use crate::env::{EnvSpec, Episode, ModelSizes, PdpSpec, SafetyMetrics, Step, check_action};
+use crate::env::{EnvSpec, Episode, ModelSizes, SafetyMetrics, Step, check_action};
 use crate::numpy::{self, RandomState};
 use crate::physics::Physics;
 use crate::rewards::{DEFAULT_VALUE_AT_MARGIN, Sigmoid, tolerance};
 use crate::{Env, SimError};
-
-/// Task constants, as in dm_control's task modules.
-struct TaskConstants {
-    /// `_DEFAULT_TIME_LIMIT` (s).
-    time_limit: f64,
-    /// `_CONTROL_TIMESTEP` (s), or `None` for one physics step per control step.
-    control_timestep: Option<f64>,
-    /// The speed the task rewards (m/s): `_WALK_SPEED`, `_RUN_SPEED`.
-    target_speed: f64,
-    /// The PDP's range (m/s): the forward velocities the committed behaviour policy was
-    /// trained to follow (`auc train`'s command range), so every value a user can ask for is one
-    /// the controller can fly.
-    pdp_range: (f64, f64),
-    /// The PDP's default (m/s): what is flown before any feedback.
-    pdp_default: f64,
-}
-
-fn constants(task: DmcTask) -> TaskConstants {
-    match task {
-        DmcTask::WalkerWalk => TaskConstants {
-            time_limit: 25.0,
-            control_timestep: Some(0.025),
-            target_speed: 1.0,
-            pdp_range: (0.0, 2.0),
-            pdp_default: 1.0,
-        },
-        DmcTask::CheetahRun => TaskConstants {
-            time_limit: 10.0,
-            control_timestep: None,
-            target_speed: 10.0,
-            pdp_range: (0.0, 4.0),
-            pdp_default: 2.0,
-        },
-        DmcTask::QuadrupedWalk => TaskConstants {
-            time_limit: 20.0,
-            control_timestep: Some(0.02),
-            target_speed: 0.5,
-            pdp_range: (0.0, 1.0),
-            pdp_default: 0.5,
-        },
-    }
-}
 
 /// Walker's `_STAND_HEIGHT`.
 const WALKER_STAND_HEIGHT: f64 = 1.2;
@@ -100,6 +60,8 @@ enum Reader {
 #[derive(Debug)]
 pub struct DmcEnv {
     task: DmcTask,
+    /// dm_control's constants of the task.
+    constants: DmcPhysics,
     physics: Physics,
     reader: Reader,
     spec: EnvSpec,
@@ -109,16 +71,20 @@ pub struct DmcEnv {
 }
 
 impl DmcEnv {
-    /// Builds the task from the assets setup laid out.
+    /// Builds `domain`'s task from the assets setup laid out.
     ///
     /// # Errors
+    /// [`SimError::NotDmc`] for a domain that is not a DeepMind Control task;
     /// [`SimError::Asset`] when the models are missing; [`SimError::ModelLoad`] or
     /// [`SimError::MissingElement`] when a model is not what the task expects.
-    pub fn new(task: DmcTask, layout: &Layout) -> Result<Self, SimError> {
+    pub fn new(domain: Domain, layout: &Layout) -> Result<Self, SimError> {
+        let c = domain.dmc().ok_or(SimError::NotDmc {
+            domain: domain.name(),
+        })?;
+        let task = c.task;
         let files = auc_dm_assets::dmc::model_files(task, layout)?;
         let physics = Physics::from_files(task.name(), &files)?;
         let reader = Reader::new(task, &physics)?;
-        let c = constants(task);
         let timestep = physics.model().opt().timestep;
         // dm_control's `compute_n_steps`.
         let n_sub_steps = c
@@ -134,20 +100,16 @@ impl DmcEnv {
             .collect();
         let mut env = Self {
             task,
+            constants: c,
             reader,
             spec: EnvSpec {
-                domain: task.name(),
+                domain: domain.name(),
                 observation_dim: 0,
                 observation_layout: Vec::new(),
                 action_dim: nu,
                 action_meaning: "actuator controls (ctrl), clamped by MuJoCo to each control range",
                 action_bounds,
-                pdps: vec![PdpSpec::bounded(
-                    "forward velocity",
-                    c.pdp_range,
-                    c.pdp_default,
-                    "m/s",
-                )],
+                pdps: domain.pdps(0),
                 timestep,
                 n_sub_steps,
                 control_timestep: timestep * n_sub_steps as f64,
@@ -358,7 +320,7 @@ impl DmcEnv {
 
     fn reward(&self) -> f64 {
         let speed = self.speed();
-        let target = constants(self.task).target_speed;
+        let target = self.constants.target_speed;
         match &self.reader {
             Reader::Walker { .. } => {
                 let move_reward = tolerance(

@@ -7,12 +7,13 @@ use auc_dm_assets::AssetError;
 #[non_exhaustive]
 pub enum SimError {
     /// A domain name we do not know.
-    #[error("unknown domain '{name}'; known domains: {known}")]
-    UnknownDomain {
-        /// The name given.
-        name: String,
-        /// The names we know, comma-separated.
-        known: String,
+    #[error(transparent)]
+    UnknownDomain(#[from] auc_domains::UnknownDomain),
+    /// A DeepMind Control environment asked of a domain that is not one.
+    #[error("{domain} is not a DeepMind Control task")]
+    NotDmc {
+        /// The domain.
+        domain: &'static str,
     },
     /// The model files could not be found or built.
     #[error(transparent)]

@@ -22,6 +22,7 @@ pub mod replay;
 pub mod rewards;
 pub mod swarm;
 
-pub use domain::Domain;
+pub use auc_domains::Domain;
+pub use domain::make_env;
 pub use env::{Env, EnvSpec, PdpSpec, SafetyMetrics, Step};
 pub use error::SimError;

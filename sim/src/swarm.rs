@@ -43,10 +43,10 @@ use crate::physics::Physics;
 use crate::{Env, SimError};
 
 /// The domain's name.
-pub const DOMAIN: &str = "drone-swarm";
+pub const DOMAIN: &str = pdp::NAME;
 
-/// Indices of the PDPs in the action and PDP vectors (the shared vocabulary's).
-pub use auc_ipc::pdp::swarm as pdp;
+/// Indices of the PDPs in the action and PDP vectors (the drone-swarm domain's).
+pub use auc_domains::drone_swarm as pdp;
 
 /// Gains and length scales of the potential fields.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -3,12 +3,13 @@
 // Helpers here are test code too: a panic is the failure report.
 #![allow(clippy::unwrap_used)]
 
-use auc_dm_assets::{DmcTask, Layout};
+use auc_dm_assets::Layout;
+use auc_sim::Domain;
 use auc_sim::dmc::DmcEnv;
 use auc_sim::{Env, SimError};
 
 fn walker() -> DmcEnv {
-    DmcEnv::new(DmcTask::WalkerWalk, &Layout::from_env()).unwrap()
+    DmcEnv::new(Domain::WALKER_WALK, &Layout::from_env()).unwrap()
 }
 
 #[test]
@@ -83,7 +84,7 @@ fn stepping_before_reset_is_refused() {
 
 #[test]
 fn without_setup_the_error_names_the_missing_model_and_the_remedy() {
-    let message = DmcEnv::new(DmcTask::CheetahRun, &Layout::under("/nonexistent/.deps"))
+    let message = DmcEnv::new(Domain::CHEETAH_RUN, &Layout::under("/nonexistent/.deps"))
         .unwrap_err()
         .to_string();
     assert!(message.contains("suite/walker.xml"), "{message}");

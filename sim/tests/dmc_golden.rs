@@ -43,7 +43,9 @@ fn golden(task: DmcTask) -> Golden {
 }
 
 fn sut(task: DmcTask) -> DmcEnv {
-    DmcEnv::new(task, &Layout::from_env()).unwrap_or_else(|e| panic!("{task}: {e}"))
+    // Each task's domain has its name.
+    let domain: auc_sim::Domain = task.name().parse().unwrap();
+    DmcEnv::new(domain, &Layout::from_env()).unwrap_or_else(|e| panic!("{task}: {e}"))
 }
 
 #[track_caller]

@@ -38,14 +38,8 @@ impl Perception {
     }
 }
 
-/// Which PDPs of a state the user judges.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Watches {
-    /// The PDPs the plant ran with (the drone swarm's thresholds and cluster size).
-    Applied,
-    /// The PDPs measured from the state (the DMC tasks' forward velocity).
-    Measured,
-}
+/// Which PDPs of a state the user judges (its domain says).
+pub use auc_domains::Watches;
 
 /// The simulated user's node.
 pub struct UserNode<S: Service> {

@@ -19,52 +19,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
+pub use auc_domains::Wish;
+
 use crate::UserError;
-
-/// What one PDP's target follows: its band and how it mixes the two moods.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Wish {
-    /// The band the target stays in (inside the PDP's range).
-    pub band: (f64, f64),
-    /// Weight of the first mood (`|w₁| + |w₂| ≤ 1`).
-    pub mood1: f64,
-    /// Weight of the second mood.
-    pub mood2: f64,
-}
-
-impl Wish {
-    /// The drone swarm's wishes, in PDP order (`T_CA`, `T_CR`, `T_OR`, cluster size), as
-    /// fractions of each range: caution (`z₁`) tightens the swarm's attraction threshold and
-    /// widens its obstacle threshold; the second mood (`z₂`) moves the spacing and the cluster
-    /// size together.
-    pub fn drone_swarm(specs: &[PdpSpec]) -> Vec<Self> {
-        let band = |spec: &PdpSpec, from: f64, to: f64| {
-            let span = spec.high - spec.low;
-            (spec.low + from * span, spec.low + to * span)
-        };
-        let mix = [(-0.8, 0.0), (-0.3, 0.5), (0.8, 0.0), (0.0, 0.8)];
-        let bands = [(0.1, 0.5), (0.15, 0.5), (0.1, 0.45), (0.15, 0.6)];
-        specs
-            .iter()
-            .zip(mix.iter().zip(bands))
-            .map(|(spec, (&(mood1, mood2), (from, to)))| Self {
-                band: band(spec, from, to),
-                mood1,
-                mood2,
-            })
-            .collect()
-    }
-
-    /// A single forward-velocity PDP following one mood inside `band` (the velocities the
-    /// behaviour policy was trained to track).
-    pub fn forward_velocity(band: (f64, f64)) -> Vec<Self> {
-        vec![Self {
-            band,
-            mood1: 1.0,
-            mood2: 0.0,
-        }]
-    }
-}
 
 /// One mood: a logistic of a short random Fourier series.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

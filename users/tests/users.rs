@@ -4,16 +4,23 @@
 
 #![allow(clippy::unwrap_used)]
 
+use auc_domains::drone_swarm as swarm;
 use auc_ipc::PdpSpec;
 use auc_ipc::message::Said;
-use auc_ipc::pdp::swarm;
 use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig, Wish};
 
 const DURATION: f64 = 30.0;
 
+/// A velocity PDP's wish: one mood, inside [0, 2].
+const VELOCITY: Wish = Wish {
+    band: (0.0, 2.0),
+    mood1: 1.0,
+    mood2: 0.0,
+};
+
 fn swarm_user(seed: u64) -> TargetTrajectory {
     let specs = swarm::specs(12);
-    TargetTrajectory::generate(seed, &specs, &Wish::drone_swarm(&specs), DURATION).unwrap()
+    TargetTrajectory::generate(seed, &specs, &swarm::wish(&specs), DURATION).unwrap()
 }
 
 fn grid() -> Vec<f64> {
@@ -32,7 +39,7 @@ fn pearson(a: &[f64], b: &[f64]) -> f64 {
 #[test]
 fn a_users_targets_stay_in_their_bands_move_smoothly_and_are_fixed_by_the_seed() {
     let specs = swarm::specs(12);
-    let wishes = Wish::drone_swarm(&specs);
+    let wishes = swarm::wish(&specs);
     for seed in 0..20 {
         let sut = swarm_user(seed);
         let rows: Vec<Vec<f64>> = grid().iter().map(|&t| sut.at(t)).collect();
@@ -85,7 +92,7 @@ fn caution_widens_the_obstacle_threshold_and_tightens_the_swarm_together() {
 #[test]
 fn bad_wishes_are_refused_by_name() {
     let specs = swarm::specs(12);
-    let mut wishes = Wish::drone_swarm(&specs);
+    let mut wishes = swarm::wish(&specs);
     wishes[2].band = (0.0, 2.0);
     let error = TargetTrajectory::generate(0, &specs, &wishes, DURATION).unwrap_err();
     assert!(
@@ -95,9 +102,7 @@ fn bad_wishes_are_refused_by_name() {
     let error = TargetTrajectory::generate(0, &specs, &wishes[..2], DURATION).unwrap_err();
     assert!(error.to_string().contains("2 wishes for 4 PDPs"), "{error}");
     let one = [PdpSpec::bounded("forward velocity", (0.0, 8.0), 1.0, "m/s")];
-    assert!(
-        TargetTrajectory::generate(0, &one, &Wish::forward_velocity((0.0, 2.0)), -1.0).is_err()
-    );
+    assert!(TargetTrajectory::generate(0, &one, &[VELOCITY], -1.0).is_err());
 }
 
 fn rational() -> TeacherConfig {
@@ -135,7 +140,7 @@ fn a_teacher_that_waits_for_the_robot_to_settle_asks_nothing_before() {
 
 fn walker_user(seed: u64) -> TargetTrajectory {
     let one = [PdpSpec::bounded("forward velocity", (0.0, 8.0), 1.0, "m/s")];
-    TargetTrajectory::generate(seed, &one, &Wish::forward_velocity((0.0, 2.0)), 25.0).unwrap()
+    TargetTrajectory::generate(seed, &one, &[VELOCITY], 25.0).unwrap()
 }
 
 #[test]

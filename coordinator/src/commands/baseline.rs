@@ -35,6 +35,7 @@ use auc_baselines::{
 use auc_controller::ControllerError;
 use auc_controller::sac::{ControlEnv, EnvStep, Sac};
 use auc_dm_assets::Layout;
+use auc_domains::Physics;
 use auc_sim::dmc::DmcEnv;
 use auc_sim::swarm::SwarmEnv;
 use auc_sim::{Domain, Env as _};
@@ -79,8 +80,8 @@ impl UserBiasedEnv {
     pub fn new(config: &AucConfig, name: &str, user: u64) -> anyhow::Result<Self> {
         let setup = Setup::new(config, name, user, Path::new(""))?;
         let spans = setup.spec.pdps.iter().map(|s| s.high - s.low).collect();
-        let (plant, dt) = match setup.domain {
-            Domain::DroneSwarm => {
+        let (plant, dt) = match setup.domain.physics() {
+            Physics::Swarm => {
                 let env =
                     SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?;
                 let dt = env.spec().control_timestep * config.safety.action_repeat.max(1) as f64;
@@ -92,9 +93,9 @@ impl UserBiasedEnv {
                     dt,
                 )
             }
-            Domain::Dmc(task) => {
-                let env = DmcEnv::new(task, &Layout::from_env())
-                    .with_context(|| format!("building {task}"))?;
+            Physics::Dmc(_) => {
+                let env = DmcEnv::new(setup.domain, &Layout::from_env())
+                    .with_context(|| format!("building {}", setup.domain))?;
                 let dt = env.spec().control_timestep;
                 (Plant::Dmc(Box::new(env)), dt)
             }

@@ -23,17 +23,15 @@ const PATIENCE: Duration = Duration::from_secs(60);
 /// How often it looks again while it waits.
 const POLL: Duration = Duration::from_millis(5);
 
-/// A PDP's short name on the command line: the swarm's `T_CA`, `T_CR`, `T_OR`, `N` (cluster
-/// size), a DMC task's `v`; its index always works too.
-pub fn short_name(spec: &PdpSpec, index: usize) -> String {
-    match spec.name.as_str() {
-        "attractive centroid threshold" => "T_CA".into(),
-        "repulsive centroid threshold" => "T_CR".into(),
-        "repulsive obstacle threshold" => "T_OR".into(),
-        "local cluster size" => "N".into(),
-        "forward velocity" => "v".into(),
-        _ => index.to_string(),
-    }
+/// PDP `index`'s short name on the command line, as domain `domain` says it (the swarm's
+/// `T_CA`, `T_CR`, `T_OR`, `N` (cluster size), a DMC task's `v`), or else its index; the index
+/// always works too.
+pub fn short_name(domain: &str, index: usize) -> String {
+    domain
+        .parse::<auc_sim::Domain>()
+        .ok()
+        .and_then(|d| d.symbol(index))
+        .map_or_else(|| index.to_string(), str::to_string)
 }
 
 /// What `--send` says: an optional time and, per PDP named, what about it.
@@ -50,12 +48,8 @@ pub struct Spoken {
 /// # Errors
 /// A token that is not `NAME=WHAT`, an unknown PDP (the message lists the names), a PDP named
 /// twice, a value that is not a finite number, or nothing named.
-pub fn parse(text: &str, specs: &[PdpSpec]) -> anyhow::Result<Spoken> {
-    let names: Vec<String> = specs
-        .iter()
-        .enumerate()
-        .map(|(i, s)| short_name(s, i))
-        .collect();
+pub fn parse(text: &str, domain: &str, specs: &[PdpSpec]) -> anyhow::Result<Spoken> {
+    let names: Vec<String> = (0..specs.len()).map(|i| short_name(domain, i)).collect();
     let mut out = Spoken {
         time: None,
         pdps: Vec::new(),
@@ -204,7 +198,7 @@ pub fn send(
     let entry = crate::registry::find(run)?;
     let setup = setup_of(&entry)?;
     let domain: RunDomain = setup.domain();
-    let said = parse(text, &domain.specs)?;
+    let said = parse(text, &entry.domain, &domain.specs)?;
     let link = attach(run)?;
     let acks = link.inbox(&ACK)?;
     let references = link.inbox(&REFERENCE)?;
@@ -246,7 +240,7 @@ pub fn send(
     let names: Vec<String> = said
         .pdps
         .iter()
-        .map(|(i, _)| short_name(&domain.specs[*i], *i))
+        .map(|(i, _)| short_name(&entry.domain, *i))
         .collect();
     match ack.status()? {
         AckStatus::Accepted => writeln!(

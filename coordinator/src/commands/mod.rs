@@ -154,8 +154,7 @@ pub fn dispatch(
 /// An unknown domain (listing the known ones), or an environment that cannot be built.
 pub fn make_env(config: &AucConfig, name: &str) -> anyhow::Result<(Domain, Box<dyn Env>)> {
     let domain: Domain = name.parse()?;
-    let env = domain
-        .make_env(&Layout::from_env(), &config.swarm)
+    let env = auc_sim::make_env(domain, &Layout::from_env(), &config.swarm)
         .with_context(|| format!("building the {domain} environment"))?;
     Ok((domain, env))
 }

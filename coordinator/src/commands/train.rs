@@ -17,8 +17,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::AucConfig;
 use crate::evaluation::{SafetyComparison, SwarmEpisode};
-use crate::plants::{DmcPlant, SafetyEnv, command_range};
+use crate::plants::{DmcPlant, SafetyEnv};
 use auc_controller::safety::SafetyModel;
+use auc_domains::Physics;
 
 /// What a training run keeps beside the agent.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -30,18 +31,15 @@ struct RunState {
 /// The training task of a domain: a PDP-conditioned behaviour task for the DeepMind Control
 /// tasks, the safety model for the drone swarm.
 fn task(config: &AucConfig, domain: Domain) -> anyhow::Result<Box<dyn ControlEnv>> {
-    Ok(match domain {
-        Domain::Dmc(dmc) => {
-            let env =
-                DmcEnv::new(dmc, &Layout::from_env()).with_context(|| format!("building {dmc}"))?;
+    Ok(match (domain.physics(), domain.commands()) {
+        (Physics::Dmc(_), Some(commands)) => {
+            let env = DmcEnv::new(domain, &Layout::from_env())
+                .with_context(|| format!("building {domain}"))?;
             let duration = env_duration(&env);
-            Box::new(PdpConditioned::new(
-                DmcPlant(env),
-                command_range(dmc),
-                duration,
-            ))
+            Box::new(PdpConditioned::new(DmcPlant(env), commands, duration))
         }
-        Domain::DroneSwarm => {
+        (Physics::Dmc(_), None) => bail!("{domain} has no commands for a behaviour policy"),
+        (Physics::Swarm, _) => {
             let env = SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?;
             Box::new(SafetyEnv {
                 env,
@@ -257,8 +255,9 @@ pub fn eval(
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
     let domain: Domain = args.domain.parse()?;
-    let result = match domain {
-        Domain::Dmc(dmc) => {
+    let result = match domain.physics() {
+        Physics::Dmc(_) => {
+            let dmc = domain;
             let Some(profile) = args.profile else {
                 bail!("policy eval of {dmc} needs --command-profile FILE");
             };
@@ -280,7 +279,7 @@ pub fn eval(
             }
             result
         }
-        Domain::DroneSwarm => {
+        Physics::Swarm => {
             let (result, comparison) = eval_safety(config, args.checkpoint, args.episodes)?;
             write_safety_table(&result, &comparison, args.verbose, out)?;
             result
@@ -295,7 +294,7 @@ pub fn eval(
 }
 
 fn eval_behaviour(
-    dmc: auc_dm_assets::DmcTask,
+    dmc: Domain,
     checkpoint: &Path,
     profile: &Path,
 ) -> anyhow::Result<serde_json::Value> {
@@ -304,11 +303,13 @@ fn eval_behaviour(
     profile
         .validate()
         .with_context(|| format!("command profile {}", path.display()))?;
-    let policy = load_policy(checkpoint, Domain::Dmc(dmc))?;
+    let policy = load_policy(checkpoint, dmc)?;
+    let commands = dmc
+        .commands()
+        .with_context(|| format!("{dmc} has no commands for a behaviour policy"))?;
     let env = DmcEnv::new(dmc, &Layout::from_env())?;
     let duration = env_duration(&env);
-    let mut task =
-        PdpConditioned::new(DmcPlant(env), command_range(dmc), duration).with_profile(profile);
+    let mut task = PdpConditioned::new(DmcPlant(env), commands, duration).with_profile(profile);
     if policy.dims() != (task.observation_dim(), task.action_dim()) {
         bail!("the checkpoint was not trained on {dmc}");
     }
@@ -433,7 +434,7 @@ fn eval_safety(
         task: config.safety,
     };
     let model = SafetyModel::new(
-        load_policy(checkpoint, Domain::DroneSwarm)?,
+        load_policy(checkpoint, Domain::DRONE_SWARM)?,
         &config.swarm.layout,
     )?;
     let comparison = crate::evaluation::compare(&mut task, &model, episodes)?;
