@@ -151,6 +151,52 @@ fn restrict_global_management_segment(config: &Config) -> Result<(), LinkError> 
     Ok(())
 }
 
+/// How long a shared-memory file of a run may stay empty before it counts as torn.
+const TORN_AFTER: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Removes the run's *torn* shared-memory files: empty ones, left by a process killed between
+/// creating a segment and sizing it (iceoryx2 0.10 waits without end for such a file to be
+/// sized when it cleans up after the dead process — in a new node's creation, in every node's
+/// destruction and in [`remove_dead_nodes`]; seen as a coordinator that never ended after a
+/// learner was killed mid-connection). A live process sizes its segment straight after making
+/// it, so a file still empty after [`TORN_AFTER`] is torn; a younger empty one is waited on until
+/// it is sized or old enough. Returns how many were removed.
+fn remove_torn_segments(config: &Config) -> usize {
+    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
+    let empty = || -> Vec<(std::path::PathBuf, std::time::SystemTime)> {
+        let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+            return Vec::new();
+        };
+        entries
+            .filter_map(Result::ok)
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+            .filter_map(|e| {
+                let meta = e.metadata().ok()?;
+                let made = meta.modified().ok()?;
+                (meta.is_file() && meta.len() == 0).then(|| (e.path(), made))
+            })
+            .collect()
+    };
+    let mut removed = 0;
+    let started = std::time::Instant::now();
+    loop {
+        let mut young = false;
+        for (path, made) in empty() {
+            let age = made.elapsed().unwrap_or_default();
+            if age >= TORN_AFTER {
+                removed += usize::from(std::fs::remove_file(&path).is_ok());
+            } else {
+                young = true;
+            }
+        }
+        // Bounded: a file made after the first look is left for the next cleanup.
+        if !young || started.elapsed() > 2 * TORN_AFTER {
+            return removed;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
 /// Removes what a run leaves behind once all its nodes are gone: the prefix's node-management
 /// segment, which iceoryx2 keeps for the next node of the prefix (every other segment goes with
 /// the last port or node that used it). Returns whether there was one.
@@ -234,6 +280,7 @@ pub unsafe fn remove_unused_run_leftovers<S: Service>(run: &str) -> Result<Clean
 /// A bad run name, or nodes iceoryx2 cannot list.
 pub fn remove_dead_nodes<S: Service>(run: &str) -> Result<(usize, Vec<String>), LinkError> {
     let config = run_config(run)?;
+    remove_torn_segments(&config);
     let mut removed = 0;
     let mut failures = Vec::new();
     Node::<S>::list(&config, |state| {
@@ -262,6 +309,13 @@ pub struct Link<S: Service> {
     config: Config,
 }
 
+impl<S: Service> Drop for Link<S> {
+    fn drop(&mut self) {
+        // The node cleans up after the run's dead ones as it goes: not over a torn file.
+        remove_torn_segments(&self.config);
+    }
+}
+
 impl<S: Service> Link<S> {
     /// Joins run `run` as the node `name`.
     ///
@@ -271,6 +325,8 @@ impl<S: Service> Link<S> {
         let config = run_config(run)?;
         let node_name =
             NodeName::new(name).map_err(|e| link_error(format!("naming node {name}"))(&e))?;
+        // A new node cleans up after the run's dead ones: not over a torn file.
+        remove_torn_segments(&config);
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)

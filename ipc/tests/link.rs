@@ -285,3 +285,42 @@ fn a_feedback_sender_sends_again_what_is_unanswered_when_a_learner_greets_the_ru
     let again = drain(&inbox, &woken, 2);
     assert_eq!(again, first[1..]);
 }
+
+#[test]
+fn a_torn_segment_left_by_a_killed_process_is_removed_before_a_node_cleans_up_after_it() {
+    // A process killed between making a segment and sizing it leaves an empty file, which
+    // iceoryx2's cleanup of dead nodes waits on without end (seen: a coordinator stuck in its
+    // node's drop after a learner was killed mid-connection). Joining the run removes it; a
+    // sized file, a young empty one and another run's are left alone.
+    let run = run("torn");
+    let other = format!("{run}-other");
+    let _leftovers = Leftovers::<ipc::Service>::of(&run);
+    let shm =
+        |run: &str, name: &str| std::path::PathBuf::from(format!("/dev/shm/auc_{run}_{name}"));
+    let make = |path: &std::path::Path, bytes: &[u8], age: Duration| {
+        std::fs::write(path, bytes).unwrap();
+        let file = std::fs::File::options().write(true).open(path).unwrap();
+        file.set_modified(std::time::SystemTime::now() - age)
+            .unwrap();
+    };
+    let old = Duration::from_secs(30);
+    let torn = shm(&run, "torn.connection");
+    let sized = shm(&run, "sized.connection");
+    let others = shm(&other, "torn.connection");
+    make(&torn, b"", old);
+    make(&sized, b"12345678", old);
+    make(&others, b"", old);
+    let link = Link::<ipc::Service>::join(&run, "client").unwrap();
+    assert!(!torn.exists(), "the torn file was left");
+    assert!(sized.exists() && others.exists());
+    // An empty file made while the node lives is waited on, then taken as torn when it stays
+    // empty: the node's drop removes it.
+    let young = shm(&run, "young.connection");
+    make(&young, b"", Duration::ZERO);
+    drop(link);
+    assert!(!young.exists(), "the young file that stayed empty was left");
+    assert!(sized.exists());
+    for path in [sized, others] {
+        std::fs::remove_file(path).unwrap();
+    }
+}
