@@ -842,6 +842,11 @@ fn bad_feedback_is_refused_by_line_and_field() {
             text.contains("NaN"),
             "case {i}: only a NaN is called one: {message}"
         );
+        assert_eq!(
+            message.matches(field).count(),
+            1,
+            "case {i}: the reason once: {message}"
+        );
     }
     let output = learn(&["--feedback", "x", "--times", &times]);
     assert!(

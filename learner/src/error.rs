@@ -67,15 +67,14 @@ pub enum LearnerError {
     #[error(transparent)]
     Feedback(#[from] FeedbackError),
     /// A line of a feedback file was refused.
-    #[error("{path}, line {line}: {source}")]
+    #[error("{path}, line {line}: {reason}")]
     FeedbackLine {
         /// The file.
         path: PathBuf,
         /// 1-based line number.
         line: usize,
-        /// Why.
-        #[source]
-        source: Box<LearnerError>,
+        /// Why (in the message, not as a source: an error chain would say it twice).
+        reason: Box<LearnerError>,
     },
     /// A line that is not the JSON of a feedback item.
     #[error(

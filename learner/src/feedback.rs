@@ -273,10 +273,10 @@ pub fn read_samples(path: &Path, space: &PdpSpace) -> Result<Vec<Sample>, Learne
         }
         let sample = FeedbackItem::from_json(line, space)
             .and_then(|item| Ok(item.resolve(space, None)?))
-            .map_err(|source| LearnerError::FeedbackLine {
+            .map_err(|reason| LearnerError::FeedbackLine {
                 path: path.into(),
                 line: i + 1,
-                source: Box::new(source),
+                reason: Box::new(reason),
             })?;
         samples.push(sample);
     }
@@ -364,11 +364,11 @@ impl FeedbackLog {
         };
         let mut records = Vec::new();
         for (i, line) in text[..complete].lines().enumerate() {
-            let record = parse_record(line, space, records.len() as u64).map_err(|source| {
+            let record = parse_record(line, space, records.len() as u64).map_err(|reason| {
                 LearnerError::FeedbackLine {
                     path: path.into(),
                     line: i + 1,
-                    source: Box::new(source),
+                    reason: Box::new(reason),
                 }
             })?;
             records.push(record);
