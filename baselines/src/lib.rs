@@ -11,6 +11,7 @@
 //!
 //! Plain structs and functions, seeded and deterministic.
 
+pub mod biased;
 pub mod checkpoint;
 pub mod entropy;
 pub mod mrn;

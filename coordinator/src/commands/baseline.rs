@@ -9,11 +9,10 @@
 //! measured forward velocity. Both observations gain the episode's phase `t / duration` (the
 //! user's target moves over the episode; without the time a policy could not follow it).
 //!
-//! **The user's bias.** Each step's judged reward is `r_task − Σ_i ((p_target,i(t) − p_i) /
-//! range_i)²`: the squared distance in units of each PDP's range, as the users' own PDP error
-//! measures it (raw units would let the swarm's cluster size, a count, outweigh its distances).
-//! The DMC tasks are not judged in their first `settle` seconds (they start from rest), as in
-//! the pipeline.
+//! **The user's bias** is `auc_baselines::biased` (the distance to the user's target in units of
+//! each PDP's range, the phase observation); here, the plants it judges: the swarm's PDPs as
+//! applied from a step's start, a DMC task's velocity as measured at its end, not in its first
+//! `settle` seconds (it starts from rest), as in the pipeline.
 //!
 //! **Runs.** `--out` holds `run.json` (what the run is), `config.json` (every setting),
 //! `checkpoint/` (replaced whole at each save, every `--checkpoint-every` episodes and at the
@@ -27,10 +26,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context as _, bail};
+use auc_baselines::biased::{EpisodeTime, JudgedPlant, Moment, UserBiased};
 use auc_baselines::checkpoint::{read_json, write_json};
 use auc_baselines::{
-    EpisodeLog, Evaluation, Method, Pbrl, PbrlConfig, PreferenceEnv, Progress, TeacherConfig,
-    TimeSplit,
+    EpisodeLog, Evaluation, Method, Pbrl, PbrlConfig, Progress, TeacherConfig, TimeSplit,
 };
 use auc_controller::ControllerError;
 use auc_controller::sac::{ControlEnv, EnvStep, Sac};
@@ -39,7 +38,6 @@ use auc_domains::Physics;
 use auc_sim::dmc::DmcEnv;
 use auc_sim::swarm::SwarmEnv;
 use auc_sim::{Domain, Env as _};
-use auc_users::TargetTrajectory;
 use serde::{Deserialize, Serialize};
 
 use crate::cli::BaselineArgs;
@@ -49,125 +47,84 @@ use crate::plants::SafetyEnv;
 
 /// What the baselines act on.
 #[derive(Debug)]
-enum Plant {
+pub enum Plant {
+    /// The swarm's safety task: actions are the four PDPs.
     Swarm(Box<SafetyEnv>),
+    /// A DMC task: actions are its actuators' controls.
     Dmc(Box<DmcEnv>),
 }
 
-/// A domain as the baselines see it: the plant, the user's target, the time.
-#[derive(Debug)]
-pub struct UserBiasedEnv {
-    plant: Plant,
-    target: TargetTrajectory,
-    spans: Vec<f64>,
-    /// Seconds per step of this environment.
-    dt: f64,
-    duration: f64,
-    settle: f64,
-    steps: usize,
-    error: f64,
-}
+/// A domain as the baselines see it: its plant, judged against the simulated user's target.
+pub type UserBiasedEnv = UserBiased<Plant>;
 
 fn sim_error(e: auc_sim::SimError) -> ControllerError {
     ControllerError::Config(format!("simulator: {e}"))
 }
 
-impl UserBiasedEnv {
-    /// The domain `name` with the simulated user of seed `user`.
-    ///
-    /// # Errors
-    /// An unknown domain, an environment that cannot be built, a user that cannot be drawn.
-    pub fn new(config: &AucConfig, name: &str, user: u64) -> anyhow::Result<Self> {
-        let setup = Setup::new(config, name, user, Path::new(""))?;
-        let spans = setup.spec.pdps.iter().map(|s| s.high - s.low).collect();
-        let (plant, dt) = match setup.domain.physics() {
-            Physics::Swarm => {
-                let env =
-                    SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?;
-                let dt = env.spec().control_timestep * config.safety.action_repeat.max(1) as f64;
-                (
-                    Plant::Swarm(Box::new(SafetyEnv {
-                        env,
-                        task: config.safety,
-                    })),
-                    dt,
-                )
-            }
-            Physics::Dmc(_) => {
-                let env = DmcEnv::new(setup.domain, &Layout::from_env())
-                    .with_context(|| format!("building {}", setup.domain))?;
-                let dt = env.spec().control_timestep;
-                (Plant::Dmc(Box::new(env)), dt)
-            }
-        };
-        Ok(Self {
-            plant,
-            target: setup.target,
-            spans,
-            dt,
-            duration: setup.duration,
-            settle: setup.settle,
-            steps: 0,
-            error: 0.0,
-        })
-    }
-
-    fn with_phase(&self, mut observation: Vec<f64>) -> Vec<f64> {
-        observation.push(self.steps as f64 * self.dt / self.duration);
-        observation
-    }
-
-    /// `Σ ((target(t) − shown) / range)²`, 0 before the settling time.
-    fn distance(&self, t: f64, shown: &[f64]) -> f64 {
-        if t < self.settle {
-            return 0.0;
+/// Domain `name` with the simulated user of seed `user`, as the baselines see it.
+///
+/// # Errors
+/// An unknown domain, an environment that cannot be built, a user that cannot be drawn.
+pub fn user_biased(config: &AucConfig, name: &str, user: u64) -> anyhow::Result<UserBiasedEnv> {
+    let setup = Setup::new(config, name, user, Path::new(""))?;
+    let spans = setup.spec.pdps.iter().map(|s| s.high - s.low).collect();
+    let (plant, dt) = match setup.domain.physics() {
+        Physics::Swarm => {
+            let env = SwarmEnv::new(config.swarm.clone()).context("building the drone swarm")?;
+            let dt = env.spec().control_timestep * config.safety.action_repeat.max(1) as f64;
+            (
+                Plant::Swarm(Box::new(SafetyEnv {
+                    env,
+                    task: config.safety,
+                })),
+                dt,
+            )
         }
-        self.target
-            .at(t)
-            .iter()
-            .zip(shown)
-            .zip(&self.spans)
-            .map(|((target, p), span)| ((target - p) / span).powi(2))
-            .sum()
-    }
+        Physics::Dmc(_) => {
+            let env = DmcEnv::new(setup.domain, &Layout::from_env())
+                .with_context(|| format!("building {}", setup.domain))?;
+            let dt = env.spec().control_timestep;
+            (Plant::Dmc(Box::new(env)), dt)
+        }
+    };
+    let time = EpisodeTime {
+        dt,
+        duration: setup.duration,
+        settle: setup.settle,
+    };
+    Ok(UserBiased::new(plant, setup.target, spans, time)?)
 }
 
-impl ControlEnv for UserBiasedEnv {
+impl JudgedPlant for Plant {
     fn observation_dim(&self) -> usize {
-        1 + match &self.plant {
-            Plant::Swarm(env) => env.observation_dim(),
-            Plant::Dmc(env) => env.spec().observation_dim,
+        match self {
+            Self::Swarm(env) => env.observation_dim(),
+            Self::Dmc(env) => env.spec().observation_dim,
         }
     }
 
     fn action_dim(&self) -> usize {
-        match &self.plant {
-            Plant::Swarm(env) => env.action_dim(),
-            Plant::Dmc(env) => env.spec().action_dim,
+        match self {
+            Self::Swarm(env) => env.action_dim(),
+            Self::Dmc(env) => env.spec().action_dim,
         }
     }
 
     fn reset(&mut self, seed: u64) -> Result<Vec<f64>, ControllerError> {
-        let observation = match &mut self.plant {
-            Plant::Swarm(env) => env.reset(seed)?,
-            Plant::Dmc(env) => env.reset(seed % (1 << 32)).map_err(sim_error)?,
-        };
-        self.steps = 0;
-        self.error = 0.0;
-        Ok(self.with_phase(observation))
+        match self {
+            Self::Swarm(env) => env.reset(seed),
+            Self::Dmc(env) => env.reset(seed % (1 << 32)).map_err(sim_error),
+        }
     }
 
-    fn step(&mut self, action: &[f64]) -> Result<EnvStep, ControllerError> {
-        let started = self.steps as f64 * self.dt;
-        let step = match &mut self.plant {
-            Plant::Swarm(env) => {
+    fn step(&mut self, action: &[f64]) -> Result<(EnvStep, Vec<f64>, Moment), ControllerError> {
+        match self {
+            Self::Swarm(env) => {
                 // The PDPs held from this moment: judged against the target of this moment.
                 let shown = env.pdps(action);
-                let step = env.step(action)?;
-                self.error = self.distance(started, &shown);
-                step
+                Ok((env.step(action)?, shown, Moment::Start))
             }
-            Plant::Dmc(env) => {
+            Self::Dmc(env) => {
                 let bounds = &env.spec().action_bounds;
                 if action.len() != bounds.len() {
                     return Err(ControllerError::Shape(format!(
@@ -182,27 +139,15 @@ impl ControlEnv for UserBiasedEnv {
                     .map(|(a, (lo, hi))| lo + (a.clamp(-1.0, 1.0) + 1.0) / 2.0 * (hi - lo))
                     .collect();
                 let step = env.step(&controls).map_err(sim_error)?;
-                let speed = env.forward_speed();
-                self.error = self.distance(started + self.dt, &[speed]);
-                EnvStep {
+                let step = EnvStep {
                     observation: step.observation,
                     reward: step.reward,
                     terminal: false,
                     truncated: step.done,
-                }
+                };
+                Ok((step, vec![env.forward_speed()], Moment::End))
             }
-        };
-        self.steps += 1;
-        Ok(EnvStep {
-            observation: self.with_phase(step.observation),
-            ..step
-        })
-    }
-}
-
-impl PreferenceEnv for UserBiasedEnv {
-    fn pdp_error(&self) -> f64 {
-        self.error
+        }
     }
 }
 
@@ -345,14 +290,14 @@ fn settings(args: &BaselineArgs, env: &UserBiasedEnv) -> anyhow::Result<PbrlConf
     if let Some(segment) = args.segment {
         config.segment = segment;
     } else if !in_file("segment") {
-        config.segment = match env.plant {
+        config.segment = match env.plant() {
             Plant::Swarm(_) => 10,
             Plant::Dmc(_) => 50,
         };
     }
     config.seed_steps = args.seed_steps.unwrap_or(config.seed_steps);
     config.unsup_steps = args.unsup_steps.unwrap_or(config.unsup_steps);
-    let episode = (env.duration / env.dt).round().max(1.0) as u64;
+    let episode = (env.time().duration / env.time().dt).round().max(1.0) as u64;
     if args.init.is_some() {
         if config.method == Method::Sac {
             bail!(
@@ -408,7 +353,7 @@ pub fn train(
     args: &BaselineArgs,
     log: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
-    let mut env = UserBiasedEnv::new(config, &args.domain, args.user)?;
+    let mut env = user_biased(config, &args.domain, args.user)?;
     let domain: Domain = args.domain.parse()?;
     let settings = settings(args, &env)?;
     let id = RunId {
@@ -591,7 +536,7 @@ pub fn bench(
     json: Option<&Path>,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
-    let mut env = UserBiasedEnv::new(config, domain, 0)?;
+    let mut env = user_biased(config, domain, 0)?;
     let (obs, act) = (env.observation_dim(), env.action_dim());
     let seed_steps = 1000;
     let pretrained = seed_steps + unsup_steps;
@@ -671,15 +616,15 @@ mod tests {
 
     /// The environment of `domain` with user 3 under the default configuration.
     fn env(domain: &str) -> UserBiasedEnv {
-        UserBiasedEnv::new(&AucConfig::default(), domain, 3).unwrap()
+        user_biased(&AucConfig::default(), domain, 3).unwrap()
     }
 
     #[test]
     fn the_distance_is_in_units_of_each_pdps_range_and_nothing_before_the_settling_time() {
         let walker = env("walker-walk");
-        assert_eq!(walker.settle, 3.0);
-        let span = walker.spans[0];
-        let target = walker.target.at(5.0)[0];
+        assert_eq!(walker.time().settle, 3.0);
+        let span = walker.spans()[0];
+        let target = walker.target().at(5.0)[0];
         // A whole range off: 1; half of it: a quarter; on target: 0.
         assert!((walker.distance(5.0, &[target + span]) - 1.0).abs() < 1e-12);
         assert!((walker.distance(5.0, &[target - 0.5 * span]) - 0.25).abs() < 1e-12);
@@ -688,12 +633,12 @@ mod tests {
         assert_eq!(walker.distance(2.9, &[target + span]), 0.0);
         // The swarm's four PDPs, each a tenth of its own range off, from its first moment.
         let swarm = env("drone-swarm");
-        assert_eq!(swarm.settle, 0.0);
+        assert_eq!(swarm.time().settle, 0.0);
         let shown: Vec<f64> = swarm
-            .target
+            .target()
             .at(0.0)
             .iter()
-            .zip(&swarm.spans)
+            .zip(swarm.spans())
             .map(|(t, s)| t + 0.1 * s)
             .collect();
         assert!((swarm.distance(0.0, &shown) - 4.0 * 0.01).abs() < 1e-12);
