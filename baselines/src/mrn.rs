@@ -16,7 +16,7 @@
 //! `∂L_out/∂y` against finite differences.
 
 use auc_controller::sac::nets::Mlp;
-use candle_core::{D, Tensor, Var};
+use candle_core::{Tensor, Var};
 
 use crate::BaselineError;
 
@@ -177,11 +177,7 @@ fn preference_loss(
 ) -> candle_core::Result<Tensor> {
     let pairs = targets.dim(0)?;
     let logits = forward(layers, outer)?.reshape((pairs, 2))?;
-    let max = logits.max_keepdim(D::Minus1)?.detach();
-    let shifted = logits.broadcast_sub(&max)?;
-    let log_sum = shifted.exp()?.sum_keepdim(D::Minus1)?.log()?;
-    let log_softmax = shifted.broadcast_sub(&log_sum)?;
-    (targets * log_softmax)?.sum(D::Minus1)?.mean_all()?.neg()? * weight
+    crate::reward::cross_entropy(&logits, targets)? * weight
 }
 
 /// `d/dε Q(x; θ + ε v)` at 0 for each row of `x` (forward mode through the MLP).

@@ -1033,8 +1033,9 @@ fn pseudo_labels(sums: &[f32], threshold: f64) -> Vec<f32> {
     pseudo
 }
 
-/// Mean soft-target cross-entropy of logits `[B, 2]`.
-fn cross_entropy(logits: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
+/// Mean soft-target cross-entropy of logits `[B, 2]` (the reward members' and MRN's outer
+/// loss), shifted by each row's largest logit.
+pub(crate) fn cross_entropy(logits: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
     let max = logits.max_keepdim(D::Minus1)?;
     let shifted = logits.broadcast_sub(&max)?;
     let log_sum = shifted.exp()?.sum_keepdim(D::Minus1)?.log()?;
