@@ -8,6 +8,7 @@ pub mod config;
 pub mod evaluation;
 pub mod pipeline;
 pub mod plants;
+pub mod policies;
 pub mod registry;
 pub mod report;
 pub mod safety;

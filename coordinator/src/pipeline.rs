@@ -22,7 +22,7 @@ use auc_ipc::message::{
 use auc_ipc::node::{NodeError, PipelineNode, Progress};
 use auc_learner::node::LearnerNode;
 use auc_learner::tally::FeedbackTally;
-use auc_learner::{GplvmConfig, Learner};
+use auc_learner::{GplvmConfig, Learner, PdpSpace};
 use auc_sim::node::SimNode;
 use auc_sim::swarm::FieldGains;
 use auc_sim::{Domain, EnvSpec};
@@ -475,7 +475,12 @@ pub fn sim_node<S: Service>(
     setup: &Setup,
     link: &Link<S>,
 ) -> anyhow::Result<SimNode<S>> {
-    let (_, env) = crate::commands::make_env(config, setup.domain.name())?;
+    let env = auc_sim::make_env(
+        setup.domain,
+        &auc_dm_assets::Layout::from_env(),
+        &config.swarm,
+    )
+    .with_context(|| format!("building the {} environment", setup.domain))?;
     Ok(SimNode::new(env, RUN_ID, link)?)
 }
 
@@ -536,7 +541,7 @@ pub fn tracking(setup: &Setup) -> anyhow::Result<Box<dyn Tracking>> {
         Physics::Dmc(_) => {
             let domain = setup.domain;
             let dir = setup.policies.join(domain.name());
-            let policy = crate::commands::train::load_policy(&dir, domain)?;
+            let policy = crate::policies::load_policy(&dir, domain)?;
             anyhow::ensure!(
                 policy.dims() == (setup.spec.observation_dim + 1, setup.spec.action_dim),
                 "{} was not trained on {domain}",
@@ -583,6 +588,20 @@ pub fn controller_node<S: Service>(
     )?)
 }
 
+/// The learner's view of a domain: its PDPs and the episode's duration.
+pub fn pdp_space(spec: &EnvSpec) -> PdpSpace {
+    PdpSpace {
+        axes: spec.pdps.clone(),
+        episode_duration: spec.episode_steps as f64 * spec.control_timestep,
+    }
+}
+
+/// The latent dimensions used for `dims` PDPs: the configured number, at most `dims − 1` (and
+/// 1 for a single PDP).
+pub fn latent_dims(config: &GplvmConfig, dims: usize) -> usize {
+    config.latent_dims.min(dims.saturating_sub(1)).max(1)
+}
+
 /// The learner node, its log `feedback.jsonl` in `dir` (read back if it exists), publishing a
 /// reference after every item when `interactive`; it publishes its first reference as it
 /// starts — or, when `resumable` and `dir/nodes/learner.state.json` exists (its process is a
@@ -597,11 +616,11 @@ pub fn learner_node<S: Service>(
     link: &Link<S>,
 ) -> anyhow::Result<LearnerNode<S>> {
     let learner_config = GplvmConfig {
-        latent_dims: crate::commands::learn::latent_dims(&config.learner, setup.spec.pdps.len()),
+        latent_dims: latent_dims(&config.learner, setup.spec.pdps.len()),
         seed: setup.seed,
         ..config.learner.clone()
     };
-    let space = crate::commands::learn::pdp_space(&setup.spec);
+    let space = pdp_space(&setup.spec);
     let learner = Learner::open(&dir.join("feedback.jsonl"), space, learner_config)?;
     let node = LearnerNode::resumable(
         learner,
@@ -621,7 +640,7 @@ pub fn learner_node<S: Service>(
         setup.domain
     );
     let dir = setup.policies.join(Domain::DRONE_SWARM.name());
-    let policy = crate::commands::train::load_policy(&dir, Domain::DRONE_SWARM)?;
+    let policy = crate::policies::load_policy(&dir, Domain::DRONE_SWARM)?;
     let model = SafetyModel::new(policy, &config.swarm.layout)
         .with_context(|| format!("the safety model in {}", dir.display()))?;
     let (lambda, epsilon) = (safety.lambda, safety.epsilon);

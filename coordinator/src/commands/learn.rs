@@ -2,24 +2,11 @@
 
 use anyhow::{Context as _, bail};
 use auc_learner::{Ensemble, GplvmConfig, PdpSpace};
-use auc_sim::EnvSpec;
 
 use crate::cli::LearnArgs;
 use crate::config::AucConfig;
 
-/// The learner's view of a domain: its PDPs and the episode's duration.
-pub fn pdp_space(spec: &EnvSpec) -> PdpSpace {
-    PdpSpace {
-        axes: spec.pdps.clone(),
-        episode_duration: spec.episode_steps as f64 * spec.control_timestep,
-    }
-}
-
-/// The latent dimensions used for `dims` PDPs: the configured number, at most `dims − 1` (and
-/// 1 for a single PDP).
-pub fn latent_dims(config: &GplvmConfig, dims: usize) -> usize {
-    config.latent_dims.min(dims.saturating_sub(1)).max(1)
-}
+pub use crate::pipeline::{latent_dims, pdp_space};
 
 /// Runs `auc learn`.
 ///

@@ -7,13 +7,11 @@ use std::time::Instant;
 
 use anyhow::{Context as _, bail};
 use auc_controller::behaviour::{CommandProfile, PdpConditioned, VelocityPlant as _};
-use auc_controller::sac::policy::Policy;
 use auc_controller::sac::{ControlEnv, EpisodeReport, Sac, TrainerState, mean, train};
 use auc_dm_assets::Layout;
 use auc_sim::dmc::DmcEnv;
 use auc_sim::swarm::SwarmEnv;
 use auc_sim::{Domain, Env as _};
-use serde::{Deserialize, Serialize};
 
 use crate::config::AucConfig;
 use crate::evaluation::{SafetyComparison, SwarmEpisode};
@@ -21,12 +19,8 @@ use crate::plants::{DmcPlant, SafetyEnv};
 use auc_controller::safety::SafetyModel;
 use auc_domains::Physics;
 
-/// What a training run keeps beside the agent.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct RunState {
-    domain: String,
-    trainer: TrainerState,
-}
+use crate::policies::RunState;
+pub use crate::policies::load_policy;
 
 /// The training task of a domain: a PDP-conditioned behaviour task for the DeepMind Control
 /// tasks, the safety model for the drone swarm.
@@ -167,33 +161,6 @@ pub fn run(
         )?;
     }
     Ok(())
-}
-
-/// The deterministic policy in `dir`: the exported `policy.*` files `auc train` writes beside
-/// each checkpoint (or, for a checkpoint without them, the full agent's), refusing one that a
-/// run of another domain wrote.
-///
-/// # Errors
-/// Nothing loadable in `dir`, or a policy of another domain.
-pub fn load_policy(dir: &Path, domain: Domain) -> anyhow::Result<Policy> {
-    let (policy, extra) = if Policy::exists(dir) {
-        Policy::load(dir).with_context(|| format!("loading the policy in {}", dir.display()))?
-    } else {
-        let (agent, extra) =
-            Sac::load(dir).with_context(|| format!("loading {}", dir.display()))?;
-        (agent.policy()?, extra)
-    };
-    if let Ok(run) = serde_json::from_value::<RunState>(extra)
-        && run.domain != domain.name()
-    {
-        bail!(
-            "{} holds a {} policy, not {}",
-            dir.display(),
-            run.domain,
-            domain.name()
-        );
-    }
-    Ok(policy)
 }
 
 /// Runs `auc policy export`: the checkpoint's policy, with its run state and configuration, on
