@@ -18,6 +18,9 @@ pub struct RunEntry {
     pub pid: u32,
     /// The domain.
     pub domain: String,
+    /// What the run's nodes know of its domain — its PDPs, widths and episode length — so that
+    /// a client checks its messages without building the domain.
+    pub run_domain: auc_ipc::message::RunDomain,
     /// The run directory.
     pub dir: PathBuf,
     /// The run seed.

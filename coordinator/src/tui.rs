@@ -413,10 +413,13 @@ fn draw_pdp(frame: &mut Frame<'_>, area: Rect, view: &View, i: usize) {
 /// No such run, a terminal that cannot be used, or a link failure.
 pub fn run(run: &str) -> anyhow::Result<()> {
     let entry = crate::registry::find(run)?;
-    let setup = crate::commands::client::setup_of(&entry)?;
     let config = crate::config::AucConfig::load(Some(&entry.dir.join("config.toml")))?;
-    let layout = setup.domain.is_swarm().then(|| config.swarm.layout.clone());
-    let domain = setup.domain();
+    let swarm = entry
+        .domain
+        .parse::<auc_sim::Domain>()
+        .is_ok_and(auc_sim::Domain::is_swarm);
+    let layout = swarm.then(|| config.swarm.layout.clone());
+    let domain = entry.run_domain.clone();
     let mut view = View::new(
         run,
         &entry.domain,

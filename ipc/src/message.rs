@@ -111,8 +111,10 @@ pub enum MessageError {
     },
 }
 
-/// What a node knows of its run's domain: enough to check every message it receives.
-#[derive(Debug, Clone, PartialEq)]
+/// What a node knows of its run's domain: enough to check every message it receives (and what
+/// a client reads of the run from its registry entry).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RunDomain {
     /// The PDPs.
     pub specs: Vec<crate::PdpSpec>,

@@ -14,9 +14,7 @@ use auc_ipc::message::{
     AckStatus, ControlKind, Feedback, Reference, Request, RequestKind, RunDomain, Said, SimState,
 };
 
-use crate::config::AucConfig;
-use crate::pipeline::{RUN_ID, Setup};
-use crate::registry::RunEntry;
+use crate::pipeline::RUN_ID;
 
 /// How long the client waits for the pipeline to answer.
 const PATIENCE: Duration = Duration::from_secs(60);
@@ -98,15 +96,6 @@ pub fn parse(text: &str, domain: &str, specs: &[PdpSpec]) -> anyhow::Result<Spok
         bail!("name at least one PDP (its PDPs: {})", names.join(", "));
     }
     Ok(out)
-}
-
-/// The run's setting, as its coordinator wrote it.
-///
-/// # Errors
-/// A run directory without its configuration.
-pub fn setup_of(entry: &RunEntry) -> anyhow::Result<Setup> {
-    let config = AucConfig::load(Some(&entry.dir.join("config.toml")))?;
-    Setup::new(&config, &entry.domain, entry.seed, "policies".as_ref())
 }
 
 /// A client's node on a run. When it goes, a run that has ended meanwhile loses the last of its
@@ -196,8 +185,7 @@ pub fn send(
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
     let entry = crate::registry::find(run)?;
-    let setup = setup_of(&entry)?;
-    let domain: RunDomain = setup.domain();
+    let domain: RunDomain = entry.run_domain.clone();
     let said = parse(text, &entry.domain, &domain.specs)?;
     let link = attach(run)?;
     let acks = link.inbox(&ACK)?;

@@ -426,6 +426,7 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         run: run.clone(),
         pid: std::process::id(),
         domain: setup.domain.name().into(),
+        run_domain: setup.domain(),
         dir: std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()),
         seed,
         episodes: args.episodes,
