@@ -438,7 +438,7 @@ impl Setup {
         let env = auc_sim::make_env(domain, &auc_dm_assets::Layout::from_env(), &config.swarm)
             .with_context(|| format!("building the {domain} environment"))?;
         let spec = env.spec().clone();
-        let duration = spec.episode_steps as f64 * spec.control_timestep;
+        let duration = spec.duration();
         let wish = domain.wish(&spec.pdps);
         let target = TargetTrajectory::generate(seed, &spec.pdps, &wish, duration)?;
         Ok(Self {
@@ -592,7 +592,7 @@ pub fn controller_node<S: Service>(
 pub fn pdp_space(spec: &EnvSpec) -> PdpSpace {
     PdpSpace {
         axes: spec.pdps.clone(),
-        episode_duration: spec.episode_steps as f64 * spec.control_timestep,
+        episode_duration: spec.duration(),
     }
 }
 

@@ -199,7 +199,7 @@ fn full_learner() -> GplvmConfig {
 fn run_with<S: Service>(run: &str, poison: Option<u32>, learner_config: GplvmConfig) -> Outcome {
     let env = SwarmEnv::new(swarm()).unwrap();
     let spec = env.spec().clone();
-    let duration = spec.episode_steps as f64 * spec.control_timestep;
+    let duration = spec.duration();
     let link = Link::<S>::join(run, "single").unwrap();
     let mut sim = SimNode::<S>::new(Box::new(env), 1, &link).unwrap();
     let user = TargetTrajectory::generate(
@@ -296,7 +296,7 @@ fn run_with<S: Service>(run: &str, poison: Option<u32>, learner_config: GplvmCon
 fn check(states: &[SimState], feedback: &[Feedback]) {
     let env = SwarmEnv::new(swarm()).unwrap();
     let spec = env.spec();
-    let duration = spec.episode_steps as f64 * spec.control_timestep;
+    let duration = spec.duration();
     let expect = Expect {
         run_id: 1,
         pdps: &spec.pdps,

@@ -120,7 +120,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         };
         variants.push((arg.clone(), variant));
     }
-    let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
+    let grid = auc_learner::synthetic::grid();
     let space = space();
     let mut sums = vec![0.0; variants.len() + 1];
     let mut hidden_sums = vec![0.0; variants.len() + 1];

@@ -16,6 +16,11 @@ use crate::space::PdpSpace;
 /// Episode length of the synthetic task (s).
 pub const DURATION: f64 = 60.0;
 
+/// The times a synthetic model is scored at: 601 points over the episode, 0.1 s apart.
+pub fn grid() -> Vec<f64> {
+    (0..=600).map(|i| DURATION * i as f64 / 600.0).collect()
+}
+
 /// How often the user names each PDP: some often, one rarely.
 pub const NAMED: [f64; 4] = [0.8, 0.6, 0.4, 0.2];
 

@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used)]
 
 use auc_learner::icm::{Icm, IcmConfig};
-use auc_learner::synthetic::{DURATION, Synthetic, space};
+use auc_learner::synthetic::{Synthetic, space};
 
 /// GPyTorch 1.15.2's ICM (`scripts/bench_gplvm.py`: exact GP, RBF on time × rank-2
 /// IndexKernel, one Gaussian noise, constant mean, 300 Adam steps at 0.05) on seeds 0–2 at
@@ -13,7 +13,7 @@ const GPYTORCH_TRAJECTORY_RMSE: [f64; 3] = [0.2507, 0.3096, 0.0864];
 
 #[test]
 fn icm_with_one_noise_matches_gpytorch_where_both_reach_the_same_optimum() {
-    let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
+    let grid = auc_learner::synthetic::grid();
     let config = IcmConfig {
         noise_per_pdp: false,
         ..IcmConfig::default()

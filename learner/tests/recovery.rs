@@ -40,8 +40,7 @@ fn the_gplvm_recovers_hidden_pdps_clearly_better_than_independent_gps_on_time() 
 
 /// The 601-point grid over the episode the trajectory RMSE is taken on.
 fn grid() -> Vec<f64> {
-    use auc_learner::synthetic::DURATION;
-    (0..=600).map(|i| DURATION * i as f64 / 600.0).collect()
+    auc_learner::synthetic::grid()
 }
 
 /// Our ICM's trajectory RMSE on seeds 0–2 at `N = 40`, fitted once for the tests that compare

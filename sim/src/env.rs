@@ -40,6 +40,13 @@ pub struct EnvSpec {
     pub integration_state_len: usize,
 }
 
+impl EnvSpec {
+    /// The episode's length (s): its control steps times the control step.
+    pub fn duration(&self) -> f64 {
+        self.episode_steps as f64 * self.control_timestep
+    }
+}
+
 /// A MuJoCo model's main sizes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct ModelSizes {

@@ -93,7 +93,7 @@ impl<S: Service> SimNode<S> {
     pub fn new(env: Box<dyn Env>, run_id: u64, link: &Link<S>) -> Result<Self, NodeError> {
         let spec = env.spec();
         let specs = spec.pdps.clone();
-        let duration = spec.episode_steps as f64 * spec.control_timestep;
+        let duration = spec.duration();
         Ok(Self {
             states: link.outbox(&SIM_STATE).map_err(link_error)?,
             commands: link.inbox(&COMMAND).map_err(link_error)?,

@@ -188,7 +188,7 @@ pub fn learner(
         },
         base.icm_started(),
     ];
-    let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
+    let grid = auc_learner::synthetic::grid();
     if let Some(dir) = dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -367,7 +367,7 @@ fn new_item_ms(
 ) -> anyhow::Result<(f64, f64)> {
     use auc_learner::synthetic::{DURATION, truth};
     use std::time::Instant;
-    let grid: Vec<f64> = (0..=600).map(|i| DURATION * i as f64 / 600.0).collect();
+    let grid = auc_learner::synthetic::grid();
     let iterations = fitted.best().config().update_iterations;
     let (mut latencies, mut per_iteration) = (Vec::new(), Vec::new());
     for k in 0..5 {

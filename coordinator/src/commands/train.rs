@@ -44,7 +44,7 @@ fn task(config: &AucConfig, domain: Domain) -> anyhow::Result<Box<dyn ControlEnv
 }
 
 fn env_duration(env: &DmcEnv) -> f64 {
-    env.spec().episode_steps as f64 * env.spec().control_timestep
+    env.spec().duration()
 }
 
 /// Runs `auc train`: trains (or resumes, when `out` holds a checkpoint of the same domain) until
