@@ -103,7 +103,7 @@ pub fn scale_action(action: &[f64], bounds: &[(f64, f64)]) -> Vec<f64> {
     action
         .iter()
         .zip(bounds)
-        .map(|(a, (lo, hi))| lo + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo))
+        .map(|(a, bound)| auc_ipc::pdp::from_unit(*a, *bound))
         .collect()
 }
 

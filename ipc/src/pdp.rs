@@ -64,6 +64,12 @@ pub fn defaults(specs: &[PdpSpec]) -> Vec<f64> {
     specs.iter().map(|p| p.default).collect()
 }
 
+/// Maps `a` in `[-1, 1]` (clamped) onto `[low, high]`: how every policy's action entry becomes
+/// a PDP or an actuator's control.
+pub fn from_unit(a: f64, (low, high): (f64, f64)) -> f64 {
+    low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (high - low)
+}
+
 /// Maps an action in `[-1, 1]ⁿ` onto the PDP ranges (clamped; integer PDPs rounded, as the
 /// plant applies them): how a policy whose actions are PDPs sets them.
 pub fn action_to_pdps(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
@@ -71,7 +77,7 @@ pub fn action_to_pdps(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
         .iter()
         .zip(specs)
         .map(|(a, p)| {
-            let value = p.low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (p.high - p.low);
+            let value = from_unit(*a, (p.low, p.high));
             if p.integer { value.round() } else { value }
         })
         .collect()

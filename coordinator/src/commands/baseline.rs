@@ -133,11 +133,7 @@ impl JudgedPlant for Plant {
                         bounds.len()
                     )));
                 }
-                let controls: Vec<f64> = action
-                    .iter()
-                    .zip(bounds)
-                    .map(|(a, (lo, hi))| lo + (a.clamp(-1.0, 1.0) + 1.0) / 2.0 * (hi - lo))
-                    .collect();
+                let controls = auc_controller::behaviour::scale_action(action, bounds);
                 let step = env.step(&controls).map_err(sim_error)?;
                 let step = EnvStep {
                     observation: step.observation,
