@@ -20,7 +20,8 @@ pub mod reward;
 pub mod teacher;
 
 pub use pbrl::{
-    EpisodeLog, Evaluation, Method, MrnConfig, Pbrl, PbrlConfig, PreferenceEnv, Progress, TimeSplit,
+    EpisodeLog, Evaluation, Method, MrnConfig, Pbrl, PbrlConfig, PreferenceEnv, RunProgress,
+    TimeSplit,
 };
 pub use reward::{LearnReport, RewardConfig, RewardModel, Selection, SurfConfig};
 pub use teacher::{Label, Labelled, Segment, Teacher, TeacherConfig, TeacherCounts};

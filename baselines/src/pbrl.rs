@@ -247,7 +247,7 @@ struct Episode {
 
 /// Where a run is, between episodes.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Progress {
+pub struct RunProgress {
     /// Environment steps taken.
     pub env_steps: u64,
     /// Episodes finished.
@@ -314,7 +314,7 @@ pub struct Pbrl {
     episodes: VecDeque<Episode>,
     recent_returns: VecDeque<f64>,
     longest_episode: usize,
-    progress: Progress,
+    progress: RunProgress,
     log: Vec<EpisodeLog>,
     time: TimeSplit,
 }
@@ -367,7 +367,7 @@ impl Pbrl {
             episodes: VecDeque::new(),
             recent_returns: VecDeque::new(),
             longest_episode: 0,
-            progress: Progress::default(),
+            progress: RunProgress::default(),
             log: Vec::new(),
             time: TimeSplit::default(),
             sac,
@@ -391,7 +391,7 @@ impl Pbrl {
     }
 
     /// Where the run is.
-    pub fn progress(&self) -> Progress {
+    pub fn progress(&self) -> RunProgress {
         self.progress
     }
 
@@ -781,7 +781,7 @@ struct PbrlState {
     config: PbrlConfig,
     obs_dim: usize,
     act_dim: usize,
-    progress: Progress,
+    progress: RunProgress,
     recent_returns: VecDeque<f64>,
     longest_episode: usize,
     log: Vec<EpisodeLog>,

@@ -17,7 +17,7 @@ use auc_ipc::message::{
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 
-use crate::schedule::{Segment, piecewise_constant, segment_at};
+use crate::schedule::{ReferenceSegment, piecewise_constant, segment_at};
 pub use crate::tracking::{ReferenceFollower, Tracking};
 
 /// How the reference is cut into segments.
@@ -41,7 +41,7 @@ pub struct ControllerNode<S: Service> {
     commands: Outbox<S, Command>,
     wakeups: Vec<Wakeup<S>>,
     latest: Option<Reference>,
-    episode: Option<(u32, Vec<Segment>, u64)>,
+    episode: Option<(u32, Vec<ReferenceSegment>, u64)>,
     /// A state that came before any reference (between processes, the learner's first may
     /// still be on its way): answered once one is in.
     early: Option<SimState>,
@@ -119,7 +119,7 @@ impl<S: Service> ControllerNode<S> {
         self.domain.expect(self.run_id)
     }
 
-    fn segments(&self, reference: &Reference) -> Result<Vec<Segment>, NodeError> {
+    fn segments(&self, reference: &Reference) -> Result<Vec<ReferenceSegment>, NodeError> {
         let values: Vec<Vec<f64>> = (0..reference.knot_len as usize)
             .map(|k| reference.knot(k).0.to_vec())
             .collect();

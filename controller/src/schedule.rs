@@ -9,7 +9,7 @@ use crate::ControllerError;
 
 /// One piece of the schedule.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Segment {
+pub struct ReferenceSegment {
     /// Start (s).
     pub start: f64,
     /// End (s).
@@ -31,7 +31,7 @@ pub fn piecewise_constant(
     values: &[Vec<f64>],
     min_duration: f64,
     tolerance: f64,
-) -> Result<Vec<Segment>, ControllerError> {
+) -> Result<Vec<ReferenceSegment>, ControllerError> {
     if times.is_empty() || times.len() != values.len() {
         return Err(ControllerError::Config(
             "the trajectory needs as many rows as times, at least one".into(),
@@ -78,7 +78,7 @@ pub fn piecewise_constant(
         } else {
             times[times.len() - 1]
         };
-        segments.push(Segment {
+        segments.push(ReferenceSegment {
             start: times[start],
             end: end_time,
             pdps,
@@ -89,7 +89,7 @@ pub fn piecewise_constant(
 
 /// The segment that holds at time `t` (the first before the schedule starts, the last after it
 /// ends).
-pub fn segment_at(segments: &[Segment], t: f64) -> Option<&Segment> {
+pub fn segment_at(segments: &[ReferenceSegment], t: f64) -> Option<&ReferenceSegment> {
     segments
         .iter()
         .rev()

@@ -26,7 +26,7 @@ use crate::ControllerError;
 use crate::behaviour::scale_action;
 use crate::mrac::{AdaptationLaw, AdaptiveController, ReferenceModel};
 use crate::sac::policy::Policy;
-use crate::schedule::Segment;
+use crate::schedule::ReferenceSegment;
 use crate::swarm_model::{Channel, FieldSlopes};
 
 /// Turns the reference segment under way into a command.
@@ -41,7 +41,7 @@ pub trait Tracking {
     fn act(
         &mut self,
         state: &SimState,
-        segment: &Segment,
+        segment: &ReferenceSegment,
     ) -> Result<(Vec<f64>, Vec<f64>), ControllerError>;
 }
 
@@ -69,7 +69,7 @@ impl Tracking for ReferenceFollower {
     fn act(
         &mut self,
         _state: &SimState,
-        segment: &Segment,
+        segment: &ReferenceSegment,
     ) -> Result<(Vec<f64>, Vec<f64>), ControllerError> {
         let pdps: Vec<f64> = segment
             .pdps
@@ -214,7 +214,7 @@ impl Tracking for SwarmMrac {
     fn act(
         &mut self,
         state: &SimState,
-        segment: &Segment,
+        segment: &ReferenceSegment,
     ) -> Result<(Vec<f64>, Vec<f64>), ControllerError> {
         let reference: Vec<f64> = segment
             .pdps
@@ -358,7 +358,7 @@ impl Tracking for VelocityMrac {
     fn act(
         &mut self,
         state: &SimState,
-        segment: &Segment,
+        segment: &ReferenceSegment,
     ) -> Result<(Vec<f64>, Vec<f64>), ControllerError> {
         let (Some(&measured), Some(&wanted)) =
             (state.measured_pdps().first(), segment.pdps.first())
@@ -505,8 +505,8 @@ mod tests {
         .unwrap()
     }
 
-    fn segment(pdps: &[f64]) -> Segment {
-        Segment {
+    fn segment(pdps: &[f64]) -> ReferenceSegment {
+        ReferenceSegment {
             start: 0.0,
             end: 10.0,
             pdps: pdps.to_vec(),

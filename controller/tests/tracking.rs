@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used)]
 
 use auc_controller::sac::policy::Policy;
-use auc_controller::schedule::Segment;
+use auc_controller::schedule::ReferenceSegment;
 use auc_controller::tracking::{Tracking, VelocityMrac, VelocitySettings};
 use auc_ipc::message::SimState;
 
@@ -36,7 +36,7 @@ fn a_walker_slower_than_its_reference_is_commanded_faster_within_the_trained_ran
     let (policy, obs_dim, act_dim) = walker();
     let bounds = vec![(-1.0, 1.0); act_dim];
     let mut sut = VelocityMrac::new(policy, bounds, settings(true)).unwrap();
-    let segment = Segment {
+    let segment = ReferenceSegment {
         start: 0.0,
         end: 25.0,
         pdps: vec![1.0],

@@ -27,7 +27,7 @@ use auc_sim::node::SimNode;
 use auc_sim::swarm::FieldGains;
 use auc_sim::{Domain, EnvSpec};
 use auc_users::node::{Perception, UserNode, Watches};
-use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig};
+use auc_users::{PartialTeacher, PartialTeacherConfig, TargetTrajectory};
 use serde::Serialize;
 
 use crate::config::AucConfig;
@@ -489,10 +489,10 @@ pub fn sim_node<S: Service>(
 /// # Errors
 /// A teacher or a topic that cannot be made.
 pub fn user_node<S: Service>(setup: &Setup, link: &Link<S>) -> anyhow::Result<UserNode<S>> {
-    let config = TeacherConfig {
+    let config = PartialTeacherConfig {
         // A DMC task starts from rest: its first seconds say nothing about the velocity asked.
         settle: setup.settle,
-        ..TeacherConfig::default()
+        ..PartialTeacherConfig::default()
     };
     let teacher = PartialTeacher::new(setup.target.clone(), config, setup.seed ^ 0x7eac_4e55)?;
     Ok(UserNode::new(

@@ -20,7 +20,7 @@ use auc_sim::Env as _;
 use auc_sim::node::SimNode;
 use auc_sim::swarm::{SwarmConfig, SwarmEnv};
 use auc_users::node::{UserNode, Watches};
-use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig};
+use auc_users::{PartialTeacher, PartialTeacherConfig, TargetTrajectory};
 
 /// Starts episodes, records what the simulator publishes, what the user says and what the
 /// learner predicts, and stops the run after `episodes`. Each episode after the first starts
@@ -209,9 +209,9 @@ fn run_with<S: Service>(run: &str, poison: Option<u32>, learner_config: GplvmCon
         duration,
     )
     .unwrap();
-    let teacher = TeacherConfig {
+    let teacher = PartialTeacherConfig {
         interval: 0.5,
-        ..TeacherConfig::default()
+        ..PartialTeacherConfig::default()
     };
     let domain = RunDomain {
         specs: spec.pdps.clone(),

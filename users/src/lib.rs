@@ -16,7 +16,7 @@ pub mod target;
 pub mod teacher;
 
 pub use target::{TargetTrajectory, Wish};
-pub use teacher::{PartialTeacher, TeacherConfig, TeacherCounts};
+pub use teacher::{PartialTeacher, PartialTeacherConfig, TeacherCounts};
 
 /// What can go wrong building a user.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -20,7 +20,7 @@ use crate::target::TargetTrajectory;
 /// How the teacher answers.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct TeacherConfig {
+pub struct PartialTeacherConfig {
     /// Episode time between queries (s).
     pub interval: f64,
     /// Per PDP, the probability of naming it in an answer (at most the PDPs' count; missing
@@ -37,7 +37,7 @@ pub struct TeacherConfig {
     pub settle: f64,
 }
 
-impl Default for TeacherConfig {
+impl Default for PartialTeacherConfig {
     fn default() -> Self {
         Self {
             interval: 2.0,
@@ -50,7 +50,7 @@ impl Default for TeacherConfig {
     }
 }
 
-impl TeacherConfig {
+impl PartialTeacherConfig {
     /// Checks the settings.
     ///
     /// # Errors
@@ -126,7 +126,7 @@ pub struct TeacherCounts {
 #[derive(Debug, Clone)]
 pub struct PartialTeacher {
     user: TargetTrajectory,
-    config: TeacherConfig,
+    config: PartialTeacherConfig,
     rng: ChaCha8Rng,
     next_query: f64,
     counts: TeacherCounts,
@@ -140,7 +140,7 @@ impl PartialTeacher {
     /// [`UserError::Invalid`] for settings that cannot be used.
     pub fn new(
         user: TargetTrajectory,
-        config: TeacherConfig,
+        config: PartialTeacherConfig,
         seed: u64,
     ) -> Result<Self, UserError> {
         config.validate()?;

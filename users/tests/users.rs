@@ -7,7 +7,7 @@
 use auc_domains::drone_swarm as swarm;
 use auc_ipc::PdpSpec;
 use auc_ipc::message::Said;
-use auc_users::{PartialTeacher, TargetTrajectory, TeacherConfig, Wish};
+use auc_users::{PartialTeacher, PartialTeacherConfig, TargetTrajectory, Wish};
 
 const DURATION: f64 = 30.0;
 
@@ -105,8 +105,8 @@ fn bad_wishes_are_refused_by_name() {
     assert!(TargetTrajectory::generate(0, &one, &[VELOCITY], -1.0).is_err());
 }
 
-fn rational() -> TeacherConfig {
-    TeacherConfig {
+fn rational() -> PartialTeacherConfig {
+    PartialTeacherConfig {
         interval: 1.0,
         name_probability: vec![1.0],
         tolerance: 0.02,
@@ -118,7 +118,7 @@ fn rational() -> TeacherConfig {
 
 #[test]
 fn a_teacher_that_waits_for_the_robot_to_settle_asks_nothing_before() {
-    let config = TeacherConfig {
+    let config = PartialTeacherConfig {
         settle: 3.0,
         ..rational()
     };
@@ -131,7 +131,7 @@ fn a_teacher_that_waits_for_the_robot_to_settle_asks_nothing_before() {
             .unwrap();
         assert!(first >= 3.0, "episode {episode}: first answer at {first}");
     }
-    let bad = TeacherConfig {
+    let bad = PartialTeacherConfig {
         settle: f64::NAN,
         ..rational()
     };
@@ -178,11 +178,11 @@ fn a_rational_teacher_points_toward_its_target_and_keeps_inside_the_tolerance() 
 
 #[test]
 fn each_pdp_is_named_at_its_own_rate() {
-    let config = TeacherConfig {
+    let config = PartialTeacherConfig {
         name_probability: vec![0.8, 0.5, 0.2, 0.05],
         skip: 0.0,
         mistake: 0.0,
-        ..TeacherConfig::default()
+        ..PartialTeacherConfig::default()
     };
     let mut sut = PartialTeacher::new(swarm_user(4), config, 11).unwrap();
     let mut named = [0u32; 4];
@@ -209,7 +209,7 @@ fn each_pdp_is_named_at_its_own_rate() {
 
 #[test]
 fn mistakes_and_skips_happen_at_their_rates_and_are_counted() {
-    let config = TeacherConfig {
+    let config = PartialTeacherConfig {
         mistake: 0.2,
         skip: 0.3,
         ..rational()
@@ -237,7 +237,8 @@ fn mistakes_and_skips_happen_at_their_rates_and_are_counted() {
 #[test]
 fn the_same_seed_gives_the_same_answers() {
     let run = |seed| {
-        let mut sut = PartialTeacher::new(swarm_user(1), TeacherConfig::default(), seed).unwrap();
+        let mut sut =
+            PartialTeacher::new(swarm_user(1), PartialTeacherConfig::default(), seed).unwrap();
         (0..600)
             .filter_map(|k| sut.observe(f64::from(k) * 0.05, &[1.0, 0.7, 1.0, 4.0]))
             .collect::<Vec<_>>()
@@ -261,9 +262,9 @@ fn the_pdp_error_is_zero_on_the_target_and_counts_in_units_of_each_range() {
 
 #[test]
 fn bad_teacher_settings_are_refused_by_name() {
-    let bad = TeacherConfig {
+    let bad = PartialTeacherConfig {
         skip: 1.5,
-        ..TeacherConfig::default()
+        ..PartialTeacherConfig::default()
     };
     let error = PartialTeacher::new(walker_user(0), bad, 0).unwrap_err();
     assert!(error.to_string().contains("skip = 1.5"), "{error}");

@@ -29,7 +29,7 @@ use anyhow::{Context as _, bail};
 use auc_baselines::biased::{EpisodeTime, JudgedPlant, Moment, UserBiased};
 use auc_baselines::checkpoint::{read_json, write_json};
 use auc_baselines::{
-    EpisodeLog, Evaluation, Method, Pbrl, PbrlConfig, Progress, TeacherConfig, TimeSplit,
+    EpisodeLog, Evaluation, Method, Pbrl, PbrlConfig, RunProgress, TeacherConfig, TimeSplit,
 };
 use auc_controller::ControllerError;
 use auc_controller::sac::{ControlEnv, EnvStep, Sac};
@@ -163,7 +163,7 @@ struct RunId {
 struct Summary<'a> {
     run: &'a RunId,
     steps: u64,
-    progress: Progress,
+    progress: RunProgress,
     /// Every training episode: its PDP error and returns against the queries asked so far.
     curve: &'a [EpisodeLog],
     /// Deterministic episodes of the final policy.
