@@ -134,13 +134,9 @@ pub fn run_config(run: &str) -> Result<Config, LinkError> {
 /// another user could otherwise corrupt the run's node bookkeeping.
 fn restrict_global_management_segment(config: &Config) -> Result<(), LinkError> {
     use std::os::unix::fs::PermissionsExt as _;
-    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-        return Ok(());
-    };
-    for entry in entries.filter_map(Result::ok) {
+    for entry in shm_files(config) {
         let name = entry.file_name().to_string_lossy().into_owned();
-        if name.starts_with(&prefix) && name.ends_with(".global_mgmt") {
+        if name.ends_with(".global_mgmt") {
             std::fs::set_permissions(entry.path(), std::fs::Permissions::from_mode(0o600))
                 .map_err(|e| LinkError {
                     action: format!("making /dev/shm/{name} owner-only"),
@@ -149,6 +145,18 @@ fn restrict_global_management_segment(config: &Config) -> Result<(), LinkError> 
         }
     }
     Ok(())
+}
+
+/// The run's files in /dev/shm (those under its prefix).
+fn shm_files(config: &Config) -> Vec<std::fs::DirEntry> {
+    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return Vec::new();
+    };
+    entries
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .collect()
 }
 
 /// How long a shared-memory file of a run may stay empty before it counts as torn.
@@ -162,14 +170,9 @@ const TORN_AFTER: std::time::Duration = std::time::Duration::from_secs(2);
 /// it, so a file still empty after [`TORN_AFTER`] is torn; a younger empty one is waited on until
 /// it is sized or old enough. Returns how many were removed.
 fn remove_torn_segments(config: &Config) -> usize {
-    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
     let empty = || -> Vec<(std::path::PathBuf, std::time::SystemTime)> {
-        let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-            return Vec::new();
-        };
-        entries
-            .filter_map(Result::ok)
-            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        shm_files(config)
+            .into_iter()
             .filter_map(|e| {
                 let meta = e.metadata().ok()?;
                 let made = meta.modified().ok()?;
