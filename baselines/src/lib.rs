@@ -6,8 +6,11 @@
 //!   every query counted — judging the return **biased toward the user**: the task reward less
 //!   the squared distance of the PDPs the behaviour shows from the simulated user's target.
 //! * [`reward`]: the learned reward — an ensemble of MLPs on (observation, action) trained by
-//!   the Bradley–Terry cross-entropy over summed segment rewards — and query selection
-//!   (uniform, disagreement, entropy).
+//!   the Bradley–Terry cross-entropy over summed segment rewards — with query selection
+//!   (uniform, disagreement, entropy), SURF's pool of unlabelled pairs and its checkpoint.
+//! * [`pbrl`]: B-Pref's training loop, and the methods on it — PEBBLE, SURF, Meta-Reward-Net
+//!   and SAC on the task reward — each one [`PbrlMethod`].
+//! * [`biased`]: the environment the teacher judges, biased toward the user's target.
 //!
 //! Plain structs and functions, seeded and deterministic.
 
@@ -20,8 +23,8 @@ pub mod reward;
 pub mod teacher;
 
 pub use pbrl::{
-    EpisodeLog, Evaluation, Method, MrnConfig, Pbrl, PbrlConfig, PreferenceEnv, RunProgress,
-    TimeSplit,
+    EpisodeLog, Evaluation, Method, MrnConfig, Pbrl, PbrlConfig, PbrlMethod, PreferenceEnv,
+    RunProgress, TimeSplit,
 };
 pub use reward::{LearnReport, RewardConfig, RewardModel, Selection, SurfConfig};
 pub use teacher::{Label, Labelled, Segment, Teacher, TeacherConfig, TeacherCounts};

@@ -307,12 +307,9 @@ fn settings(args: &BaselineArgs, env: &UserBiasedEnv) -> anyhow::Result<PbrlConf
         config.unsup_steps = args.unsup_steps.unwrap_or(episode);
         config.unsupervised = false;
     }
-    let stored = config.segment
-        + match config.method {
-            Method::Surf => 2 * config.surf.window,
-            _ => 0,
-        };
-    if config.method != Method::Sac && stored as u64 > episode {
+    let stored = config.stored_segment();
+    let asks = config.method.implementation().asks_teacher();
+    if asks && stored as u64 > episode {
         bail!(
             "segments of {stored} steps do not fit in an episode of {episode} steps: no query \
              could be cut (--segment)"
@@ -322,7 +319,7 @@ fn settings(args: &BaselineArgs, env: &UserBiasedEnv) -> anyhow::Result<PbrlConf
         bail!("--steps 0: a run of no steps trains nothing; give at least one episode's");
     }
     let first_query = config.seed_steps + config.unsup_steps;
-    if config.method != Method::Sac && args.feedback_budget > 0 && args.steps <= first_query {
+    if asks && args.feedback_budget > 0 && args.steps <= first_query {
         bail!(
             "--steps {}: {:?} asks its first query after {} steps ({} random, {} pre-training: \
              --seed-steps, --unsup-steps), so this run would ask none; give more steps or \
