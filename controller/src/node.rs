@@ -9,15 +9,17 @@
 //! the DMC tasks.
 
 use auc_ipc::journal::{self, Journal, StateEntry};
-use auc_ipc::link::{
-    COMMAND, CONTROL, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, Wakeup,
-};
+use auc_ipc::link::{COMMAND, CONTROL, Inbox, Link, Outbox, REFERENCE, SIM_STATE, Service, Wakeup};
 use auc_ipc::message::{
     Command, Control, Expect, MAX_ACTION, MAX_PDPS, Reference, RunDomain, SimState, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
+use auc_ipc::ports::{Ports, Wakeups};
 
 use crate::schedule::{ReferenceSegment, piecewise_constant, segment_at};
+
+/// The node's name in its errors and the run's counts.
+const NODE: &str = "controller";
 pub use crate::tracking::{ReferenceFollower, Tracking};
 
 /// How the reference is cut into segments.
@@ -39,7 +41,7 @@ pub struct ControllerNode<S: Service> {
     references: Inbox<S, Reference>,
     control: Inbox<S, Control>,
     commands: Outbox<S, Command>,
-    wakeups: Vec<Wakeup<S>>,
+    wakeups: Wakeups<S>,
     latest: Option<Reference>,
     episode: Option<(u32, Vec<ReferenceSegment>, u64)>,
     /// A state that came before any reference (between processes, the learner's first may
@@ -63,10 +65,6 @@ impl<S: Service> std::fmt::Debug for ControllerNode<S> {
     }
 }
 
-fn link_error(e: LinkError) -> NodeError {
-    NodeError::new("controller", e)
-}
-
 impl<S: Service> ControllerNode<S> {
     /// The node for run `run_id`, commanding through `tracking`.
     ///
@@ -79,16 +77,13 @@ impl<S: Service> ControllerNode<S> {
         segmenting: Segmenting,
         link: &Link<S>,
     ) -> Result<Self, NodeError> {
+        let mut ports = Ports::new(link, NODE);
         Ok(Self {
-            states: link.inbox(&SIM_STATE).map_err(link_error)?,
-            references: link.inbox(&REFERENCE).map_err(link_error)?,
-            control: link.inbox(&CONTROL).map_err(link_error)?,
-            commands: link.outbox(&COMMAND).map_err(link_error)?,
-            wakeups: vec![
-                link.wakeup(&SIM_STATE).map_err(link_error)?,
-                link.wakeup(&REFERENCE).map_err(link_error)?,
-                link.wakeup(&CONTROL).map_err(link_error)?,
-            ],
+            states: ports.inbox(&SIM_STATE)?,
+            references: ports.inbox(&REFERENCE)?,
+            control: ports.inbox(&CONTROL)?,
+            commands: ports.outbox(&COMMAND)?,
+            wakeups: ports.wakeups(),
             tracking,
             run_id,
             domain,
@@ -107,12 +102,7 @@ impl<S: Service> ControllerNode<S> {
     /// Takes the topics' wake-ups out, for [`auc_ipc::node::run_process`] to sleep on while it
     /// steps the node.
     pub fn take_wakeups(&mut self) -> Vec<Wakeup<S>> {
-        std::mem::take(&mut self.wakeups)
-    }
-
-    /// Messages refused so far.
-    pub fn refused(&self) -> u64 {
-        self.refused
+        self.wakeups.take()
     }
 
     fn expect(&self) -> Expect<'_> {
@@ -129,7 +119,7 @@ impl<S: Service> ControllerNode<S> {
             self.segmenting.min_duration,
             self.segmenting.tolerance,
         )
-        .map_err(|e| NodeError::new("controller", format!("cutting the reference: {e}")))
+        .map_err(|e| NodeError::new(NODE, format!("cutting the reference: {e}")))
     }
 
     fn command(&mut self, state: &SimState) -> Result<(), NodeError> {
@@ -147,7 +137,7 @@ impl<S: Service> ControllerNode<S> {
             && state.step <= answer.step
         {
             if state.step == answer.step {
-                self.commands.send(answer).map_err(link_error)?;
+                self.commands.send(answer).map_err(NodeError::of(NODE))?;
             }
             return Ok(());
         }
@@ -175,27 +165,26 @@ impl<S: Service> ControllerNode<S> {
         let segment = segment_at(segments, state.time)
             .or(segments.last())
             .cloned()
-            .ok_or_else(|| NodeError::new("controller", "the reference has no segment"))?;
+            .ok_or_else(|| NodeError::new(NODE, "the reference has no segment"))?;
         self.journal_state(state)?;
         let (action, pdps) = self
             .tracking
             .act(state, &segment)
-            .map_err(|e| NodeError::new("controller", e))?;
+            .map_err(NodeError::of(NODE))?;
         let command = Command {
             run_id: self.run_id,
             episode: state.episode,
             step: state.step,
             action_len: action.len() as u32,
             pdp_len: pdps.len() as u32,
-            action: fill::<MAX_ACTION>("action", &action)
-                .map_err(|e| NodeError::new("controller", e))?,
-            pdps: fill::<MAX_PDPS>("pdps", &pdps).map_err(|e| NodeError::new("controller", e))?,
+            action: fill::<MAX_ACTION>("action", &action).map_err(NodeError::of(NODE))?,
+            pdps: fill::<MAX_PDPS>("pdps", &pdps).map_err(NodeError::of(NODE))?,
         };
         self.answered = Some(command);
         if self.replaying {
             return Ok(());
         }
-        self.commands.send(command).map_err(link_error)?;
+        self.commands.send(command).map_err(NodeError::of(NODE))?;
         Ok(())
     }
 
@@ -206,7 +195,7 @@ impl<S: Service> ControllerNode<S> {
     /// # Errors
     /// A journal that cannot be read or written.
     pub fn with_journal(mut self, path: &std::path::Path) -> Result<Self, NodeError> {
-        let fail = |e: &dyn std::fmt::Display| NodeError::new("controller", e);
+        let fail = |e: &dyn std::fmt::Display| NodeError::new(NODE, e);
         let entries: Vec<StateEntry> = journal::read(path).map_err(|e| fail(&e))?;
         if let Some(last) = entries.last() {
             let episode = last.episode;
@@ -223,7 +212,7 @@ impl<S: Service> ControllerNode<S> {
         match &mut self.journal {
             Some(journal) if !self.replaying => journal
                 .append(&StateEntry::of(state, false))
-                .map_err(|e| NodeError::new("controller", e)),
+                .map_err(NodeError::of(NODE)),
             _ => Ok(()),
         }
     }
@@ -244,17 +233,22 @@ impl<S: Service> ControllerNode<S> {
 
 impl<S: Service> PipelineNode for ControllerNode<S> {
     fn name(&self) -> &str {
-        "controller"
+        NODE
+    }
+
+    fn refused(&self) -> u64 {
+        self.refused
     }
 
     fn step(&mut self) -> Result<Progress, NodeError> {
         let mut worked = false;
-        let (controlled, stop) = stop_requested(&self.control, self.run_id).map_err(link_error)?;
+        let (controlled, stop) =
+            stop_requested(&self.control, self.run_id).map_err(NodeError::of(NODE))?;
         if stop {
             return Ok(Progress::Finished);
         }
         worked |= controlled;
-        while let Some(reference) = self.references.receive().map_err(link_error)? {
+        while let Some(reference) = self.references.receive().map_err(NodeError::of(NODE))? {
             worked = true;
             let newer = self.latest.is_none_or(|l| reference.version > l.version);
             let again = self.latest == Some(reference);
@@ -273,7 +267,7 @@ impl<S: Service> PipelineNode for ControllerNode<S> {
             worked = true;
             self.command(&state)?;
         }
-        while let Some(state) = self.states.receive().map_err(link_error)? {
+        while let Some(state) = self.states.receive().map_err(NodeError::of(NODE))? {
             worked = true;
             self.command(&state)?;
         }

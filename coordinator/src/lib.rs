@@ -5,12 +5,9 @@
 pub mod cli;
 pub mod commands;
 pub mod config;
-pub mod evaluation;
 pub mod pipeline;
-pub mod plants;
 pub mod policies;
 pub mod registry;
-pub mod report;
 pub mod safety;
 pub mod tui;
 

@@ -558,9 +558,19 @@ fn single_runs_the_swarm_pipeline_and_the_same_seed_gives_the_same_results_to_th
     assert!(report.contains("| 1 | v2 |"), "{report}");
     for i in 0..4 {
         let svg = std::fs::read_to_string(a.join(format!("pdp-{i}.svg"))).unwrap();
-        assert!(
-            svg.starts_with("<svg") && svg.matches("<polyline").count() == 4,
-            "pdp {i}"
+        // Target (black), reference (blue), applied (orange), measured (grey), one line each.
+        assert!(svg.starts_with("<svg"), "pdp {i}");
+        for colour in ["#000000", "#3B78C2", "#E08A1E", "#888888"] {
+            assert!(
+                svg.lines()
+                    .any(|l| l.starts_with("<polyline") && l.contains(colour)),
+                "pdp {i}: no line in {colour}"
+            );
+        }
+        assert_eq!(
+            svg,
+            std::fs::read_to_string(b.join(format!("pdp-{i}.svg"))).unwrap(),
+            "the same seed draws the same plot"
         );
         assert!(report.contains(&format!("(pdp-{i}.svg)")));
     }

@@ -11,6 +11,7 @@ pub mod link;
 pub mod message;
 pub mod node;
 pub mod pdp;
+pub mod ports;
 pub mod sender;
 pub mod setting;
 

@@ -51,6 +51,11 @@ impl NodeError {
         }
     }
 
+    /// Node `node`'s error for a failure, as a function: `.map_err(NodeError::of("sim"))`.
+    pub fn of<E: std::fmt::Display>(node: &'static str) -> impl Fn(E) -> Self {
+        move |e| Self::new(node, e)
+    }
+
     /// Node `node`'s process was asked to stop by `signal`.
     pub fn interrupted(node: &str, signal: &str) -> Self {
         Self {
@@ -70,6 +75,12 @@ pub trait PipelineNode {
     /// # Errors
     /// Whatever stops the node (a refused message is counted, not an error).
     fn step(&mut self) -> Result<Progress, NodeError>;
+
+    /// Messages it refused so far (the run's report sums them by node name:
+    /// [`crate::ports::Refused`]).
+    fn refused(&self) -> u64 {
+        0
+    }
 }
 
 /// Takes every control message that has arrived: `(whether any did, whether one of them stops

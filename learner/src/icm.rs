@@ -13,13 +13,13 @@ use candle_core::{DType, Device, Tensor, Var};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::adam::{Adam, AdamConfig};
 use crate::data::{Dataset, PrincipalComponents, Standardizer};
 use crate::feedback::Sample;
 use crate::ops::{cholesky, solve_lower, solve_lower_transposed};
 use crate::space::PdpSpace;
 use crate::svgp::rbf;
 use crate::{LearnerError, Prediction};
+use auc_numerics::{Adam, AdamConfig};
 
 /// Settings of the ICM fit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -178,13 +178,13 @@ impl Icm {
         let log_kappa = Var::from_tensor(&Tensor::full(config.kappa.ln(), dims, &device)?)?;
         let noises = if config.noise_per_pdp { dims } else { 1 };
         let log_noise = Var::from_tensor(&Tensor::full(config.noise.ln(), noises, &device)?)?;
-        let mut adam = Adam::new(
+        let mut adam = Adam::<f64>::new(
             &[&log_ls, &w, &log_kappa, &log_noise],
             AdamConfig {
                 learning_rate: config.learning_rate,
                 ..AdamConfig::default()
             },
-        )?;
+        );
         let zero = Tensor::zeros(1, DType::F64, &device)?;
         let negative_lml = |log_ls: &Tensor,
                             w: &Tensor,

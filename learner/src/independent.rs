@@ -4,13 +4,13 @@
 
 use candle_core::{DType, Device, Tensor, Var};
 
-use crate::adam::{Adam, AdamConfig};
 use crate::data::Standardizer;
 use crate::feedback::Sample;
 use crate::ops::{cholesky, solve_lower, solve_lower_transposed};
 use crate::space::PdpSpace;
 use crate::svgp::rbf;
 use crate::{LearnerError, Prediction};
+use auc_numerics::{Adam, AdamConfig};
 
 /// One PDP's fitted GP.
 #[derive(Debug)]
@@ -128,13 +128,13 @@ fn fit_one(
     let log_ls = Var::from_tensor(&Tensor::new(&[0.1f64.ln()], device)?)?;
     let log_var = Var::from_tensor(&Tensor::new(&[0.0f64], device)?)?;
     let log_noise = Var::from_tensor(&Tensor::new(&[0.05f64.ln()], device)?)?;
-    let mut adam = Adam::new(
+    let mut adam = Adam::<f64>::new(
         &[&log_ls, &log_var, &log_noise],
         AdamConfig {
             learning_rate: 0.05,
             ..AdamConfig::default()
         },
-    )?;
+    );
     let factor =
         |log_ls: &Tensor, log_var: &Tensor, log_noise: &Tensor| -> candle_core::Result<Tensor> {
             let k = rbf(&times, &times, log_ls, log_var)?;

@@ -16,7 +16,6 @@
 //!   starts from.
 //! * [`independent`]: independent per-PDP GP regression on time, the reference the model must beat.
 
-pub mod adam;
 pub mod data;
 pub mod ensemble;
 pub mod error;

@@ -8,13 +8,17 @@
 
 use auc_ipc::PdpSpec;
 use auc_ipc::journal::{self, Journal, JournalError};
-use auc_ipc::link::{COMMAND, CONTROL, Inbox, Link, LinkError, Outbox, SIM_STATE, Service, Wakeup};
+use auc_ipc::link::{COMMAND, CONTROL, Inbox, Link, Outbox, SIM_STATE, Service, Wakeup};
 use auc_ipc::message::{
     Command, Control, ControlKind, Expect, MAX_OBSERVATION, MAX_PDPS, MessageError, SimState, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress};
+use auc_ipc::ports::{Ports, Wakeups};
 
 use crate::{Env, Step};
+
+/// The node's name in its errors and the run's counts.
+const NODE: &str = "sim";
 
 /// What the simulator reports as a clearance before it has measured one.
 pub const NO_CLEARANCE: f64 = 1e9;
@@ -47,7 +51,7 @@ pub struct SimNode<S: Service> {
     states: Outbox<S, SimState>,
     commands: Inbox<S, Command>,
     control: Inbox<S, Control>,
-    wakeups: Vec<Wakeup<S>>,
+    wakeups: Wakeups<S>,
     phase: Phase,
     paused: bool,
     /// Simulated seconds per wall-clock second, if paced; and the wall-clock instant that the
@@ -81,10 +85,6 @@ impl<S: Service> std::fmt::Debug for SimNode<S> {
     }
 }
 
-fn link_error(e: LinkError) -> NodeError {
-    NodeError::new("sim", e)
-}
-
 impl<S: Service> SimNode<S> {
     /// The node for `env` in run `run_id`, its topics opened on `link`.
     ///
@@ -94,14 +94,12 @@ impl<S: Service> SimNode<S> {
         let spec = env.spec();
         let specs = spec.pdps.clone();
         let duration = spec.duration();
+        let mut ports = Ports::new(link, NODE);
         Ok(Self {
-            states: link.outbox(&SIM_STATE).map_err(link_error)?,
-            commands: link.inbox(&COMMAND).map_err(link_error)?,
-            control: link.inbox(&CONTROL).map_err(link_error)?,
-            wakeups: vec![
-                link.wakeup(&COMMAND).map_err(link_error)?,
-                link.wakeup(&CONTROL).map_err(link_error)?,
-            ],
+            states: ports.outbox(&SIM_STATE)?,
+            commands: ports.inbox(&COMMAND)?,
+            control: ports.inbox(&CONTROL)?,
+            wakeups: ports.wakeups(),
             env,
             run_id,
             specs,
@@ -126,7 +124,7 @@ impl<S: Service> SimNode<S> {
             && !(p.is_finite() && p > 0.0)
         {
             return Err(NodeError::new(
-                "sim",
+                NODE,
                 format!("--pace {p}: must be a positive finite number"),
             ));
         }
@@ -141,7 +139,7 @@ impl<S: Service> SimNode<S> {
     /// # Errors
     /// A journal that cannot be read, replayed or written.
     pub fn with_journal(mut self, path: &std::path::Path) -> Result<Self, NodeError> {
-        let fail = |e: JournalError| NodeError::new("sim", e);
+        let fail = |e: JournalError| NodeError::new(NODE, e);
         // Complete lines only: a torn last line is a command that was never applied.
         let entries: Vec<Entry> = journal::read(path).map_err(fail)?;
         self.replay(&entries)?;
@@ -162,11 +160,11 @@ impl<S: Service> SimNode<S> {
         let observation = self
             .env
             .reset(seed)
-            .map_err(|e| NodeError::new("sim", format!("replaying episode {episode}: {e}")))?;
+            .map_err(|e| NodeError::new(NODE, format!("replaying episode {episode}: {e}")))?;
         let applied = auc_ipc::pdp::defaults(&self.specs);
         let mut states = vec![
             self.state((episode, 0), &observation, &applied, None)
-                .map_err(|e| NodeError::new("sim", e))?,
+                .map_err(NodeError::of(NODE))?,
         ];
         for entry in &entries[start + 1..] {
             let Entry::Step(step, action, pdps) = entry else {
@@ -175,7 +173,7 @@ impl<S: Service> SimNode<S> {
             let outcome = self
                 .env
                 .step(action)
-                .map_err(|e| NodeError::new("sim", format!("replaying step {step}: {e}")))?;
+                .map_err(|e| NodeError::new(NODE, format!("replaying step {step}: {e}")))?;
             states.push(
                 self.state(
                     (episode, step + 1),
@@ -183,7 +181,7 @@ impl<S: Service> SimNode<S> {
                     pdps,
                     Some(&outcome),
                 )
-                .map_err(|e| NodeError::new("sim", e))?,
+                .map_err(NodeError::of(NODE))?,
             );
         }
         // The whole episode again: what the one that died published last may have gone with
@@ -198,7 +196,7 @@ impl<S: Service> SimNode<S> {
 
     fn write(&mut self, entry: &Entry) -> Result<(), NodeError> {
         match &mut self.journal {
-            Some(journal) => journal.append(entry).map_err(|e| NodeError::new("sim", e)),
+            Some(journal) => journal.append(entry).map_err(NodeError::of(NODE)),
             None => Ok(()),
         }
     }
@@ -224,7 +222,7 @@ impl<S: Service> SimNode<S> {
     /// Takes the topics' wake-ups out, for [`auc_ipc::node::run_process`] to sleep on while it
     /// steps the node.
     pub fn take_wakeups(&mut self) -> Vec<Wakeup<S>> {
-        std::mem::take(&mut self.wakeups)
+        self.wakeups.take()
     }
 
     /// Messages refused so far.
@@ -280,7 +278,7 @@ impl<S: Service> SimNode<S> {
     }
 
     fn publish(&mut self, state: SimState) -> Result<(), NodeError> {
-        self.states.send(state).map_err(link_error)?;
+        self.states.send(state).map_err(NodeError::of(NODE))?;
         self.last = Some(state);
         self.phase = if state.done == 1 {
             Phase::Idle
@@ -297,11 +295,11 @@ impl<S: Service> SimNode<S> {
         let observation = self
             .env
             .reset(seed)
-            .map_err(|e| NodeError::new("sim", format!("resetting episode {episode}: {e}")))?;
+            .map_err(|e| NodeError::new(NODE, format!("resetting episode {episode}: {e}")))?;
         let applied = auc_ipc::pdp::defaults(&self.specs);
         let state = self
             .state((episode, 0), &observation, &applied, None)
-            .map_err(|e| NodeError::new("sim", e))?;
+            .map_err(NodeError::of(NODE))?;
         self.publish(state)
     }
 
@@ -374,7 +372,7 @@ impl<S: Service> SimNode<S> {
                         command.pdps(),
                         Some(&outcome),
                     )
-                    .map_err(|e| NodeError::new("sim", e))?;
+                    .map_err(NodeError::of(NODE))?;
                 self.publish(state)
             }
             // An action the plant refuses (a PDP out of range, say): nothing was applied.
@@ -395,19 +393,24 @@ impl<S: Service> SimNode<S> {
 
 impl<S: Service> PipelineNode for SimNode<S> {
     fn name(&self) -> &str {
-        "sim"
+        NODE
+    }
+
+    fn refused(&self) -> u64 {
+        let r = self.refusals;
+        r.control + r.command + r.out_of_step
     }
 
     fn step(&mut self) -> Result<Progress, NodeError> {
         let mut worked = false;
-        while let Some(control) = self.control.receive().map_err(link_error)? {
+        while let Some(control) = self.control.receive().map_err(NodeError::of(NODE))? {
             worked = true;
             if let Some(progress) = self.handle_control(control)? {
                 return Ok(progress);
             }
         }
         if !self.paused
-            && let Some(command) = self.commands.receive().map_err(link_error)?
+            && let Some(command) = self.commands.receive().map_err(NodeError::of(NODE))?
         {
             worked = true;
             self.handle_command(command)?;
@@ -417,7 +420,9 @@ impl<S: Service> PipelineNode for SimNode<S> {
         } else {
             // Idle (paused, or between episodes): let subscribers that joined late have the
             // latest state.
-            self.states.update_connections().map_err(link_error)?;
+            self.states
+                .update_connections()
+                .map_err(NodeError::of(NODE))?;
             Ok(Progress::Waiting)
         }
     }

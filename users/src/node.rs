@@ -2,12 +2,16 @@
 //! teacher's answers as [`Feedback`].
 
 use auc_ipc::journal::{self, Journal, StateEntry};
-use auc_ipc::link::{CONTROL, Inbox, Link, LinkError, SIM_STATE, Service, Wakeup};
+use auc_ipc::link::{CONTROL, Inbox, Link, SIM_STATE, Service, Wakeup};
 use auc_ipc::message::{Control, Feedback, RunDomain, SimState};
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
+use auc_ipc::ports::{Ports, Wakeups};
 use auc_ipc::sender::FeedbackSender;
 
 use crate::teacher::{PartialTeacher, TeacherCounts};
+
+/// The node's name in its errors and the run's counts.
+const NODE: &str = "user";
 
 /// The time constant of a person's view of a measured PDP (s).
 pub const PERCEPTION: f64 = 0.5;
@@ -51,7 +55,7 @@ pub struct UserNode<S: Service> {
     control: Inbox<S, Control>,
     /// Its feedback, kept until the learner has answered it (sent again to a restarted one).
     feedback: FeedbackSender<S>,
-    wakeups: Vec<Wakeup<S>>,
+    wakeups: Wakeups<S>,
     episode: Option<u32>,
     /// The measured PDPs as perceived so far this episode.
     perceived: Perception,
@@ -74,10 +78,6 @@ impl<S: Service> std::fmt::Debug for UserNode<S> {
     }
 }
 
-fn link_error(e: LinkError) -> NodeError {
-    NodeError::new("user", e)
-}
-
 impl<S: Service> UserNode<S> {
     /// The user `teacher` of run `run_id`, sending as `source`, judging `watches`.
     ///
@@ -90,14 +90,12 @@ impl<S: Service> UserNode<S> {
         domain: RunDomain,
         link: &Link<S>,
     ) -> Result<Self, NodeError> {
+        let mut ports = Ports::new(link, NODE);
         Ok(Self {
-            states: link.inbox(&SIM_STATE).map_err(link_error)?,
-            control: link.inbox(&CONTROL).map_err(link_error)?,
-            feedback: FeedbackSender::new(link, run_id, source).map_err(link_error)?,
-            wakeups: vec![
-                link.wakeup(&SIM_STATE).map_err(link_error)?,
-                link.wakeup(&CONTROL).map_err(link_error)?,
-            ],
+            states: ports.inbox(&SIM_STATE)?,
+            control: ports.inbox(&CONTROL)?,
+            feedback: ports.feedback_sender(run_id, source)?,
+            wakeups: ports.wakeups(),
             teacher,
             watches,
             run_id,
@@ -114,17 +112,12 @@ impl<S: Service> UserNode<S> {
     /// Takes the topics' wake-ups out, for [`auc_ipc::node::run_process`] to sleep on while it
     /// steps the node.
     pub fn take_wakeups(&mut self) -> Vec<Wakeup<S>> {
-        std::mem::take(&mut self.wakeups)
+        self.wakeups.take()
     }
 
     /// Messages sent so far (feedback and end-of-episode words).
     pub fn sent(&self) -> u64 {
         self.feedback.next().1
-    }
-
-    /// States refused so far.
-    pub fn refused(&self) -> u64 {
-        self.refused
     }
 
     /// The teacher's counts.
@@ -149,7 +142,7 @@ impl<S: Service> UserNode<S> {
         if path.exists() {
             self.restart = Some((path.to_path_buf(), controller.to_path_buf()));
         }
-        self.journal = Some(Journal::open(path).map_err(|e| NodeError::new("user", e))?);
+        self.journal = Some(Journal::open(path).map_err(NodeError::of(NODE))?);
         Ok(self)
     }
 
@@ -157,7 +150,7 @@ impl<S: Service> UserNode<S> {
         match &mut self.journal {
             Some(journal) => journal
                 .append(&StateEntry::of(state, true))
-                .map_err(|e| NodeError::new("user", e)),
+                .map_err(NodeError::of(NODE)),
             None => Ok(()),
         }
     }
@@ -169,7 +162,7 @@ impl<S: Service> UserNode<S> {
             return Ok(Vec::new());
         };
         let read = |path: &std::path::Path| -> Result<Vec<StateEntry>, NodeError> {
-            journal::read(path).map_err(|e| NodeError::new("user", e))
+            journal::read(path).map_err(NodeError::of(NODE))
         };
         // The controller journals a state before it answers it, and the simulator publishes
         // the next only after the answer: the state before the first live one is there, or soon.
@@ -212,28 +205,22 @@ impl<S: Service> UserNode<S> {
                     done: Some(true),
                     ..last.clone()
                 };
-                out.push(
-                    done.state(self.run_id)
-                        .map_err(|e| NodeError::new("user", e))?,
-                );
+                out.push(done.state(self.run_id).map_err(NodeError::of(NODE))?);
             }
-            out.push(
-                w.state(self.run_id)
-                    .map_err(|e| NodeError::new("user", e))?,
-            );
+            out.push(w.state(self.run_id).map_err(NodeError::of(NODE))?);
             previous = Some((*episode, *step, w.time));
         }
         Ok(out)
     }
 
     fn send(&mut self, feedback: Feedback) -> Result<(), NodeError> {
-        self.feedback.send(feedback).map_err(link_error)
+        self.feedback.send(feedback).map_err(NodeError::of(NODE))
     }
 
     /// Takes in the learner's acknowledgements and, when a learner greets the run (restarted
     /// after its process died), sends again what it has not acknowledged.
     fn follow_learner(&mut self) -> Result<bool, NodeError> {
-        self.feedback.follow(|_| {}).map_err(link_error)
+        self.feedback.follow(|_| {}).map_err(NodeError::of(NODE))
     }
 
     fn watch(&mut self, state: &SimState) -> Result<(), NodeError> {
@@ -269,7 +256,7 @@ impl<S: Service> UserNode<S> {
                 (state.episode, state.time),
                 &said,
             )
-            .map_err(|e| NodeError::new("user", e))?;
+            .map_err(NodeError::of(NODE))?;
             self.send(feedback)?;
         }
         Ok(())
@@ -278,18 +265,23 @@ impl<S: Service> UserNode<S> {
 
 impl<S: Service> PipelineNode for UserNode<S> {
     fn name(&self) -> &str {
-        "user"
+        NODE
+    }
+
+    fn refused(&self) -> u64 {
+        self.refused
     }
 
     fn step(&mut self) -> Result<Progress, NodeError> {
         let mut worked = false;
-        let (controlled, stop) = stop_requested(&self.control, self.run_id).map_err(link_error)?;
+        let (controlled, stop) =
+            stop_requested(&self.control, self.run_id).map_err(NodeError::of(NODE))?;
         if stop {
             return Ok(Progress::Finished);
         }
         worked |= controlled;
         worked |= self.follow_learner()?;
-        while let Some(state) = self.states.receive().map_err(link_error)? {
+        while let Some(state) = self.states.receive().map_err(NodeError::of(NODE))? {
             worked = true;
             if self.restart.is_some() {
                 for past in self.history(&state)? {

@@ -9,10 +9,10 @@
 //! one step per minibatch; an epoch is one pass; learning stops early once the mean training
 //! accuracy exceeds 97 %. The agent's reward is the members' mean.
 
-use auc_controller::sac::nets::Adam;
+use auc_numerics::{Adam, AdamConfig};
 use candle_core::{D, Device, Tensor, Var};
+use rand::SeedableRng;
 use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -75,13 +75,8 @@ impl Member {
         let mut layers = Vec::new();
         for w in sizes.windows(2) {
             let (fan_in, fan_out) = (w[0], w[1]);
-            let bound = 1.0 / (fan_in as f32).sqrt();
-            let weights: Vec<f32> = (0..fan_in * fan_out)
-                .map(|_| rng.random_range(-bound..bound))
-                .collect();
-            let biases: Vec<f32> = (0..fan_out)
-                .map(|_| rng.random_range(-bound..bound))
-                .collect();
+            let mut weights = auc_numerics::init::linear(rng, fan_in, fan_out);
+            let biases = weights.split_off(fan_in * fan_out);
             layers.push((
                 Var::from_tensor(&Tensor::from_vec(weights, (fan_in, fan_out), device)?)?,
                 Var::from_tensor(&Tensor::from_vec(biases, fan_out, device)?)?,
@@ -135,7 +130,7 @@ pub struct RewardModel {
     config: RewardConfig,
     dim: usize,
     members: Vec<Member>,
-    adam: Adam,
+    adam: Adam<f32>,
     rng: ChaCha8Rng,
     pairs: Vec<LabelledPair>,
     next: usize,
@@ -181,10 +176,8 @@ impl RewardModel {
             .map(|_| Member::new(&sizes, &mut rng, &device))
             .collect::<candle_core::Result<Vec<_>>>()
             .map_err(tensor_error)?;
-        let adam = Adam::new(
-            members.iter().flat_map(Member::vars).collect(),
-            config.learning_rate,
-        );
+        let vars: Vec<&Var> = members.iter().flat_map(Member::vars).collect();
+        let adam = Adam::new(&vars, AdamConfig::with_learning_rate(config.learning_rate));
         Ok(Self {
             config,
             dim,

@@ -7,6 +7,8 @@ use rand_distr::StandardNormal;
 use serde::Serialize;
 
 use super::buffer::{ReplayBuffer, RunningNorm};
+use auc_numerics::AdamConfig;
+
 use super::nets::{Adam, Mlp};
 use super::{GIB, LOG_STD_MAX, LOG_STD_MIN, MAX_REPLAY_BYTES, Sac, SacConfig};
 use crate::ControllerError;
@@ -65,8 +67,8 @@ impl Sac {
         let log_alpha =
             Var::from_tensor(&Tensor::new(&[config.initial_alpha.ln() as f32], &device)?)?;
         let lr = config.learning_rate;
-        let actor_opt = Adam::new(actor.vars(), lr);
-        let alpha_opt = Adam::new(vec![&log_alpha], lr);
+        let actor_opt = Adam::new(&actor.vars(), AdamConfig::with_learning_rate(lr));
+        let alpha_opt = Adam::new(&[&log_alpha], AdamConfig::with_learning_rate(lr));
         Ok(Self {
             buffer: ReplayBuffer::new(config.buffer_capacity, obs_dim, act_dim),
             norm: RunningNorm::new(obs_dim, config.observation_clip),
@@ -383,10 +385,8 @@ impl Critics {
         let q2_target = Mlp::new(&sizes, rng, device)?;
         q1_target.copy_from(&q1)?;
         q2_target.copy_from(&q2)?;
-        let critic_opt = Adam::new(
-            q1.vars().into_iter().chain(q2.vars()).collect(),
-            config.learning_rate,
-        );
+        let vars: Vec<&Var> = q1.vars().into_iter().chain(q2.vars()).collect();
+        let critic_opt = Adam::new(&vars, AdamConfig::with_learning_rate(config.learning_rate));
         Ok(Self {
             q1,
             q2,
@@ -568,6 +568,6 @@ impl Sac {
 
     /// The critics' step size.
     pub fn critic_learning_rate(&self) -> f64 {
-        self.critic_opt.learning_rate
+        self.critic_opt.learning_rate()
     }
 }

@@ -4,9 +4,7 @@
 
 use std::collections::HashMap;
 
-use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, CustomOp2, DType, Device, Layout, Shape, Tensor, Var};
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 /// One dense layer as a single op: `y = act(x W[..in] + W[in])`, the bias being the last row of
@@ -62,13 +60,7 @@ fn product(
 }
 
 fn f32_data<'a>(storage: &'a CpuStorage, layout: &Layout) -> candle_core::Result<&'a [f32]> {
-    let CpuStorage::F32(data) = storage else {
-        return Err(candle_core::Error::Msg("dense layer: expected f32".into()));
-    };
-    let (start, end) = layout
-        .contiguous_offsets()
-        .ok_or_else(|| candle_core::Error::Msg("dense layer: expected contiguous inputs".into()))?;
-    Ok(&data[start..end])
+    auc_numerics::op::contiguous(storage, layout, "dense layer")
 }
 
 impl CustomOp2 for Dense {
@@ -209,10 +201,7 @@ impl Mlp {
         let mut layers = Vec::with_capacity(sizes.len().saturating_sub(1));
         for w in sizes.windows(2) {
             let (fan_in, fan_out) = (w[0], w[1]);
-            let bound = 1.0 / (fan_in as f32).sqrt();
-            let values: Vec<f32> = (0..(fan_in + 1) * fan_out)
-                .map(|_| rng.random_range(-bound..bound))
-                .collect();
+            let values = auc_numerics::init::linear(rng, fan_in, fan_out);
             layers.push(Var::from_tensor(&Tensor::from_vec(
                 values,
                 (fan_in + 1, fan_out),
@@ -381,131 +370,13 @@ impl Mlp {
     }
 }
 
-/// Adam over `f32` variables; moments kept on the host so a checkpoint can save them.
-#[derive(Debug)]
-pub struct Adam {
-    /// Step size.
-    pub learning_rate: f64,
-    vars: Vec<Var>,
-    m: Vec<Vec<f32>>,
-    v: Vec<Vec<f32>>,
-    steps: i32,
-}
-
-const BETA1: f32 = 0.9;
-const BETA2: f32 = 0.999;
-const EPS: f32 = 1e-8;
-
-impl Adam {
-    /// Adam over `vars` at zero moments.
-    pub fn new(vars: Vec<&Var>, learning_rate: f64) -> Self {
-        let m = vars.iter().map(|v| vec![0.0; v.elem_count()]).collect();
-        let v2 = vars.iter().map(|v| vec![0.0; v.elem_count()]).collect();
-        Self {
-            learning_rate,
-            vars: vars.into_iter().cloned().collect(),
-            m,
-            v: v2,
-            steps: 0,
-        }
-    }
-
-    /// One step on every variable with a gradient.
-    ///
-    /// # Errors
-    /// On tensor failures.
-    pub fn step(&mut self, grads: &GradStore) -> candle_core::Result<()> {
-        self.steps += 1;
-        let bias1 = 1.0 - BETA1.powi(self.steps);
-        let bias2 = 1.0 - BETA2.powi(self.steps);
-        let lr = self.learning_rate as f32;
-        for ((var, m), v) in self.vars.iter().zip(&mut self.m).zip(&mut self.v) {
-            let Some(g) = grads.get(var.as_tensor()) else {
-                continue;
-            };
-            let g: Vec<f32> = g.flatten_all()?.to_vec1()?;
-            let mut theta: Vec<f32> = var.as_tensor().flatten_all()?.to_vec1()?;
-            for (((theta, g), m), v) in theta.iter_mut().zip(&g).zip(m.iter_mut()).zip(v.iter_mut())
-            {
-                *m = BETA1 * *m + (1.0 - BETA1) * g;
-                *v = BETA2 * *v + (1.0 - BETA2) * g * g;
-                *theta -= lr * (*m / bias1) / ((*v / bias2).sqrt() + EPS);
-            }
-            var.set(&Tensor::from_vec(theta, var.shape(), var.device())?)?;
-        }
-        Ok(())
-    }
-
-    /// The state by name, for a checkpoint.
-    ///
-    /// # Errors
-    /// On tensor failures.
-    pub fn named(&self, prefix: &str) -> candle_core::Result<Vec<(String, Tensor)>> {
-        let device = Device::Cpu;
-        let mut out = vec![(
-            format!("{prefix}.steps"),
-            Tensor::new(&[self.steps as f32], &device)?,
-        )];
-        for (i, (m, v)) in self.m.iter().zip(&self.v).enumerate() {
-            out.push((
-                format!("{prefix}.{i}.m"),
-                Tensor::from_slice(m, m.len(), &device)?,
-            ));
-            out.push((
-                format!("{prefix}.{i}.v"),
-                Tensor::from_slice(v, v.len(), &device)?,
-            ));
-        }
-        Ok(out)
-    }
-
-    /// Loads state saved by [`Self::named`].
-    ///
-    /// # Errors
-    /// A missing tensor or one of the wrong size.
-    pub fn load(
-        &mut self,
-        prefix: &str,
-        tensors: &HashMap<String, Tensor>,
-    ) -> candle_core::Result<()> {
-        let get = |name: String| {
-            tensors
-                .get(&name)
-                .ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks {name}")))
-                .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
-        };
-        let steps = get(format!("{prefix}.steps"))?;
-        let [steps] = steps.as_slice() else {
-            return Err(candle_core::Error::Msg(format!(
-                "{prefix}.steps has {} entries, expected 1",
-                steps.len()
-            )));
-        };
-        if !(steps.is_finite() && *steps >= 0.0 && *steps <= i32::MAX as f32) {
-            return Err(candle_core::Error::Msg(format!(
-                "{prefix}.steps = {steps} is not a step count"
-            )));
-        }
-        self.steps = *steps as i32;
-        for i in 0..self.m.len() {
-            let m = get(format!("{prefix}.{i}.m"))?;
-            let v = get(format!("{prefix}.{i}.v"))?;
-            if m.len() != self.m[i].len() || v.len() != self.v[i].len() {
-                return Err(candle_core::Error::Msg(format!(
-                    "{prefix}.{i}: optimiser state of the wrong size"
-                )));
-            }
-            self.m[i] = m;
-            self.v[i] = v;
-        }
-        Ok(())
-    }
-}
+/// Adam in the networks' float.
+pub type Adam = auc_numerics::Adam<f32>;
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
+    use rand::{Rng, SeedableRng};
 
     fn loss(y: &Tensor) -> Tensor {
         let n = y.elem_count();

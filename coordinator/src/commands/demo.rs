@@ -6,7 +6,7 @@ use auc_sim::Env as _;
 use auc_sim::swarm::SwarmEnv;
 
 use crate::config::AucConfig;
-use crate::evaluation::fly;
+use auc_eval::swarm::fly;
 
 /// Runs the episode and prints its summary.
 ///

@@ -11,16 +11,14 @@ use std::process::{Child, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::Context as _;
-use auc_controller::node::ControllerNode;
+use anyhow::{Context as _, bail};
 use auc_ipc::link::{
     Cleanup, HELLO, Link, Outbox, REFERENCE, REQUEST, SIM_STATE, TALLY, Wakeup, ipc,
     remove_dead_nodes, remove_unused_run_leftovers,
 };
 use auc_ipc::message::{Hello, Role};
-use auc_ipc::node::{NodeError, PipelineNode, Progress, run_process};
-use auc_sim::node::SimNode;
-use auc_users::node::UserNode;
+use auc_ipc::node::{PipelineNode, run_process};
+use auc_ipc::ports::{RefusalFile, Refused, read_count};
 
 use crate::cli::{NodeArgs, RunArgs};
 use crate::config::AucConfig;
@@ -97,77 +95,13 @@ fn refusals_file(dir: &Path, role: NodeRole) -> PathBuf {
     dir.join("nodes").join(format!("{}.refused", role.name()))
 }
 
-/// A node whose refusal count is kept in a file as it changes, counted on from what a
-/// predecessor that died left there: a restart loses none of the run's refusals.
-struct Counting<'a, N> {
-    node: &'a mut N,
-    count: fn(&N) -> u64,
-    /// What the file said when this process started.
-    base: u64,
-    written: u64,
-    file: PathBuf,
-}
-
-impl<'a, N: PipelineNode> Counting<'a, N> {
-    fn new(node: &'a mut N, count: fn(&N) -> u64, file: PathBuf) -> anyhow::Result<Self> {
-        let base = match std::fs::read_to_string(&file) {
-            Ok(text) => text
-                .trim()
-                .parse()
-                .with_context(|| format!("{} holds no count", file.display()))?,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => 0,
-            Err(e) => {
-                return Err(anyhow::Error::new(e).context(format!("reading {}", file.display())));
-            }
-        };
-        if let Some(folder) = file.parent() {
-            std::fs::create_dir_all(folder)
-                .with_context(|| format!("creating {}", folder.display()))?;
-        }
-        Ok(Self {
-            node,
-            count,
-            base,
-            written: base,
-            file,
-        })
-    }
-
-    fn write(&mut self) -> Result<(), NodeError> {
-        let now = self.base + (self.count)(self.node);
-        if now != self.written || !self.file.exists() {
-            std::fs::write(&self.file, now.to_string()).map_err(|e| {
-                NodeError::new(
-                    self.node.name(),
-                    format!("writing {}: {e}", self.file.display()),
-                )
-            })?;
-            self.written = now;
-        }
-        Ok(())
-    }
-}
-
-impl<N: PipelineNode> PipelineNode for Counting<'_, N> {
-    fn name(&self) -> &str {
-        self.node.name()
-    }
-
-    fn step(&mut self) -> Result<Progress, NodeError> {
-        let progress = self.node.step()?;
-        self.write()?;
-        Ok(progress)
-    }
-}
-
 /// Runs `node`, greeted as `role`, until the run stops, its refusals counted in its file.
 fn run_counting<N: PipelineNode>(
     node: &mut N,
-    (role, count): (NodeRole, fn(&N) -> u64),
+    role: NodeRole,
     (wakeups, hello, out): (&[Wakeup<ipc::Service>], &Outbox<ipc::Service, Hello>, &Path),
 ) -> anyhow::Result<()> {
-    let mut counting = Counting::new(node, count, refusals_file(out, role))?;
-    counting.write()?;
+    let mut counting = RefusalFile::new(node, refusals_file(out, role))?;
     hello.send(Hello::new(role.role(), RUN_ID))?;
     run_process(&mut counting, wakeups, TICK)?;
     counting.write()?;
@@ -189,21 +123,13 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
                 .with_pace(args.pace)?
                 .with_journal(&nodes.join("sim.journal"))?;
             let wakeups = node.take_wakeups();
-            let count: fn(&SimNode<ipc::Service>) -> u64 = |n| {
-                let r = n.refusals();
-                r.control + r.command + r.out_of_step
-            };
-            run_counting(&mut node, (role, count), (&wakeups, &hello, &args.out))
+            run_counting(&mut node, role, (&wakeups, &hello, &args.out))
         }
         NodeRole::Controller => {
             let mut node = pipeline::controller_node(&setup, &link)?
                 .with_journal(&nodes.join("controller.journal"))?;
             let wakeups = node.take_wakeups();
-            run_counting(
-                &mut node,
-                (role, ControllerNode::refused),
-                (&wakeups, &hello, &args.out),
-            )
+            run_counting(&mut node, role, (&wakeups, &hello, &args.out))
         }
         NodeRole::Learner => {
             // Its tally is in its state file, written as it goes.
@@ -220,11 +146,7 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
                 &nodes.join("controller.journal"),
             )?;
             let wakeups = node.take_wakeups();
-            run_counting(
-                &mut node,
-                (role, UserNode::refused),
-                (&wakeups, &hello, &args.out),
-            )
+            run_counting(&mut node, role, (&wakeups, &hello, &args.out))
         }
     }
 }
@@ -539,26 +461,25 @@ fn finish(
     driver: &pipeline::EpisodeDriver<'_, ipc::Service>,
     dir: &Path,
 ) -> anyhow::Result<(pipeline::RunResults, serde_json::Value)> {
-    let count = |role: NodeRole| -> anyhow::Result<u64> {
+    let mut nodes = Refused::default();
+    for role in [NodeRole::Sim, NodeRole::Controller, NodeRole::User] {
         let file = refusals_file(dir, role);
-        if !file.exists() && role == NodeRole::User {
-            return Ok(0);
+        // Each node writes its file as it starts: only a run without a simulated user has none.
+        let count = read_count(&file).with_context(|| format!("reading {}", file.display()))?;
+        match count {
+            Some(count) => nodes.add(role.name(), count),
+            None if role == NodeRole::User => {}
+            None => bail!(
+                "reading {}: the {} node left no count",
+                file.display(),
+                role.name()
+            ),
         }
-        std::fs::read_to_string(&file)
-            .with_context(|| format!("reading {}", file.display()))?
-            .trim()
-            .parse()
-            .with_context(|| format!("{} holds no count", file.display()))
-    };
-    let nodes = pipeline::NodeRefusals {
-        simulator: count(NodeRole::Sim)?,
-        controller: count(NodeRole::Controller)?,
-        user: count(NodeRole::User)?,
-    };
+    }
     let state = auc_learner::node::read_state(&learner_state_file(dir))
         .map_err(|e| anyhow::anyhow!("the learner's tally: {e}"))?;
     let _ = std::fs::remove_dir_all(dir.join("nodes"));
-    let (results, reference) = driver.finish(&state.tally, nodes)?;
+    let (results, reference) = driver.finish(&state.tally, &nodes)?;
     driver.write_report(dir, &results)?;
     Ok((results, reference))
 }

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context as _, bail};
 use auc_ipc::link::{Link, local};
 use auc_ipc::node::{PipelineNode, run_round_robin};
+use auc_ipc::ports::Refused;
 use auc_sim::Domain;
 
 use crate::cli::RunArgs;
@@ -85,15 +86,9 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         nodes.push(user);
     }
     run_round_robin(&mut nodes)?;
-    let s = sim.refusals();
-    let (results, reference) = driver.finish(
-        learner.tally(),
-        pipeline::NodeRefusals {
-            simulator: s.control + s.command + s.out_of_step,
-            controller: controller.refused(),
-            user: user.as_ref().map_or(0, |u| u.refused()),
-        },
-    )?;
+    let refused = Refused::of(&nodes);
+    drop(nodes);
+    let (results, reference) = driver.finish(learner.tally(), &refused)?;
     driver.write_report(&dir, &results)?;
     drop(driver);
     pipeline::write_run(config, &dir, &results, &reference)?;

@@ -14,10 +14,10 @@ use auc_sim::swarm::SwarmEnv;
 use auc_sim::{Domain, Env as _};
 
 use crate::config::AucConfig;
-use crate::evaluation::{SafetyComparison, SwarmEpisode};
-use crate::plants::{DmcPlant, SafetyEnv};
 use auc_controller::safety::SafetyModel;
 use auc_domains::Physics;
+use auc_eval::plants::{DmcPlant, SafetyEnv};
+use auc_eval::swarm::{SafetyComparison, SwarmEpisode};
 
 use crate::policies::RunState;
 pub use crate::policies::load_policy;
@@ -404,7 +404,7 @@ fn eval_safety(
         load_policy(checkpoint, Domain::DRONE_SWARM)?,
         &config.swarm.layout,
     )?;
-    let comparison = crate::evaluation::compare(&mut task, &model, episodes)?;
+    let comparison = auc_eval::swarm::compare(&mut task, &model, episodes)?;
     let summary = |episodes: &[SwarmEpisode]| {
         let mut figures = serde_json::Map::new();
         for (key, _, read) in SAFETY_FIGURES {

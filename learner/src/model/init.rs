@@ -11,12 +11,12 @@ use super::{
     unit_time_gp_vars,
 };
 use crate::LearnerError;
-use crate::adam::{Adam, AdamConfig};
 use crate::data::{Dataset, PrincipalComponents, Standardizer};
 use crate::feedback::Sample;
 use crate::icm::{Icm, IcmConfig, IcmPart};
 use crate::space::PdpSpace;
 use crate::svgp::Svgp;
+use auc_numerics::{Adam, AdamConfig};
 
 impl Gplvm {
     /// Builds and initialises the model on `samples` (not yet trained: see [`Self::fit`]).
@@ -222,7 +222,7 @@ impl Gplvm {
                 learning_rate: config.learning_rate,
                 ..AdamConfig::default()
             },
-        )?;
+        );
         Ok(Self {
             config,
             space: space.clone(),

@@ -12,20 +12,23 @@
 //! in. Before any feedback the reference is every PDP at its default.
 
 use auc_ipc::link::{
-    ACK, CONTROL, FEEDBACK, Inbox, Link, LinkError, Outbox, REFERENCE, SIM_STATE, Service, TALLY,
-    Wakeup,
+    ACK, CONTROL, FEEDBACK, Inbox, Link, Outbox, REFERENCE, SIM_STATE, Service, TALLY, Wakeup,
 };
 use auc_ipc::message::{
     Ack, AckStatus, Control, Expect, Feedback, MAX_KNOTS, MAX_PDPS, Reference, RunDomain, Said,
     Sequences, SimState, Tally, between_knots, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
+use auc_ipc::ports::{Ports, Wakeups};
 
 use crate::SafetyTerm;
 use crate::feedback::{Direction, FeedbackItem, Origin, Preference};
 use crate::learner::Learner;
 use crate::limit::{LimitState, RateLimit};
 use crate::tally::FeedbackTally;
+
+/// The node's name in its errors and the run's counts.
+const NODE: &str = "learner";
 
 /// Turns an episode's `(time, observation)` states into the learner's safety term (the safety
 /// model's `p_safe` there); an error says why it cannot.
@@ -76,7 +79,7 @@ pub struct LearnerNode<S: Service> {
     acks: Outbox<S, Ack>,
     tallies: Outbox<S, Tally>,
     limit: RateLimit,
-    wakeups: Vec<Wakeup<S>>,
+    wakeups: Wakeups<S>,
     sequences: Sequences,
     /// The last reference published: knot times and means.
     published: Option<(Vec<f64>, Vec<Vec<f64>>)>,
@@ -103,10 +106,6 @@ impl<S: Service> std::fmt::Debug for LearnerNode<S> {
             .field("tally", &self.tally)
             .finish_non_exhaustive()
     }
-}
-
-fn link_error(e: LinkError) -> NodeError {
-    NodeError::new("learner", e)
 }
 
 impl<S: Service> LearnerNode<S> {
@@ -142,19 +141,16 @@ impl<S: Service> LearnerNode<S> {
         state_file: Option<std::path::PathBuf>,
         link: &Link<S>,
     ) -> Result<Self, NodeError> {
+        let mut ports = Ports::new(link, NODE);
         let mut node = Self {
-            feedback: link.inbox(&FEEDBACK).map_err(link_error)?,
-            states: link.inbox(&SIM_STATE).map_err(link_error)?,
-            control: link.inbox(&CONTROL).map_err(link_error)?,
-            references: link.outbox(&REFERENCE).map_err(link_error)?,
-            acks: link.outbox(&ACK).map_err(link_error)?,
-            tallies: link.outbox(&TALLY).map_err(link_error)?,
+            feedback: ports.inbox(&FEEDBACK)?,
+            states: ports.inbox(&SIM_STATE)?,
+            control: ports.inbox(&CONTROL)?,
+            references: ports.outbox(&REFERENCE)?,
+            acks: ports.outbox(&ACK)?,
+            tallies: ports.outbox(&TALLY)?,
             limit: RateLimit::new(learner.config().feedback_limit()),
-            wakeups: vec![
-                link.wakeup(&FEEDBACK).map_err(link_error)?,
-                link.wakeup(&SIM_STATE).map_err(link_error)?,
-                link.wakeup(&CONTROL).map_err(link_error)?,
-            ],
+            wakeups: ports.wakeups(),
             learner,
             run_id,
             domain,
@@ -183,7 +179,7 @@ impl<S: Service> LearnerNode<S> {
     /// Takes the topics' wake-ups out, for [`auc_ipc::node::run_process`] to sleep on while it
     /// steps the node.
     pub fn take_wakeups(&mut self) -> Vec<Wakeup<S>> {
-        std::mem::take(&mut self.wakeups)
+        self.wakeups.take()
     }
 
     /// What the node has taken in and refused over the run (a restart's predecessors
@@ -215,7 +211,7 @@ impl<S: Service> LearnerNode<S> {
         let prediction = self
             .learner
             .predict(&times)
-            .map_err(|e| NodeError::new("learner", format!("predicting the reference: {e}")))?;
+            .map_err(|e| NodeError::new(NODE, format!("predicting the reference: {e}")))?;
         let mut mean = [[0.0; MAX_PDPS]; MAX_KNOTS];
         let mut var = [[0.0; MAX_PDPS]; MAX_KNOTS];
         for (k, (m, v)) in prediction.mean.iter().zip(&prediction.var).enumerate() {
@@ -231,14 +227,16 @@ impl<S: Service> LearnerNode<S> {
             version: self.version,
             knot_len: times.len() as u32,
             pdp_len: self.domain.specs.len() as u32,
-            times: fill::<MAX_KNOTS>("times", &times).map_err(|e| NodeError::new("learner", e))?,
+            times: fill::<MAX_KNOTS>("times", &times).map_err(NodeError::of(NODE))?,
             mean,
             var,
         };
         reference
             .validate(&self.expect())
-            .map_err(|e| NodeError::new("learner", format!("its own reference: {e}")))?;
-        self.references.send(reference).map_err(link_error)?;
+            .map_err(|e| NodeError::new(NODE, format!("its own reference: {e}")))?;
+        self.references
+            .send(reference)
+            .map_err(NodeError::of(NODE))?;
         self.published = Some((
             times,
             prediction
@@ -263,7 +261,7 @@ impl<S: Service> LearnerNode<S> {
         if !path.exists() {
             return Ok(false);
         }
-        let state = read_state(path).map_err(|e| NodeError::new("learner", e))?;
+        let state = read_state(path).map_err(NodeError::of(NODE))?;
         self.version = state.version;
         self.published = state.published;
         self.ended = state.ended;
@@ -305,7 +303,7 @@ impl<S: Service> LearnerNode<S> {
             acks_sent: self.acks_sent,
         };
         let fail = |e: &dyn std::fmt::Display| {
-            NodeError::new("learner", format!("writing {}: {e}", path.display()))
+            NodeError::new(NODE, format!("writing {}: {e}", path.display()))
         };
         if let Some(folder) = path.parent() {
             std::fs::create_dir_all(folder).map_err(|e| fail(&e))?;
@@ -363,10 +361,10 @@ impl<S: Service> LearnerNode<S> {
             return Ok(());
         }
         let term = (safety.hook)(&safety.states)
-            .map_err(|e| NodeError::new("learner", format!("the safety term: {e}")))?;
+            .map_err(|e| NodeError::new(NODE, format!("the safety term: {e}")))?;
         self.learner
             .refresh_safety(term)
-            .map_err(|e| NodeError::new("learner", format!("the safety update: {e}")))
+            .map_err(|e| NodeError::new(NODE, format!("the safety update: {e}")))
     }
 
     /// The reference's value at time `t` of the episode: what a direction is taken relative
@@ -398,7 +396,7 @@ impl<S: Service> LearnerNode<S> {
                 + u64::from(status != AckStatus::Accepted || !self.interactive),
             serial: self.acks_sent + 1,
         };
-        self.acks.send(ack).map_err(link_error)?;
+        self.acks.send(ack).map_err(NodeError::of(NODE))?;
         self.acks_sent += 1;
         Ok(())
     }
@@ -417,7 +415,7 @@ impl<S: Service> LearnerNode<S> {
             episode,
             reserved: 0,
         };
-        self.tallies.send(tally).map_err(link_error)?;
+        self.tallies.send(tally).map_err(NodeError::of(NODE))?;
         self.told = Some((episode, accepted));
         Ok(())
     }
@@ -487,7 +485,7 @@ impl<S: Service> LearnerNode<S> {
             self.tally.refused.rate_limited += 1;
             return Ok(AckStatus::RateLimited);
         }
-        let said = feedback.said().map_err(|e| NodeError::new("learner", e))?;
+        let said = feedback.said().map_err(NodeError::of(NODE))?;
         let observed = said
             .into_iter()
             .map(|(i, what)| {
@@ -522,7 +520,7 @@ impl<S: Service> LearnerNode<S> {
                 self.tally.refused.unusable += 1;
                 Ok(AckStatus::Refused)
             }
-            Err(e) => Err(NodeError::new("learner", e)),
+            Err(e) => Err(NodeError::new(NODE, e)),
         }
     }
 }
@@ -539,7 +537,12 @@ pub fn read_state(path: &std::path::Path) -> Result<NodeState, String> {
 
 impl<S: Service> PipelineNode for LearnerNode<S> {
     fn name(&self) -> &str {
-        "learner"
+        NODE
+    }
+
+    fn refused(&self) -> u64 {
+        let r = &self.tally.refused;
+        r.malformed + r.unusable + r.rate_limited + self.tally.refused_states
     }
 
     fn step(&mut self) -> Result<Progress, NodeError> {
@@ -549,17 +552,17 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
         // A stop is looked for before each item, so a queue of them does not hold it up.
         loop {
             let (controlled, stop) =
-                stop_requested(&self.control, self.run_id).map_err(link_error)?;
+                stop_requested(&self.control, self.run_id).map_err(NodeError::of(NODE))?;
             if stop {
                 self.persist()?;
                 return Ok(Progress::Finished);
             }
             worked |= controlled;
-            while let Some(state) = self.states.receive().map_err(link_error)? {
+            while let Some(state) = self.states.receive().map_err(NodeError::of(NODE))? {
                 worked = true;
                 self.watch(&state)?;
             }
-            let Some(feedback) = self.feedback.receive().map_err(link_error)? else {
+            let Some(feedback) = self.feedback.receive().map_err(NodeError::of(NODE))? else {
                 break;
             };
             worked = true;
@@ -573,213 +576,13 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
             Ok(Progress::Worked)
         } else {
             // Idle: let subscribers that joined late have the latest reference.
-            self.references.update_connections().map_err(link_error)?;
+            self.references
+                .update_connections()
+                .map_err(NodeError::of(NODE))?;
             Ok(Progress::Waiting)
         }
     }
 }
 
 #[cfg(test)]
-mod tests {
-    #![allow(clippy::unwrap_used)]
-
-    use auc_ipc::PdpSpec;
-    use auc_ipc::link::{ACK, FEEDBACK, SIM_STATE, TALLY, local};
-
-    use super::*;
-    use crate::{GplvmConfig, PdpSpace};
-
-    const RUN: u64 = 1;
-
-    fn domain() -> RunDomain {
-        RunDomain {
-            specs: vec![
-                PdpSpec::bounded("a", (0.0, 1.0), 0.5, "m"),
-                PdpSpec::bounded("b", (0.0, 2.0), 1.0, "m"),
-            ],
-            observation_dim: 2,
-            action_dim: 2,
-            duration: 10.0,
-        }
-    }
-
-    /// A learner that fits in moments.
-    fn learner(log: &std::path::Path) -> Learner {
-        let config = GplvmConfig {
-            latent_dims: 1,
-            initial_iterations: 30,
-            update_iterations: 5,
-            restarts: Vec::new(),
-            ..GplvmConfig::default()
-        };
-        let space = PdpSpace {
-            axes: domain().specs,
-            episode_duration: domain().duration,
-        };
-        Learner::open(log, space, config).unwrap()
-    }
-
-    struct Fixture {
-        dir: std::path::PathBuf,
-        link: Link<local::Service>,
-    }
-
-    impl Fixture {
-        fn new(name: &str) -> Self {
-            let dir = std::env::temp_dir()
-                .join(format!("auc-learner-node-{name}-{}", std::process::id()));
-            let _ = std::fs::remove_dir_all(&dir);
-            std::fs::create_dir_all(&dir).unwrap();
-            let link = Link::<local::Service>::join(&format!("node-{name}"), "test").unwrap();
-            Self { dir, link }
-        }
-
-        fn state(&self) -> std::path::PathBuf {
-            self.dir.join("learner.state.json")
-        }
-
-        fn node(&self) -> LearnerNode<local::Service> {
-            LearnerNode::resumable(
-                learner(&self.dir.join("feedback.jsonl")),
-                RUN,
-                domain(),
-                (5, false),
-                Some(self.state()),
-                &self.link,
-            )
-            .unwrap()
-        }
-    }
-
-    impl Drop for Fixture {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.dir);
-        }
-    }
-
-    fn item(sequence: u64, time: f64) -> Feedback {
-        Feedback::new(RUN, (9, sequence), (0, time), &[(0, Said::Increase)]).unwrap()
-    }
-
-    #[test]
-    fn a_node_that_died_between_logging_an_item_and_its_state_takes_nothing_twice() {
-        let f = Fixture::new("died");
-        let feedback = f.link.outbox(&FEEDBACK).unwrap();
-        let acks = f.link.inbox(&ACK).unwrap();
-        let mut first = f.node();
-        // A state file from the start: a process that dies before its first message has one.
-        assert!(f.state().exists());
-        feedback.send(item(0, 1.0)).unwrap();
-        first.step().unwrap();
-        let before = std::fs::read(f.state()).unwrap();
-        feedback.send(item(1, 2.0)).unwrap();
-        first.step().unwrap();
-        let tally = first.tally().clone();
-        assert_eq!(tally.accepted_in(0), 2);
-        // Its process dies after the log append, before the state file is written.
-        drop(first);
-        std::fs::write(f.state(), before).unwrap();
-        let mut restarted = f.node();
-        assert_eq!(restarted.tally(), &tally, "counted from the log");
-        // The sender repeats what it had no answer to; an item 0.1 s after the logged one is
-        // over the rate limit (one per 0.25 s), as it was for the node that died.
-        feedback.send(item(1, 2.0)).unwrap();
-        feedback.send(item(2, 2.1)).unwrap();
-        restarted.step().unwrap();
-        let statuses: Vec<_> = std::iter::from_fn(|| acks.receive().unwrap())
-            .map(|a| (a.sequence, a.status().unwrap()))
-            .collect();
-        assert_eq!(
-            &statuses[statuses.len() - 2..],
-            [(1, AckStatus::Duplicate), (2, AckStatus::RateLimited)]
-        );
-        assert_eq!(restarted.learner().log().records().len(), 2);
-        assert_eq!(restarted.tally().accepted_in(0), 2);
-        assert_eq!(restarted.tally().duplicates, 1);
-        assert_eq!(restarted.tally().refused.rate_limited, 1);
-    }
-
-    #[test]
-    fn a_restarted_node_takes_a_sources_messages_in_the_order_they_were_sent() {
-        let f = Fixture::new("order");
-        let feedback = f.link.outbox(&FEEDBACK).unwrap();
-        let acks = f.link.inbox(&ACK).unwrap();
-        let mut first = f.node();
-        feedback.send(item(0, 1.0)).unwrap();
-        first.step().unwrap();
-        drop(first);
-        // Item 1 was lost with the node that died; the sender's next, item 2, reaches the new
-        // node before the sender has heard it greet and sends item 1 again (then 2).
-        let mut restarted = f.node();
-        feedback.send(item(2, 3.0)).unwrap();
-        restarted.step().unwrap();
-        assert!(
-            std::iter::from_fn(|| acks.receive().unwrap()).all(|a| a.sequence == 0),
-            "item 2 is left unanswered"
-        );
-        feedback.send(item(1, 2.0)).unwrap();
-        feedback.send(item(2, 3.0)).unwrap();
-        restarted.step().unwrap();
-        let logged: Vec<u64> = restarted
-            .learner()
-            .log()
-            .records()
-            .iter()
-            .map(|r| r.from.unwrap().sequence)
-            .collect();
-        assert_eq!(logged, [0, 1, 2]);
-        assert_eq!(restarted.tally().held_back, 1);
-        assert_eq!(restarted.tally().duplicates, 0);
-        // In order again, a gap is taken as lost messages are (accepted, counted in sequence).
-        feedback.send(item(9, 8.0)).unwrap();
-        restarted.step().unwrap();
-        assert_eq!(restarted.learner().log().records().len(), 4);
-    }
-
-    #[test]
-    fn an_episode_is_tallied_once_its_last_state_and_its_feedback_are_in() {
-        let f = Fixture::new("tally");
-        let feedback = f.link.outbox(&FEEDBACK).unwrap();
-        let states = f.link.outbox(&SIM_STATE).unwrap();
-        let tallies = f.link.inbox(&TALLY).unwrap();
-        let mut node = f.node();
-        let state = |step: u32, done: bool| {
-            let mut s = SimState::new(
-                RUN,
-                (0, step, f64::from(step)),
-                &[0.0, 0.0],
-                (&[0.5, 1.0], &[0.5, 1.0]),
-            )
-            .unwrap();
-            s.done = u32::from(done);
-            s
-        };
-        states.send(state(1, false)).unwrap();
-        feedback.send(item(0, 1.0)).unwrap();
-        node.step().unwrap();
-        assert!(
-            tallies.receive().unwrap().is_none(),
-            "the episode has not ended"
-        );
-        // The last state, and an item that arrived with it (a bad one too): one tally, after
-        // both.
-        states.send(state(2, true)).unwrap();
-        feedback.send(item(1, 2.0)).unwrap();
-        let mut bad = item(2, 3.0);
-        bad.time = f64::NAN;
-        feedback.send(bad).unwrap();
-        node.step().unwrap();
-        let t = tallies.receive().unwrap().unwrap();
-        assert_eq!((t.episode, t.accepted, t.items), (0, 2, 2));
-        assert!(tallies.receive().unwrap().is_none());
-        // A late item about the episode: told again.
-        feedback.send(item(3, 5.0)).unwrap();
-        node.step().unwrap();
-        assert_eq!(tallies.receive().unwrap().unwrap().accepted, 3);
-        node.step().unwrap();
-        assert!(tallies.receive().unwrap().is_none(), "nothing new to tell");
-        assert_eq!(node.tally().refused.malformed, 1);
-        // What it says is what its state file says.
-        assert_eq!(&read_state(&f.state()).unwrap().tally, node.tally());
-    }
-}
+mod tests;
