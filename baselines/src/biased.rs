@@ -9,6 +9,7 @@
 
 use auc_controller::ControllerError;
 use auc_controller::sac::{ControlEnv, EnvStep};
+use auc_ipc::setting;
 use auc_users::TargetTrajectory;
 
 use crate::pbrl::PreferenceEnv;
@@ -68,28 +69,28 @@ impl<P: JudgedPlant> UserBiased<P> {
     /// `plant` judged against `target`, whose PDPs span `spans`.
     ///
     /// # Errors
-    /// [`ControllerError::Config`] for spans that are not one finite positive value per PDP of
-    /// the target, or times that are not finite and positive.
+    /// [`ControllerError::Mismatch`] for spans that are not one per PDP of the target,
+    /// [`ControllerError::Setting`] for a span or a time that is not finite and positive (the
+    /// settling time: not negative).
     pub fn new(
         plant: P,
         target: TargetTrajectory,
         spans: Vec<f64>,
         time: EpisodeTime,
     ) -> Result<Self, ControllerError> {
-        if spans.len() != target.specs().len() || !spans.iter().all(|s| s.is_finite() && *s > 0.0) {
-            return Err(ControllerError::Config(format!(
-                "{} PDP ranges {spans:?} for a target of {} PDPs",
-                spans.len(),
-                target.specs().len()
-            )));
+        if spans.len() != target.specs().len() {
+            return Err(ControllerError::Mismatch {
+                what: "PDP ranges for the target's PDPs",
+                expected: target.specs().len(),
+                got: spans.len(),
+            });
         }
-        let finite = time.duration.is_finite() && time.settle.is_finite();
-        if !(finite && time.dt > 0.0 && time.duration > 0.0 && time.settle >= 0.0) {
-            return Err(ControllerError::Config(format!(
-                "episode times {time:?}: the step and the duration must be positive, the \
-                 settling time at least 0"
-            )));
+        for (i, &span) in spans.iter().enumerate() {
+            setting::positive(&format!("span[{i}]"), span)?;
         }
+        setting::positive("dt", time.dt)?;
+        setting::positive("duration", time.duration)?;
+        setting::non_negative("settle", time.settle)?;
         Ok(Self {
             plant,
             target,

@@ -71,27 +71,30 @@ impl CommandProfile {
     /// Checks the profile: at least one piece, finite values, ascending starts from 0.
     ///
     /// # Errors
-    /// [`ControllerError::Config`] naming the problem.
+    /// [`ControllerError::Trajectory`] naming the rule broken, [`ControllerError::Setting`] for a
+    /// first piece that does not start at 0.
     pub fn validate(&self) -> Result<(), ControllerError> {
         if self.0.is_empty() {
-            return Err(ControllerError::Config(
-                "a command profile needs at least one piece".into(),
+            return Err(ControllerError::Trajectory(
+                "a command profile needs at least one piece",
             ));
         }
         if self.0.iter().any(|(t, v)| !t.is_finite() || !v.is_finite()) {
-            return Err(ControllerError::Config(
-                "command profile entries must be finite".into(),
+            return Err(ControllerError::Trajectory(
+                "command profile entries must be finite",
             ));
         }
         if self.0[0].0 != 0.0 {
-            return Err(ControllerError::Config(format!(
-                "a command profile starts at t = 0, this one at t = {}",
-                self.0[0].0
-            )));
+            return Err(auc_ipc::SettingError::new(
+                "command profile start",
+                self.0[0].0,
+                "a command profile starts at t = 0",
+            )
+            .into());
         }
         if self.0.windows(2).any(|w| w[1].0 <= w[0].0) {
-            return Err(ControllerError::Config(
-                "command profile start times must increase".into(),
+            return Err(ControllerError::Trajectory(
+                "command profile start times must increase",
             ));
         }
         Ok(())

@@ -248,7 +248,7 @@ impl Mrac {
     ///
     /// # Errors
     /// [`ControllerError::Shape`] for a reference of the wrong length,
-    /// [`ControllerError::Config`] for non-finite entries or a step that is not positive,
+    /// [`ControllerError::NotFinite`] for non-finite entries, [`ControllerError::Setting`] for a step that is not positive,
     /// [`ControllerError::Diverged`] when the state leaves the finite numbers (nothing is
     /// changed then).
     pub fn step(&mut self, r: &DVector<f64>, dt: f64) -> Result<(), ControllerError> {
@@ -369,7 +369,7 @@ pub struct ScalarTrace {
 /// Simulates a single-input single-output loop from rest until `t_end`, recording every step.
 ///
 /// # Errors
-/// [`ControllerError::Shape`] for a loop that is not scalar; [`ControllerError::Config`] for a
+/// [`ControllerError::Shape`] for a loop that is not scalar; [`ControllerError::Setting`] for a
 /// non-positive `dt` or `t_end`.
 pub fn simulate_scalar(
     mrac: &mut Mrac,
@@ -382,11 +382,8 @@ pub fn simulate_scalar(
             "a scalar trace needs a scalar loop".into(),
         ));
     }
-    if !(dt > 0.0 && dt.is_finite() && t_end > 0.0 && t_end.is_finite()) {
-        return Err(ControllerError::Config(format!(
-            "dt = {dt} and t_end = {t_end} must be positive"
-        )));
-    }
+    auc_ipc::setting::positive("dt", dt)?;
+    auc_ipc::setting::positive("t_end", t_end)?;
     let steps = (t_end / dt).round() as usize;
     let mut trace = ScalarTrace {
         t: Vec::new(),
@@ -463,7 +460,7 @@ impl AdaptiveController {
     ///
     /// # Errors
     /// [`ControllerError::Shape`] for a measurement or reference of the wrong length,
-    /// [`ControllerError::Config`] for non-finite entries or an interval that is not positive,
+    /// [`ControllerError::NotFinite`] for non-finite entries, [`ControllerError::Setting`] for an interval that is not positive,
     /// [`ControllerError::Diverged`] when the gains leave the finite numbers (nothing is changed
     /// then).
     pub fn update(
@@ -507,7 +504,7 @@ impl AdaptiveController {
 }
 
 /// `v` has `len` entries, all finite.
-fn check_input(what: &str, v: &DVector<f64>, len: usize) -> Result<(), ControllerError> {
+fn check_input(what: &'static str, v: &DVector<f64>, len: usize) -> Result<(), ControllerError> {
     if v.len() != len {
         return Err(ControllerError::Shape(format!(
             "{what} has {} entries, expected {len}",
@@ -515,21 +512,16 @@ fn check_input(what: &str, v: &DVector<f64>, len: usize) -> Result<(), Controlle
         )));
     }
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-        return Err(ControllerError::Config(format!(
-            "{what}[{i}] = {} is not finite",
-            v[i]
-        )));
+        return Err(ControllerError::NotFinite {
+            what,
+            index: i,
+            value: v[i],
+        });
     }
     Ok(())
 }
 
 /// A time step that is positive and finite.
 fn check_interval(dt: f64) -> Result<(), ControllerError> {
-    if dt.is_finite() && dt > 0.0 {
-        Ok(())
-    } else {
-        Err(ControllerError::Config(format!(
-            "the time step dt = {dt} must be a positive finite number"
-        )))
-    }
+    Ok(auc_ipc::setting::positive("dt", dt)?)
 }

@@ -24,8 +24,8 @@ pub struct ReferenceSegment {
 /// segment's start. Each segment holds the trajectory's mean over it.
 ///
 /// # Errors
-/// [`ControllerError::Config`] for an empty or unsorted trajectory, rows of different widths,
-/// or a non-positive `min_duration`.
+/// [`ControllerError::Trajectory`] for an empty or unsorted trajectory or rows of different
+/// widths, [`ControllerError::Setting`] for a non-positive `min_duration`.
 pub fn piecewise_constant(
     times: &[f64],
     values: &[Vec<f64>],
@@ -33,24 +33,24 @@ pub fn piecewise_constant(
     tolerance: f64,
 ) -> Result<Vec<ReferenceSegment>, ControllerError> {
     if times.is_empty() || times.len() != values.len() {
-        return Err(ControllerError::Config(
-            "the trajectory needs as many rows as times, at least one".into(),
+        return Err(ControllerError::Trajectory(
+            "the trajectory needs as many rows as times, at least one",
         ));
     }
     if times.windows(2).any(|w| w[1] <= w[0]) {
-        return Err(ControllerError::Config(
-            "trajectory times must increase".into(),
+        return Err(ControllerError::Trajectory(
+            "trajectory times must increase",
         ));
     }
     if min_duration.is_nan() || min_duration <= 0.0 {
-        return Err(ControllerError::Config(format!(
-            "min_duration must be positive, got {min_duration}"
-        )));
+        return Err(
+            auc_ipc::SettingError::new("min_duration", min_duration, "must be positive").into(),
+        );
     }
     let width = values[0].len();
     if values.iter().any(|v| v.len() != width) {
-        return Err(ControllerError::Config(
-            "trajectory rows differ in width".into(),
+        return Err(ControllerError::Trajectory(
+            "trajectory rows differ in width",
         ));
     }
     let mut cuts = vec![0usize];

@@ -166,25 +166,19 @@ impl SwarmMrac {
     /// The loops for the swarm's PDPs `specs`.
     ///
     /// # Errors
-    /// [`ControllerError::Config`] for specs that are not the swarm's four, or settings that are
-    /// not positive and finite.
+    /// [`ControllerError::Mismatch`] for specs that are not the swarm's four,
+    /// [`ControllerError::Setting`] for settings that are not positive and finite.
     pub fn new(specs: Vec<PdpSpec>, settings: SwarmMracSettings) -> Result<Self, ControllerError> {
         if specs.len() != swarm::COUNT {
-            return Err(ControllerError::Config(format!(
-                "the swarm's MRAC needs its {} PDPs, got {}",
-                swarm::COUNT,
-                specs.len()
-            )));
+            return Err(ControllerError::Mismatch {
+                what: "the swarm's PDPs for its MRAC",
+                expected: swarm::COUNT,
+                got: specs.len(),
+            });
         }
-        let positive = [settings.gamma, settings.dt];
-        let usable = positive.iter().all(|v| v.is_finite() && *v > 0.0)
-            && settings.engage_margin.is_finite()
-            && settings.engage_margin >= 0.0;
-        if !usable {
-            return Err(ControllerError::Config(
-                "the swarm's MRAC needs a positive γ and interval and a margin ≥ 0".into(),
-            ));
-        }
+        setting::positive("gamma", settings.gamma)?;
+        setting::positive("dt", settings.dt)?;
+        setting::non_negative("engage_margin", settings.engage_margin)?;
         Ok(Self {
             specs,
             loops: std::array::from_fn(|_| ScalarLoop::new(settings.gamma)),
@@ -303,41 +297,34 @@ impl VelocityMrac {
     /// `[-1, 1]` mapped onto `action_bounds`).
     ///
     /// # Errors
-    /// [`ControllerError::Config`] for a policy whose action width is not the plant's, or
-    /// settings that are not positive and finite.
+    /// [`ControllerError::Mismatch`] for a policy whose action width is not the plant's,
+    /// [`ControllerError::Setting`] for settings that are not positive and finite.
     pub fn new(
         policy: Policy,
         action_bounds: Vec<(f64, f64)>,
         settings: VelocitySettings,
     ) -> Result<Self, ControllerError> {
         if policy.dims().1 != action_bounds.len() {
-            return Err(ControllerError::Config(format!(
-                "the behaviour policy acts on {} actuators, the plant has {}",
-                policy.dims().1,
-                action_bounds.len()
-            )));
+            return Err(ControllerError::Mismatch {
+                what: "the plant's actuators the behaviour policy acts on",
+                expected: action_bounds.len(),
+                got: policy.dims().1,
+            });
         }
         let (low, high) = settings.command_range;
-        let usable = [
-            settings.rate,
-            settings.gamma,
-            settings.dt,
-            settings.authority,
-        ]
-        .iter()
-        .all(|v| v.is_finite() && *v > 0.0)
-            && settings.filter.is_finite()
-            && settings.filter >= 0.0
-            && settings.settle.is_finite()
-            && settings.settle >= 0.0
-            && low.is_finite()
-            && high.is_finite()
-            && low < high;
-        if !usable {
-            return Err(ControllerError::Config(
-                "the velocity loop needs a positive rate, γ and interval and a command range"
-                    .into(),
-            ));
+        setting::positive("rate", settings.rate)?;
+        setting::positive("gamma", settings.gamma)?;
+        setting::positive("dt", settings.dt)?;
+        setting::positive("authority", settings.authority)?;
+        setting::non_negative("filter", settings.filter)?;
+        setting::non_negative("settle", settings.settle)?;
+        if !(low.is_finite() && high.is_finite() && low < high) {
+            return Err(SettingError::new(
+                "command_range",
+                format!("[{low}, {high}]"),
+                "must be a finite range, low < high",
+            )
+            .into());
         }
         Ok(Self {
             policy,

@@ -108,12 +108,6 @@ pub fn learner(
     dir: Option<&Path>,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
-    use auc_learner::icm::{Icm, IcmConfig};
-    use auc_learner::independent::IndependentGps;
-    use auc_learner::synthetic::{DURATION, Synthetic, space, truth};
-    use auc_learner::{Ensemble, Prediction};
-    use std::time::Instant;
-
     anyhow::ensure!(
         !sizes.is_empty() && sizes.iter().all(|&n| n >= 10),
         "--samples must list sizes of at least 10"
@@ -126,7 +120,7 @@ pub fn learner(
     );
     anyhow::ensure!(seeds.iter().all(|&s| s >= 1), "--seeds must be at least 1");
     anyhow::ensure!(iterations >= 1, "--iterations must be at least 1");
-    let space = space();
+    let space = auc_learner::synthetic::space();
     // Synthetic samples are independent observations, not one user's successive words: none
     // supersedes another.
     let base = GplvmConfig {
@@ -142,7 +136,6 @@ pub fn learner(
         },
         base.icm_started(),
     ];
-    let grid = auc_learner::synthetic::grid();
     if let Some(dir) = dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -172,111 +165,25 @@ pub fn learner(
                 ..MethodFigures::default()
             })
             .collect();
-        let mut ms_per_iteration = [0.0; GPLVMS];
-        let mut update_ms = [0.0; GPLVMS];
-        let mut members = [0.0; GPLVMS];
+        let mut timing = GplvmTiming::default();
         let share = 1.0 / seeds as f64;
         for seed in first_seed..first_seed + seeds {
-            let data = Synthetic::generate(seed, n);
-            let times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
-            let record = |figures: &mut MethodFigures,
-                          at_samples: &Prediction,
-                          on_grid: &Prediction,
-                          ms: f64| {
-                figures
-                    .trajectory_rmse
-                    .push(Synthetic::trajectory_rmse(&grid, &on_grid.mean));
-                figures.hidden_rmse.push(data.hidden_rmse(&at_samples.mean));
-                for (c, v) in figures
-                    .trajectory_coverage
-                    .iter_mut()
-                    .zip(Synthetic::trajectory_coverage(&grid, on_grid))
-                {
-                    *c += share * v;
-                }
-                figures.hidden_coverage += share * data.hidden_coverage(at_samples);
-                figures.fit_ms += share * ms;
-            };
-            for (k, settings) in configs.iter().enumerate() {
-                let settings = GplvmConfig {
-                    seed,
-                    ..settings.clone()
-                };
-                let started = Instant::now();
-                let model = Ensemble::fit_new(&space, &data.samples, &settings, None)?;
-                let ms = started.elapsed().as_secs_f64() * 1e3;
-                record(
-                    &mut methods[k],
-                    &model.predict(&times)?,
-                    &model.predict(&grid)?,
-                    ms,
-                );
-                members[k] += share * model.members().len() as f64;
-                if seed == first_seed {
-                    (update_ms[k], ms_per_iteration[k]) =
-                        new_item_ms(&space, &data.samples, &model)?;
-                }
-            }
-            let started = Instant::now();
-            let icm = Icm::fit(&space, &data.samples, &IcmConfig::default())?;
-            let ms = started.elapsed().as_secs_f64() * 1e3;
-            record(
-                &mut methods[ICM_ROW],
-                &icm.predict(&times)?,
-                &icm.predict(&grid)?,
-                ms,
-            );
-            // GPyTorch's model in `scripts/bench_gplvm.py`: one noise variance for every PDP.
-            let started = Instant::now();
-            let icm = Icm::fit(
-                &space,
-                &data.samples,
-                &IcmConfig {
-                    noise_per_pdp: false,
-                    ..IcmConfig::default()
-                },
+            let first = seed == first_seed;
+            bench_seed(
+                (seed, n, share, first),
+                &configs,
+                &mut methods,
+                &mut timing,
+                dir,
             )?;
-            let ms = started.elapsed().as_secs_f64() * 1e3;
-            record(
-                &mut methods[ICM_ROW + 1],
-                &icm.predict(&times)?,
-                &icm.predict(&grid)?,
-                ms,
-            );
-            let started = Instant::now();
-            let independent = IndependentGps::fit(&space, &data.samples, 300)?;
-            let ms = started.elapsed().as_secs_f64() * 1e3;
-            record(
-                &mut methods[ICM_ROW + 2],
-                &independent.predict(&times)?,
-                &independent.predict(&grid)?,
-                ms,
-            );
-            if let Some(dir) = dir {
-                let truth_samples: Vec<[f64; 4]> = times.iter().map(|&t| truth(t)).collect();
-                let truth_grid: Vec<[f64; 4]> = grid.iter().map(|&t| truth(t)).collect();
-                let payload = serde_json::json!({
-                    "samples_count": n,
-                    "seed": seed,
-                    "duration": DURATION,
-                    "samples": data.samples,
-                    "hidden": data.hidden,
-                    "truth_samples": truth_samples,
-                    "grid": grid,
-                    "truth_grid": truth_grid,
-                });
-                let path = dir.join(format!("data-{n}-{seed}.json"));
-                std::fs::write(&path, payload.to_string())
-                    .with_context(|| format!("writing {}", path.display()))?;
-            }
         }
         let row = LearnerRow {
             samples: n,
             seeds: (first_seed..first_seed + seeds).collect(),
             methods,
-            ms_per_iteration,
-            update_ms,
-            members,
+            ms_per_iteration: timing.ms_per_iteration,
+            update_ms: timing.update_ms,
+            members: timing.members,
         };
         write_learner_row(&row, out)?;
         rows.push(row);
@@ -307,6 +214,126 @@ pub fn learner(
             serde_json::to_string_pretty(&result)?,
         )
         .context("writing results.json")?;
+    }
+    Ok(())
+}
+
+/// Per GPLVM (as configured, flipped, started from ICM): starts kept, mean over seeds; and, on
+/// the first seed, the time per SVI iteration and from a new item to the prediction (ms).
+#[derive(Debug, Default)]
+struct GplvmTiming {
+    members: [f64; GPLVMS],
+    ms_per_iteration: [f64; GPLVMS],
+    update_ms: [f64; GPLVMS],
+}
+
+/// One seed of one `N`: every method fitted to the same synthetic feedback, its figures
+/// recorded (each weighted `share`, one over the seeds), the data written to `dir` where given;
+/// the GPLVMs' new-item times on the `first` seed.
+fn bench_seed(
+    (seed, n, share, first): (u64, usize, f64, bool),
+    configs: &[GplvmConfig; GPLVMS],
+    methods: &mut [MethodFigures],
+    timing: &mut GplvmTiming,
+    dir: Option<&Path>,
+) -> anyhow::Result<()> {
+    use auc_learner::icm::{Icm, IcmConfig};
+    use auc_learner::independent::IndependentGps;
+    use auc_learner::synthetic::{DURATION, Synthetic, space, truth};
+    use auc_learner::{Ensemble, Prediction};
+    use std::time::Instant;
+
+    let space = space();
+    let grid = auc_learner::synthetic::grid();
+    let data = Synthetic::generate(seed, n);
+    let times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
+    let record =
+        |figures: &mut MethodFigures, at_samples: &Prediction, on_grid: &Prediction, ms: f64| {
+            figures
+                .trajectory_rmse
+                .push(Synthetic::trajectory_rmse(&grid, &on_grid.mean));
+            figures.hidden_rmse.push(data.hidden_rmse(&at_samples.mean));
+            for (c, v) in figures
+                .trajectory_coverage
+                .iter_mut()
+                .zip(Synthetic::trajectory_coverage(&grid, on_grid))
+            {
+                *c += share * v;
+            }
+            figures.hidden_coverage += share * data.hidden_coverage(at_samples);
+            figures.fit_ms += share * ms;
+        };
+    for (k, settings) in configs.iter().enumerate() {
+        let settings = GplvmConfig {
+            seed,
+            ..settings.clone()
+        };
+        let started = Instant::now();
+        let model = Ensemble::fit_new(&space, &data.samples, &settings, None)?;
+        let ms = started.elapsed().as_secs_f64() * 1e3;
+        record(
+            &mut methods[k],
+            &model.predict(&times)?,
+            &model.predict(&grid)?,
+            ms,
+        );
+        timing.members[k] += share * model.members().len() as f64;
+        if first {
+            (timing.update_ms[k], timing.ms_per_iteration[k]) =
+                new_item_ms(&space, &data.samples, &model)?;
+        }
+    }
+    let started = Instant::now();
+    let icm = Icm::fit(&space, &data.samples, &IcmConfig::default())?;
+    let ms = started.elapsed().as_secs_f64() * 1e3;
+    record(
+        &mut methods[ICM_ROW],
+        &icm.predict(&times)?,
+        &icm.predict(&grid)?,
+        ms,
+    );
+    // GPyTorch's model in `scripts/bench_gplvm.py`: one noise variance for every PDP.
+    let started = Instant::now();
+    let icm = Icm::fit(
+        &space,
+        &data.samples,
+        &IcmConfig {
+            noise_per_pdp: false,
+            ..IcmConfig::default()
+        },
+    )?;
+    let ms = started.elapsed().as_secs_f64() * 1e3;
+    record(
+        &mut methods[ICM_ROW + 1],
+        &icm.predict(&times)?,
+        &icm.predict(&grid)?,
+        ms,
+    );
+    let started = Instant::now();
+    let independent = IndependentGps::fit(&space, &data.samples, 300)?;
+    let ms = started.elapsed().as_secs_f64() * 1e3;
+    record(
+        &mut methods[ICM_ROW + 2],
+        &independent.predict(&times)?,
+        &independent.predict(&grid)?,
+        ms,
+    );
+    if let Some(dir) = dir {
+        let truth_samples: Vec<[f64; 4]> = times.iter().map(|&t| truth(t)).collect();
+        let truth_grid: Vec<[f64; 4]> = grid.iter().map(|&t| truth(t)).collect();
+        let payload = serde_json::json!({
+            "samples_count": n,
+            "seed": seed,
+            "duration": DURATION,
+            "samples": data.samples,
+            "hidden": data.hidden,
+            "truth_samples": truth_samples,
+            "grid": grid,
+            "truth_grid": truth_grid,
+        });
+        let path = dir.join(format!("data-{n}-{seed}.json"));
+        std::fs::write(&path, payload.to_string())
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }

@@ -9,8 +9,9 @@ use auc_sim::dmc::DmcEnv;
 use auc_sim::swarm::SwarmEnv;
 use auc_sim::{Env, Step};
 
-fn sim_error(e: auc_sim::SimError) -> ControllerError {
-    ControllerError::Config(format!("simulator: {e}"))
+/// The simulator's failure as the controller's plant reports it.
+pub fn sim_error(e: auc_sim::SimError) -> ControllerError {
+    ControllerError::external("simulator", e)
 }
 
 /// A DeepMind Control task as a velocity plant.

@@ -99,6 +99,41 @@ pub struct Icm {
     log_marginal_likelihood: f64,
 }
 
+/// The observed entries of `data`, sample by sample and PDP by PDP: their times, PDPs and
+/// standardised targets.
+fn observed_entries(data: &Dataset) -> (Vec<f64>, Vec<usize>, Vec<f64>) {
+    let dims = data.dims;
+    let (mut times, mut tasks, mut y) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..data.len() {
+        for d in 0..dims {
+            if data.mask[i * dims + d] > 0.0 {
+                times.push(data.times[i]);
+                tasks.push(d);
+                y.push(data.y[i * dims + d]);
+            }
+        }
+    }
+    (times, tasks, y)
+}
+
+impl IcmParams {
+    /// The hyperparameters the fitted variables `[log ℓ, W, log κ, log σ²]` hold, the noise
+    /// given for each of `dims` PDPs.
+    fn of([log_ls, w, log_kappa, log_noise]: [&Var; 4], dims: usize) -> candle_core::Result<Self> {
+        let detach = |v: &Var| v.as_tensor().detach();
+        Ok(Self {
+            time_lengthscale: detach(log_ls).exp()?.to_vec1::<f64>()?[0],
+            w: detach(w).flatten_all()?.to_vec1()?,
+            kappa: detach(log_kappa).exp()?.to_vec1()?,
+            noise: detach(log_noise)
+                .exp()?
+                .broadcast_as(dims)?
+                .contiguous()?
+                .to_vec1()?,
+        })
+    }
+}
+
 impl Icm {
     /// Fits the model to `samples` (exact marginal likelihood, observed entries only).
     ///
@@ -141,16 +176,7 @@ impl Icm {
         }
         let dims = data.dims;
         let rank = config.rank;
-        let (mut times, mut tasks, mut y) = (Vec::new(), Vec::new(), Vec::new());
-        for i in 0..data.len() {
-            for d in 0..dims {
-                if data.mask[i * dims + d] > 0.0 {
-                    times.push(data.times[i]);
-                    tasks.push(d);
-                    y.push(data.y[i * dims + d]);
-                }
-            }
-        }
+        let (times, tasks, y) = observed_entries(data);
         let n = y.len();
         if n == 0 {
             return Err(LearnerError::Model(
@@ -238,16 +264,7 @@ impl Icm {
                 &x.flatten_all()?.to_vec1::<f64>()?,
             ))
         };
-        let params = IcmParams {
-            time_lengthscale: detach(&log_ls).exp()?.to_vec1::<f64>()?[0],
-            w: detach(&w).flatten_all()?.to_vec1()?,
-            kappa: detach(&log_kappa).exp()?.to_vec1()?,
-            noise: detach(&log_noise)
-                .exp()?
-                .broadcast_as(dims)?
-                .contiguous()?
-                .to_vec1()?,
-        };
+        let params = IcmParams::of([&log_ls, &w, &log_kappa, &log_noise], dims)?;
         Ok(Self {
             standardizer,
             duration,

@@ -403,7 +403,7 @@ impl Pbrl {
             .relabel(CHUNK, &mut |obs, act, rows| {
                 reward
                     .reward(&features(obs, act, o, a, rows))
-                    .map_err(|e| ControllerError::Config(format!("reward model: {e}")))
+                    .map_err(|e| ControllerError::external("reward model", e))
             })
             .map_err(controller)?;
         self.time.relabelling += start.elapsed().as_secs_f64();

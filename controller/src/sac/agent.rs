@@ -7,6 +7,7 @@ use rand_distr::StandardNormal;
 use serde::Serialize;
 
 use super::buffer::{ReplayBuffer, RunningNorm};
+use auc_ipc::SettingError;
 use auc_numerics::AdamConfig;
 
 use super::nets::{Adam, Mlp};
@@ -28,27 +29,33 @@ impl Sac {
     /// A fresh agent.
     ///
     /// # Errors
-    /// [`ControllerError::Config`] for zero sizes or a batch larger than the buffer.
+    /// [`ControllerError::Setting`] for zero widths, settings out of range or a replay buffer
+    /// past its memory bound.
     pub fn new(obs_dim: usize, act_dim: usize, config: SacConfig) -> Result<Self, ControllerError> {
         if obs_dim == 0 || act_dim == 0 {
-            return Err(ControllerError::Config(format!(
-                "observation ({obs_dim}) and action ({act_dim}) widths must be positive"
-            )));
+            let (key, value) = if obs_dim == 0 {
+                ("observation_dim", obs_dim)
+            } else {
+                ("action_dim", act_dim)
+            };
+            return Err(SettingError::new(key, value, "must be positive").into());
         }
-        config
-            .validate()
-            .map_err(|e| ControllerError::Config(e.within("sac").to_string()))?;
+        config.validate().map_err(|e| e.within("sac"))?;
         let transition = 2 * obs_dim + act_dim + 2;
         let replay_bytes = (config.buffer_capacity as f64) * (transition as f64) * 4.0;
         if replay_bytes > MAX_REPLAY_BYTES {
-            return Err(ControllerError::Config(format!(
-                "sac.buffer_capacity = {}: {} transitions of {transition} numbers need {:.1} GiB; \
-                 the replay buffer may take at most {:.0} GiB",
+            return Err(SettingError::new(
+                "sac.buffer_capacity",
                 config.buffer_capacity,
-                config.buffer_capacity,
-                replay_bytes / GIB,
-                MAX_REPLAY_BYTES / GIB
-            )));
+                format!(
+                    "{} transitions of {transition} numbers need {:.1} GiB; the replay buffer may \
+                     take at most {:.0} GiB",
+                    config.buffer_capacity,
+                    replay_bytes / GIB,
+                    MAX_REPLAY_BYTES / GIB
+                ),
+            )
+            .into());
         }
         let device = Device::Cpu;
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
@@ -224,14 +231,14 @@ impl Sac {
     /// replay buffer.
     ///
     /// # Errors
-    /// [`ControllerError::Config`] while the buffer holds less than a batch.
+    /// [`ControllerError::TooFewTransitions`] while the buffer holds less than a batch.
     pub fn sample_batch(&mut self) -> Result<Batch, ControllerError> {
         let b = self.config.batch_size;
         if self.buffer.len < b {
-            return Err(ControllerError::Config(format!(
-                "the buffer holds {} transitions, a batch needs {b}",
-                self.buffer.len
-            )));
+            return Err(ControllerError::TooFewTransitions {
+                have: self.buffer.len,
+                need: b,
+            });
         }
         let (o, a) = (self.obs_dim, self.act_dim);
         let mut batch = Batch {
@@ -263,7 +270,8 @@ impl Sac {
     /// from the replay buffer.
     ///
     /// # Errors
-    /// [`ControllerError::Config`] while the buffer holds less than a batch; tensor failures.
+    /// [`ControllerError::TooFewTransitions`] while the buffer holds less than a batch; tensor
+    /// failures.
     pub fn update(&mut self) -> Result<UpdateStats, ControllerError> {
         let batch = self.sample_batch()?;
         self.update_on(&batch)

@@ -132,7 +132,7 @@ impl Sac {
     /// Loads an agent saved by [`Self::save`], with the trainer's `extra` state.
     ///
     /// # Errors
-    /// [`ControllerError::Io`] for missing files, [`ControllerError::Config`] for a malformed
+    /// [`ControllerError::Io`] for missing files, [`ControllerError::BadFile`] for a malformed
     /// state, tensor failures for missing or mis-shaped tensors.
     pub fn load(dir: &Path) -> Result<(Self, serde_json::Value), ControllerError> {
         let path = dir.join("agent.json");
@@ -172,7 +172,10 @@ impl Sac {
         }
         let log_alpha = tensors
             .get("log_alpha")
-            .ok_or_else(|| ControllerError::Config("checkpoint lacks log_alpha".into()))?;
+            .ok_or_else(|| ControllerError::BadFile {
+                path: dir.join("agent.safetensors"),
+                problem: "lacks log_alpha".into(),
+            })?;
         agent.log_alpha.set(log_alpha)?;
         agent.actor_opt.load("adam.actor", &tensors)?;
         agent.critic_opt.load("adam.critic", &tensors)?;
@@ -229,8 +232,7 @@ pub(crate) fn create_dir(dir: &Path) -> Result<(), ControllerError> {
 
 /// Writes `value` to `path` as pretty-printed JSON.
 pub(crate) fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ControllerError> {
-    let text =
-        serde_json::to_string_pretty(value).map_err(|e| ControllerError::Config(e.to_string()))?;
+    let text = serde_json::to_string_pretty(value)?;
     std::fs::write(path, text).map_err(|source| ControllerError::Io {
         action: "writing",
         path: path.into(),

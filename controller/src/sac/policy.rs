@@ -48,7 +48,7 @@ impl Policy {
     ///
     /// # Errors
     /// [`ControllerError::Shape`] for an observation of the wrong width,
-    /// [`ControllerError::Config`] for one with non-finite entries.
+    /// [`ControllerError::NotFinite`] for one with non-finite entries.
     pub fn act(&self, obs: &[f64]) -> Result<Vec<f64>, ControllerError> {
         if obs.len() != self.obs_dim {
             return Err(ControllerError::Shape(format!(
@@ -58,10 +58,11 @@ impl Policy {
             )));
         }
         if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
-            return Err(ControllerError::Config(format!(
-                "observation entry {i} is {}",
-                obs[i]
-            )));
+            return Err(ControllerError::NotFinite {
+                what: "observation",
+                index: i,
+                value: obs[i],
+            });
         }
         let raw: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
         let input = match &self.norm {
@@ -107,7 +108,7 @@ impl Policy {
     /// Loads a policy written by [`Self::save`], with its `extra`.
     ///
     /// # Errors
-    /// [`ControllerError::Io`] for missing files, [`ControllerError::Config`] for a malformed
+    /// [`ControllerError::Io`] for missing files, [`ControllerError::BadFile`] for a malformed
     /// file or an actor whose widths do not match it.
     pub fn load(dir: &Path) -> Result<(Self, serde_json::Value), ControllerError> {
         let path = dir.join(STATE);
@@ -128,9 +129,8 @@ impl Policy {
         let tensors = candle_core::safetensors::load(dir.join(TENSORS), &Device::Cpu)?;
         let actor = Mlp::from_named("actor", &tensors)?;
         if actor.widths() != (file.obs_dim, 2 * file.act_dim) {
-            return Err(ControllerError::Config(format!(
-                "{}: the actor maps {:?}, the policy file says ({}, 2 × {})",
-                dir.display(),
+            return Err(bad(format!(
+                "the actor in {TENSORS} maps {:?}, the policy file says ({}, 2 × {})",
                 actor.widths(),
                 file.obs_dim,
                 file.act_dim

@@ -126,8 +126,7 @@ pub fn run(
                 domain: name.clone(),
                 trainer: *state,
             };
-            let run = serde_json::to_value(run)
-                .map_err(|e| auc_controller::ControllerError::Config(e.to_string()))?;
+            let run = serde_json::to_value(run).map_err(auc_controller::ControllerError::Json)?;
             agent.save(out, run.clone())?;
             agent.policy()?.save(out, run)?;
         }

@@ -32,66 +32,18 @@ impl Gplvm {
         samples: &[Sample],
         config: GplvmConfig,
     ) -> Result<Self, LearnerError> {
-        space.validate()?;
+        let (standardizer, data) = prepare(space, samples, &config)?;
         let dims = space.dims();
         let q = config.latent_dims;
-        if samples.is_empty() {
-            return Err(model_error("at least one feedback sample is needed"));
-        }
-        if q == 0 || (q >= dims && !(q == 1 && dims == 1)) {
-            return Err(model_error(format!(
-                "latent_dims must be in [1, {}] for {dims} PDPs, got {q}",
-                dims.saturating_sub(1).max(1)
-            )));
-        }
-        config
-            .validate()
-            .map_err(|e| model_error(e.within("learner").to_string()))?;
-        for s in samples {
-            s.validate(space)?;
-        }
         let device = Device::Cpu;
-        let standardizer = Standardizer::fit(samples, space);
-        let data = Dataset::superseding(
-            samples,
-            &standardizer,
-            (space.episode_duration, config.supersede_window),
-        );
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-
-        let icm = match config.initialisation {
-            Initialisation::Pca => None,
-            Initialisation::Icm => Some(Icm::fit_data(
-                &data,
-                standardizer.clone(),
-                space.episode_duration,
-                &IcmConfig {
-                    rank: q,
-                    ..IcmConfig::default()
-                },
-            )?),
-        };
-        let (x0, time_lengthscale, mixing) = match &icm {
-            None => (pca_latents(&data, q), config.time_lengthscale, None),
-            Some(icm) => {
-                let w = &icm.params().w;
-                // `W` is `D × Q`; the linear mean's weights are `Q × D`.
-                let mixing: Vec<f64> = (0..q)
-                    .flat_map(|k| (0..dims).map(move |d| w[d * q + k]))
-                    .collect();
-                (
-                    icm.latent_means(&data.times),
-                    icm.params().time_lengthscale,
-                    Some(mixing),
-                )
-            }
-        };
+        let start = Start::of(&data, &standardizer, space, &config)?;
         let layer = if config.latent_inducing > 0 {
             Some(latent_layer(
-                icm.as_ref(),
+                start.icm.as_ref(),
                 &data,
-                &x0,
-                time_lengthscale,
+                &start.x0,
+                start.time_lengthscale,
                 &config,
                 &device,
             )?)
@@ -100,99 +52,36 @@ impl Gplvm {
         };
         let private = if config.private_inducing > 0 {
             Some(private_part(
-                icm.as_ref(),
+                start.icm.as_ref(),
                 dims,
-                time_lengthscale,
+                start.time_lengthscale,
                 &config,
                 &device,
             )?)
         } else {
             None
         };
-        // What the private parts already explain at the sample times (standardised units).
-        let offset: Vec<f64> = match (&private, &icm) {
-            (Some(_), Some(icm)) => {
-                let v = icm.private_means(&data.times);
-                (0..data.len() * dims)
-                    .map(|k| icm.params().kappa[k % dims].sqrt() * v[k])
-                    .collect()
-            }
-            _ => vec![0.0; data.len() * dims],
-        };
-        let m = config.inducing;
-        let z0 = spread_points(&x0, data.len(), q, m, &mut rng);
-        let log_ls = Tensor::full(config.latent_lengthscale.ln(), q, &device)?;
-        let z = Tensor::from_vec(z0.clone(), (m, q), &device)?;
-        let linear = if config.linear_mean {
-            mixing.unwrap_or_else(|| ridge_linear_mean(&data, &x0, q))
-        } else {
-            vec![0.0; q * dims]
-        };
-        let q_mu = ridge_inducing_means(
-            &data,
-            (&x0, &z0),
-            &linear,
-            &offset,
-            q,
-            (config.noise, config.jitter, config.latent_lengthscale),
-        )?;
-        let q_mu = Tensor::from_vec(q_mu, (dims, m), &device)?;
-        let log_diag = Tensor::full(0.5 * 0.1f64.ln(), (dims, m), &device)?;
-        let mut svgp = Svgp::new(
-            z,
-            q_mu,
-            log_diag,
-            log_ls,
-            config.signal_variance.ln(),
-            config.jitter,
-        )?;
-        if config.signal_per_pdp {
-            // The shared variance stays 1 (it is not trained then): each PDP's scale is its own.
-            svgp =
-                svgp.with_output_scales(&Tensor::full(config.signal_variance, dims, &device)?)?;
-            svgp.log_variance = Var::from_tensor(&Tensor::zeros(1, DType::F64, &device)?)?;
-        }
-        if config.lengthscale_per_pdp {
-            svgp = svgp.with_lengthscale_per_output(Some(config.lengthscale_spread))?;
-        }
-        if config.linear_mean {
-            svgp = svgp.with_linear_mean(Tensor::from_vec(linear, (q, dims), &device)?)?;
-        }
+        let offset = start.private_offset(private.is_some(), &data, dims);
+        let z0 = spread_points(&start.x0, data.len(), q, config.inducing, &mut rng);
+        let mut svgp = shared_gp(&data, &start, (&z0, &offset), &config, &device)?;
 
         let n = data.len();
-        let x_initial = x0.clone();
         let times = Tensor::from_vec(data.times.clone(), n, &device)?;
-        let prior = factor_time_prior(&times, time_lengthscale.ln(), &config, &device)?;
-        let v = Var::from_tensor(
-            &prior
-                .l_inv
-                .matmul(&Tensor::from_vec(x0, (n, q), &device)?)?,
-        )?;
-        let log_s: Vec<f64> = match &icm {
-            Some(icm) => icm
-                .latent_variances(&data.times)
-                .iter()
-                .map(|v| v.max(1e-4).ln())
-                .collect(),
-            None => vec![0.05f64.ln(); n * q],
-        };
-        let log_s = Var::from_tensor(&Tensor::from_vec(log_s, (n, q), &device)?)?;
+        let prior = factor_time_prior(&times, start.time_lengthscale.ln(), &config, &device)?;
+        let v = Var::from_tensor(&prior.l_inv.matmul(&Tensor::from_vec(
+            start.x0.clone(),
+            (n, q),
+            &device,
+        )?)?)?;
+        let log_s = Var::from_tensor(&Tensor::from_vec(start.log_s(&data, q), (n, q), &device)?)?;
         let log_time_lengthscale =
-            Var::from_tensor(&Tensor::new(&[time_lengthscale.ln()], &device)?)?;
-        let log_noise: Vec<f64> = match &icm {
-            Some(icm) => icm
-                .params()
-                .noise
-                .iter()
-                .map(|v| v.max(1e-4).ln())
-                .collect(),
-            None => vec![config.noise.ln(); dims],
-        };
+            Var::from_tensor(&Tensor::new(&[start.time_lengthscale.ln()], &device)?)?;
+        let log_noise = start.log_noise(&config, dims);
         if config.linear_mean && config.linear_prior_variance > 0.0 {
             let noises: Vec<f64> = log_noise.iter().map(|v| v.exp()).collect();
             let log_diag = linear_posterior_log_diag(
                 &data,
-                &x_initial,
+                &start.x0,
                 q,
                 &noises,
                 config.linear_prior_variance,
@@ -244,6 +133,187 @@ impl Gplvm {
             device,
         })
     }
+}
+
+/// Checks the space, the samples and the settings, and standardises the samples into the
+/// model's dataset.
+fn prepare(
+    space: &PdpSpace,
+    samples: &[Sample],
+    config: &GplvmConfig,
+) -> Result<(Standardizer, Dataset), LearnerError> {
+    space.validate()?;
+    let dims = space.dims();
+    let q = config.latent_dims;
+    if samples.is_empty() {
+        return Err(model_error("at least one feedback sample is needed"));
+    }
+    if q == 0 || (q >= dims && !(q == 1 && dims == 1)) {
+        return Err(model_error(format!(
+            "latent_dims must be in [1, {}] for {dims} PDPs, got {q}",
+            dims.saturating_sub(1).max(1)
+        )));
+    }
+    config
+        .validate()
+        .map_err(|e| model_error(e.within("learner").to_string()))?;
+    for s in samples {
+        s.validate(space)?;
+    }
+    let standardizer = Standardizer::fit(samples, space);
+    let data = Dataset::superseding(
+        samples,
+        &standardizer,
+        (space.episode_duration, config.supersede_window),
+    );
+    Ok((standardizer, data))
+}
+
+/// Where a fit starts: the latent means, the time lengthscale and the linear mean's weights —
+/// from PCA, or from an ICM fitted first (which then seeds the private parts and the noise too).
+struct Start {
+    icm: Option<Icm>,
+    /// Latent means, row-major `N × Q`.
+    x0: Vec<f64>,
+    time_lengthscale: f64,
+    /// The linear mean's weights `Q × D` from ICM's mixing matrix.
+    mixing: Option<Vec<f64>>,
+}
+
+impl Start {
+    fn of(
+        data: &Dataset,
+        standardizer: &Standardizer,
+        space: &PdpSpace,
+        config: &GplvmConfig,
+    ) -> Result<Self, LearnerError> {
+        let (dims, q) = (space.dims(), config.latent_dims);
+        let icm = match config.initialisation {
+            Initialisation::Pca => None,
+            Initialisation::Icm => Some(Icm::fit_data(
+                data,
+                standardizer.clone(),
+                space.episode_duration,
+                &IcmConfig {
+                    rank: q,
+                    ..IcmConfig::default()
+                },
+            )?),
+        };
+        Ok(match icm {
+            None => Self {
+                icm: None,
+                x0: pca_latents(data, q),
+                time_lengthscale: config.time_lengthscale,
+                mixing: None,
+            },
+            Some(icm) => {
+                let w = &icm.params().w;
+                // `W` is `D × Q`; the linear mean's weights are `Q × D`.
+                let mixing: Vec<f64> = (0..q)
+                    .flat_map(|k| (0..dims).map(move |d| w[d * q + k]))
+                    .collect();
+                Self {
+                    x0: icm.latent_means(&data.times),
+                    time_lengthscale: icm.params().time_lengthscale,
+                    mixing: Some(mixing),
+                    icm: Some(icm),
+                }
+            }
+        })
+    }
+
+    /// The latents' starting log variances: ICM's posterior variances, or 0.05.
+    fn log_s(&self, data: &Dataset, q: usize) -> Vec<f64> {
+        match &self.icm {
+            Some(icm) => icm
+                .latent_variances(&data.times)
+                .iter()
+                .map(|v| v.max(1e-4).ln())
+                .collect(),
+            None => vec![0.05f64.ln(); data.len() * q],
+        }
+    }
+
+    /// The starting log noise variance per PDP: ICM's, or the configured one.
+    fn log_noise(&self, config: &GplvmConfig, dims: usize) -> Vec<f64> {
+        match &self.icm {
+            Some(icm) => icm
+                .params()
+                .noise
+                .iter()
+                .map(|v| v.max(1e-4).ln())
+                .collect(),
+            None => vec![config.noise.ln(); dims],
+        }
+    }
+
+    /// What the private parts already explain at the sample times (standardised units): ICM's
+    /// private means where the model has private parts and started from ICM, else nothing.
+    fn private_offset(&self, private: bool, data: &Dataset, dims: usize) -> Vec<f64> {
+        match (private, &self.icm) {
+            (true, Some(icm)) => {
+                let v = icm.private_means(&data.times);
+                (0..data.len() * dims)
+                    .map(|k| icm.params().kappa[k % dims].sqrt() * v[k])
+                    .collect()
+            }
+            _ => vec![0.0; data.len() * dims],
+        }
+    }
+}
+
+/// The shared GP from the latents to the PDPs: inducing points `z0`, inducing means by a ridge
+/// fit to the observed targets less `offset`, and the per-PDP scales, lengthscales and linear
+/// mean the settings ask for.
+fn shared_gp(
+    data: &Dataset,
+    start: &Start,
+    (z0, offset): (&[f64], &[f64]),
+    config: &GplvmConfig,
+    device: &Device,
+) -> Result<Svgp, LearnerError> {
+    let (q, m, dims) = (config.latent_dims, config.inducing, data.dims);
+    let log_ls = Tensor::full(config.latent_lengthscale.ln(), q, device)?;
+    let z = Tensor::from_vec(z0.to_vec(), (m, q), device)?;
+    let linear = if config.linear_mean {
+        start
+            .mixing
+            .clone()
+            .unwrap_or_else(|| ridge_linear_mean(data, &start.x0, q))
+    } else {
+        vec![0.0; q * dims]
+    };
+    let q_mu = ridge_inducing_means(
+        data,
+        (&start.x0, z0),
+        &linear,
+        offset,
+        q,
+        (config.noise, config.jitter, config.latent_lengthscale),
+    )?;
+    let q_mu = Tensor::from_vec(q_mu, (dims, m), device)?;
+    let log_diag = Tensor::full(0.5 * 0.1f64.ln(), (dims, m), device)?;
+    let mut svgp = Svgp::new(
+        z,
+        q_mu,
+        log_diag,
+        log_ls,
+        config.signal_variance.ln(),
+        config.jitter,
+    )?;
+    if config.signal_per_pdp {
+        // The shared variance stays 1 (it is not trained then): each PDP's scale is its own.
+        svgp = svgp.with_output_scales(&Tensor::full(config.signal_variance, dims, device)?)?;
+        svgp.log_variance = Var::from_tensor(&Tensor::zeros(1, DType::F64, device)?)?;
+    }
+    if config.lengthscale_per_pdp {
+        svgp = svgp.with_lengthscale_per_output(Some(config.lengthscale_spread))?;
+    }
+    if config.linear_mean {
+        svgp = svgp.with_linear_mean(Tensor::from_vec(linear, (q, dims), device)?)?;
+    }
+    Ok(svgp)
 }
 
 /// Latent means from PCA of the (interpolated) standardised targets, each column scaled to
