@@ -29,10 +29,14 @@ impl RngState {
     /// The generator at this state.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for a position that is not a number.
+    /// [`BaselineError::Setting`] for a position that is not a number.
     pub fn restore(&self) -> Result<ChaCha8Rng, BaselineError> {
         let pos: u128 = self.word_pos.parse().map_err(|e| {
-            BaselineError::Invalid(format!("rng word_pos = {:?}: {e}", self.word_pos))
+            auc_ipc::SettingError::new(
+                "rng.word_pos",
+                format!("{:?}", self.word_pos),
+                format!("{e}"),
+            )
         })?;
         let mut rng = ChaCha8Rng::from_seed(self.seed);
         rng.set_word_pos(pos);
@@ -45,23 +49,25 @@ impl RngState {
 /// # Errors
 /// [`BaselineError::Io`] naming the file.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), BaselineError> {
-    let text = serde_json::to_string_pretty(value)
-        .map_err(|e| BaselineError::Invalid(format!("{}: {e}", path.display())))?;
+    let text = serde_json::to_string_pretty(value).map_err(|e| BaselineError::bad_file(path, e))?;
     std::fs::write(path, text + "\n").map_err(|e| io(path, &e))
 }
 
 /// Reads JSON from `path`.
 ///
 /// # Errors
-/// [`BaselineError::Io`] for a file that cannot be read, [`BaselineError::Invalid`] for one that
-/// does not parse, both naming the file.
+/// [`BaselineError::Io`] for a file that cannot be read, [`BaselineError::BadFile`] for one that
+/// does not parse.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, BaselineError> {
     let text = std::fs::read_to_string(path).map_err(|e| io(path, &e))?;
-    serde_json::from_str(&text)
-        .map_err(|e| BaselineError::Invalid(format!("{}: {e}", path.display())))
+    serde_json::from_str(&text).map_err(|e| BaselineError::bad_file(path, e))
 }
 
 /// An I/O failure naming the path.
 pub fn io(path: &Path, error: &std::io::Error) -> BaselineError {
-    BaselineError::Io(format!("{}: {error}", path.display()))
+    BaselineError::Io {
+        action: "using",
+        path: path.to_path_buf(),
+        message: error.to_string(),
+    }
 }

@@ -79,24 +79,28 @@ const CHUNK: usize = 4096;
 /// With fewer than `k + 1` points, the largest distance.
 ///
 /// # Errors
-/// [`BaselineError::Invalid`] for rows of the wrong width or no points.
+/// [`BaselineError::Mismatch`] for rows of the wrong width, [`BaselineError::Rule`] for no
+/// points.
 pub fn kth_neighbour_distances(
     queries: &[f32],
     points: &[f32],
     dim: usize,
     k: usize,
 ) -> Result<Vec<f32>, BaselineError> {
-    if dim == 0 || !queries.len().is_multiple_of(dim) || !points.len().is_multiple_of(dim) {
-        return Err(BaselineError::Invalid(format!(
-            "{} query and {} point entries are not rows of {dim}",
-            queries.len(),
-            points.len()
-        )));
+    if dim == 0 {
+        return Err(BaselineError::Rule("a state has at least one entry"));
+    }
+    for (what, len) in [("query", queries.len()), ("point", points.len())] {
+        if !len.is_multiple_of(dim) {
+            return Err(BaselineError::mismatch(
+                format!("{what} entries in whole rows of {dim}"),
+                len.next_multiple_of(dim),
+                len,
+            ));
+        }
     }
     if points.is_empty() {
-        return Err(BaselineError::Invalid(
-            "no points to measure distances to".into(),
-        ));
+        return Err(BaselineError::Rule("no points to measure distances to"));
     }
     let (b, n) = (queries.len() / dim, points.len() / dim);
     let keep = k + 1;

@@ -36,7 +36,8 @@ pub struct OuterGradient {
 /// `[2P, in]` (first segment, second segment, pair by pair); `targets`: `[P, 2]`; `weight`: w.
 ///
 /// # Errors
-/// [`BaselineError::Invalid`] for shapes that do not fit; numerical failures.
+/// [`BaselineError::Mismatch`] or [`BaselineError::Rule`] for shapes that do not fit;
+/// numerical failures.
 pub fn outer_gradient(
     critics: [&Mlp; 2],
     x: &Tensor,
@@ -95,19 +96,37 @@ pub fn outer_loss(
 
 fn check(x: &Tensor, y: &[f32], outer: &Tensor, targets: &Tensor) -> Result<usize, BaselineError> {
     let (rows, width) = x.dims2()?;
-    if rows == 0 || y.len() != rows {
-        return Err(BaselineError::Invalid(format!(
-            "{} inner targets for {rows} inner rows",
-            y.len()
-        )));
+    if rows == 0 {
+        return Err(BaselineError::Rule("the inner batch has no rows"));
+    }
+    if y.len() != rows {
+        return Err(BaselineError::mismatch(
+            "inner targets, one per inner row",
+            rows,
+            y.len(),
+        ));
     }
     let (outer_rows, outer_width) = outer.dims2()?;
     let (pairs, two) = targets.dims2()?;
-    if outer_width != width || two != 2 || outer_rows != 2 * pairs || pairs == 0 {
-        return Err(BaselineError::Invalid(format!(
-            "outer inputs [{outer_rows}, {outer_width}] and targets [{pairs}, {two}] do not fit \
-             inner rows of {width} features"
-        )));
+    if pairs == 0 {
+        return Err(BaselineError::Rule("the outer batch has no pairs"));
+    }
+    for (what, expected, got) in [
+        (
+            "outer input features, as the inner rows'",
+            width,
+            outer_width,
+        ),
+        ("targets per outer pair", 2, two),
+        (
+            "outer input rows, two per target pair",
+            2 * pairs,
+            outer_rows,
+        ),
+    ] {
+        if got != expected {
+            return Err(BaselineError::mismatch(what, expected, got));
+        }
     }
     Ok(rows)
 }
@@ -265,8 +284,16 @@ mod tests {
         let outer = tensor(&mut rng, (3, 3));
         let targets = Tensor::new(&[[1.0f32, 0.0]], &device).unwrap();
         let e = outer_gradient([&q, &q], &x, &[0.0; 4], 0.1, &outer, &targets, 0.1).unwrap_err();
-        assert!(e.to_string().contains("outer inputs [3, 3]"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("outer input rows, two per target pair: 2 expected, 3 given"),
+            "{e}"
+        );
         let e = outer_gradient([&q, &q], &x, &[0.0; 3], 0.1, &outer, &targets, 0.1).unwrap_err();
-        assert!(e.to_string().contains("3 inner targets for 4"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("inner targets, one per inner row: 4 expected, 3 given"),
+            "{e}"
+        );
     }
 }

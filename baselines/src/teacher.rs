@@ -29,6 +29,7 @@
 //!   bias is on; B-Pref's is the true return) and by magnitude: a user-biased return can be
 //!   negative, and a negative threshold would switch skipping and equal labels off silently.
 
+use auc_ipc::{SettingError, setting};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -131,19 +132,13 @@ impl TeacherConfig {
     /// Checks every setting.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] naming the first setting out of range.
+    /// [`BaselineError::Setting`] naming the first setting out of range.
     pub fn validate(&self) -> Result<(), BaselineError> {
         if !self.beta.is_finite() {
-            return Err(invalid(format!(
-                "teacher.beta = {}: must be finite",
-                self.beta
-            )));
+            return Err(SettingError::new("teacher.beta", self.beta, "must be finite").into());
         }
         if !(self.gamma > 0.0 && self.gamma <= 1.0) {
-            return Err(invalid(format!(
-                "teacher.gamma = {}: must be in (0, 1]",
-                self.gamma
-            )));
+            return Err(SettingError::new("teacher.gamma", self.gamma, "must be in (0, 1]").into());
         }
         for (key, value) in [
             ("eps_mistake", self.eps_mistake),
@@ -151,17 +146,16 @@ impl TeacherConfig {
             ("eps_equal", self.eps_equal),
         ] {
             if !(0.0..=1.0).contains(&value) {
-                return Err(invalid(format!(
-                    "teacher.{key} = {value}: must be in [0, 1]"
-                )));
+                return Err(SettingError::new(
+                    format!("teacher.{key}"),
+                    value,
+                    "must be in [0, 1]",
+                )
+                .into());
             }
         }
         Ok(())
     }
-}
-
-fn invalid(message: String) -> BaselineError {
-    BaselineError::Invalid(message)
 }
 
 /// A segment of behaviour, step by step: the task reward and the squared distance
@@ -176,30 +170,34 @@ impl Segment {
     /// A segment from its per-step task rewards and squared PDP distances.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for an empty segment, lengths that differ, a non-finite value
-    /// or a negative distance.
+    /// [`BaselineError::Rule`] for an empty segment, [`BaselineError::Mismatch`] for lengths
+    /// that differ, [`BaselineError::NotFinite`] for a non-finite value or a negative distance.
     pub fn new(rewards: Vec<f64>, pdp_error: Vec<f64>) -> Result<Self, BaselineError> {
         if rewards.is_empty() {
-            return Err(invalid("a segment needs at least one step".to_owned()));
+            return Err(BaselineError::Rule("a segment needs at least one step"));
         }
         if rewards.len() != pdp_error.len() {
-            return Err(invalid(format!(
-                "a segment has {} rewards but {} PDP distances",
+            return Err(BaselineError::mismatch(
+                "a segment's PDP distances, one per reward",
                 rewards.len(),
-                pdp_error.len()
-            )));
+                pdp_error.len(),
+            ));
         }
         if let Some((t, r)) = rewards.iter().enumerate().find(|(_, r)| !r.is_finite()) {
-            return Err(invalid(format!("segment reward at step {t} is {r}")));
+            return Err(BaselineError::not_finite(
+                format!("segment reward at step {t}"),
+                *r,
+            ));
         }
         if let Some((t, e)) = pdp_error
             .iter()
             .enumerate()
             .find(|(_, e)| !(e.is_finite() && **e >= 0.0))
         {
-            return Err(invalid(format!(
-                "segment PDP distance at step {t} is {e}: must be finite and non-negative"
-            )));
+            return Err(BaselineError::not_finite(
+                format!("segment PDP distance at step {t} (finite, ≥ 0)"),
+                *e,
+            ));
         }
         Ok(Self { rewards, pdp_error })
     }
@@ -214,22 +212,23 @@ impl Segment {
         targets: &[Vec<f64>],
         shown: &[Vec<f64>],
     ) -> Result<Self, BaselineError> {
-        if targets.len() != rewards.len() || shown.len() != rewards.len() {
-            return Err(invalid(format!(
-                "a segment of {} rewards needs as many targets and shown PDPs (got {} and {})",
-                rewards.len(),
-                targets.len(),
-                shown.len()
-            )));
+        for (what, rows) in [("target PDPs", targets.len()), ("shown PDPs", shown.len())] {
+            if rows != rewards.len() {
+                return Err(BaselineError::mismatch(
+                    format!("a segment's {what}, one row per reward"),
+                    rewards.len(),
+                    rows,
+                ));
+            }
         }
         let mut pdp_error = Vec::with_capacity(rewards.len());
         for (t, (target, shown)) in targets.iter().zip(shown).enumerate() {
             if target.len() != shown.len() {
-                return Err(invalid(format!(
-                    "step {t}: {} target PDPs but {} shown",
+                return Err(BaselineError::mismatch(
+                    format!("step {t}: PDPs shown for the target's"),
                     target.len(),
-                    shown.len()
-                )));
+                    shown.len(),
+                ));
             }
             pdp_error.push(target.iter().zip(shown).map(|(a, b)| (a - b).powi(2)).sum());
         }
@@ -317,7 +316,7 @@ impl Teacher {
     /// A teacher with no thresholds yet (no skips, no equal labels until [`Self::set_margin`]).
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for a setting out of range.
+    /// [`BaselineError::Setting`] for a setting out of range.
     pub fn new(config: TeacherConfig, seed: u64) -> Result<Self, BaselineError> {
         config.validate()?;
         Ok(Self {
@@ -340,7 +339,8 @@ impl Teacher {
     /// in steps.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for a non-finite return or a zero episode length.
+    /// [`BaselineError::NotFinite`] for a non-finite return, [`BaselineError::Rule`] for a zero
+    /// episode length.
     pub fn set_margin(
         &mut self,
         mean_recent_return: f64,
@@ -348,14 +348,13 @@ impl Teacher {
         episode_steps: usize,
     ) -> Result<(), BaselineError> {
         if !mean_recent_return.is_finite() {
-            return Err(invalid(format!(
-                "mean recent return {mean_recent_return} is not finite"
-            )));
+            return Err(BaselineError::not_finite(
+                "the mean recent return",
+                mean_recent_return,
+            ));
         }
         if episode_steps == 0 {
-            return Err(invalid(
-                "episode length must be at least one step".to_owned(),
-            ));
+            return Err(BaselineError::Rule("an episode is at least one step long"));
         }
         let margin = mean_recent_return.abs() * segment as f64 / episode_steps as f64;
         let squared = self.config.squared_thresholds && self.margins_set > 0;
@@ -405,7 +404,7 @@ impl Teacher {
     /// Labels one round of queries (B-Pref's `get_label`), counting every pair.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for a pair whose segments differ in length; nothing is
+    /// [`BaselineError::Mismatch`] for a pair whose segments differ in length; nothing is
     /// counted then.
     pub fn label(&mut self, pairs: &[(Segment, Segment)]) -> Result<Labelled, BaselineError> {
         if let Some((k, (a, b))) = pairs
@@ -413,11 +412,11 @@ impl Teacher {
             .enumerate()
             .find(|(_, (a, b))| a.len() != b.len())
         {
-            return Err(invalid(format!(
-                "query {k}: segments of {} and {} steps",
+            return Err(BaselineError::mismatch(
+                format!("query {k}: the second segment's steps"),
                 a.len(),
-                b.len()
-            )));
+                b.len(),
+            ));
         }
         let mut labels = Vec::with_capacity(pairs.len());
         let mut skipped = 0;
@@ -486,7 +485,7 @@ impl Teacher {
     /// The teacher a [`Self::state`] describes.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for settings out of range, non-finite thresholds or a
+    /// [`BaselineError::Setting`] for settings out of range, non-finite thresholds or a
     /// malformed generator position.
     pub fn from_state(state: TeacherState) -> Result<Self, BaselineError> {
         state.config.validate()?;
@@ -494,11 +493,7 @@ impl Teacher {
             ("thres_skip", state.thres_skip),
             ("thres_equal", state.thres_equal),
         ] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(invalid(format!(
-                    "teacher.{name} = {value}: must be a finite number ≥ 0"
-                )));
-            }
+            setting::non_negative(&format!("teacher.{name}"), value)?;
         }
         Ok(Self {
             config: state.config,

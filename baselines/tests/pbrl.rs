@@ -194,7 +194,10 @@ fn bad_settings_and_environments_are_refused() {
     let e = run
         .train(&mut PointMass::new(), 100, &mut |_, _| Ok(()))
         .unwrap_err();
-    assert!(e.to_string().contains("4 observations"), "{e}");
+    assert!(
+        e.to_string().contains("observations: 5 expected, 4 given"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -179,7 +179,7 @@ fn bad_input_is_refused_naming_it_and_nothing_is_counted() {
     let error = Segment::new(vec![0.0, f64::NAN], vec![0.0, 0.0]).unwrap_err();
     assert!(error.to_string().contains("step 1"), "{error}");
     let error = Segment::new(vec![0.0], vec![-1.0]).unwrap_err();
-    assert!(error.to_string().contains("non-negative"), "{error}");
+    assert!(error.to_string().contains("≥ 0"), "{error}");
     let error = Teacher::new(
         TeacherConfig {
             gamma: 0.0,

@@ -9,13 +9,16 @@
 //! the DMC tasks.
 
 use auc_ipc::journal::{self, Journal, StateEntry};
-use auc_ipc::link::{COMMAND, CONTROL, Inbox, Link, Outbox, REFERENCE, SIM_STATE, Service, Wakeup};
+use auc_ipc::link::{
+    COMMAND, CONTROL, Inbox, Link, Outbox, REFERENCE, SAFE, SIM_STATE, Service, Wakeup,
+};
 use auc_ipc::message::{
-    Command, Control, Expect, MAX_ACTION, MAX_PDPS, Reference, RunDomain, SimState, fill,
+    Command, Control, Expect, MAX_ACTION, MAX_PDPS, Reference, RunDomain, Safe, SimState, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 use auc_ipc::ports::{Ports, Wakeups};
 
+use crate::safety::SafetyModel;
 use crate::schedule::{ReferenceSegment, piecewise_constant, segment_at};
 
 /// The node's name in its errors and the run's counts.
@@ -41,6 +44,9 @@ pub struct ControllerNode<S: Service> {
     references: Inbox<S, Reference>,
     control: Inbox<S, Control>,
     commands: Outbox<S, Command>,
+    safe: Outbox<S, Safe>,
+    /// With safety on: the model, and the anchors' cadence this episode.
+    safety: Option<Anchoring>,
     wakeups: Wakeups<S>,
     latest: Option<Reference>,
     episode: Option<(u32, Vec<ReferenceSegment>, u64)>,
@@ -54,6 +60,15 @@ pub struct ControllerNode<S: Service> {
     replay: Vec<SimState>,
     replaying: bool,
     refused: u64,
+}
+
+/// The safety model and where its anchors stand: one at the episode's first state answered,
+/// then one every `every` seconds.
+struct Anchoring {
+    model: SafetyModel,
+    every: f64,
+    /// The last anchor: episode and time.
+    last: Option<(u32, f64)>,
 }
 
 impl<S: Service> std::fmt::Debug for ControllerNode<S> {
@@ -83,6 +98,8 @@ impl<S: Service> ControllerNode<S> {
             references: ports.inbox(&REFERENCE)?,
             control: ports.inbox(&CONTROL)?,
             commands: ports.outbox(&COMMAND)?,
+            safe: ports.outbox(&SAFE)?,
+            safety: None,
             wakeups: ports.wakeups(),
             tracking,
             run_id,
@@ -167,6 +184,7 @@ impl<S: Service> ControllerNode<S> {
             .cloned()
             .ok_or_else(|| NodeError::new(NODE, "the reference has no segment"))?;
         self.journal_state(state)?;
+        self.anchor(state)?;
         let (action, pdps) = self
             .tracking
             .act(state, &segment)
@@ -185,6 +203,51 @@ impl<S: Service> ControllerNode<S> {
             return Ok(());
         }
         self.commands.send(command).map_err(NodeError::of(NODE))?;
+        Ok(())
+    }
+
+    /// Sends the safety model's `p_safe` at the states it answers, one every `every` seconds of
+    /// an episode from its first (the anchors of the learner's safety term), each before the
+    /// state's command: by the time the learner hears the episode has ended, it holds them all.
+    pub fn with_safety(mut self, model: SafetyModel, every: f64) -> Self {
+        self.safety = Some(Anchoring {
+            model,
+            every,
+            last: None,
+        });
+        self
+    }
+
+    /// With safety on, `p_safe` at `state` where an anchor is due (not sent while a restart
+    /// answers its journal again: the learner has those).
+    fn anchor(&mut self, state: &SimState) -> Result<(), NodeError> {
+        let Some(anchoring) = &mut self.safety else {
+            return Ok(());
+        };
+        let due = state.done == 0
+            && anchoring.last.is_none_or(|(episode, t)| {
+                episode != state.episode || state.time >= t + anchoring.every - 1e-9
+            });
+        if !due {
+            return Ok(());
+        }
+        anchoring.last = Some((state.episode, state.time));
+        let p_safe: Vec<Option<f64>> = anchoring
+            .model
+            .p_safe(state.observation())
+            .map_err(NodeError::of(NODE))?
+            .into_iter()
+            .map(Some)
+            .collect();
+        let safe = Safe::new(
+            self.run_id,
+            (state.episode, state.step, state.time),
+            &p_safe,
+        )
+        .map_err(NodeError::of(NODE))?;
+        if !self.replaying {
+            self.safe.send(safe).map_err(NodeError::of(NODE))?;
+        }
         Ok(())
     }
 

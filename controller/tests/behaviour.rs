@@ -61,10 +61,10 @@ fn bad_profiles_are_refused() {
     );
     assert!(CommandProfile(vec![(0.0, f64::NAN)]).validate().is_err());
     let late = CommandProfile(vec![(1.5, 1.0), (3.0, 2.0)]).validate();
+    let late = late.unwrap_err().to_string();
     assert!(
-        late.unwrap_err()
-            .to_string()
-            .contains("starts at t = 0, this one at t = 1.5")
+        late.contains("starts at t = 0") && late.contains("= 1.5"),
+        "{late}"
     );
     assert!(CommandProfile(vec![(0.0, 1.0)]).validate().is_ok());
 }

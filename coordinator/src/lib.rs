@@ -8,7 +8,6 @@ pub mod config;
 pub mod pipeline;
 pub mod policies;
 pub mod registry;
-pub mod safety;
 pub mod tui;
 
 use std::process::ExitCode;

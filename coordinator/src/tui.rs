@@ -12,7 +12,9 @@ use std::time::Duration;
 use auc_dm_assets::SwarmLayout;
 use auc_ipc::PdpSpec;
 use auc_ipc::link::{REFERENCE, REQUEST, SIM_STATE};
-use auc_ipc::message::{Ack, AckStatus, Feedback, Reference, Request, RequestKind, Said, SimState};
+use auc_ipc::message::{
+    Ack, AckStatus, Direction, Feedback, Preference, Reference, Request, RequestKind, SimState,
+};
 use auc_ipc::sender::FeedbackSender;
 use ratatui::Frame;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind};
@@ -51,7 +53,7 @@ pub struct View {
     /// The PDP the keys act on.
     pub selected: usize,
     /// What will be said about each PDP in the next message.
-    pub pending: Vec<Option<Said>>,
+    pub pending: Vec<Option<Preference>>,
     /// Whether this client asked for a pause.
     pub paused: bool,
     /// The last line of news (an acknowledgement, a refusal).
@@ -111,7 +113,7 @@ impl View {
     }
 
     /// What the pending choices say, by PDP index.
-    pub fn said(&self) -> Vec<(usize, Said)> {
+    pub fn preferences(&self) -> Vec<(usize, Preference)> {
         self.pending
             .iter()
             .enumerate()
@@ -148,7 +150,7 @@ pub enum Action {
     /// End the client.
     Quit,
     /// Send one message saying this, about this moment (episode, time).
-    Send(Vec<(usize, Said)>, (u32, f64)),
+    Send(Vec<(usize, Preference)>, (u32, f64)),
     /// Ask the coordinator to pause or resume the run.
     Request(RequestKind),
 }
@@ -170,12 +172,18 @@ pub fn press(view: &mut View, code: KeyCode) -> Action {
         }
         KeyCode::Up => view.selected = (view.selected + n - 1) % n,
         KeyCode::Down | KeyCode::Tab => view.selected = (view.selected + 1) % n,
-        KeyCode::Char('+') => view.pending[view.selected] = Some(Said::Increase),
-        KeyCode::Char('-') => view.pending[view.selected] = Some(Said::Decrease),
-        KeyCode::Char('=') => view.pending[view.selected] = Some(Said::Keep),
+        KeyCode::Char('+') => {
+            view.pending[view.selected] = Some(Preference::Direction(Direction::Increase))
+        }
+        KeyCode::Char('-') => {
+            view.pending[view.selected] = Some(Preference::Direction(Direction::Decrease))
+        }
+        KeyCode::Char('=') => {
+            view.pending[view.selected] = Some(Preference::Direction(Direction::Keep))
+        }
         KeyCode::Backspace => view.pending[view.selected] = None,
         KeyCode::Enter => {
-            let said = view.said();
+            let said = view.preferences();
             let Some(state) = view.state else {
                 view.news = "nothing from the run yet: no moment to speak about".into();
                 return Action::Nothing;
@@ -201,12 +209,12 @@ pub fn press(view: &mut View, code: KeyCode) -> Action {
     Action::Nothing
 }
 
-fn said_mark(said: Option<Said>) -> &'static str {
+fn said_mark(said: Option<Preference>) -> &'static str {
     match said {
-        Some(Said::Increase) => " [+]",
-        Some(Said::Decrease) => " [-]",
-        Some(Said::Keep) => " [=]",
-        Some(Said::Value(_)) => " [v]",
+        Some(Preference::Direction(Direction::Increase)) => " [+]",
+        Some(Preference::Direction(Direction::Decrease)) => " [-]",
+        Some(Preference::Direction(Direction::Keep)) => " [=]",
+        Some(Preference::Value(_)) => " [v]",
         None => "",
     }
 }

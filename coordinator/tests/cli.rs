@@ -1195,7 +1195,7 @@ fn the_swarm_safety_model_trains_on_pdp_actions() {
 }
 
 #[test]
-fn with_safety_enabled_the_safety_models_term_enters_the_learner_on_the_swarm_only() {
+fn with_safety_enabled_the_safety_models_term_enters_the_learner_on_the_swarm_only_in_both_modes() {
     let scratch = Scratch::new("safety-run");
     let config = scratch.file(
         "safe.toml",
@@ -1228,6 +1228,31 @@ fn with_safety_enabled_the_safety_models_term_enters_the_learner_on_the_swarm_on
         reference(&b),
         "the term changed the reference"
     );
+    // The controller sends p_safe at its anchor states and the learner waits for nothing it
+    // does not hold: as processes, the same run to the byte.
+    let processes = scratch.0.join("safe-processes");
+    let policies = policies();
+    let output = auc(&[
+        "--config",
+        &config,
+        "run",
+        "--episodes",
+        "2",
+        "--seed",
+        "2",
+        "--policies",
+        &policies,
+        "--out",
+        processes.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    for file in ["results.json", "reference.json", "feedback.jsonl"] {
+        assert_eq!(
+            std::fs::read(b.join(file)).unwrap(),
+            std::fs::read(processes.join(file)).unwrap(),
+            "{file}"
+        );
+    }
     let (walker, _) = run("walker", &["--config", &config, "--domain", "walker-walk"]);
     assert!(!walker.status.success());
     assert!(

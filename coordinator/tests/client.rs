@@ -375,9 +375,15 @@ impl Flooder {
     /// Sends messages of source `source` with `sequences`, message `k` about moment `at(k)`
     /// of episode 0.
     fn send(&self, source: u64, sequences: std::ops::Range<u64>, at: impl Fn(u64) -> f64) {
-        use auc_ipc::message::{Feedback, Said};
+        use auc_ipc::message::{Direction, Feedback, Preference};
         for k in sequences {
-            let f = Feedback::new(1, (source, k), (0, at(k)), &[(0, Said::Increase)]).unwrap();
+            let f = Feedback::new(
+                1,
+                (source, k),
+                (0, at(k)),
+                &[(0, Preference::Direction(Direction::Increase))],
+            )
+            .unwrap();
             self.outbox.send(f).unwrap();
         }
     }

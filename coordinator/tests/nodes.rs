@@ -10,8 +10,8 @@ use auc_ipc::link::{
     remove_run_leftovers,
 };
 use auc_ipc::message::{
-    Command, Control, ControlKind, Expect, Feedback, MAX_ACTION, MAX_PDPS, Reference, RunDomain,
-    Said, SimState, fill,
+    Command, Control, ControlKind, Direction, Expect, Feedback, MAX_ACTION, MAX_PDPS, Preference,
+    Reference, RunDomain, SimState, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, run_round_robin};
 use auc_learner::node::LearnerNode;
@@ -330,7 +330,7 @@ fn check(states: &[SimState], feedback: &[Feedback]) {
     for (k, f) in feedback.iter().enumerate() {
         f.validate(&expect).unwrap();
         assert_eq!((f.source, f.sequence), (42, k as u64));
-        assert_eq!(f.said().unwrap().is_empty(), f.is_end_of_episode());
+        assert_eq!(f.preferences().unwrap().is_empty(), f.is_end_of_episode());
     }
     // Each episode's feedback ends with the user's end-of-episode word for it.
     let ends: Vec<u32> = feedback
@@ -410,14 +410,14 @@ fn the_learner_logs_every_item_and_its_next_reference_moves_the_way_the_user_sai
             .iter()
             .position(|&t| t >= f.time)
             .unwrap_or(after.knot_len as usize - 1);
-        for (i, said) in f.said().unwrap() {
+        for (i, said) in f.preferences().unwrap() {
             let moved = after.knot(k).0[i] - defaults[i];
             match said {
-                Said::Increase => {
+                Preference::Direction(Direction::Increase) => {
                     total += 1;
                     agree += i32::from(moved > 0.0);
                 }
-                Said::Decrease => {
+                Preference::Direction(Direction::Decrease) => {
                     total += 1;
                     agree += i32::from(moved < 0.0);
                 }

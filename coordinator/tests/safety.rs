@@ -9,8 +9,7 @@ use std::collections::BTreeMap;
 use auc_controller::sac::{Sac, SacConfig};
 use auc_controller::safety::SafetyModel;
 use auc_coordinator::commands::learn::pdp_space;
-use auc_coordinator::safety::safety_term;
-use auc_learner::{Gplvm, GplvmConfig, Sample};
+use auc_learner::{Gplvm, GplvmConfig, SafetyTerm, Sample};
 use auc_sim::Env;
 use auc_sim::swarm::{SwarmConfig, SwarmEnv};
 
@@ -45,7 +44,11 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
         }
         observation = env.step(&defaults).unwrap().observation;
     }
-    let term = safety_term(&model, &states, 5.0, 0.02).unwrap();
+    let term = SafetyTerm {
+        lambda: 5.0,
+        epsilon: 0.02,
+        anchors: model.anchors(&states).unwrap(),
+    };
     assert_eq!(term.anchors.len(), states.len());
     for (t, safe) in &term.anchors {
         assert!(states.iter().any(|s| s.0 == *t));

@@ -7,7 +7,9 @@
 use auc_coordinator::tui::{Action, View, draw, press};
 use auc_dm_assets::SwarmLayout;
 use auc_domains::drone_swarm as swarm;
-use auc_ipc::message::{MAX_KNOTS, MAX_PDPS, Reference, RequestKind, Said, SimState};
+use auc_ipc::message::{
+    Direction, MAX_KNOTS, MAX_PDPS, Preference, Reference, RequestKind, SimState,
+};
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 use ratatui::crossterm::event::KeyCode;
@@ -110,7 +112,13 @@ fn the_swarm_screen_shows_drones_obstacles_goal_and_each_pdp_with_what_will_be_s
     ] {
         assert_eq!(press(&mut view, code), Action::Nothing);
     }
-    assert_eq!(view.said(), vec![(1, Said::Increase), (3, Said::Decrease)]);
+    assert_eq!(
+        view.preferences(),
+        vec![
+            (1, Preference::Direction(Direction::Increase)),
+            (3, Preference::Direction(Direction::Decrease))
+        ]
+    );
     // The snapshot shows what is about to be said: drawn before Enter sends (and clears) it.
     view.news = "feedback 0 accepted: the learner holds 7 items".into();
     let mut terminal = Terminal::new(TestBackend::new(110, 34)).unwrap();
@@ -135,11 +143,14 @@ fn the_swarm_screen_shows_drones_obstacles_goal_and_each_pdp_with_what_will_be_s
     assert_eq!(
         press(&mut view, KeyCode::Enter),
         Action::Send(
-            vec![(1, Said::Increase), (3, Said::Decrease)],
+            vec![
+                (1, Preference::Direction(Direction::Increase)),
+                (3, Preference::Direction(Direction::Decrease))
+            ],
             (2, 199.0 * 0.05)
         )
     );
-    assert_eq!(view.said(), vec![]);
+    assert_eq!(view.preferences(), vec![]);
     assert_eq!(view.news, "sent feedback on T_CR, N at t = 10.0 s");
 }
 
@@ -210,16 +221,28 @@ fn each_key_does_what_the_help_line_says() {
     // + - = set the selected PDP's word, the last one holds; Backspace clears it.
     press(&mut view, KeyCode::Char('+'));
     press(&mut view, KeyCode::Char('-'));
-    assert_eq!(view.said(), vec![(1, Said::Decrease)]);
+    assert_eq!(
+        view.preferences(),
+        vec![(1, Preference::Direction(Direction::Decrease))]
+    );
     press(&mut view, KeyCode::Down);
     press(&mut view, KeyCode::Char('='));
-    assert_eq!(view.said(), vec![(1, Said::Decrease), (2, Said::Keep)]);
+    assert_eq!(
+        view.preferences(),
+        vec![
+            (1, Preference::Direction(Direction::Decrease)),
+            (2, Preference::Direction(Direction::Keep))
+        ]
+    );
     press(&mut view, KeyCode::Backspace);
-    assert_eq!(view.said(), vec![(1, Said::Decrease)]);
+    assert_eq!(
+        view.preferences(),
+        vec![(1, Preference::Direction(Direction::Decrease))]
+    );
     // Other keys do nothing.
-    let before = view.said();
+    let before = view.preferences();
     assert_eq!(press(&mut view, KeyCode::Char('x')), Action::Nothing);
-    assert_eq!((view.said(), view.selected), (before, 2));
+    assert_eq!((view.preferences(), view.selected), (before, 2));
     // p asks for a pause, then for the run to go on.
     assert_eq!(
         press(&mut view, KeyCode::Char('p')),
@@ -234,9 +257,12 @@ fn each_key_does_what_the_help_line_says() {
     // Enter sends, about the latest state's moment, and clears what was said.
     assert_eq!(
         press(&mut view, KeyCode::Enter),
-        Action::Send(vec![(1, Said::Decrease)], (0, 0.5))
+        Action::Send(
+            vec![(1, Preference::Direction(Direction::Decrease))],
+            (0, 0.5)
+        )
     );
-    assert!(view.said().is_empty());
+    assert!(view.preferences().is_empty());
     assert_eq!(view.news, "sent feedback on T_CR at t = 0.5 s");
     // Esc quits, as q does.
     assert_eq!(press(&mut view, KeyCode::Esc), Action::Quit);

@@ -24,7 +24,9 @@ use iceoryx2::prelude::{
 pub use iceoryx2::prelude::{ipc, local};
 pub use iceoryx2::service::Service;
 
-use crate::message::{Ack, Command, Control, Feedback, Hello, Reference, Request, SimState, Tally};
+use crate::message::{
+    Ack, Command, Control, Feedback, Hello, Reference, Request, Safe, SimState, Tally,
+};
 
 /// A transport failure: what was being done and iceoryx2's reason.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -104,6 +106,8 @@ pub const ACK: Topic<Ack> = Topic::new("auc/ack", 0, 1024, 1);
 pub const TALLY: Topic<Tally> = Topic::new("auc/tally", 1, 64, 1);
 /// Clients' requests to the coordinator.
 pub const REQUEST: Topic<Request> = Topic::new("auc/request", 0, 64, 8);
+/// The safety model's `p_safe` at the controller's anchor states (an episode's worth and more).
+pub const SAFE: Topic<Safe> = Topic::new("auc/safe", 0, 4096, 1);
 
 /// The iceoryx2 configuration of a run: the defaults with `auc_<run>_` as the prefix of every
 /// file it creates.

@@ -220,7 +220,7 @@ fn drain<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
 #[test]
 fn a_feedback_sender_sends_again_what_is_unanswered_when_a_learner_greets_the_run() {
     use auc_ipc::link::{ACK, FEEDBACK, HELLO};
-    use auc_ipc::message::{Ack, AckStatus, Feedback, Hello, Role, Said};
+    use auc_ipc::message::{Ack, AckStatus, Direction, Feedback, Hello, Preference, Role};
     use auc_ipc::sender::FeedbackSender;
     let run = run("sender");
     let _leftovers = Leftovers::<ipc::Service>::of(&run);
@@ -233,10 +233,22 @@ fn a_feedback_sender_sends_again_what_is_unanswered_when_a_learner_greets_the_ru
     let client = Link::<ipc::Service>::join(&run, "client").unwrap();
     let mut sut = FeedbackSender::new(&client, run_id, source).unwrap();
     let said = |s: &FeedbackSender<ipc::Service>, t: f64| {
-        Feedback::new(run_id, s.next(), (0, t), &[(0, Said::Increase)]).unwrap()
+        Feedback::new(
+            run_id,
+            s.next(),
+            (0, t),
+            &[(0, Preference::Direction(Direction::Increase))],
+        )
+        .unwrap()
     };
     // A message numbered out of turn is refused, and nothing is sent.
-    let wrong = Feedback::new(run_id, (source, 5), (0, 0.1), &[(0, Said::Keep)]).unwrap();
+    let wrong = Feedback::new(
+        run_id,
+        (source, 5),
+        (0, 0.1),
+        &[(0, Preference::Direction(Direction::Keep))],
+    )
+    .unwrap();
     assert!(sut.send(wrong).is_err());
     assert_eq!(sut.next(), (source, 0));
     for t in [0.5, 1.0, 1.5] {

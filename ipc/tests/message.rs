@@ -6,8 +6,9 @@
 
 use auc_domains::drone_swarm as swarm;
 use auc_ipc::message::{
-    Command, Control, ControlKind, Expect, Feedback, Hello, MAX_ACTION, MAX_KNOTS, MAX_OBSERVATION,
-    MAX_PDPS, MessageError, PROTOCOL_VERSION, Reference, Role, Said, Sequences, SimState, fill,
+    Command, Control, ControlKind, Direction, Expect, Feedback, Hello, MAX_ACTION, MAX_KNOTS,
+    MAX_OBSERVATION, MAX_PDPS, MessageError, PROTOCOL_VERSION, Preference, Reference, Role,
+    Sequences, SimState, fill,
 };
 
 fn expect(pdps: &[auc_ipc::PdpSpec]) -> Expect<'_> {
@@ -121,24 +122,34 @@ fn a_command_of_the_wrong_width_or_with_infinity_is_refused() {
 fn feedback_round_trips_what_was_said_and_refuses_unknown_pdps_codes_and_ranges() {
     let specs = swarm::specs(4);
     let sut = expect(&specs);
-    let said = [(0, Said::Increase), (2, Said::Value(1.5)), (3, Said::Keep)];
+    let said = [
+        (0, Preference::Direction(Direction::Increase)),
+        (2, Preference::Value(1.5)),
+        (3, Preference::Direction(Direction::Keep)),
+    ];
     let feedback = Feedback::new(9, (1, 0), (0, 4.2), &said).unwrap();
     assert_eq!(feedback.validate(&sut), Ok(()));
-    assert_eq!(feedback.said().unwrap(), said);
+    assert_eq!(feedback.preferences().unwrap(), said);
 
-    let unknown = Feedback::new(9, (1, 1), (0, 4.2), &[(5, Said::Decrease)]).unwrap();
+    let unknown = Feedback::new(
+        9,
+        (1, 1),
+        (0, 4.2),
+        &[(5, Preference::Direction(Direction::Decrease))],
+    )
+    .unwrap();
     assert_eq!(
         unknown.validate(&sut),
         Err(MessageError::UnknownPdp { index: 5, pdps: 4 })
     );
-    let far = Feedback::new(9, (1, 2), (0, 4.2), &[(2, Said::Value(30.0))]).unwrap();
+    let far = Feedback::new(9, (1, 2), (0, 4.2), &[(2, Preference::Value(30.0))]).unwrap();
     assert!(
         far.validate(&sut)
             .unwrap_err()
             .to_string()
             .contains("value[2] (repulsive obstacle threshold) = 30 is outside [0.1, 3]")
     );
-    let nan = Feedback::new(9, (1, 3), (0, 4.2), &[(1, Said::Value(f64::NAN))]).unwrap();
+    let nan = Feedback::new(9, (1, 3), (0, 4.2), &[(1, Preference::Value(f64::NAN))]).unwrap();
     assert!(matches!(
         nan.validate(&sut),
         Err(MessageError::NotFinite { index: 1, .. })
@@ -161,7 +172,15 @@ fn feedback_round_trips_what_was_said_and_refuses_unknown_pdps_codes_and_ranges(
         high_bit.validate(&sut),
         Err(MessageError::UnknownPdp { index: 31, .. })
     ));
-    assert!(Feedback::new(9, (1, 4), (0, 1.0), &[(MAX_PDPS, Said::Keep)]).is_err());
+    assert!(
+        Feedback::new(
+            9,
+            (1, 4),
+            (0, 1.0),
+            &[(MAX_PDPS, Preference::Direction(Direction::Keep))]
+        )
+        .is_err()
+    );
     let end = Feedback::end_of_episode(9, (1, 5), 2);
     assert!(end.is_end_of_episode() && end.validate(&sut).is_ok());
     let mut named_end = end;
@@ -266,4 +285,41 @@ fn sequence_numbers_must_rise_per_source_and_gaps_are_counted() {
 fn fill_refuses_more_values_than_the_capacity() {
     assert!(fill::<4>("x", &[0.0; 5]).is_err());
     assert_eq!(fill::<4>("x", &[1.0, 2.0]).unwrap(), [1.0, 2.0, 0.0, 0.0]);
+}
+
+#[test]
+fn a_safety_anchor_carries_its_state_and_values_and_bad_ones_are_refused() {
+    use auc_ipc::message::Safe;
+    let specs = swarm::specs(4);
+    let e = expect(&specs);
+    let values = [Some(1.2), None, Some(0.9), Some(4.0)];
+    let safe = Safe::new(9, (1, 20, 1.0), &values).unwrap();
+    assert_eq!(safe.validate(&e), Ok(()));
+    assert_eq!(safe.values(), values);
+    assert_eq!((safe.episode, safe.step, safe.time), (1, 20, 1.0));
+    let mut other_run = safe;
+    other_run.run_id = 8;
+    assert!(other_run.validate(&e).is_err());
+    let mut nan = safe;
+    nan.p_safe[2] = f64::NAN;
+    assert!(matches!(
+        nan.validate(&e),
+        Err(MessageError::NotFinite {
+            field: "p_safe",
+            ..
+        })
+    ));
+    // A value the model has no opinion on is not read.
+    let mut unread = safe;
+    unread.p_safe[1] = f64::NAN;
+    assert_eq!(unread.validate(&e), Ok(()));
+    let mut short = safe;
+    short.pdp_len = 3;
+    assert!(short.validate(&e).is_err());
+    let mut beyond = safe;
+    beyond.known |= 1 << 6;
+    assert!(beyond.validate(&e).is_err());
+    let mut late = safe;
+    late.time = 31.0;
+    assert!(late.validate(&e).is_err());
 }

@@ -21,27 +21,7 @@ use serde_json::Value;
 use crate::space::PdpSpace;
 use crate::{FeedbackError, LearnerError};
 
-/// What a user says about one PDP.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Direction {
-    /// More of it.
-    Increase,
-    /// As it is.
-    Keep,
-    /// Less of it.
-    Decrease,
-}
-
-/// A preference on one PDP: a direction relative to the run, or a value.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum Preference {
-    /// An explicit target value.
-    Value(f64),
-    /// A direction relative to the run's value at the item's time.
-    Direction(Direction),
-}
+pub use auc_ipc::message::{Direction, Preference};
 
 /// One partial preference: a time and the PDPs it names.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -9,7 +9,7 @@
 //! (Lee et al. 2021), per query: with probability `ε_skip` it does not answer at all; per named
 //! PDP, with probability `ε_mistake` it says the opposite direction (a "keep" stays a keep).
 
-use auc_ipc::message::Said;
+use auc_ipc::message::{Direction, Preference};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -173,7 +173,7 @@ impl PartialTeacher {
     /// Sees the behaviour at episode time `t` showing `shown` (one value per PDP); when a query
     /// falls due, returns the answer — the PDPs it names and what it says of each — or `None`
     /// (no query due, skipped, or naming none).
-    pub fn observe(&mut self, t: f64, shown: &[f64]) -> Option<Vec<(usize, Said)>> {
+    pub fn observe(&mut self, t: f64, shown: &[f64]) -> Option<Vec<(usize, Preference)>> {
         if t + 1e-9 < self.next_query {
             return None;
         }
@@ -184,7 +184,7 @@ impl PartialTeacher {
 
     /// Answers a query at `t` about `shown` now, whatever the schedule (for a person's prompt,
     /// or tests).
-    pub fn answer(&mut self, t: f64, shown: &[f64]) -> Option<Vec<(usize, Said)>> {
+    pub fn answer(&mut self, t: f64, shown: &[f64]) -> Option<Vec<(usize, Preference)>> {
         self.counts.queries += 1;
         // Every draw is made whatever the outcome, so one answer's randomness does not shift the
         // next's.
@@ -201,17 +201,17 @@ impl PartialTeacher {
             let gap = goal - value;
             let tolerance = self.config.tolerance * (spec.high - spec.low);
             let mut what = if gap.abs() <= tolerance {
-                Said::Keep
+                Preference::Direction(Direction::Keep)
             } else if gap > 0.0 {
-                Said::Increase
+                Preference::Direction(Direction::Increase)
             } else {
-                Said::Decrease
+                Preference::Direction(Direction::Decrease)
             };
-            if mistaken && what != Said::Keep {
-                what = if what == Said::Increase {
-                    Said::Decrease
+            if mistaken && what != Preference::Direction(Direction::Keep) {
+                what = if what == Preference::Direction(Direction::Increase) {
+                    Preference::Direction(Direction::Decrease)
                 } else {
-                    Said::Increase
+                    Preference::Direction(Direction::Increase)
                 };
                 if !skip {
                     self.counts.mistakes += 1;

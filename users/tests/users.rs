@@ -6,7 +6,7 @@
 
 use auc_domains::drone_swarm as swarm;
 use auc_ipc::PdpSpec;
-use auc_ipc::message::Said;
+use auc_ipc::message::{Direction, Preference};
 use auc_users::{PartialTeacher, PartialTeacherConfig, TargetTrajectory, Wish};
 
 const DURATION: f64 = 30.0;
@@ -151,14 +151,17 @@ fn a_rational_teacher_points_toward_its_target_and_keeps_inside_the_tolerance() 
     let goal = user.at(t)[0];
     assert_eq!(
         sut.answer(t, &[goal - 0.5]),
-        Some(vec![(0, Said::Increase)])
+        Some(vec![(0, Preference::Direction(Direction::Increase))])
     );
     assert_eq!(
         sut.answer(t, &[goal + 0.5]),
-        Some(vec![(0, Said::Decrease)])
+        Some(vec![(0, Preference::Direction(Direction::Decrease))])
     );
     // The tolerance is 2 % of the 8 m/s range: 0.16 m/s.
-    assert_eq!(sut.answer(t, &[goal + 0.1]), Some(vec![(0, Said::Keep)]));
+    assert_eq!(
+        sut.answer(t, &[goal + 0.1]),
+        Some(vec![(0, Preference::Direction(Direction::Keep))])
+    );
     // Queries come 0.5 to 1.5 intervals apart (a person does not answer on a grid): watched
     // every 0.1 s, the gaps between answers lie in [0.5, 1.6] s and average about 1 s.
     let mut sut = PartialTeacher::new(user, rational(), 0).unwrap();
@@ -222,7 +225,7 @@ fn mistakes_and_skips_happen_at_their_rates_and_are_counted() {
         // Far below the target: the right answer is always "increase".
         if let Some(said) = sut.answer(t, &[user.at(t)[0] - 1.0]) {
             answered += 1;
-            wrong += u32::from(said[0].1 == Said::Decrease);
+            wrong += u32::from(said[0].1 == Preference::Direction(Direction::Decrease));
         }
     }
     let counts = sut.counts();

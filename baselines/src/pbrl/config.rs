@@ -1,6 +1,7 @@
 //! A run's settings: the method, the schedule of B-Pref's loop, and each part's own settings.
 
 use auc_controller::sac::SacConfig;
+use auc_ipc::setting;
 use serde::{Deserialize, Serialize};
 
 use crate::BaselineError;
@@ -31,9 +32,7 @@ impl std::str::FromStr for Method {
             "surf" => Ok(Self::Surf),
             "mrn" => Ok(Self::Mrn),
             "sac" => Ok(Self::Sac),
-            other => Err(BaselineError::Invalid(format!(
-                "unknown method {other:?}: expected pebble, surf, mrn or sac"
-            ))),
+            other => Err(BaselineError::UnknownMethod(other.to_string())),
         }
     }
 }
@@ -139,7 +138,7 @@ impl PbrlConfig {
     /// Checks the settings.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] naming the setting.
+    /// [`BaselineError::Setting`] naming the setting.
     pub fn validate(&self) -> Result<(), BaselineError> {
         let positive = [
             ("segment", self.segment as u64),
@@ -151,21 +150,12 @@ impl PbrlConfig {
             ("mrn.meta_steps", self.mrn.meta_steps),
         ];
         for (name, value) in positive {
-            if value == 0 {
-                return Err(BaselineError::Invalid(format!("{name} must be positive")));
-            }
+            setting::at_least(name, value as usize, 1)?;
         }
-        if !(self.mrn.outer_weight.is_finite() && self.mrn.outer_weight >= 0.0) {
-            return Err(BaselineError::Invalid(format!(
-                "mrn.outer_weight = {}: must be a finite number ≥ 0",
-                self.mrn.outer_weight
-            )));
-        }
+        setting::non_negative("mrn.outer_weight", self.mrn.outer_weight)?;
         self.method.implementation().validate(self)?;
         self.teacher.validate()?;
-        self.sac
-            .validate()
-            .map_err(|e| BaselineError::Invalid(e.within("sac").to_string()))
+        Ok(self.sac.validate().map_err(|e| e.within("sac"))?)
     }
 
     /// Steps per stored segment: the judged `segment` and the method's margin on each side.

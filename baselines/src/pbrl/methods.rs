@@ -19,7 +19,7 @@ pub trait PbrlMethod: Sync {
     /// Checks the method's own settings.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] naming the setting.
+    /// [`BaselineError::Setting`] naming the setting.
     fn validate(&self, _config: &PbrlConfig) -> Result<(), BaselineError> {
         Ok(())
     }

@@ -153,15 +153,19 @@ const CHUNK: usize = 1024;
 /// Judged returns averaged for the teacher's thresholds (B-Pref's `deque(maxlen=10)`).
 const RECENT: usize = 10;
 
+/// The agent's error as the run's: a setting stays a setting.
 fn controller(e: ControllerError) -> BaselineError {
-    BaselineError::Numerical(format!("agent: {e}"))
+    match e {
+        ControllerError::Setting(s) => BaselineError::Setting(s),
+        e => BaselineError::Numerical(format!("agent: {e}")),
+    }
 }
 
 impl Pbrl {
     /// A fresh run for an environment of these widths.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for bad settings.
+    /// [`BaselineError::Setting`] for bad settings.
     pub fn new(config: PbrlConfig, obs_dim: usize, act_dim: usize) -> Result<Self, BaselineError> {
         config.validate()?;
         let seed = config.seed;
@@ -173,7 +177,7 @@ impl Pbrl {
                 ..config.sac.clone()
             },
         )
-        .map_err(|e| BaselineError::Invalid(e.to_string()))?;
+        .map_err(controller)?;
         Self::with_agent(config, sac)
     }
 
@@ -181,7 +185,7 @@ impl Pbrl {
     /// replay buffer and optimisers come along.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for bad settings.
+    /// [`BaselineError::Setting`] for bad settings.
     pub fn with_agent(config: PbrlConfig, sac: Sac) -> Result<Self, BaselineError> {
         config.validate()?;
         let (obs_dim, act_dim) = sac.dims();
@@ -246,14 +250,17 @@ impl Pbrl {
         total_steps: u64,
         on_episode: &mut dyn FnMut(&EpisodeLog, &Self) -> Result<(), BaselineError>,
     ) -> Result<(), BaselineError> {
-        if env.observation_dim() != self.obs_dim || env.action_dim() != self.act_dim {
-            return Err(BaselineError::Invalid(format!(
-                "the environment has {} observations and {} actions, the agent {} and {}",
-                env.observation_dim(),
-                env.action_dim(),
+        for (what, agent, given) in [
+            (
+                "the environment's observations",
                 self.obs_dim,
-                self.act_dim
-            )));
+                env.observation_dim(),
+            ),
+            ("the environment's actions", self.act_dim, env.action_dim()),
+        ] {
+            if given != agent {
+                return Err(BaselineError::mismatch(what, agent, given));
+            }
         }
         while self.progress.env_steps < total_steps {
             self.episode(env)?;
@@ -261,7 +268,7 @@ impl Pbrl {
                 .log
                 .last()
                 .cloned()
-                .ok_or_else(|| BaselineError::Numerical("no episode recorded".into()))?;
+                .ok_or(BaselineError::Rule("an episode is recorded as it ends"))?;
             on_episode(&last, self)?;
         }
         Ok(())
@@ -290,9 +297,10 @@ impl Pbrl {
             let step = env.step(&action).map_err(controller)?;
             let error = env.pdp_error();
             if !error.is_finite() || error < 0.0 {
-                return Err(BaselineError::Invalid(format!(
-                    "the environment reported the PDP distance {error}"
-                )));
+                return Err(BaselineError::not_finite(
+                    "the PDP distance the environment reported (finite, ≥ 0)",
+                    error,
+                ));
             }
             let features: Vec<f32> = obs.iter().chain(&action).map(|&v| v as f32).collect();
             let stored = method.stored_reward(self, step.reward, &features)?;

@@ -86,13 +86,12 @@ impl Pbrl {
     /// Loads a run saved by [`Self::save`].
     ///
     /// # Errors
-    /// [`BaselineError::Io`] for missing files; [`BaselineError::Invalid`] for malformed ones,
+    /// [`BaselineError::Io`] for missing files; [`BaselineError::BadFile`] for malformed ones,
     /// naming the file and the field.
     pub fn load(dir: &Path) -> Result<Self, BaselineError> {
         let json = dir.join("pbrl.json");
         let state: PbrlState = checkpoint::read_json(&json)?;
-        let bad =
-            |problem: String| BaselineError::Invalid(format!("{}: {problem}", json.display()));
+        let bad = |problem: String| BaselineError::bad_file(&json, problem);
         state.config.validate().map_err(|e| bad(e.to_string()))?;
         let (sac, _) = Sac::load(&dir.join("agent")).map_err(controller)?;
         if sac.dims() != (state.obs_dim, state.act_dim) {
@@ -126,27 +125,31 @@ impl Pbrl {
         }
         let path = dir.join("pbrl.safetensors");
         let tensors = candle_core::safetensors::load(&path, &Device::Cpu)?;
-        let in_file = |e: BaselineError| BaselineError::Invalid(format!("{}: {e}", path.display()));
+        let in_file = |e: BaselineError| BaselineError::bad_file(&path, e);
         let reward = RewardModel::from_state(state.reward, &tensors).map_err(in_file)?;
         let d = state.obs_dim + state.act_dim;
         let mut episodes = VecDeque::with_capacity(state.episodes);
         for k in 0..state.episodes {
             let get = |name: String| {
-                tensors.get(&name).cloned().ok_or_else(|| {
-                    BaselineError::Invalid(format!("{}: lacks {name}", path.display()))
-                })
+                tensors
+                    .get(&name)
+                    .cloned()
+                    .ok_or_else(|| BaselineError::bad_file(&path, format!("lacks {name}")))
             };
             let features = get(format!("episodes.{k}.features"))?;
             let rewards = get(format!("episodes.{k}.rewards"))?.to_vec1::<f64>()?;
             let pdp_error = get(format!("episodes.{k}.pdp_error"))?.to_vec1::<f64>()?;
             if features.dims() != [rewards.len(), d] || pdp_error.len() != rewards.len() {
-                return Err(in_file(BaselineError::Invalid(format!(
-                    "episode {k}: features {:?}, {} rewards and {} PDP distances do not fit \
-                     {d} features a step",
-                    features.dims(),
-                    rewards.len(),
-                    pdp_error.len()
-                ))));
+                return Err(BaselineError::bad_file(
+                    &path,
+                    format!(
+                        "episode {k}: features {:?}, {} rewards and {} PDP distances do not fit \
+                         {d} features a step",
+                        features.dims(),
+                        rewards.len(),
+                        pdp_error.len()
+                    ),
+                ));
             }
             let episode = Episode {
                 features: features.flatten_all()?.to_vec1::<f32>()?,
@@ -154,7 +157,7 @@ impl Pbrl {
                 pdp_error,
             };
             Segment::new(episode.rewards.clone(), episode.pdp_error.clone())
-                .map_err(|e| in_file(BaselineError::Invalid(format!("episode {k}: {e}"))))?;
+                .map_err(|e| in_file(e.within(format!("episode {k}"))))?;
             episodes.push_back(episode);
         }
         Ok(Self {

@@ -16,6 +16,8 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use auc_ipc::setting;
+
 use crate::BaselineError;
 use crate::teacher::Label;
 
@@ -143,30 +145,25 @@ impl RewardModel {
     /// A fresh ensemble on inputs of `dim` features (observation and action concatenated).
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for an empty input or ensemble, a zero width, batch or
-    /// capacity, or a step size or accuracy out of range.
+    /// [`BaselineError::Rule`] for no input feature, [`BaselineError::Setting`] for an empty
+    /// ensemble, a zero width, batch or capacity, or a step size or accuracy out of range.
     pub fn new(dim: usize, config: RewardConfig, seed: u64) -> Result<Self, BaselineError> {
         if dim == 0 {
-            return Err(invalid("the reward model needs at least one input feature"));
-        }
-        if config.ensemble == 0
-            || config.hidden == 0
-            || config.layers == 0
-            || config.batch_size == 0
-            || config.capacity == 0
-        {
-            return Err(invalid(
-                "reward.ensemble, hidden, layers, batch_size and capacity must be positive",
+            return Err(BaselineError::Rule(
+                "the reward model needs at least one input feature",
             ));
         }
-        if !(config.learning_rate.is_finite() && config.learning_rate > 0.0) {
-            return Err(invalid(
-                "reward.learning_rate must be a positive finite number",
-            ));
+        for (key, value) in [
+            ("reward.ensemble", config.ensemble),
+            ("reward.hidden", config.hidden),
+            ("reward.layers", config.layers),
+            ("reward.batch_size", config.batch_size),
+            ("reward.capacity", config.capacity),
+        ] {
+            setting::at_least(key, value, 1)?;
         }
-        if !(0.0..=1.0).contains(&config.stop_accuracy) {
-            return Err(invalid("reward.stop_accuracy must be in [0, 1]"));
-        }
+        setting::positive("reward.learning_rate", config.learning_rate)?;
+        setting::within("reward.stop_accuracy", config.stop_accuracy, 0.0, 1.0)?;
         let device = Device::Cpu;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut sizes = vec![dim];
@@ -205,8 +202,8 @@ impl RewardModel {
     /// The reward of each row of `x` (`[N, d]` row-major), the members' mean.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for a length that is not a multiple of `d` or a non-finite
-    /// feature.
+    /// [`BaselineError::Mismatch`] for a length that is not a multiple of `d`,
+    /// [`BaselineError::NotFinite`] for a non-finite feature.
     pub fn reward(&self, x: &[f32]) -> Result<Vec<f32>, BaselineError> {
         let per_member = self.member_rewards(x)?;
         let n = per_member[0].len();
@@ -232,14 +229,14 @@ impl RewardModel {
 
     fn check_features(&self, x: &[f32]) -> Result<(), BaselineError> {
         if x.is_empty() || !x.len().is_multiple_of(self.dim) {
-            return Err(invalid(format!(
-                "{} features are not rows of {}",
+            return Err(BaselineError::mismatch(
+                format!("features in whole rows of {}", self.dim),
+                x.len().next_multiple_of(self.dim).max(self.dim),
                 x.len(),
-                self.dim
-            )));
+            ));
         }
         if let Some(k) = x.iter().position(|v| !v.is_finite()) {
-            return Err(invalid(format!("feature {k} is {}", x[k])));
+            return Err(BaselineError::not_finite(format!("feature {k}"), x[k]));
         }
         Ok(())
     }
@@ -248,19 +245,20 @@ impl RewardModel {
     /// full.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for segments of different or malformed shapes; nothing is
+    /// [`BaselineError::Mismatch`] or [`BaselineError::NotFinite`] for segments of different or
+    /// malformed shapes; nothing is
     /// added then.
     pub fn add(&mut self, pairs: &[(Vec<f32>, Vec<f32>, Label)]) -> Result<(), BaselineError> {
         for (k, (a, b, _)) in pairs.iter().enumerate() {
             self.check_features(a)
                 .and_then(|()| self.check_features(b))
-                .map_err(|e| invalid(format!("labelled pair {k}: {e}")))?;
+                .map_err(|e| e.within(format!("labelled pair {k}")))?;
             if a.len() != b.len() {
-                return Err(invalid(format!(
-                    "labelled pair {k}: segments of {} and {} steps",
+                return Err(BaselineError::mismatch(
+                    format!("labelled pair {k}: the second segment's steps"),
                     a.len() / self.dim,
-                    b.len() / self.dim
-                )));
+                    b.len() / self.dim,
+                ));
             }
         }
         for (a, b, label) in pairs {
@@ -307,7 +305,7 @@ impl RewardModel {
     pub fn train_epoch(&mut self) -> Result<f64, BaselineError> {
         let n = self.pairs.len();
         if n == 0 {
-            return Err(invalid("no labelled pairs to learn from"));
+            return Err(BaselineError::Rule("no labelled pairs to learn from"));
         }
         let orders: Vec<Vec<usize>> = (0..self.members.len())
             .map(|_| {
@@ -410,7 +408,7 @@ impl RewardModel {
     /// parameters (MRN's outer level).
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for malformed features.
+    /// [`BaselineError::Mismatch`] or [`BaselineError::NotFinite`] for malformed features.
     pub fn reward_tensor(&self, x: &[f32]) -> Result<Tensor, BaselineError> {
         self.check_features(x)?;
         let n = x.len() / self.dim;
@@ -423,7 +421,7 @@ impl RewardModel {
                 Some(s) => (s + r).map_err(tensor_error)?,
             });
         }
-        let sum = sum.ok_or_else(|| invalid("an empty ensemble"))?;
+        let sum = sum.ok_or(BaselineError::Rule("an ensemble has at least one member"))?;
         (sum / self.members.len() as f64).map_err(tensor_error)
     }
 
@@ -432,19 +430,23 @@ impl RewardModel {
     /// through `r̂(x_i)`).
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for malformed features, a coefficient count that differs from
+    /// [`BaselineError::Mismatch`] or [`BaselineError::NotFinite`] for malformed features, a
+    /// coefficient count that differs from
     /// the rows, or a non-finite coefficient; numerical failures.
     pub fn meta_step(&mut self, x: &[f32], coefficients: &[f32]) -> Result<(), BaselineError> {
         let r = self.reward_tensor(x)?;
         if coefficients.len() != r.elem_count() {
-            return Err(invalid(format!(
-                "{} coefficients for {} rows",
+            return Err(BaselineError::mismatch(
+                "coefficients, one per row",
+                r.elem_count(),
                 coefficients.len(),
-                r.elem_count()
-            )));
+            ));
         }
         if let Some(k) = coefficients.iter().position(|c| !c.is_finite()) {
-            return Err(invalid(format!("coefficient {k} is {}", coefficients[k])));
+            return Err(BaselineError::not_finite(
+                format!("coefficient {k}"),
+                coefficients[k],
+            ));
         }
         let c =
             Tensor::from_slice(coefficients, r.elem_count(), &self.device).map_err(tensor_error)?;
@@ -476,10 +478,6 @@ pub(crate) fn cross_entropy(logits: &Tensor, target: &Tensor) -> candle_core::Re
     let log_sum = shifted.exp()?.sum_keepdim(D::Minus1)?.log()?;
     let log_softmax = shifted.broadcast_sub(&log_sum)?;
     (target * log_softmax)?.sum(D::Minus1)?.mean_all()?.neg()
-}
-
-fn invalid(message: impl Into<String>) -> BaselineError {
-    BaselineError::Invalid(message.into())
 }
 
 fn tensor_error(error: candle_core::Error) -> BaselineError {

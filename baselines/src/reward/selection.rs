@@ -4,7 +4,7 @@
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
-use super::{RewardModel, invalid};
+use super::RewardModel;
 use crate::BaselineError;
 
 /// How queries are picked from the candidates (B-Pref's `feed_type` 0–2).
@@ -24,7 +24,7 @@ impl RewardModel {
     /// Each member's `P(first ≻ second)` for each candidate pair (segments as `[H, d]`).
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for malformed segments.
+    /// [`BaselineError::Mismatch`] or [`BaselineError::NotFinite`] for malformed segments.
     pub fn preference_probabilities(
         &self,
         pairs: &[(Vec<f32>, Vec<f32>)],
@@ -32,9 +32,11 @@ impl RewardModel {
         let mut out = vec![Vec::with_capacity(pairs.len()); self.members.len()];
         for (k, (a, b)) in pairs.iter().enumerate() {
             if a.len() != b.len() {
-                return Err(invalid(format!(
-                    "candidate pair {k}: segments differ in length"
-                )));
+                return Err(BaselineError::mismatch(
+                    format!("candidate pair {k}: the second segment's features"),
+                    a.len(),
+                    b.len(),
+                ));
             }
             let ra = self.member_rewards(a)?;
             let rb = self.member_rewards(b)?;
@@ -51,7 +53,7 @@ impl RewardModel {
     /// informed schemes).
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for malformed segments.
+    /// [`BaselineError::Mismatch`] or [`BaselineError::NotFinite`] for malformed segments.
     pub fn select(
         &mut self,
         selection: Selection,

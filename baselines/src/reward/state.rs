@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
-use super::{LabelledPair, RewardConfig, RewardModel, invalid};
+use super::{LabelledPair, RewardConfig, RewardModel};
 use crate::BaselineError;
 use crate::checkpoint::RngState;
 
@@ -28,7 +28,7 @@ impl RewardModel {
     /// and unlabelled pairs.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] when stored segments differ in length; tensor failures.
+    /// [`BaselineError::Rule`] when stored segments differ in length; tensor failures.
     pub fn state(&self) -> Result<(RewardState, Vec<(String, Tensor)>), BaselineError> {
         let mut tensors = Vec::new();
         for (m, member) in self.members.iter().enumerate() {
@@ -51,7 +51,7 @@ impl RewardModel {
                 .iter()
                 .any(|p| p.0.len() != width(unlabelled_steps))
         {
-            return Err(invalid("stored segments differ in length"));
+            return Err(BaselineError::Rule("stored segments are of one length"));
         }
         let d = &self.device;
         if !self.pairs.is_empty() {
@@ -104,7 +104,8 @@ impl RewardModel {
     /// The model a [`Self::state`] describes.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for a missing or mis-shaped tensor, a non-finite value or
+    /// [`BaselineError::Rule`], [`BaselineError::Mismatch`], [`BaselineError::NotFinite`] or
+    /// [`BaselineError::Setting`] for a missing or mis-shaped tensor, a non-finite value or
     /// inconsistent counts, naming it.
     pub fn from_state(
         state: RewardState,
@@ -114,19 +115,18 @@ impl RewardModel {
         let get = |name: &str, shape: &[usize]| -> Result<Vec<f32>, BaselineError> {
             let t = tensors
                 .get(name)
-                .ok_or_else(|| invalid(format!("the checkpoint lacks {name}")))?;
+                .ok_or(BaselineError::Rule("the checkpoint lacks a reward tensor"))
+                .map_err(|e| e.within(name))?;
             if t.dims() != shape {
-                return Err(invalid(format!(
-                    "{name} has shape {:?}, expected {shape:?}",
-                    t.dims()
-                )));
+                return Err(BaselineError::mismatch(
+                    format!("{name}: entries of shape {shape:?}, given {:?}", t.dims()),
+                    shape.iter().product(),
+                    t.elem_count(),
+                ));
             }
             let values = t.flatten_all()?.to_vec1::<f32>()?;
             if let Some(k) = values.iter().position(|v| !v.is_finite()) {
-                return Err(invalid(format!(
-                    "{name}[{k}] = {} is not finite",
-                    values[k]
-                )));
+                return Err(BaselineError::not_finite(format!("{name}[{k}]"), values[k]));
             }
             Ok(values)
         };
@@ -180,10 +180,10 @@ impl RewardModel {
             }
         };
         if !fits(state.next, n) || !fits(state.next_unlabelled, u) {
-            return Err(invalid(format!(
-                "reward.next = {} and next_unlabelled = {} do not fit {n} labelled and {u} \
-                 unlabelled pairs",
-                state.next, state.next_unlabelled
+            return Err(BaselineError::Setting(auc_ipc::SettingError::new(
+                "reward.next, next_unlabelled",
+                format!("{}, {}", state.next, state.next_unlabelled),
+                format!("must fit {n} labelled and {u} unlabelled pairs"),
             )));
         }
         model.next = state.next;

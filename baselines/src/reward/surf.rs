@@ -8,7 +8,9 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{LearnReport, RewardModel, cross_entropy, invalid, tensor_error};
+use auc_ipc::{SettingError, setting};
+
+use super::{LearnReport, RewardModel, cross_entropy, tensor_error};
 use crate::BaselineError;
 
 /// SURF's settings (`../shared/PBRL.md` §4; the README's walker values).
@@ -49,29 +51,23 @@ impl SurfConfig {
     /// Checks the settings against the labelled segment length `h`.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] naming the setting.
+    /// [`BaselineError::Setting`] naming the setting.
     pub fn validate(&self, h: usize) -> Result<(), BaselineError> {
         if !(self.threshold > 0.5 && self.threshold <= 1.0) {
-            return Err(invalid(format!(
-                "surf.threshold = {}: must be in (0.5, 1]",
-                self.threshold
-            )));
+            return Err(
+                SettingError::new("surf.threshold", self.threshold, "must be in (0.5, 1]").into(),
+            );
         }
-        if !(self.lambda.is_finite() && self.lambda >= 0.0) {
-            return Err(invalid(format!(
-                "surf.lambda = {}: must be a finite number ≥ 0",
-                self.lambda
-            )));
-        }
+        setting::non_negative("surf.lambda", self.lambda)?;
         if self.crop >= h {
-            return Err(invalid(format!(
-                "surf.crop = {}: must be shorter than the segment ({h} steps)",
-                self.crop
-            )));
+            return Err(SettingError::new(
+                "surf.crop",
+                self.crop,
+                format!("must be shorter than the segment ({h} steps)"),
+            )
+            .into());
         }
-        if self.reward_update == 0 {
-            return Err(invalid("surf.reward_update must be positive"));
-        }
+        setting::at_least("surf.reward_update", self.reward_update, 1)?;
         Ok(())
     }
 }
@@ -85,16 +81,19 @@ impl RewardModel {
     /// Adds unlabelled pairs (SURF's pool; the same ring-buffer capacity as the labelled one).
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for malformed segments; nothing is added then.
+    /// [`BaselineError::Mismatch`] or [`BaselineError::NotFinite`] for malformed segments;
+    /// nothing is added then.
     pub fn add_unlabelled(&mut self, pairs: &[(Vec<f32>, Vec<f32>)]) -> Result<(), BaselineError> {
         for (k, (a, b)) in pairs.iter().enumerate() {
             self.check_features(a)
                 .and_then(|()| self.check_features(b))
-                .map_err(|e| invalid(format!("unlabelled pair {k}: {e}")))?;
+                .map_err(|e| e.within(format!("unlabelled pair {k}")))?;
             if a.len() != b.len() {
-                return Err(invalid(format!(
-                    "unlabelled pair {k}: segments differ in length"
-                )));
+                return Err(BaselineError::mismatch(
+                    format!("unlabelled pair {k}: the second segment's features"),
+                    a.len(),
+                    b.len(),
+                ));
             }
         }
         for pair in pairs {
@@ -118,8 +117,9 @@ impl RewardModel {
     /// steps. Returns the mean labelled accuracy of the last iteration.
     ///
     /// # Errors
-    /// [`BaselineError::Invalid`] for bad settings, no labelled pairs, or stored segments that
-    /// are not `h + 2·window` long; numerical failures.
+    /// [`BaselineError::Setting`] for bad settings, [`BaselineError::Rule`] for no labelled
+    /// pairs, [`BaselineError::Mismatch`] for stored segments that are not `h + 2·window` long;
+    /// numerical failures.
     pub fn semi_train(
         &mut self,
         surf: &SurfConfig,
@@ -128,7 +128,7 @@ impl RewardModel {
         surf.validate(h)?;
         let n = self.pairs.len();
         if n == 0 {
-            return Err(invalid("no labelled pairs to learn from"));
+            return Err(BaselineError::Rule("no labelled pairs to learn from"));
         }
         let stored = h + 2 * surf.window;
         let wrong = self
@@ -138,11 +138,14 @@ impl RewardModel {
             .chain(self.unlabelled.iter().map(|p| p.0.len()))
             .find(|&len| len != stored * self.dim);
         if let Some(len) = wrong {
-            return Err(invalid(format!(
-                "SURF needs stored segments of {stored} steps (h {h} + 2·window {}), one has {}",
-                surf.window,
-                len / self.dim
-            )));
+            return Err(BaselineError::mismatch(
+                format!(
+                    "stored segment steps for SURF (h {h} + 2·window {})",
+                    surf.window
+                ),
+                stored,
+                len / self.dim,
+            ));
         }
         let batch = self.config.batch_size;
         let unlabelled_batch = batch * surf.mu;

@@ -130,7 +130,7 @@ impl Policy {
         let actor = Mlp::from_named("actor", &tensors)?;
         if actor.widths() != (file.obs_dim, 2 * file.act_dim) {
             return Err(bad(format!(
-                "the actor in {TENSORS} maps {:?}, the policy file says ({}, 2 × {})",
+                "the actor maps {:?} in {TENSORS}, the policy file says ({}, 2 × {})",
                 actor.widths(),
                 file.obs_dim,
                 file.act_dim

@@ -31,7 +31,7 @@ pub fn sim(
     )?;
     let mut results = Vec::new();
     for name in names {
-        let (_, mut env) = super::make_env(config, &name)?;
+        let (_, mut env) = crate::pipeline::make_env(config, &name)?;
         let seed = u32::try_from(config.seed % (1 << 32)).unwrap_or(0);
         let r = auc_sim::bench::bench_env(env.as_mut(), steps, passes, seed)
             .with_context(|| format!("benchmarking {name}"))?;

@@ -11,7 +11,8 @@ use auc_ipc::link::{
     ACK, CONTROL, FEEDBACK, Inbox, Link, REFERENCE, REQUEST, SIM_STATE, Service, ipc,
 };
 use auc_ipc::message::{
-    AckStatus, ControlKind, Feedback, Reference, Request, RequestKind, RunDomain, Said, SimState,
+    AckStatus, ControlKind, Direction, Feedback, Preference, Reference, Request, RequestKind,
+    RunDomain, SimState,
 };
 
 use crate::pipeline::RUN_ID;
@@ -38,7 +39,7 @@ pub struct Spoken {
     /// `t=…` (s), if given.
     pub time: Option<f64>,
     /// `(PDP index, what)`.
-    pub pdps: Vec<(usize, Said)>,
+    pub pdps: Vec<(usize, Preference)>,
 }
 
 /// Parses `t=4.2 T_CA=+ T_OR=- 2=0.8`: `+` more, `-` less, `=` keep, a number that value.
@@ -79,10 +80,10 @@ pub fn parse(text: &str, domain: &str, specs: &[PdpSpec]) -> anyhow::Result<Spok
             bail!("{name} is named twice");
         }
         let said = match what {
-            "+" => Said::Increase,
-            "-" => Said::Decrease,
-            "=" => Said::Keep,
-            value => Said::Value(
+            "+" => Preference::Direction(Direction::Increase),
+            "-" => Preference::Direction(Direction::Decrease),
+            "=" => Preference::Direction(Direction::Keep),
+            value => Preference::Value(
                 value
                     .parse::<f64>()
                     .ok()

@@ -20,7 +20,7 @@ pub fn run(
     let times: Vec<f64> = super::sim::read_json(&args.times)?;
     let space = match (&args.domain, args.dims) {
         (Some(domain), None) => {
-            let (_, env) = super::make_env(config, domain)?;
+            let (_, env) = crate::pipeline::make_env(config, domain)?;
             pdp_space(env.spec())
         }
         (None, Some(0)) => bail!("--dims must be at least 1"),

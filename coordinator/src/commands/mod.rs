@@ -12,10 +12,6 @@ pub mod sim;
 pub mod single;
 pub mod train;
 
-use anyhow::Context as _;
-use auc_dm_assets::Layout;
-use auc_sim::{Domain, Env};
-
 use crate::cli::{BaselineCommand, BenchCommand, Command, PolicyCommand, SimCommand};
 use crate::config::AucConfig;
 
@@ -146,15 +142,4 @@ pub fn dispatch(
             Ok(())
         }
     }
-}
-
-/// Parses a domain name and builds its environment.
-///
-/// # Errors
-/// An unknown domain (listing the known ones), or an environment that cannot be built.
-pub fn make_env(config: &AucConfig, name: &str) -> anyhow::Result<(Domain, Box<dyn Env>)> {
-    let domain: Domain = name.parse()?;
-    let env = auc_sim::make_env(domain, &Layout::from_env(), &config.swarm)
-        .with_context(|| format!("building the {domain} environment"))?;
-    Ok((domain, env))
 }

@@ -126,7 +126,7 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
             run_counting(&mut node, role, (&wakeups, &hello, &args.out))
         }
         NodeRole::Controller => {
-            let mut node = pipeline::controller_node(&setup, &link)?
+            let mut node = pipeline::controller_node(config, &setup, &link)?
                 .with_journal(&nodes.join("controller.journal"))?;
             let wakeups = node.take_wakeups();
             run_counting(&mut node, role, (&wakeups, &hello, &args.out))

@@ -13,7 +13,7 @@ use crate::config::AucConfig;
 /// # Errors
 /// An unknown domain or an environment that cannot be built.
 pub fn info(config: &AucConfig, domain: &str, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
-    let (_, env) = super::make_env(config, domain)?;
+    let (_, env) = crate::pipeline::make_env(config, domain)?;
     serde_json::to_writer_pretty(&mut *out, env.spec())?;
     writeln!(out)?;
     Ok(())
@@ -73,7 +73,7 @@ pub fn replay(
     actions: &Path,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
-    let (domain, mut env) = super::make_env(config, domain)?;
+    let (domain, mut env) = crate::pipeline::make_env(config, domain)?;
     let read = |path: &Path| {
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))
     };

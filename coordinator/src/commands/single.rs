@@ -73,7 +73,7 @@ pub fn run(config: &AucConfig, args: &RunArgs, out: &mut dyn std::io::Write) -> 
         true => Some(pipeline::user_node(&setup, &link)?),
         false => None,
     };
-    let mut controller = pipeline::controller_node(&setup, &link)?;
+    let mut controller = pipeline::controller_node(config, &setup, &link)?;
     let mut driver = pipeline::driver(&setup, args.episodes, Vec::new(), &link, Some(&mut *out))?
         .awaiting_references(args.simulated_user());
     // The learner publishes its first reference as it starts: every subscriber is in place by

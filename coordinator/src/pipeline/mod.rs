@@ -231,10 +231,11 @@ pub fn tracking(setup: &Setup) -> anyhow::Result<Box<dyn Tracking>> {
 /// # Errors
 /// A tracking or a topic that cannot be made.
 pub fn controller_node<S: Service>(
+    config: &AucConfig,
     setup: &Setup,
     link: &Link<S>,
 ) -> anyhow::Result<ControllerNode<S>> {
-    Ok(ControllerNode::new(
+    let node = ControllerNode::new(
         tracking(setup)?,
         RUN_ID,
         setup.domain(),
@@ -243,7 +244,40 @@ pub fn controller_node<S: Service>(
             tolerance: setup.controller.segment_tolerance,
         },
         link,
-    )?)
+    )?;
+    Ok(match safety_model(config, setup)? {
+        Some(model) => node.with_safety(model, config.safety.anchor_every),
+        None => node,
+    })
+}
+
+/// With `[safety] enabled`, the swarm's safety model (the controller sends its `p_safe` to the
+/// learner); an error for another domain.
+fn safety_model(config: &AucConfig, setup: &Setup) -> anyhow::Result<Option<SafetyModel>> {
+    if !config.safety.enabled {
+        return Ok(None);
+    }
+    anyhow::ensure!(
+        setup.domain.is_swarm(),
+        "[safety] enabled: the safety model is the drone swarm's, not {}'s",
+        setup.domain
+    );
+    let dir = setup.policies.join(Domain::DRONE_SWARM.name());
+    let policy = crate::policies::load_policy(&dir, Domain::DRONE_SWARM)?;
+    let model = SafetyModel::new(policy, &config.swarm.layout)
+        .with_context(|| format!("the safety model in {}", dir.display()))?;
+    Ok(Some(model))
+}
+
+/// Parses a domain name and builds its environment.
+///
+/// # Errors
+/// An unknown domain (listing the known ones), or an environment that cannot be built.
+pub fn make_env(config: &AucConfig, name: &str) -> anyhow::Result<(Domain, Box<dyn auc_sim::Env>)> {
+    let domain: Domain = name.parse()?;
+    let env = auc_sim::make_env(domain, &auc_dm_assets::Layout::from_env(), &config.swarm)
+        .with_context(|| format!("building the {domain} environment"))?;
+    Ok((domain, env))
 }
 
 /// The learner's view of a domain: its PDPs and the episode's duration.
@@ -297,15 +331,8 @@ pub fn learner_node<S: Service>(
         "[safety] enabled: the safety model is the drone swarm's, not {}'s",
         setup.domain
     );
-    let dir = setup.policies.join(Domain::DRONE_SWARM.name());
-    let policy = crate::policies::load_policy(&dir, Domain::DRONE_SWARM)?;
-    let model = SafetyModel::new(policy, &config.swarm.layout)
-        .with_context(|| format!("the safety model in {}", dir.display()))?;
-    let (lambda, epsilon) = (safety.lambda, safety.epsilon);
-    let hook = Box::new(move |states: &[(f64, Vec<f64>)]| {
-        crate::safety::safety_term(&model, states, lambda, epsilon).map_err(|e| format!("{e:#}"))
-    });
-    Ok(node.with_safety(hook, safety.anchor_every))
+    // The anchors come from the controller, which owns the model.
+    Ok(node.with_safety(safety.lambda, safety.epsilon))
 }
 
 /// Writes the run directory's files: the configuration, `results.json`, `reference.json`.

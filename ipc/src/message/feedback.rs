@@ -2,17 +2,27 @@
 
 use super::*;
 
-/// What a feedback entry says about one PDP.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Said {
+/// Which way a user wants one PDP to go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Direction {
     /// "More of this."
     Increase,
     /// "Like this."
     Keep,
     /// "Less of this."
     Decrease,
-    /// A value.
+}
+
+/// A user's preference on one PDP: a direction relative to the run's value at the moment said,
+/// or a value — on the wire (a [`Feedback`] entry), in the learner's log and in its model.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(untagged)]
+pub enum Preference {
+    /// An explicit target value.
     Value(f64),
+    /// A direction relative to the run's value at the item's time.
+    Direction(Direction),
 }
 
 /// Codes of [`Feedback::kind`].
@@ -60,7 +70,7 @@ impl Feedback {
         run_id: u64,
         (source, sequence): (u64, u64),
         (episode, time): (u32, f64),
-        said: &[(usize, Said)],
+        said: &[(usize, Preference)],
     ) -> Result<Self, MessageError> {
         let mut out = Self::end_of_episode(run_id, (source, sequence), episode);
         out.end_of_episode = 0;
@@ -74,10 +84,10 @@ impl Feedback {
             }
             out.mask |= 1 << index;
             (out.kind[index], out.value[index]) = match what {
-                Said::Increase => (KIND_INCREASE, 0.0),
-                Said::Keep => (KIND_KEEP, 0.0),
-                Said::Decrease => (KIND_DECREASE, 0.0),
-                Said::Value(v) => (KIND_VALUE, v),
+                Preference::Direction(Direction::Increase) => (KIND_INCREASE, 0.0),
+                Preference::Direction(Direction::Keep) => (KIND_KEEP, 0.0),
+                Preference::Direction(Direction::Decrease) => (KIND_DECREASE, 0.0),
+                Preference::Value(v) => (KIND_VALUE, v),
             };
         }
         Ok(out)
@@ -108,17 +118,17 @@ impl Feedback {
     ///
     /// # Errors
     /// [`MessageError::UnknownCode`] for a kind no variant has.
-    pub fn said(&self) -> Result<Vec<(usize, Said)>, MessageError> {
+    pub fn preferences(&self) -> Result<Vec<(usize, Preference)>, MessageError> {
         (0..MAX_PDPS)
             .filter(|i| self.mask & (1 << i) != 0)
             .map(|i| {
                 Ok((
                     i,
                     match self.kind[i] {
-                        KIND_VALUE => Said::Value(self.value[i]),
-                        KIND_INCREASE => Said::Increase,
-                        KIND_KEEP => Said::Keep,
-                        KIND_DECREASE => Said::Decrease,
+                        KIND_VALUE => Preference::Value(self.value[i]),
+                        KIND_INCREASE => Preference::Direction(Direction::Increase),
+                        KIND_KEEP => Preference::Direction(Direction::Keep),
+                        KIND_DECREASE => Preference::Direction(Direction::Decrease),
                         code => {
                             return Err(MessageError::UnknownCode {
                                 field: "kind",
@@ -167,8 +177,8 @@ impl Feedback {
         if let Some(index) = (pdps..32).find(|i| self.mask & (1 << i) != 0) {
             return Err(MessageError::UnknownPdp { index, pdps });
         }
-        for (i, said) in self.said()? {
-            if let Said::Value(v) = said {
+        for (i, said) in self.preferences()? {
+            if let Preference::Value(v) = said {
                 finite("value", &[v]).map_err(|_| MessageError::NotFinite {
                     field: "value",
                     index: i,

@@ -13,6 +13,7 @@
 //! | [`Ack`] | learner → users and clients | for every feedback message: taken in or refused |
 //! | [`Tally`] | learner → coordinator | once an episode's feedback is in: what it took in |
 //! | [`Request`] | clients → coordinator | pause or resume the run |
+//! | [`Safe`] | controller → learner | with safety on: `p_safe` at the anchor states it answers |
 //!
 //! Vectors are stored in arrays of a fixed capacity with their length beside them; entries past
 //! the length are zero.
@@ -222,9 +223,11 @@ pub fn fill<const N: usize>(field: &'static str, values: &[f64]) -> Result<[f64;
 mod control;
 mod feedback;
 mod reference;
+mod safety;
 mod state;
 
 pub use control::{Control, ControlKind, Hello, Request, RequestKind, Role};
-pub use feedback::{Ack, AckStatus, Feedback, Said, Sequences, Tally};
+pub use feedback::{Ack, AckStatus, Direction, Feedback, Preference, Sequences, Tally};
 pub use reference::{Reference, between_knots};
+pub use safety::Safe;
 pub use state::{Command, SimState};

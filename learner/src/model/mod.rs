@@ -65,8 +65,12 @@ pub struct SafetyTerm {
     pub epsilon: f64,
     /// Anchor times (s) and the safe PDP vector at each (`None` where the safety model has no
     /// opinion).
-    pub anchors: Vec<(f64, Vec<Option<f64>>)>,
+    pub anchors: Vec<SafetyAnchor>,
 }
+
+/// One anchor of the safety term: a time (s) and the safe value of each PDP there (`None` where
+/// the safety model has no opinion).
+pub type SafetyAnchor = (f64, Vec<Option<f64>>);
 
 /// The ELBO and its parts, for one minibatch and one draw of `ε`.
 #[derive(Debug, Clone, Copy, PartialEq)]

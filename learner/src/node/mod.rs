@@ -12,27 +12,23 @@
 //! in. Before any feedback the reference is every PDP at its default.
 
 use auc_ipc::link::{
-    ACK, CONTROL, FEEDBACK, Inbox, Link, Outbox, REFERENCE, SIM_STATE, Service, TALLY, Wakeup,
+    ACK, CONTROL, FEEDBACK, Inbox, Link, Outbox, REFERENCE, SAFE, SIM_STATE, Service, TALLY, Wakeup,
 };
 use auc_ipc::message::{
-    Ack, AckStatus, Control, Expect, Feedback, MAX_KNOTS, MAX_PDPS, Reference, RunDomain, Said,
+    Ack, AckStatus, Control, Expect, Feedback, MAX_KNOTS, MAX_PDPS, Reference, RunDomain, Safe,
     Sequences, SimState, Tally, between_knots, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress, stop_requested};
 use auc_ipc::ports::{Ports, Wakeups};
 
 use crate::SafetyTerm;
-use crate::feedback::{Direction, FeedbackItem, Origin, Preference};
+use crate::feedback::{FeedbackItem, Origin};
 use crate::learner::Learner;
 use crate::limit::{LimitState, RateLimit};
 use crate::tally::FeedbackTally;
 
 /// The node's name in its errors and the run's counts.
 const NODE: &str = "learner";
-
-/// Turns an episode's `(time, observation)` states into the learner's safety term (the safety
-/// model's `p_safe` there); an error says why it cannot.
-pub type SafetyHook = Box<dyn FnMut(&[(f64, Vec<f64>)]) -> Result<SafetyTerm, String>>;
 
 /// What the node keeps across a restart of its process (the model, and the items it took in,
 /// are rebuilt from the log). Written when the node starts and after every message, before the
@@ -58,11 +54,12 @@ pub struct NodeState {
     pub acks_sent: u64,
 }
 
-/// The safety term's source and the episode's states it is anchored at.
+/// The safety term's weights, and the anchors the controller sent: `p_safe` at its states,
+/// by episode and step.
 struct Safety {
-    hook: SafetyHook,
-    every: f64,
-    states: Vec<(f64, Vec<f64>)>,
+    lambda: f64,
+    epsilon: f64,
+    anchors: std::collections::BTreeMap<(u32, u32), crate::SafetyAnchor>,
 }
 
 /// The learner node.
@@ -75,6 +72,8 @@ pub struct LearnerNode<S: Service> {
     feedback: Inbox<S, Feedback>,
     states: Inbox<S, SimState>,
     control: Inbox<S, Control>,
+    /// The controller's safety anchors.
+    safe: Inbox<S, Safe>,
     references: Outbox<S, Reference>,
     acks: Outbox<S, Ack>,
     tallies: Outbox<S, Tally>,
@@ -146,6 +145,7 @@ impl<S: Service> LearnerNode<S> {
             feedback: ports.inbox(&FEEDBACK)?,
             states: ports.inbox(&SIM_STATE)?,
             control: ports.inbox(&CONTROL)?,
+            safe: ports.inbox(&SAFE)?,
             references: ports.outbox(&REFERENCE)?,
             acks: ports.outbox(&ACK)?,
             tallies: ports.outbox(&TALLY)?,
@@ -314,36 +314,36 @@ impl<S: Service> LearnerNode<S> {
         std::fs::rename(&tmp, path).map_err(|e| fail(&e))
     }
 
-    /// At the end of every episode from now on, `hook` turns the episode's states (one every
-    /// `every` seconds) into the safety term the model is updated with before the next
-    /// reference goes out.
-    pub fn with_safety(mut self, hook: SafetyHook, every: f64) -> Self {
+    /// At the end of every episode from now on, the safety term `λ Σ max(ε, |p − p_safe|)`
+    /// anchored at the `p_safe` the controller sent over the episode ([`Safe`]) updates the
+    /// model before the next reference goes out.
+    pub fn with_safety(mut self, lambda: f64, epsilon: f64) -> Self {
         self.safety = Some(Safety {
-            hook,
-            every,
-            states: Vec::new(),
+            lambda,
+            epsilon,
+            anchors: std::collections::BTreeMap::new(),
         });
         self
+    }
+
+    /// Takes in one of the controller's anchors (the first copy of each state's).
+    fn take_anchor(&mut self, safe: &Safe) {
+        if safe.validate(&self.expect()).is_err() {
+            self.tally.refused_states += 1;
+            return;
+        }
+        if let Some(safety) = &mut self.safety {
+            safety
+                .anchors
+                .entry((safe.episode, safe.step))
+                .or_insert_with(|| (safe.time, safe.values()));
+        }
     }
 
     fn watch(&mut self, state: &SimState) -> Result<(), NodeError> {
         if state.validate(&self.expect()).is_err() {
             self.tally.refused_states += 1;
             return Ok(());
-        }
-        if let Some(safety) = &mut self.safety {
-            if state.step == 0 {
-                safety.states.clear();
-            }
-            let due = safety
-                .states
-                .last()
-                .is_none_or(|(t, _)| state.time >= t + safety.every - 1e-9);
-            if due && state.done == 0 {
-                safety
-                    .states
-                    .push((state.time, state.observation().to_vec()));
-            }
         }
         if state.done == 1 && self.ended.is_none_or(|e| state.episode > e) {
             self.ended = Some(state.episode);
@@ -352,16 +352,26 @@ impl<S: Service> LearnerNode<S> {
         Ok(())
     }
 
-    /// The safety term of the episode just ended, into the model.
-    fn refresh_safety(&mut self) -> Result<(), NodeError> {
+    /// The safety term of episode `episode`, just ended, into the model; its anchors (and any
+    /// older) are dropped.
+    fn refresh_safety(&mut self, episode: u32) -> Result<(), NodeError> {
         let Some(safety) = &mut self.safety else {
             return Ok(());
         };
-        if safety.states.is_empty() {
+        let later = safety.anchors.split_off(&(episode + 1, 0));
+        let anchors: Vec<(f64, Vec<Option<f64>>)> = std::mem::replace(&mut safety.anchors, later)
+            .into_iter()
+            .filter(|((e, _), _)| *e == episode)
+            .map(|(_, anchor)| anchor)
+            .collect();
+        if anchors.is_empty() {
             return Ok(());
         }
-        let term = (safety.hook)(&safety.states)
-            .map_err(|e| NodeError::new(NODE, format!("the safety term: {e}")))?;
+        let term = SafetyTerm {
+            lambda: safety.lambda,
+            epsilon: safety.epsilon,
+            anchors,
+        };
         self.learner
             .refresh_safety(term)
             .map_err(|e| NodeError::new(NODE, format!("the safety update: {e}")))
@@ -467,7 +477,7 @@ impl<S: Service> LearnerNode<S> {
         }
         if feedback.is_end_of_episode() {
             self.tally.episode_ends += 1;
-            self.refresh_safety()?;
+            self.refresh_safety(feedback.episode)?;
             // The coordinator hears what the episode gave before the reference fitted to it.
             if self.ended == Some(feedback.episode) {
                 self.tell(feedback.episode)?;
@@ -485,19 +495,8 @@ impl<S: Service> LearnerNode<S> {
             self.tally.refused.rate_limited += 1;
             return Ok(AckStatus::RateLimited);
         }
-        let said = feedback.said().map_err(NodeError::of(NODE))?;
-        let observed = said
-            .into_iter()
-            .map(|(i, what)| {
-                let preference = match what {
-                    Said::Increase => Preference::Direction(Direction::Increase),
-                    Said::Keep => Preference::Direction(Direction::Keep),
-                    Said::Decrease => Preference::Direction(Direction::Decrease),
-                    Said::Value(v) => Preference::Value(v),
-                };
-                (i, preference)
-            })
-            .collect();
+        let said = feedback.preferences().map_err(NodeError::of(NODE))?;
+        let observed = said.into_iter().collect();
         let item = FeedbackItem {
             t: feedback.time,
             observed,
@@ -561,6 +560,10 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
             while let Some(state) = self.states.receive().map_err(NodeError::of(NODE))? {
                 worked = true;
                 self.watch(&state)?;
+            }
+            while let Some(safe) = self.safe.receive().map_err(NodeError::of(NODE))? {
+                worked = true;
+                self.take_anchor(&safe);
             }
             let Some(feedback) = self.feedback.receive().map_err(NodeError::of(NODE))? else {
                 break;

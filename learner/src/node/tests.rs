@@ -2,6 +2,7 @@
 
 use auc_ipc::PdpSpec;
 use auc_ipc::link::{ACK, FEEDBACK, SIM_STATE, TALLY, local};
+use auc_ipc::message::{Direction, Preference};
 
 use super::*;
 use crate::{GplvmConfig, PdpSpace};
@@ -75,7 +76,13 @@ impl Drop for Fixture {
 }
 
 fn item(sequence: u64, time: f64) -> Feedback {
-    Feedback::new(RUN, (9, sequence), (0, time), &[(0, Said::Increase)]).unwrap()
+    Feedback::new(
+        RUN,
+        (9, sequence),
+        (0, time),
+        &[(0, Preference::Direction(Direction::Increase))],
+    )
+    .unwrap()
 }
 
 #[test]
