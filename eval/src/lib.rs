@@ -7,6 +7,8 @@
 //!   each PDP over the last episode.
 //! * [`swarm`]: swarm episodes flown on PDPs chosen by whoever flies them (the safety model,
 //!   fixed defaults), and the safety model beside the defaults over the same seeds.
+//! * [`protocol`]: Tables 5.1/5.2's rules — the tolerance, the reached rule, the biased teacher's
+//!   weight, a cell's figures over its users.
 //! * [`bench`]: the learner's and the agent's benchmark harnesses.
 //! * [`plants`]: the simulator's environments as the controller's plants (a DMC task under a
 //!   velocity policy, the swarm under the safety task), measured and trained on.
@@ -15,6 +17,7 @@ pub mod bench;
 pub mod episode;
 pub mod plants;
 pub mod plot;
+pub mod protocol;
 pub mod report;
 pub mod swarm;
 
