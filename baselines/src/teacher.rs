@@ -52,9 +52,12 @@ pub struct TeacherConfig {
     pub eps_skip: f64,
     /// Fraction of the margin under which a pair is labelled equal.
     pub eps_equal: f64,
-    /// Whether the return is biased toward the user (thesis §4): the task reward less the squared
-    /// distance of the shown PDPs from the user's target, per step.
+    /// Whether the return is biased toward the user (thesis §4): the task reward less `w` times
+    /// the squared distance of the shown PDPs from the user's target, per step.
     pub user_bias: bool,
+    /// The weight `w` of that distance (the evaluation's `w_d = |r̄_task| / (D τ_d²)`: an RMS
+    /// error of `τ_d` then costs as much as the task reward; 1 by default).
+    pub bias_weight: f64,
     /// B-Pref's code quirk: thresholds of `margin · ε²` after the first round.
     pub squared_thresholds: bool,
 }
@@ -69,6 +72,7 @@ impl Default for TeacherConfig {
             eps_skip: 0.0,
             eps_equal: 0.0,
             user_bias: true,
+            bias_weight: 1.0,
             squared_thresholds: false,
         }
     }
@@ -140,6 +144,7 @@ impl TeacherConfig {
         if !(self.gamma > 0.0 && self.gamma <= 1.0) {
             return Err(SettingError::new("teacher.gamma", self.gamma, "must be in (0, 1]").into());
         }
+        setting::non_negative("teacher.bias_weight", self.bias_weight)?;
         for (key, value) in [
             ("eps_mistake", self.eps_mistake),
             ("eps_skip", self.eps_skip),
@@ -381,7 +386,13 @@ impl Teacher {
             .rewards
             .iter()
             .zip(&segment.pdp_error)
-            .map(|(r, e)| if self.config.user_bias { r - e } else { *r })
+            .map(|(r, e)| {
+                if self.config.user_bias {
+                    r - self.config.bias_weight * e
+                } else {
+                    *r
+                }
+            })
             .collect()
     }
 

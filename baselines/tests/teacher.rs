@@ -214,3 +214,47 @@ fn one_seed_gives_the_same_labels() {
     let b = Teacher::new(config, 11).unwrap().label(&pairs).unwrap();
     assert_eq!(a, b);
 }
+
+#[test]
+fn the_biased_return_subtracts_its_weight_times_the_squared_distance_for_either_sign_of_reward() {
+    // Two steps; the shown PDPs miss the target by a quarter and by a half
+    // on the first step, by nothing on the second: squared distances 0.0625 + 0.25 and 0.
+    let target = vec![vec![1.0, 2.0], vec![1.0, 2.0]];
+    let shown = vec![vec![1.25, 1.5], vec![1.0, 2.0]];
+    for reward in [0.5, -0.5] {
+        let segment = Segment::from_pdps(vec![reward, reward], &target, &shown).unwrap();
+        for w in [1.0, 4.0, 0.0] {
+            let teacher = Teacher::new(
+                TeacherConfig {
+                    bias_weight: w,
+                    ..TeacherConfig::oracle()
+                },
+                0,
+            )
+            .unwrap();
+            let steps = teacher.step_rewards(&segment);
+            assert!(
+                (steps[0] - (reward - w * 0.3125)).abs() < 1e-12,
+                "{steps:?}"
+            );
+            assert_eq!(steps[1], reward, "no distance, no cost");
+            assert!((teacher.segment_return(&segment) - (2.0 * reward - w * 0.3125)).abs() < 1e-12);
+        }
+    }
+    // The unbiased teacher ignores the distance whatever the weight; a negative weight is refused.
+    let unbiased = TeacherConfig {
+        bias_weight: 4.0,
+        ..TeacherConfig::oracle().unbiased()
+    };
+    let segment = Segment::from_pdps(vec![0.5, 0.5], &target, &shown).unwrap();
+    assert_eq!(
+        Teacher::new(unbiased, 0).unwrap().segment_return(&segment),
+        1.0
+    );
+    let negative = TeacherConfig {
+        bias_weight: -1.0,
+        ..TeacherConfig::oracle()
+    };
+    let e = Teacher::new(negative, 0).unwrap_err();
+    assert!(e.to_string().contains("teacher.bias_weight"), "{e}");
+}
