@@ -44,9 +44,9 @@ pub struct ControllerNode<S: Service> {
     references: Inbox<S, Reference>,
     control: Inbox<S, Control>,
     commands: Outbox<S, Command>,
-    safe: Outbox<S, Safe>,
-    /// With safety on: the model, and the anchors' cadence this episode.
-    safety: Option<Anchoring>,
+    /// With safety on: the model, the anchors' cadence this episode, and their topic (opened
+    /// only then: a run without safety opens no more topics than before).
+    safety: Option<(Anchoring, Outbox<S, Safe>)>,
     wakeups: Wakeups<S>,
     latest: Option<Reference>,
     episode: Option<(u32, Vec<ReferenceSegment>, u64)>,
@@ -98,7 +98,6 @@ impl<S: Service> ControllerNode<S> {
             references: ports.inbox(&REFERENCE)?,
             control: ports.inbox(&CONTROL)?,
             commands: ports.outbox(&COMMAND)?,
-            safe: ports.outbox(&SAFE)?,
             safety: None,
             wakeups: ports.wakeups(),
             tracking,
@@ -209,19 +208,28 @@ impl<S: Service> ControllerNode<S> {
     /// Sends the safety model's `p_safe` at the states it answers, one every `every` seconds of
     /// an episode from its first (the anchors of the learner's safety term), each before the
     /// state's command: by the time the learner hears the episode has ended, it holds them all.
-    pub fn with_safety(mut self, model: SafetyModel, every: f64) -> Self {
-        self.safety = Some(Anchoring {
+    ///
+    /// # Errors
+    /// The anchors' topic that cannot be opened.
+    pub fn with_safety(
+        mut self,
+        (model, every): (SafetyModel, f64),
+        link: &Link<S>,
+    ) -> Result<Self, NodeError> {
+        let outbox = Ports::new(link, NODE).outbox(&SAFE)?;
+        let anchoring = Anchoring {
             model,
             every,
             last: None,
-        });
-        self
+        };
+        self.safety = Some((anchoring, outbox));
+        Ok(self)
     }
 
     /// With safety on, `p_safe` at `state` where an anchor is due (not sent while a restart
     /// answers its journal again: the learner has those).
     fn anchor(&mut self, state: &SimState) -> Result<(), NodeError> {
-        let Some(anchoring) = &mut self.safety else {
+        let Some((anchoring, outbox)) = &mut self.safety else {
             return Ok(());
         };
         let due = state.done == 0
@@ -246,7 +254,7 @@ impl<S: Service> ControllerNode<S> {
         )
         .map_err(NodeError::of(NODE))?;
         if !self.replaying {
-            self.safe.send(safe).map_err(NodeError::of(NODE))?;
+            outbox.send(safe).map_err(NodeError::of(NODE))?;
         }
         Ok(())
     }

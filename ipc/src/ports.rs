@@ -104,6 +104,11 @@ impl<S: Service> Wakeups<S> {
     pub fn take(&mut self) -> Vec<Wakeup<S>> {
         std::mem::take(&mut self.0)
     }
+
+    /// Adds the wake-ups of ports a node opened later (an optional part's).
+    pub fn extend(&mut self, more: Wakeups<S>) {
+        self.0.extend(more.0);
+    }
 }
 
 /// What a run's nodes refused, by node name.

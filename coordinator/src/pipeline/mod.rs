@@ -246,7 +246,7 @@ pub fn controller_node<S: Service>(
         link,
     )?;
     Ok(match safety_model(config, setup)? {
-        Some(model) => node.with_safety(model, config.safety.anchor_every),
+        Some(model) => node.with_safety((model, config.safety.anchor_every), link)?,
         None => node,
     })
 }
@@ -332,7 +332,7 @@ pub fn learner_node<S: Service>(
         setup.domain
     );
     // The anchors come from the controller, which owns the model.
-    Ok(node.with_safety(safety.lambda, safety.epsilon))
+    Ok(node.with_safety((safety.lambda, safety.epsilon), link)?)
 }
 
 /// Writes the run directory's files: the configuration, `results.json`, `reference.json`.

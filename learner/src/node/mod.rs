@@ -56,7 +56,10 @@ pub struct NodeState {
 
 /// The safety term's weights, and the anchors the controller sent: `p_safe` at its states,
 /// by episode and step.
-struct Safety {
+struct Safety<S: Service> {
+    /// The controller's anchors (opened only with safety on: a run without it opens no more
+    /// topics than before).
+    inbox: Inbox<S, Safe>,
     lambda: f64,
     epsilon: f64,
     anchors: std::collections::BTreeMap<(u32, u32), crate::SafetyAnchor>,
@@ -72,8 +75,6 @@ pub struct LearnerNode<S: Service> {
     feedback: Inbox<S, Feedback>,
     states: Inbox<S, SimState>,
     control: Inbox<S, Control>,
-    /// The controller's safety anchors.
-    safe: Inbox<S, Safe>,
     references: Outbox<S, Reference>,
     acks: Outbox<S, Ack>,
     tallies: Outbox<S, Tally>,
@@ -82,7 +83,7 @@ pub struct LearnerNode<S: Service> {
     sequences: Sequences,
     /// The last reference published: knot times and means.
     published: Option<(Vec<f64>, Vec<Vec<f64>>)>,
-    safety: Option<Safety>,
+    safety: Option<Safety<S>>,
     state_file: Option<std::path::PathBuf>,
     version: u64,
     tally: FeedbackTally,
@@ -145,7 +146,6 @@ impl<S: Service> LearnerNode<S> {
             feedback: ports.inbox(&FEEDBACK)?,
             states: ports.inbox(&SIM_STATE)?,
             control: ports.inbox(&CONTROL)?,
-            safe: ports.inbox(&SAFE)?,
             references: ports.outbox(&REFERENCE)?,
             acks: ports.outbox(&ACK)?,
             tallies: ports.outbox(&TALLY)?,
@@ -317,13 +317,24 @@ impl<S: Service> LearnerNode<S> {
     /// At the end of every episode from now on, the safety term `λ Σ max(ε, |p − p_safe|)`
     /// anchored at the `p_safe` the controller sent over the episode ([`Safe`]) updates the
     /// model before the next reference goes out.
-    pub fn with_safety(mut self, lambda: f64, epsilon: f64) -> Self {
+    ///
+    /// # Errors
+    /// The anchors' topic that cannot be opened.
+    pub fn with_safety(
+        mut self,
+        (lambda, epsilon): (f64, f64),
+        link: &Link<S>,
+    ) -> Result<Self, NodeError> {
+        let mut ports = Ports::new(link, NODE);
+        let inbox = ports.inbox(&SAFE)?;
+        self.wakeups.extend(ports.wakeups());
         self.safety = Some(Safety {
+            inbox,
             lambda,
             epsilon,
             anchors: std::collections::BTreeMap::new(),
         });
-        self
+        Ok(self)
     }
 
     /// Takes in one of the controller's anchors (the first copy of each state's).
@@ -561,7 +572,10 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
                 worked = true;
                 self.watch(&state)?;
             }
-            while let Some(safe) = self.safe.receive().map_err(NodeError::of(NODE))? {
+            while let Some(safe) = match &self.safety {
+                Some(safety) => safety.inbox.receive().map_err(NodeError::of(NODE))?,
+                None => None,
+            } {
                 worked = true;
                 self.take_anchor(&safe);
             }
