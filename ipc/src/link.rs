@@ -206,7 +206,10 @@ fn remove_torn_segments(config: &Config) -> usize {
 
 /// Removes what a run leaves behind once all its nodes are gone: the prefix's node-management
 /// segment, which iceoryx2 keeps for the next node of the prefix (every other segment goes with
-/// the last port or node that used it). Returns whether there was one.
+/// the last port or node that used it), and any other shared-memory file of the prefix — one a
+/// process killed while iceoryx2 was making its services left, which no dead node's cleanup
+/// claims (seen once in a fresh clone's suite: an `.event_mgmt` file after learners were killed
+/// as they started). Returns whether there was anything.
 ///
 /// # Safety
 /// No node of the run may exist, in this process or another (iceoryx2's condition for removing
@@ -217,8 +220,14 @@ fn remove_torn_segments(config: &Config) -> usize {
 pub unsafe fn remove_run_leftovers<S: Service>(run: &str) -> Result<bool, LinkError> {
     let config = run_config(run)?;
     // SAFETY: the caller guarantees that no node of this run's prefix exists.
-    unsafe { iceoryx2::testing::remove_global_mgmt_segment::<S>(&config) }
-        .map_err(|e| link_error(format!("removing the leftovers of run {run}"))(&e))
+    let removed = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<S>(&config) }
+        .map_err(|e| link_error(format!("removing the leftovers of run {run}"))(&e))?;
+    // With no node of the run, every file under its prefix is one nobody will open again.
+    let mut strays = false;
+    for file in shm_files(&config) {
+        strays |= std::fs::remove_file(file.path()).is_ok();
+    }
+    Ok(removed || strays)
 }
 
 /// What [`remove_unused_run_leftovers`] did.
