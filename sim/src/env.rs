@@ -137,8 +137,11 @@ pub trait Env: Send {
     /// The plant dynamic parameters measured now.
     fn pdps(&self) -> Vec<f64>;
 
-    /// The MuJoCo integration state (`mj_getState(.., mjSTATE_INTEGRATION)`).
-    fn integration_state(&self) -> Vec<f64>;
+    /// The MuJoCo integration state (`mj_getState(.., mjSTATE_INTEGRATION)`) of
+    /// [`Self::physics`].
+    fn integration_state(&self) -> Vec<f64> {
+        self.physics().integration_state()
+    }
 
     /// Starts an episode from a recorded integration state, as if a reset had produced it.
     ///

@@ -220,10 +220,6 @@ impl Env for SwarmEnv {
         self.measured()
     }
 
-    fn integration_state(&self) -> Vec<f64> {
-        self.physics.integration_state()
-    }
-
     fn restore(&mut self, state: &[f64]) -> Result<Vec<f64>, SimError> {
         self.physics.set_integration_state(state)?;
         Ok(self.begin_episode())
