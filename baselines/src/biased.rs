@@ -63,6 +63,8 @@ pub struct UserBiased<P> {
     time: EpisodeTime,
     steps: usize,
     error: f64,
+    /// The last step's judged PDPs and the episode time they were judged at.
+    judged: Option<(f64, Vec<f64>)>,
 }
 
 impl<P: JudgedPlant> UserBiased<P> {
@@ -98,7 +100,15 @@ impl<P: JudgedPlant> UserBiased<P> {
             time,
             steps: 0,
             error: 0.0,
+            judged: None,
         })
+    }
+
+    /// What the user judged of the last step, and when (episode time): the swarm's PDPs as
+    /// applied from its start, a DMC task's velocity as measured at its end. `None` before an
+    /// episode's first step.
+    pub fn judged(&self) -> Option<(f64, &[f64])> {
+        self.judged.as_ref().map(|(t, p)| (*t, &p[..]))
     }
 
     /// The plant.
@@ -154,6 +164,7 @@ impl<P: JudgedPlant> ControlEnv for UserBiased<P> {
         let observation = self.plant.reset(seed)?;
         self.steps = 0;
         self.error = 0.0;
+        self.judged = None;
         Ok(self.with_phase(observation))
     }
 
@@ -165,6 +176,7 @@ impl<P: JudgedPlant> ControlEnv for UserBiased<P> {
             Moment::End => started + self.time.dt,
         };
         self.error = self.distance(at, &shown);
+        self.judged = Some((at, shown));
         self.steps += 1;
         Ok(EnvStep {
             observation: self.with_phase(step.observation),

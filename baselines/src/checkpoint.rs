@@ -44,13 +44,18 @@ impl RngState {
     }
 }
 
-/// Writes `value` as JSON to `path`.
+/// Writes `value` as JSON to `path`, whole or not at all (a temporary file renamed into place).
 ///
 /// # Errors
 /// [`BaselineError::Io`] naming the file.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), BaselineError> {
     let text = serde_json::to_string_pretty(value).map_err(|e| BaselineError::bad_file(path, e))?;
-    std::fs::write(path, text + "\n").map_err(|e| io(path, &e))
+    // Whole or not at all: a temporary file beside it, renamed into place.
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, text + "\n").map_err(|e| io(&tmp, &e))?;
+    std::fs::rename(&tmp, path).map_err(|e| io(path, &e))
 }
 
 /// Reads JSON from `path`.

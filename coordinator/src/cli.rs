@@ -84,8 +84,91 @@ pub enum Command {
     /// scripted teacher, judging the return biased toward a simulated user.
     #[command(subcommand)]
     Baseline(BaselineCommand),
+    /// The thesis's evaluation: Table 5.1 (feedback needed to reach the user's target, AUC
+    /// against PEBBLE, SURF, MRN and SAC on the biased return), every cell deterministic,
+    /// resumable, parallel and sliceable.
+    #[command(subcommand)]
+    Eval(EvalCommand),
     /// Prints the effective configuration as TOML.
     Config,
+}
+
+/// `auc eval ...`.
+#[derive(Debug, Subcommand)]
+pub enum EvalCommand {
+    /// Table 5.1: every (method, domain, user) run, then `table-5-1.{json,md,csv}`, the plots
+    /// and `report.md` in `--out` (an evaluation started again on the same folder resumes).
+    #[command(name = "table-5-1")]
+    Table51(EvalArgs),
+    /// Joins the slices of one evaluation (`--shard I/N` runs) into `--out`, then writes its
+    /// tables there.
+    Merge {
+        /// The slices' folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Where to join them.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// One cell of an evaluation (started by `auc eval table-…`).
+    #[command(hide = true)]
+    Cell {
+        /// The evaluation's folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// The row.
+        #[arg(long)]
+        method: crate::evaluation::MethodId,
+        /// The column.
+        #[arg(long)]
+        domain: String,
+        /// The user's seed.
+        #[arg(long)]
+        user: u64,
+        /// Where the DMC tasks' behaviour policies are.
+        #[arg(long)]
+        policies: PathBuf,
+        /// Where the DMC baselines' initial policies are.
+        #[arg(long)]
+        initial: PathBuf,
+    },
+}
+
+/// `auc eval table-…`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Users per method and domain (default: the budget's).
+    #[arg(long)]
+    pub users: Option<usize>,
+    /// The first candidate user's seed (the users are this seed and the next ones, a candidate
+    /// already within the tolerance replaced by the next).
+    #[arg(long, default_value_t = 1000)]
+    pub seed: u64,
+    /// quick (CI's minutes), standard (the committed results) or full (the thesis's scale).
+    #[arg(long, value_enum, default_value_t = crate::evaluation::Budget::Quick)]
+    pub budget: crate::evaluation::Budget,
+    /// The evaluation's folder (default `runs/eval-<table>-<budget>`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// The rows to run (default: the table's all).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub methods: Vec<crate::evaluation::MethodId>,
+    /// The columns to run (default: drone-swarm, walker-walk, cheetah-run, quadruped-walk).
+    #[arg(long, value_delimiter = ',')]
+    pub domains: Vec<String>,
+    /// Cells run at once, each a process (default: the machine's cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Run only the slice I of N (every N-th cell from the I-th); join the slices with
+    /// `auc eval merge`.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Where the DMC tasks' behaviour policies are.
+    #[arg(long, default_value = "policies")]
+    pub policies: PathBuf,
+    /// Where the DMC baselines' initial policies are (`<DIR>/<domain>/agent`).
+    #[arg(long, default_value = "policies/initial")]
+    pub initial: PathBuf,
 }
 
 /// `auc baseline ...`.
@@ -93,7 +176,18 @@ pub enum Command {
 pub enum BaselineCommand {
     /// Trains one baseline (resumes from a checkpoint in `--out`); prints a progress line per
     /// episode and writes `summary.json` (queries used, PDP error against queries) at the end.
-    Train(BaselineArgs),
+    Train(Box<BaselineArgs>),
+    /// Writes the agent of a finished run's checkpoint, without its replay buffer, into
+    /// `--out/agent` (with the run's `run.json` and `summary.json`): a DMC baseline's initial
+    /// policy for `auc eval` (`policies/initial/<domain>`).
+    Export {
+        /// The run's folder (`auc baseline train --out`).
+        #[arg(long)]
+        run: PathBuf,
+        /// Where to write it.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 /// `auc baseline train`.

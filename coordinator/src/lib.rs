@@ -5,6 +5,7 @@
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod evaluation;
 pub mod pipeline;
 pub mod policies;
 pub mod registry;
@@ -19,6 +20,7 @@ pub use config::AucConfig;
 
 /// Parses the process arguments, runs, and turns an error into a message and exit status 1.
 pub fn main() -> ExitCode {
+    keep_freed_memory();
     // Parsing starts no thread and touches no MuJoCo.
     let cli = Cli::parse();
     // SAFETY: no thread exists yet, nothing has used MuJoCo.
@@ -44,6 +46,28 @@ pub fn main() -> ExitCode {
             } else {
                 ExitCode::FAILURE
             }
+        }
+    }
+}
+
+/// Tells glibc's allocator to keep the memory the tensors free for the next ones: by default a
+/// block over its (adaptive) threshold is mapped fresh from the kernel and unmapped when freed,
+/// and the heap's top is given back — the reward ensemble's and SAC's batches, megabytes each,
+/// were then zero-filled page by page at every step (SURF's reward learning spent a third of
+/// its time in the kernel). Blocks up to 32 MiB (glibc's largest threshold) now come from the
+/// heap, which is not trimmed.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        unsafe extern "C" {
+            fn mallopt(param: std::ffi::c_int, value: std::ffi::c_int) -> std::ffi::c_int;
+        }
+        const M_TRIM_THRESHOLD: std::ffi::c_int = -1;
+        const M_MMAP_THRESHOLD: std::ffi::c_int = -3;
+        // SAFETY: mallopt only sets the allocator's parameters; no thread exists yet.
+        unsafe {
+            mallopt(M_MMAP_THRESHOLD, 32 << 20);
+            mallopt(M_TRIM_THRESHOLD, std::ffi::c_int::MAX);
         }
     }
 }

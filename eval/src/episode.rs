@@ -65,6 +65,21 @@ impl Judge {
     }
 }
 
+impl Judge {
+    /// The PDP error of an episode whose judged PDPs were `judged` (episode time, values): the
+    /// applied PDPs as they are, measured ones as the user perceives them ([`Perception`]) —
+    /// how a baseline's evaluation episode is judged, by the same rule as AUC's.
+    pub fn error_of(&self, judged: &[(f64, Vec<f64>)]) -> f64 {
+        let mut perception = Perception::default();
+        let shown: Vec<Shown> = judged
+            .iter()
+            .map(|(t, p)| (*t, p.clone(), p.clone()))
+            .collect();
+        let perceived: Vec<Vec<f64>> = judged.iter().map(|(t, p)| perception.see(*t, p)).collect();
+        self.error(&shown, &perceived)
+    }
+}
+
 /// An episode under way: its figures so far and what its states showed.
 #[derive(Debug, Clone)]
 pub struct EpisodeRecord {

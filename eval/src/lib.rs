@@ -9,6 +9,8 @@
 //!   fixed defaults), and the safety model beside the defaults over the same seeds.
 //! * [`protocol`]: Tables 5.1/5.2's rules — the tolerance, the reached rule, the biased teacher's
 //!   weight, a cell's figures over its users.
+//! * [`table`]: a table of the evaluation as files (JSON, Markdown beside the thesis, CSV) and
+//!   the mean curve over a cell's users.
 //! * [`bench`]: the learner's and the agent's benchmark harnesses.
 //! * [`plants`]: the simulator's environments as the controller's plants (a DMC task under a
 //!   velocity policy, the swarm under the safety task), measured and trained on.
@@ -20,6 +22,7 @@ pub mod plot;
 pub mod protocol;
 pub mod report;
 pub mod swarm;
+pub mod table;
 
 pub use episode::{EpisodeRecord, EpisodeResult, Judge, Shown};
 pub use report::{Refusals, RunResults};

@@ -98,10 +98,20 @@ impl ControlEnv for SafetyEnv {
 
     fn step(&mut self, action: &[f64]) -> Result<EnvStep, ControllerError> {
         let pdps = self.pdps(action);
+        self.step_pdps(&pdps)
+    }
+}
+
+impl SafetyEnv {
+    /// A step holding `pdps` (as applied) for [`SafetyTask::action_repeat`] control steps.
+    ///
+    /// # Errors
+    /// Whatever the simulator reports.
+    pub fn step_pdps(&mut self, pdps: &[f64]) -> Result<EnvStep, ControllerError> {
         let mut reward = 0.0;
         let mut held = 0;
         loop {
-            let step = self.env.step(&pdps).map_err(sim_error)?;
+            let step = self.env.step(pdps).map_err(sim_error)?;
             reward += safety_reward(&self.task.reward, &swarm_outcome(&self.env, &step));
             held += 1;
             if step.done || held >= self.task.action_repeat.max(1) {

@@ -1,4 +1,5 @@
-//! The run report's plots (SVG, drawn with `plotters`): one per PDP over the last episode.
+//! The plots (SVG, drawn with `plotters`): a run report's, one per PDP over the last episode; the
+//! evaluation's, PDP error against feedback per domain.
 
 use auc_ipc::PdpSpec;
 use auc_ipc::message::Reference;
@@ -96,6 +97,101 @@ pub fn pdp_plot(
                 .draw_series(LineSeries::new(points, colour.stroke_width(width)))
                 .map_err(|e| fail(&e))?;
         }
+        root.present().map_err(|e| fail(&e))?;
+    }
+    Ok(svg)
+}
+
+/// A line of [`feedback_plot`]: its name and `(feedback, mean, min, max)` points.
+pub type MethodCurve = (String, Vec<(f64, f64, f64, f64)>);
+
+const PALETTE: [RGBColor; 6] = [
+    BLUE,
+    ORANGE,
+    RGBColor(0x2c, 0xa0, 0x2c),
+    RGBColor(0xd6, 0x27, 0x28),
+    RGBColor(0x94, 0x67, 0xbd),
+    GREY,
+];
+
+/// PDP error against feedback used on one domain: one line per method (the mean over its
+/// users, a band from the lowest to the highest), the tolerance `τ_d` dashed in black.
+///
+/// # Errors
+/// A drawing failure, named.
+pub fn feedback_plot(
+    domain: &str,
+    methods: &[MethodCurve],
+    tolerance: f64,
+    x_label: &str,
+) -> anyhow::Result<String> {
+    let fail = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing {domain}'s plot: {e}");
+    let x_end = methods
+        .iter()
+        .flat_map(|m| m.1.iter().map(|p| p.0))
+        .fold(1.0, f64::max);
+    let y_end = methods
+        .iter()
+        .flat_map(|m| m.1.iter().map(|p| p.3))
+        .fold(tolerance * 2.0, f64::max)
+        * 1.05;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (640, 320)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| fail(&e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(domain, ("sans-serif", 14))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..x_end, 0.0..y_end)
+            .map_err(|e| fail(&e))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc(x_label)
+            .y_desc("PDP error (RMS, range units)")
+            .draw()
+            .map_err(|e| fail(&e))?;
+        for ((name, points), colour) in methods.iter().zip(PALETTE.iter().cycle()) {
+            if points.is_empty() {
+                continue;
+            }
+            let mut band: Vec<(f64, f64)> = points.iter().map(|p| (p.0, p.3)).collect();
+            band.extend(points.iter().rev().map(|p| (p.0, p.2)));
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    band,
+                    colour.mix(0.15).filled(),
+                )))
+                .map_err(|e| fail(&e))?;
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().map(|p| (p.0, p.1)),
+                    colour.stroke_width(2),
+                ))
+                .map_err(|e| fail(&e))?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
+                });
+        }
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(0.0, tolerance), (x_end, tolerance)],
+                6,
+                4,
+                BLACK.stroke_width(1),
+            ))
+            .map_err(|e| fail(&e))?
+            .label("tolerance")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(1)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(GREY)
+            .draw()
+            .map_err(|e| fail(&e))?;
         root.present().map_err(|e| fail(&e))?;
     }
     Ok(svg)

@@ -70,6 +70,26 @@ pub fn from_unit(a: f64, (low, high): (f64, f64)) -> f64 {
     low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (high - low)
 }
 
+/// Maps an action in `[-1, 1]ⁿ` onto the PDP ranges about their defaults (clamped; integer PDPs
+/// rounded): `0` is every PDP at its default, `+1` its high end, `−1` its low end, linear on
+/// each side. How a baseline whose actions are PDPs starts out flying the defaults, as AUC does
+/// (a policy whose mean action is near 0 flies near them).
+pub fn action_about_defaults(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
+    action
+        .iter()
+        .zip(specs)
+        .map(|(a, p)| {
+            let a = a.clamp(-1.0, 1.0);
+            let value = if a >= 0.0 {
+                p.default + a * (p.high - p.default)
+            } else {
+                p.default + a * (p.default - p.low)
+            };
+            if p.integer { value.round() } else { value }
+        })
+        .collect()
+}
+
 /// Maps an action in `[-1, 1]ⁿ` onto the PDP ranges (clamped; integer PDPs rounded, as the
 /// plant applies them): how a policy whose actions are PDPs sets them.
 pub fn action_to_pdps(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {

@@ -112,6 +112,36 @@ impl Sac {
         self.buffer.len
     }
 
+    /// Makes the actor's mean action 0 for every observation (its output layer's mean columns,
+    /// weights and bias, set to zero; the spread's untouched): an agent whose deterministic
+    /// behaviour is the action `0` before it learns anything — for a baseline whose action `0`
+    /// is the defaults, the behaviour AUC starts from.
+    ///
+    /// # Errors
+    /// On tensor failures.
+    pub fn centre_actor(&mut self) -> Result<(), ControllerError> {
+        let Some(last) = self.actor.vars().last().copied() else {
+            return Ok(());
+        };
+        let w = last.as_tensor();
+        let (rows, cols) = w.dims2()?;
+        let mut values = w.flatten_all()?.to_vec1::<f32>()?;
+        for row in values.chunks_mut(cols) {
+            for v in &mut row[..self.act_dim.min(cols)] {
+                *v = 0.0;
+            }
+        }
+        last.set(&Tensor::from_vec(values, (rows, cols), w.device())?)?;
+        Ok(())
+    }
+
+    /// Empties the replay buffer (its capacity kept): an agent to hand on without the
+    /// transitions — and rewards — of the run that trained it (a baseline's initial policy).
+    pub fn forget_replay(&mut self) {
+        self.buffer.len = 0;
+        self.buffer.pos = 0;
+    }
+
     /// The temperature α.
     ///
     /// # Errors

@@ -12,7 +12,7 @@ pub mod sim;
 pub mod single;
 pub mod train;
 
-use crate::cli::{BaselineCommand, BenchCommand, Command, PolicyCommand, SimCommand};
+use crate::cli::{BaselineCommand, BenchCommand, Command, EvalCommand, PolicyCommand, SimCommand};
 use crate::config::AucConfig;
 
 /// Runs `command`.
@@ -109,6 +109,32 @@ pub fn dispatch(
         Command::Learn(args) => learn::run(config, &args, out),
         Command::Mrac(args) => mrac::run(&args, out),
         Command::Baseline(BaselineCommand::Train(args)) => baseline::train(config, &args, out),
+        Command::Baseline(BaselineCommand::Export { run, out: dir }) => {
+            baseline::export(&run, &dir, out)
+        }
+        Command::Eval(EvalCommand::Table51(args)) => {
+            eval_table(config, crate::evaluation::TableId::T51, args, out)
+        }
+        Command::Eval(EvalCommand::Merge { dirs, out: dir }) => {
+            crate::evaluation::merge(&dirs, &dir, out)
+        }
+        Command::Eval(EvalCommand::Cell {
+            out: dir,
+            method,
+            domain,
+            user,
+            policies,
+            initial,
+        }) => crate::evaluation::run_cell(
+            config,
+            &crate::evaluation::CellRequest {
+                out: dir,
+                method,
+                domain,
+                user,
+                inputs: crate::evaluation::Inputs { policies, initial },
+            },
+        ),
         Command::Train {
             domain,
             steps,
@@ -142,4 +168,50 @@ pub fn dispatch(
             Ok(())
         }
     }
+}
+
+/// `auc eval table-…`: the request from the arguments.
+fn eval_table(
+    config: &AucConfig,
+    table: crate::evaluation::TableId,
+    args: crate::cli::EvalArgs,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    use crate::evaluation::{Identity, Inputs, Request, parse_shard};
+    let methods = match args.methods.is_empty() {
+        true => table.methods().to_vec(),
+        false => args.methods,
+    };
+    let domains = match args.domains.is_empty() {
+        true => auc_sim::Domain::ALL
+            .iter()
+            .map(|d| d.name().to_string())
+            .collect(),
+        false => args.domains,
+    };
+    for d in &domains {
+        let _: auc_sim::Domain = d.parse()?;
+    }
+    let request = Request {
+        identity: Identity {
+            table,
+            budget: args.budget,
+            seed: args.seed,
+            users: args.users,
+            methods,
+            domains,
+        },
+        out: args.out.unwrap_or_else(|| {
+            std::path::PathBuf::from(format!("runs/eval-{}-{}", table.stem(), args.budget.name()))
+        }),
+        jobs: args
+            .jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)),
+        shard: args.shard.as_deref().map(parse_shard).transpose()?,
+        inputs: Inputs {
+            policies: args.policies,
+            initial: args.initial,
+        },
+    };
+    crate::evaluation::run(config, &request, out)
 }

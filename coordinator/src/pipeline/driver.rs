@@ -5,6 +5,9 @@
 #[allow(unused_imports)]
 use super::*;
 
+/// Whether a run has done what it is for, given its episodes so far ([`EpisodeDriver::until`]).
+type DoneRule<'a> = Box<dyn FnMut(&[EpisodeResult]) -> bool + 'a>;
+
 /// Where whoever watches the node processes reports one that ended: what happened, and whether
 /// it was interrupted (a signal) rather than failed.
 pub type Failure = std::sync::Arc<std::sync::Mutex<Option<(String, bool)>>>;
@@ -48,6 +51,9 @@ pub struct EpisodeDriver<'a, S: Service> {
     /// The episode under way.
     current: Option<EpisodeRecord>,
     results: Vec<EpisodeResult>,
+    /// Asked after each finished episode whether the run has done what it is for (an
+    /// evaluation's run that reached its target): then it stops before its last episode.
+    done: Option<DoneRule<'a>>,
 }
 
 impl<'a, S: Service> EpisodeDriver<'a, S> {
@@ -56,6 +62,13 @@ impl<'a, S: Service> EpisodeDriver<'a, S> {
     /// episode starts at once with the latest reference.
     pub fn awaiting_references(mut self, wait: bool) -> Self {
         self.await_references = wait;
+        self
+    }
+
+    /// Stops the run after the first finished episode for which `done` says so (given every
+    /// episode so far, feedback tallied), or after its last.
+    pub fn until(mut self, done: impl FnMut(&[EpisodeResult]) -> bool + 'a) -> Self {
+        self.done = Some(Box::new(done));
         self
     }
 
@@ -210,7 +223,11 @@ impl<S: Service> PipelineNode for EpisodeDriver<'_, S> {
                 }
                 self.results.push(done);
             }
-            if next < self.episodes {
+            let finished = match &mut self.done {
+                Some(done) => done(&self.results),
+                None => false,
+            };
+            if next < self.episodes && !finished {
                 self.start(next)?;
             } else {
                 self.send(ControlKind::Stop, next)?;
@@ -268,6 +285,7 @@ pub fn driver<'a, S: Service>(
         seen: None,
         current: None,
         results: Vec::new(),
+        done: None,
     })
 }
 

@@ -38,7 +38,7 @@ pub const RUN_ID: u64 = 1;
 /// The simulated user's source id.
 const USER_SOURCE: u64 = 1;
 /// Knots of a reference.
-const KNOTS: usize = 61;
+pub const KNOTS: usize = 61;
 
 pub use auc_eval::{EpisodeResult, Refusals, RunResults};
 
@@ -361,5 +361,7 @@ pub fn write_run(
 }
 
 mod driver;
+mod oracle;
 
 pub use driver::{EpisodeDriver, Failure, driver};
+pub use oracle::OracleNode;

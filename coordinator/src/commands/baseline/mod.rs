@@ -2,8 +2,9 @@
 //! scripted teacher judging the return biased toward a simulated user (thesis §4).
 //!
 //! **Where they act.** In the drone swarm the baselines' actions are the four PDPs, mapped onto
-//! their ranges and held for the safety task's `action_repeat` steps (the safety model's
-//! environment), so what they learn is a PDP trajectory; the task reward is the safety reward.
+//! their ranges about their defaults (action 0 is the default PDPs, ±1 each end of the range:
+//! `auc_ipc::pdp::action_about_defaults`) and held for the safety task's `action_repeat` steps
+//! (the safety model's environment), so what they learn is a PDP trajectory; the task reward is the safety reward.
 //! In walker, cheetah and quadruped they act on the joints (`[-1, 1]` mapped onto each
 //! actuator's range), the task reward is dm_control's, and the PDP the behaviour shows is the
 //! measured forward velocity. Both observations gain the episode's phase `t / duration` (the
@@ -118,9 +119,11 @@ impl JudgedPlant for Plant {
     fn step(&mut self, action: &[f64]) -> Result<(EnvStep, Vec<f64>, Moment), ControllerError> {
         match self {
             Self::Swarm(env) => {
-                // The PDPs held from this moment: judged against the target of this moment.
-                let shown = env.pdps(action);
-                Ok((env.step(action)?, shown, Moment::Start))
+                // Actions about the defaults: a policy whose mean action is near 0 flies near
+                // the PDPs AUC starts from. The PDPs held from this moment: judged against the
+                // target of this moment.
+                let shown = auc_ipc::pdp::action_about_defaults(action, &env.env.spec().pdps);
+                Ok((env.step_pdps(&shown)?, shown, Moment::Start))
             }
             Self::Dmc(env) => {
                 let bounds = &env.spec().action_bounds;
@@ -200,7 +203,7 @@ fn complete(dir: &Path) -> bool {
 
 /// The whole checkpoint in `out`, if any: `checkpoint/`, or — after a save that stopped
 /// between its renames — `checkpoint.new/` or `checkpoint.old/`, moved into its place first.
-fn checkpoint_in(out: &Path) -> anyhow::Result<Option<PathBuf>> {
+pub(crate) fn checkpoint_in(out: &Path) -> anyhow::Result<Option<PathBuf>> {
     let current = out.join("checkpoint");
     if complete(&current) {
         return Ok(Some(current));
@@ -222,7 +225,7 @@ fn checkpoint_in(out: &Path) -> anyhow::Result<Option<PathBuf>> {
 /// Saves `run` into `out/checkpoint`: written whole into `checkpoint.new` (its `complete`
 /// marker last), then the old one moved aside, the new one into place, the old one removed —
 /// at every moment one whole checkpoint is on disk.
-fn save(run: &Pbrl, out: &Path) -> Result<(), auc_baselines::BaselineError> {
+pub(crate) fn save(run: &Pbrl, out: &Path) -> Result<(), auc_baselines::BaselineError> {
     let fresh = out.join("checkpoint.new");
     let current = out.join("checkpoint");
     let old = out.join("checkpoint.old");
@@ -377,8 +380,12 @@ fn open_run(
                         id.domain
                     );
                 }
-                let dir = checkpoint_in(init)?
-                    .with_context(|| format!("{} holds no checkpoint", init.display()))?;
+                // An exported initial policy (`auc baseline export`), or a run's checkpoint.
+                let dir = match init.join("agent").join("agent.json").is_file() {
+                    true => init.clone(),
+                    false => checkpoint_in(init)?
+                        .with_context(|| format!("{} holds no checkpoint", init.display()))?,
+                };
                 let (agent, _) = Sac::load(&dir.join("agent"))
                     .with_context(|| format!("loading the agent in {}", dir.display()))?;
                 if agent.dims() != (obs, act) {
@@ -499,6 +506,35 @@ pub fn train(
         evaluation.user_return,
         evaluation.pdp_error,
         out.join("summary.json").display()
+    )?;
+    Ok(())
+}
+
+/// Runs `auc baseline export`: the agent of the run in `run` (its whole checkpoint), its replay
+/// buffer left out, into `out/agent`, with the run's `run.json` and `summary.json` beside it.
+///
+/// # Errors
+/// A folder without a whole checkpoint, a file that cannot be read or written.
+pub fn export(run: &Path, out: &Path, log: &mut dyn std::io::Write) -> anyhow::Result<()> {
+    let dir =
+        checkpoint_in(run)?.with_context(|| format!("{} holds no checkpoint", run.display()))?;
+    let (mut agent, extra) = Sac::load(&dir.join("agent"))
+        .with_context(|| format!("loading the agent in {}", dir.display()))?;
+    agent.forget_replay();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    agent.save(&out.join("agent"), extra)?;
+    for name in ["run.json", "summary.json"] {
+        let from = run.join(name);
+        if from.exists() {
+            std::fs::copy(&from, out.join(name))
+                .with_context(|| format!("copying {}", from.display()))?;
+        }
+    }
+    writeln!(
+        log,
+        "the agent of {} (no replay buffer) in {}",
+        run.display(),
+        out.join("agent").display()
     )?;
     Ok(())
 }

@@ -1,0 +1,99 @@
+//! AUC's cell: the pipeline's own nodes in one process (`auc single`'s code path: simulator,
+//! controller, learner, the seeded simulated user, the episode driver), the user judging every
+//! episode it flies. Each episode is an evaluation: its PDP error against the feedback samples
+//! the learner had taken in before it. The run stops at the first episode that completes three
+//! within the tolerance, once it has used its feedback budget, or after its episodes.
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use auc_eval::EpisodeResult;
+use auc_eval::protocol::{Evaluation, Outcome, outcome};
+use auc_ipc::link::{Link, local};
+use auc_ipc::node::{PipelineNode, run_round_robin};
+use auc_ipc::ports::Refused;
+use auc_sim::Domain;
+
+use super::budget::Budgets;
+use crate::config::AucConfig;
+use crate::pipeline::{self, Setup};
+
+/// What a finished AUC run used and reached.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AucRun {
+    /// Every episode's evaluation: the samples taken in before it, its error.
+    pub curve: Vec<Evaluation>,
+    /// Episodes flown.
+    pub episodes: u32,
+    /// Control steps over the run.
+    pub steps: u64,
+    /// Colliding pair-steps over the run (the swarm).
+    pub collisions: u64,
+}
+
+/// The evaluations of `episodes`: each one's error against the feedback of those before it.
+pub fn curve(episodes: &[EpisodeResult]) -> Vec<Evaluation> {
+    let mut used = 0;
+    episodes
+        .iter()
+        .map(|e| {
+            let point = Evaluation {
+                feedback: used,
+                error: e.pdp_error,
+            };
+            used += e.feedback;
+            point
+        })
+        .collect()
+}
+
+/// Runs user `user`'s AUC run on `domain` against tolerance `tolerance`, its learner's log in
+/// `work` (emptied first: a run cut off starts again).
+///
+/// # Errors
+/// A node that cannot be made or fails.
+pub fn run(
+    config: &AucConfig,
+    (domain, user): (Domain, u64),
+    tolerance: f64,
+    budgets: &Budgets,
+    (work, policies): (&Path, &Path),
+    progress: &mut dyn FnMut(&[EpisodeResult]),
+) -> anyhow::Result<AucRun> {
+    if work.exists() {
+        std::fs::remove_dir_all(work).with_context(|| format!("emptying {}", work.display()))?;
+    }
+    std::fs::create_dir_all(work).with_context(|| format!("creating {}", work.display()))?;
+    let setup = Setup::of(config, domain, user, policies)?;
+    let name = format!("eval-auc-{}-{user}", std::process::id());
+    let link = Link::<local::Service>::join(&name, "eval")?;
+    let mut sim = pipeline::sim_node(config, &setup, &link)?;
+    let mut user_node = pipeline::user_node(&setup, &link)?;
+    let mut controller = pipeline::controller_node(config, &setup, &link)?;
+    let feedback_budget = budgets.auc_feedback;
+    let mut driver = pipeline::driver(&setup, budgets.auc_episodes, Vec::new(), &link, None)?
+        .until(|episodes| {
+            progress(episodes);
+            let curve = curve(episodes);
+            let used: u64 = episodes.iter().map(|e| e.feedback).sum();
+            matches!(outcome(&curve, tolerance), Outcome::Reached { .. }) || used >= feedback_budget
+        });
+    let mut learner = pipeline::learner_node(config, &setup, (work, false, false), &link)?;
+    let mut nodes: Vec<&mut dyn PipelineNode> = vec![
+        &mut driver,
+        &mut sim,
+        &mut controller,
+        &mut learner,
+        &mut user_node,
+    ];
+    run_round_robin(&mut nodes)?;
+    let refused = Refused::of(&nodes);
+    drop(nodes);
+    let (results, _) = driver.finish(learner.tally(), &refused)?;
+    Ok(AucRun {
+        curve: curve(&results.episodes),
+        episodes: results.episodes.len() as u32,
+        steps: results.episodes.iter().map(|e| u64::from(e.steps)).sum(),
+        collisions: results.episodes.iter().map(|e| e.collisions).sum(),
+    })
+}

@@ -1,0 +1,209 @@
+//! A domain's calibration, before any cell runs: tracking's floor and the tolerance from it, the
+//! users (a candidate whose initial behaviour is already within the tolerance is replaced by the
+//! next seed), and the biased teacher's weight.
+//!
+//! * `floor_d`: the median over the first K candidate users (seeds `S, S+1, ..`) of the PDP error
+//!   of one episode flown with the user's target itself as the reference (the oracle learner,
+//!   [`crate::pipeline::OracleNode`]) — the median over candidates, not over the users kept, so
+//!   that the tolerance does not depend on the users it selects.
+//! * `τ_d = max(0.05, 1.5 × floor_d)` ([`auc_eval::protocol::tolerance`]).
+//! * The users: candidates from seed `S` upward whose initial behaviour — one episode with every
+//!   PDP at its default, what AUC flies before any feedback and the swarm's baselines start
+//!   from — has an error above `τ_d`, the first K of them.
+//! * `w_d = |r̄_task| / (D τ_d²)` ([`auc_eval::protocol::bias_weight`]), `r̄_task` the mean
+//!   per-step task reward of one deterministic episode of the baselines' initial behaviour.
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use auc_controller::sac::ControlEnv as _;
+use auc_eval::EpisodeResult;
+use auc_eval::protocol::{bias_weight, median, tolerance};
+use auc_ipc::link::{Link, local};
+use auc_ipc::node::{PipelineNode, run_round_robin};
+use auc_sim::Domain;
+use serde::{Deserialize, Serialize};
+
+use super::baseline::{INITIAL_EPISODE_SEED, initial_action, initial_agent};
+use crate::config::AucConfig;
+use crate::pipeline::{self, KNOTS, OracleNode, RUN_ID, Setup};
+
+/// The most candidates looked at for K users, per user.
+const CANDIDATES_PER_USER: usize = 10;
+
+/// A domain's calibration (`calibration/<domain>.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// The domain.
+    pub domain: String,
+    /// The first candidate user's seed.
+    pub first_seed: u64,
+    /// Per candidate of the floor: its seed and the oracle's PDP error.
+    pub oracle: Vec<(u64, f64)>,
+    /// The median of those.
+    pub floor: f64,
+    /// `max(0.05, 1.5 × floor)`.
+    pub tolerance: f64,
+    /// Every candidate looked at for the users: its seed and its initial behaviour's error.
+    pub initial: Vec<(u64, f64)>,
+    /// The users' seeds, in order.
+    pub users: Vec<u64>,
+    /// Candidates replaced (initial behaviour within the tolerance).
+    pub replaced: usize,
+    /// The baselines' initial behaviour's mean per-step task reward, and the biased teacher's
+    /// weight from it; `None` where no baseline runs on the domain.
+    pub weight: Option<Weight>,
+}
+
+/// The biased teacher's weight on a domain.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Weight {
+    /// The mean per-step task reward of the baselines' initial behaviour.
+    pub mean_task_reward: f64,
+    /// `|r̄| / (D τ²)`.
+    pub weight: f64,
+}
+
+/// What a fixed reference flies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fixed {
+    /// The user's target.
+    Target,
+    /// Every PDP at its default.
+    Defaults,
+}
+
+/// One episode of `setup`'s run flown with a fixed reference, in one process (the pipeline's own
+/// simulator, controller and driver): its figures.
+///
+/// # Errors
+/// A node that cannot be made or fails.
+pub fn fly_fixed(config: &AucConfig, setup: &Setup, fixed: Fixed) -> anyhow::Result<EpisodeResult> {
+    static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let name = format!("eval-{}-{k}", std::process::id());
+    let link = Link::<local::Service>::join(&name, "eval")?;
+    let mut sim = pipeline::sim_node(config, setup, &link)?;
+    let mut controller = pipeline::controller_node(config, setup, &link)?;
+    let mut driver = pipeline::driver(setup, 1, Vec::new(), &link, None)?;
+    let domain = setup.domain();
+    let defaults = auc_ipc::pdp::defaults(&setup.spec.pdps);
+    let target = &setup.target;
+    let at = |t: f64| match fixed {
+        Fixed::Target => target.at(t),
+        Fixed::Defaults => defaults.clone(),
+    };
+    let mut learner = OracleNode::fixed(&at, (RUN_ID, &domain), KNOTS, &link)?;
+    let mut nodes: Vec<&mut dyn PipelineNode> =
+        vec![&mut driver, &mut sim, &mut controller, &mut learner];
+    run_round_robin(&mut nodes)?;
+    drop(nodes);
+    let (results, _) = driver.finish(
+        &auc_learner::tally::FeedbackTally::default(),
+        &auc_ipc::ports::Refused::default(),
+    )?;
+    results
+        .episodes
+        .first()
+        .cloned()
+        .context("the calibration episode did not finish")
+}
+
+/// Calibrates `domain` for `users` users from seed `first_seed`; with `baselines`, also the
+/// biased teacher's weight (the DMC tasks' from the initial policy under `initial`).
+///
+/// # Errors
+/// An episode that fails, too few candidates outside the tolerance, a missing initial policy.
+pub fn calibrate(
+    config: &AucConfig,
+    domain: Domain,
+    (first_seed, users): (u64, usize),
+    (policies, initial_policies): (&Path, &Path),
+    baselines: bool,
+) -> anyhow::Result<Calibration> {
+    let users = users.max(1);
+    let setup = |seed: u64| Setup::of(config, domain, seed, policies);
+    let mut oracle = Vec::with_capacity(users);
+    for seed in (first_seed..).take(users) {
+        let error = fly_fixed(config, &setup(seed)?, Fixed::Target)?.pdp_error;
+        oracle.push((seed, error));
+    }
+    let floor = median(&oracle.iter().map(|o| o.1).collect::<Vec<_>>())
+        .with_context(|| format!("the oracle's errors on {domain} are not numbers"))?;
+    let tol = tolerance(floor);
+    let mut initial = Vec::new();
+    let mut kept = Vec::new();
+    for seed in (first_seed..).take(users * CANDIDATES_PER_USER) {
+        if kept.len() == users {
+            break;
+        }
+        let error = fly_fixed(config, &setup(seed)?, Fixed::Defaults)?.pdp_error;
+        initial.push((seed, error));
+        if error > tol {
+            kept.push(seed);
+        }
+    }
+    anyhow::ensure!(
+        kept.len() == users,
+        "{domain}: only {} of {} candidate users start outside the tolerance {tol:.4}",
+        kept.len(),
+        initial.len()
+    );
+    let weight = match baselines {
+        true => {
+            let mean_task_reward =
+                initial_task_reward(config, domain, initial_dir(initial_policies, domain))?;
+            Some(Weight {
+                mean_task_reward,
+                weight: bias_weight(mean_task_reward, setup(first_seed)?.spec.pdps.len(), tol),
+            })
+        }
+        false => None,
+    };
+    Ok(Calibration {
+        domain: domain.name().to_string(),
+        first_seed,
+        oracle,
+        floor,
+        tolerance: tol,
+        replaced: initial.len() - kept.len(),
+        initial,
+        users: kept,
+        weight,
+    })
+}
+
+/// Where a DMC task's initial policy is: `<initial>/<domain>`.
+pub fn initial_dir(initial: &Path, domain: Domain) -> std::path::PathBuf {
+    initial.join(domain.name())
+}
+
+/// The mean per-step task reward of one deterministic episode of the baselines' initial
+/// behaviour on `domain` (the user does not matter: the task reward does not know them).
+fn initial_task_reward(
+    config: &AucConfig,
+    domain: Domain,
+    initial: std::path::PathBuf,
+) -> anyhow::Result<f64> {
+    let mut env = crate::commands::baseline::user_biased(config, domain.name(), 0)?;
+    let mut agent = match domain.is_swarm() {
+        true => None,
+        false => Some(initial_agent(
+            &initial,
+            (env.observation_dim(), env.action_dim()),
+        )?),
+    };
+    let mut obs = env.reset(INITIAL_EPISODE_SEED)?;
+    let (mut sum, mut steps) = (0.0, 0usize);
+    loop {
+        let action = initial_action(agent.as_mut(), &obs, env.action_dim())?;
+        let step = env.step(&action)?;
+        sum += step.reward;
+        steps += 1;
+        obs = step.observation;
+        if step.terminal || step.truncated {
+            break;
+        }
+    }
+    Ok(sum / steps.max(1) as f64)
+}

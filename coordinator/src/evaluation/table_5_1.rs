@@ -1,0 +1,61 @@
+//! Table 5.1: the feedback each method needs to bring the robot to the user's target — AUC's
+//! samples (whole episodes judged, partial feedback), the PbRL baselines' queries, and the SAC
+//! reference's environment steps on the biased return itself.
+
+use auc_eval::table::Thesis;
+
+use super::MethodId;
+
+/// The table's rows.
+pub const METHODS: [MethodId; 5] = [
+    MethodId::Auc,
+    MethodId::Mrn,
+    MethodId::Surf,
+    MethodId::Pebble,
+    MethodId::SacUser,
+];
+
+/// The thesis's Table 5.1 (feedback needed; drone swarm, walker-walk, cheetah-run,
+/// quadruped-walk).
+pub fn thesis() -> Thesis {
+    let row = |v: [f64; 4]| {
+        [
+            "drone-swarm",
+            "walker-walk",
+            "cheetah-run",
+            "quadruped-walk",
+        ]
+        .into_iter()
+        .zip(v)
+        .collect()
+    };
+    [
+        ("AUC", row([180.9, 59.2, 160.3, 302.3])),
+        ("MRN", row([1003.3, 182.1, 242.5, 692.2])),
+        ("SURF", row([1209.2, 559.29, 501.4, 992.1])),
+        ("PEBBLE", row([1210.3, 602.4, 890.3, 1030.1])),
+    ]
+    .into_iter()
+    .collect()
+}
+
+/// The caption.
+pub fn caption(budget: &str) -> String {
+    format!(
+        "Feedback needed to bring the behaviour within the tolerance τ of the user's target \
+         (mean over the users that reached it; `> F`: no user did within the budget, F the most \
+         feedback any used; `(n over)`: n users did not). AUC counts feedback samples (one \
+         intervention at one moment, however many PDPs it names), the PbRL baselines the \
+         queries asked of B-Pref's oracle teacher judging the return biased toward the user, \
+         the SAC reference environment steps of SAC on that biased return itself (no teacher). \
+         Simulated users, seeded: the thesis's human-study data is not available. Budget: \
+         `{budget}`{}.",
+        match budget {
+            "quick" =>
+                " (one user, a few episodes or a thousand steps: most cells are over \
+                        budget; SURF with 50 reward updates and 10 unlabelled pairs per \
+                        labelled one, not its paper's 1000 and 100)",
+            _ => "",
+        }
+    )
+}

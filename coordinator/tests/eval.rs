@@ -1,0 +1,323 @@
+//! `auc eval table-5-1 --budget quick`: every cell of the table gets a number or `> F`; the files
+//! are the same run after run, for one job or two, after a kill and a restart, and from two
+//! slices merged.
+
+// Test code: a panic is the failure report.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::os::unix::process::CommandExt as _;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+fn folder(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("auc-eval-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// The learner of the pipeline tests (what is checked here does not depend on how well it
+/// learns), in a configuration file.
+fn config(dir: &Path) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let file = dir.join("config.toml");
+    std::fs::write(&file, common::quick_learner()).unwrap();
+    file
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+/// `auc eval table-5-1 --budget quick --seed 0` with `extra` into `out`.
+fn eval_args(config: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    let policies = repo().join("policies");
+    let mut args: Vec<String> = [
+        "eval",
+        "table-5-1",
+        "--budget",
+        "quick",
+        "--seed",
+        "0",
+        "--config",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    args.push(config.display().to_string());
+    args.push("--out".into());
+    args.push(out.display().to_string());
+    args.push("--policies".into());
+    args.push(policies.display().to_string());
+    args.push("--initial".into());
+    args.push(policies.join("initial").display().to_string());
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
+fn eval(config: &Path, out: &Path, extra: &[&str]) -> String {
+    let args = eval_args(config, out, extra);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let output = common::auc(&args);
+    assert!(output.status.success(), "{}", common::stderr(&output));
+    String::from_utf8(output.stdout).unwrap()
+}
+
+/// Every file of the evaluation that says what it found (not the wall times, the logs or the
+/// configuration it was given): path → bytes.
+fn results(out: &Path) -> Vec<(String, Vec<u8>)> {
+    fn walk(root: &Path, dir: &Path, files: &mut Vec<(String, Vec<u8>)>) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            let name = path.strip_prefix(root).unwrap().display().to_string();
+            if name.starts_with("timing") || name.starts_with("work") {
+                continue;
+            }
+            if path.is_dir() {
+                walk(root, &path, files);
+            } else {
+                files.push((name, std::fs::read(&path).unwrap()));
+            }
+        }
+    }
+    let mut files = Vec::new();
+    walk(out, out, &mut files);
+    files.sort();
+    files
+}
+
+fn assert_same(a: &Path, b: &Path) {
+    let (x, y) = (results(a), results(b));
+    let names = |f: &[(String, Vec<u8>)]| f.iter().map(|f| f.0.clone()).collect::<Vec<_>>();
+    assert_eq!(
+        names(&x),
+        names(&y),
+        "{} and {} hold other files",
+        a.display(),
+        b.display()
+    );
+    for ((name, p), (_, q)) in x.iter().zip(&y) {
+        assert!(
+            p == q,
+            "{name} differs between {} and {}",
+            a.display(),
+            b.display()
+        );
+    }
+}
+
+const SWARM: &[&str] = &[
+    "--domains",
+    "drone-swarm",
+    "--methods",
+    "auc,pebble,sac-user",
+];
+
+#[test]
+fn the_quick_swarm_table_is_the_same_for_one_job_or_two_after_a_kill_and_from_merged_slices() {
+    let root = folder("same");
+    let config = config(&root);
+    let two = root.join("two");
+    let said = eval(&config, &two, &[SWARM, &["--jobs", "2"]].concat());
+    assert!(said.contains("tables in"), "{said}");
+    let table: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(two.join("table-5-1.json")).unwrap()).unwrap();
+    assert_eq!(
+        table["methods"],
+        serde_json::json!(["AUC", "PEBBLE", "SAC on r_user"])
+    );
+    assert_eq!(table["domains"], serde_json::json!(["drone-swarm"]));
+    let tolerance = table["tolerance"]["drone-swarm"].as_f64().unwrap();
+    assert!(tolerance >= 0.05, "{table}");
+    assert!(table["floor"]["drone-swarm"].as_f64().unwrap() * 1.5 <= tolerance + 1e-12);
+    assert!(table["weight"]["drone-swarm"].as_f64().unwrap() > 0.0);
+    for method in ["AUC", "PEBBLE", "SAC on r_user"] {
+        let cell = &table["cells"][method]["drone-swarm"];
+        let user = &cell["per_user"][0];
+        // Every method starts from the default PDPs: errors within a few per cent.
+        let initial = user["initial_error"].as_f64().unwrap();
+        let auc = table["cells"]["AUC"]["drone-swarm"]["per_user"][0]["initial_error"]
+            .as_f64()
+            .unwrap();
+        assert!(
+            (initial - auc).abs() < 0.1 * auc,
+            "{method} starts at {initial}, AUC at {auc}"
+        );
+        assert!(
+            initial > tolerance,
+            "a user starts outside the tolerance: {cell}"
+        );
+        assert!(user["curve"].as_array().unwrap().len() >= 2, "{cell}");
+        assert!(
+            cell["mean"].is_number() || cell["over_budget"] == 1,
+            "{cell}"
+        );
+    }
+
+    // One job.
+    let one = root.join("one");
+    eval(&config, &one, &[SWARM, &["--jobs", "1"]].concat());
+    assert_same(&two, &one);
+
+    // Two slices, merged.
+    let (s0, s1, merged) = (root.join("s0"), root.join("s1"), root.join("merged"));
+    eval(&config, &s0, &[SWARM, &["--shard", "0/2"]].concat());
+    eval(&config, &s1, &[SWARM, &["--shard", "1/2"]].concat());
+    assert!(
+        !s0.join("table-5-1.json").exists(),
+        "a slice writes no table"
+    );
+    let merge = common::auc(&[
+        "eval",
+        "merge",
+        s0.to_str().unwrap(),
+        s1.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(merge.status.success(), "{}", common::stderr(&merge));
+    assert_same(&two, &merged);
+
+    // Killed once its first cell is written (and its others are under way), then started again.
+    let killed = root.join("killed");
+    let args = eval_args(&config, &killed, &[SWARM, &["--jobs", "2"]].concat());
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_auc"))
+        .args(&args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .process_group(0)
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + common::watchdog_limit();
+    let cells = killed.join("cells");
+    let some_cell = || walk_count(&cells) >= 1;
+    while !some_cell() && Instant::now() < deadline {
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // The whole group: the evaluation and its running cells.
+    let group = format!("-{}", child.id());
+    let killed_all = std::process::Command::new("kill")
+        .args(["-9", "--", &group])
+        .status()
+        .unwrap();
+    assert!(killed_all.success());
+    let _ = child.wait();
+    eval(&config, &killed, &[SWARM, &["--jobs", "2"]].concat());
+    assert_same(&two, &killed);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Files under `dir`, at any depth.
+fn walk_count(dir: &Path) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    entries
+        .filter_map(Result::ok)
+        .map(|e| {
+            let p = e.path();
+            if p.is_dir() {
+                walk_count(&p)
+            } else {
+                usize::from(p.extension().is_some_and(|x| x == "json"))
+            }
+        })
+        .sum()
+}
+
+#[test]
+fn every_cell_of_the_quick_table_has_a_number_or_over_budget_on_all_four_domains() {
+    let root = folder("all");
+    let config = config(&root);
+    let out = root.join("out");
+    eval(&config, &out, &["--jobs", "2"]);
+    let table: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("table-5-1.json")).unwrap()).unwrap();
+    let markdown = std::fs::read_to_string(out.join("table-5-1.md")).unwrap();
+    for method in ["AUC", "MRN", "SURF", "PEBBLE", "SAC on r_user"] {
+        for domain in [
+            "drone-swarm",
+            "walker-walk",
+            "cheetah-run",
+            "quadruped-walk",
+        ] {
+            let cell = &table["cells"][method][domain];
+            let users = cell["per_user"]
+                .as_array()
+                .unwrap_or_else(|| panic!("{method} {domain}: {cell}"));
+            assert_eq!(users.len(), 1, "{method} {domain}");
+            let over = cell["over_budget"].as_u64().unwrap();
+            match cell["mean"].as_f64() {
+                Some(mean) => assert!(mean >= 0.0 && over == 0, "{cell}"),
+                None => assert_eq!(over, 1, "{cell}"),
+            }
+            assert!(
+                users[0]["best_error"].as_f64().unwrap().is_finite(),
+                "{cell}"
+            );
+        }
+        assert!(markdown.contains(&format!("| {method} |")), "{markdown}");
+    }
+    for domain in [
+        "drone-swarm",
+        "walker-walk",
+        "cheetah-run",
+        "quadruped-walk",
+    ] {
+        assert!(table["tolerance"][domain].as_f64().unwrap() >= 0.05);
+        assert!(table["weight"][domain].as_f64().unwrap() > 0.0);
+        assert!(out.join(format!("plots/table-5-1-{domain}.svg")).is_file());
+    }
+    // The thesis's figures beside ours.
+    assert!(
+        markdown.contains("180.9") && markdown.contains("1030.1"),
+        "{markdown}"
+    );
+    let csv = std::fs::read_to_string(out.join("table-5-1.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 5 * 4, "{csv}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn an_evaluation_folder_refuses_another_evaluation_and_bad_arguments_are_named() {
+    let root = folder("refuse");
+    let config = config(&root);
+    let out = root.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(
+        out.join("eval.json"),
+        r#"{"table":"table-5-1","budget":"quick","seed":7,"users":null,"methods":["auc"],"domains":["drone-swarm"]}"#,
+    )
+    .unwrap();
+    let args = eval_args(&config, &out, SWARM);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let output = common::auc(&args);
+    assert!(!output.status.success());
+    assert!(
+        common::stderr(&output).contains("holds another evaluation"),
+        "{}",
+        common::stderr(&output)
+    );
+    for (bad, says) in [
+        (&["--domains", "mars-walk"][..], "mars-walk"),
+        (&["--shard", "2/2"][..], "--shard"),
+    ] {
+        let args = eval_args(&config, &root.join("x"), bad);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let output = common::auc(&args);
+        assert!(!output.status.success());
+        assert!(
+            common::stderr(&output).contains(says),
+            "{}",
+            common::stderr(&output)
+        );
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
