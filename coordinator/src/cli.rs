@@ -85,7 +85,8 @@ pub enum Command {
     #[command(subcommand)]
     Baseline(BaselineCommand),
     /// The thesis's evaluation: Table 5.1 (feedback needed to reach the user's target, AUC
-    /// against PEBBLE, SURF, MRN and SAC on the biased return), every cell deterministic,
+    /// against PEBBLE, SURF, MRN and SAC on the biased return) and Table 5.2 (AUC judging
+    /// episodes against segments of the initial behaviour), every cell deterministic,
     /// resumable, parallel and sliceable.
     #[command(subcommand)]
     Eval(EvalCommand),
@@ -100,6 +101,10 @@ pub enum EvalCommand {
     /// and `report.md` in `--out` (an evaluation started again on the same folder resumes).
     #[command(name = "table-5-1")]
     Table51(EvalArgs),
+    /// Table 5.2: AUC's feedback needed when its user judges each episode, and when it is
+    /// shown random segments of the initial behaviour instead.
+    #[command(name = "table-5-2")]
+    Table52(EvalArgs),
     /// Joins the slices of one evaluation (`--shard I/N` runs) into `--out`, then writes its
     /// tables there.
     Merge {

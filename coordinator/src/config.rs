@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use auc_controller::safety::SafetyTask;
 use auc_controller::tracking::TrackingConfig;
+use auc_users::PartialTeacherConfig;
 
 /// Everything `auc` can be configured with; every field has a default, unknown fields are
 /// refused.
@@ -29,6 +30,9 @@ pub struct AucConfig {
     pub safety: SafetyTask,
     /// The controller node: how it tracks the reference.
     pub controller: TrackingConfig,
+    /// The simulated user's answers (its query interval, naming probabilities, "keep" band,
+    /// mistakes and skips; a DMC task's settling time is added to its `settle`).
+    pub user: PartialTeacherConfig,
 }
 
 impl AucConfig {
@@ -70,7 +74,21 @@ impl AucConfig {
         self.safety.validate().map_err(|e| e.within("safety"))?;
         self.controller
             .validate()
-            .map_err(|e| e.within("controller"))
+            .map_err(|e| e.within("controller"))?;
+        self.user.validate().map_err(|e| {
+            // The teacher's messages read `key = value: rule`.
+            let message = match e {
+                auc_users::UserError::Invalid(m) => m,
+                other => other.to_string(),
+            };
+            match message
+                .split_once(": ")
+                .and_then(|(kv, rule)| Some((kv.split_once(" = ")?, rule)))
+            {
+                Some(((key, value), rule)) => SettingError::new(format!("user.{key}"), value, rule),
+                None => SettingError::new("user", "", message),
+            }
+        })
     }
 
     /// The configuration as TOML.

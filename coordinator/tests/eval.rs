@@ -35,19 +35,19 @@ fn repo() -> PathBuf {
 
 /// `auc eval table-5-1 --budget quick --seed 0` with `extra` into `out`.
 fn eval_args(config: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    table_args("table-5-1", config, out, extra)
+}
+
+/// `auc eval TABLE --budget quick --seed 0` with `extra` into `out`.
+fn table_args(table: &str, config: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
     let policies = repo().join("policies");
-    let mut args: Vec<String> = [
-        "eval",
-        "table-5-1",
-        "--budget",
-        "quick",
-        "--seed",
-        "0",
-        "--config",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    let mut args: Vec<String> = ["eval", table, "--budget", "quick", "--config"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    if !extra.contains(&"--seed") {
+        args.extend(["--seed".to_string(), "0".to_string()]);
+    }
     args.push(config.display().to_string());
     args.push("--out".into());
     args.push(out.display().to_string());
@@ -293,7 +293,7 @@ fn an_evaluation_folder_refuses_another_evaluation_and_bad_arguments_are_named()
     std::fs::create_dir_all(&out).unwrap();
     std::fs::write(
         out.join("eval.json"),
-        r#"{"table":"table-5-1","budget":"quick","seed":7,"users":null,"methods":["auc"],"domains":["drone-swarm"]}"#,
+        r#"{"table":"table-5-1","budget":"quick","seed":7,"users":null}"#,
     )
     .unwrap();
     let args = eval_args(&config, &out, SWARM);
@@ -319,5 +319,113 @@ fn an_evaluation_folder_refuses_another_evaluation_and_bad_arguments_are_named()
             common::stderr(&output)
         );
     }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn every_cell_of_the_quick_table_5_2_has_a_number_or_over_budget_and_the_ablation_judges_the_start()
+{
+    let root = folder("t52");
+    let config = config(&root);
+    let out = root.join("out");
+    let args = table_args("table-5-2", &config, &out, &["--jobs", "2"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let output = common::auc(&args);
+    assert!(output.status.success(), "{}", common::stderr(&output));
+    let table: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("table-5-2.json")).unwrap()).unwrap();
+    let rows = ["AUC", "AUC, segments of the initial behaviour"];
+    assert_eq!(table["methods"], serde_json::json!(rows));
+    for method in rows {
+        for domain in [
+            "drone-swarm",
+            "walker-walk",
+            "cheetah-run",
+            "quadruped-walk",
+        ] {
+            let cell = &table["cells"][method][domain];
+            let users = cell["per_user"]
+                .as_array()
+                .unwrap_or_else(|| panic!("{method} {domain}: {cell}"));
+            assert_eq!(users.len(), 1, "{method} {domain}");
+            match cell["mean"].as_f64() {
+                Some(mean) => assert!(mean >= 0.0, "{cell}"),
+                None => assert_eq!(cell["over_budget"], 1, "{cell}"),
+            }
+        }
+    }
+    // Both fly the same first episode (the default reference, no feedback yet); after it the
+    // ablation's user says something about every episode all the same.
+    for domain in ["drone-swarm", "walker-walk"] {
+        let curve = |method: &str| {
+            table["cells"][method][domain]["per_user"][0]["curve"]
+                .as_array()
+                .unwrap()
+                .clone()
+        };
+        let (whole, segments) = (curve(rows[0]), curve(rows[1]));
+        assert_eq!(whole[0], segments[0], "{domain}: the first episodes differ");
+        assert!(segments.len() >= 2, "{domain}: {segments:?}");
+        let used: Vec<u64> = segments.iter().map(|p| p[0].as_u64().unwrap()).collect();
+        assert!(
+            used.windows(2).all(|w| w[1] > w[0]),
+            "{domain}: no feedback about segments: {used:?}"
+        );
+    }
+    let markdown = std::fs::read_to_string(out.join("table-5-2.md")).unwrap();
+    assert!(
+        markdown.contains("403.2") && markdown.contains("509.3"),
+        "{markdown}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_perfect_teacher_brings_auc_to_the_swarm_users_target_in_fewer_samples_than_the_default_one() {
+    let root = folder("perfect");
+    let default = config(&root);
+    let perfect = root.join("perfect.toml");
+    std::fs::write(
+        &perfect,
+        common::quick_learner() + "[user]\nname_probability = [1.0]\nmistake = 0.0\nskip = 0.0\n",
+    )
+    .unwrap();
+    let counts = |config: &Path, name: &str| {
+        let out = root.join(name);
+        eval(
+            config,
+            &out,
+            &[
+                "--domains",
+                "drone-swarm",
+                "--methods",
+                "auc",
+                "--users",
+                "4",
+                "--jobs",
+                "2",
+                "--seed",
+                "1000",
+            ],
+        );
+        let table: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("table-5-1.json")).unwrap()).unwrap();
+        table["cells"]["AUC"]["drone-swarm"]["per_user"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|u| u["feedback"].as_u64())
+            .collect::<Vec<_>>()
+    };
+    let (with_perfect, with_default) = (counts(&perfect, "p"), counts(&default, "d"));
+    let reached = |c: &[Option<u64>]| c.iter().flatten().count();
+    // Within the quick budget's 40 samples: every PDP named, no mistake, no skip (users 1000 to
+    // 1003, the evaluation's own; measured: 3 of 4 reach it with the perfect teacher, none with
+    // the default one).
+    assert!(reached(&with_perfect) >= 2, "{with_perfect:?}");
+    assert!(
+        reached(&with_perfect) > reached(&with_default),
+        "{with_perfect:?} {with_default:?}"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }

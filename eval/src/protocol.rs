@@ -151,6 +151,13 @@ pub struct Cell {
     pub over_budget: usize,
     /// Each user's run.
     pub per_user: Vec<UserRun>,
+    /// Users whose run has not finished yet (an evaluation under way); absent when none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub pending: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Cell {
@@ -164,7 +171,13 @@ impl Cell {
             mean: (!reached.is_empty()).then(|| reached.iter().sum::<f64>() / reached.len() as f64),
             over_budget: per_user.len() - reached.len(),
             per_user,
+            pending: 0,
         }
+    }
+
+    /// The cell with `pending` users still to run.
+    pub fn pending(self, pending: usize) -> Self {
+        Self { pending, ..self }
     }
 
     /// The cell as a table shows it: the mean, `"> F"` (the largest feedback any run used) when
@@ -176,10 +189,18 @@ impl Cell {
             .filter_map(|u| u.curve.last().map(|c| c.0))
             .max()
             .unwrap_or(0);
-        match (self.mean, self.over_budget) {
+        let shown = match (self.mean, self.over_budget) {
             (Some(mean), 0) => format!("{mean:.1}"),
             (Some(mean), n) => format!("{mean:.1} ({n} over)"),
             (None, _) => format!("> {used}"),
+        };
+        match self.pending {
+            0 => shown,
+            n => format!(
+                "{shown} [{} of {} users]",
+                self.per_user.len(),
+                self.per_user.len() + n
+            ),
         }
     }
 }

@@ -66,7 +66,23 @@ pub struct UserNode<S: Service> {
     /// A restart's journals (its own, the controller's): the states to watch again before
     /// going on, built once the first live state is in.
     restart: Option<(std::path::PathBuf, std::path::PathBuf)>,
+    /// Table 5.2's user: after the first episode, random segments of it instead of the
+    /// episode flown.
+    segments: Option<Segments>,
     refused: u64,
+}
+
+/// What Table 5.2's user is shown after the first episode: random segments of that episode
+/// (the initial behaviour), as many as fill an episode's judged time.
+#[derive(Debug)]
+struct Segments {
+    /// A segment's length (s).
+    length: f64,
+    /// No segment starts before this episode time (s).
+    settle: f64,
+    rng: rand_chacha::ChaCha8Rng,
+    /// The first episode's judged states: time and what the user saw.
+    first: Vec<(f64, Vec<f64>)>,
 }
 
 impl<S: Service> std::fmt::Debug for UserNode<S> {
@@ -105,8 +121,80 @@ impl<S: Service> UserNode<S> {
             last_step: None,
             journal: None,
             restart: None,
+            segments: None,
             refused: 0,
         })
+    }
+
+    /// Table 5.2's user: it judges the first episode (the initial behaviour) as it is flown,
+    /// and after it, instead of each episode flown, random segments of that first one, each
+    /// `length` seconds long and starting after `settle`, as many as fill the episode's time
+    /// from `settle` on (drawn from `seed` and the episode), shown one after another — its
+    /// queries come on the time it has watched, each about the moment it sees. Its feedback
+    /// about them is sent, about the episode flown, before that episode's end-of-episode word.
+    pub fn judging_segments_of_the_first(
+        mut self,
+        (length, settle): (f64, f64),
+        seed: u64,
+    ) -> Self {
+        use rand::SeedableRng as _;
+        self.segments = Some(Segments {
+            length: length.max(1e-6),
+            settle: settle.max(0.0),
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+            first: Vec::new(),
+        });
+        self
+    }
+
+    /// Table 5.2's user's feedback at the end of episode `episode`: about random segments of
+    /// the first episode.
+    fn judge_segments(&mut self, episode: u32) -> Result<(), NodeError> {
+        use rand::Rng as _;
+        let Some(segments) = &mut self.segments else {
+            return Ok(());
+        };
+        let Some(end) = segments.first.last().map(|s| s.0) else {
+            return Ok(());
+        };
+        let (length, settle) = (segments.length, segments.settle);
+        let n = ((end - settle) / length).floor().max(1.0) as usize;
+        let latest = (end - length).max(settle);
+        let mut starts: Vec<f64> = (0..n)
+            .map(|_| segments.rng.random_range(0.0..=1.0) * (latest - settle) + settle)
+            .collect();
+        starts.sort_by(f64::total_cmp);
+        let mut shown: Vec<(f64, Vec<f64>)> = Vec::new();
+        let mut clocks = Vec::new();
+        let mut clock = settle;
+        for start in starts {
+            let mut previous: Option<f64> = None;
+            for (t, seen) in segments
+                .first
+                .iter()
+                .filter(|(t, _)| *t >= start && *t < start + length)
+            {
+                clock += previous.map_or(0.0, |p| t - p);
+                previous = Some(*t);
+                shown.push((*t, seen.clone()));
+                clocks.push(clock);
+            }
+            // The next segment is shown a step later.
+            clock += segments
+                .first
+                .get(1)
+                .map_or(0.0, |s| s.0 - segments.first[0].0);
+        }
+        self.teacher.start_episode();
+        for ((t, seen), clock) in shown.iter().zip(clocks) {
+            if let Some(said) = self.teacher.observe_on(clock, *t, seen) {
+                let feedback =
+                    Feedback::new(self.run_id, self.feedback.next(), (episode, *t), &said)
+                        .map_err(NodeError::of(NODE))?;
+                self.send(feedback)?;
+            }
+        }
+        Ok(())
     }
 
     /// Takes the topics' wake-ups out, for [`auc_ipc::node::run_process`] to sleep on while it
@@ -241,6 +329,9 @@ impl<S: Service> UserNode<S> {
         self.last_step = Some(state.step);
         self.journal_state(state)?;
         if state.done == 1 {
+            if state.episode > 0 {
+                self.judge_segments(state.episode)?;
+            }
             let end = Feedback::end_of_episode(self.run_id, self.feedback.next(), state.episode);
             self.send(end)?;
             return Ok(());
@@ -249,6 +340,13 @@ impl<S: Service> UserNode<S> {
             Watches::Applied => state.applied_pdps().to_vec(),
             Watches::Measured => self.perceived.see(state.time, state.measured_pdps()),
         };
+        if let Some(segments) = &mut self.segments {
+            if state.episode > 0 {
+                // Not this episode: segments of the first, at its end.
+                return Ok(());
+            }
+            segments.first.push((state.time, shown.clone()));
+        }
         if let Some(said) = self.teacher.observe(state.time, &shown) {
             let feedback = Feedback::new(
                 self.run_id,

@@ -174,7 +174,19 @@ impl PartialTeacher {
     /// falls due, returns the answer — the PDPs it names and what it says of each — or `None`
     /// (no query due, skipped, or naming none).
     pub fn observe(&mut self, t: f64, shown: &[f64]) -> Option<Vec<(usize, Preference)>> {
-        if t + 1e-9 < self.next_query {
+        self.observe_on(t, t, shown)
+    }
+
+    /// [`Self::observe`] with the schedule on another clock: the user has watched for `clock`
+    /// seconds and sees the moment `t` of the episode (segments of an episode shown one after
+    /// another: the queries come as often as over a whole episode, each about the moment shown).
+    pub fn observe_on(
+        &mut self,
+        clock: f64,
+        t: f64,
+        shown: &[f64],
+    ) -> Option<Vec<(usize, Preference)>> {
+        if clock + 1e-9 < self.next_query {
             return None;
         }
         // A person does not answer on a grid: the next query comes after 0.5 to 1.5 intervals.

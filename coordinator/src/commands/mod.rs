@@ -115,6 +115,9 @@ pub fn dispatch(
         Command::Eval(EvalCommand::Table51(args)) => {
             eval_table(config, crate::evaluation::TableId::T51, args, out)
         }
+        Command::Eval(EvalCommand::Table52(args)) => {
+            eval_table(config, crate::evaluation::TableId::T52, args, out)
+        }
         Command::Eval(EvalCommand::Merge { dirs, out: dir }) => {
             crate::evaluation::merge(&dirs, &dir, out)
         }
@@ -183,24 +186,22 @@ fn eval_table(
         false => args.methods,
     };
     let domains = match args.domains.is_empty() {
-        true => auc_sim::Domain::ALL
+        true => auc_sim::Domain::ALL.to_vec(),
+        false => args
+            .domains
             .iter()
-            .map(|d| d.name().to_string())
-            .collect(),
-        false => args.domains,
+            .map(|d| d.parse())
+            .collect::<Result<Vec<auc_sim::Domain>, _>>()?,
     };
-    for d in &domains {
-        let _: auc_sim::Domain = d.parse()?;
-    }
     let request = Request {
         identity: Identity {
             table,
             budget: args.budget,
             seed: args.seed,
             users: args.users,
-            methods,
-            domains,
         },
+        methods,
+        domains,
         out: args.out.unwrap_or_else(|| {
             std::path::PathBuf::from(format!("runs/eval-{}-{}", table.stem(), args.budget.name()))
         }),

@@ -1,4 +1,4 @@
-//! AUC's cell: the pipeline's own nodes in one process (`auc single`'s code path: simulator,
+//! AUC's cells (Table 5.1's, and Table 5.2's ablation): the pipeline's own nodes in one process (`auc single`'s code path: simulator,
 //! controller, learner, the seeded simulated user, the episode driver), the user judging every
 //! episode it flies. Each episode is an evaluation: its PDP error against the feedback samples
 //! the learner had taken in before it. The run stops at the first episode that completes three
@@ -48,13 +48,16 @@ pub fn curve(episodes: &[EpisodeResult]) -> Vec<Evaluation> {
 }
 
 /// Runs user `user`'s AUC run on `domain` against tolerance `tolerance`, its learner's log in
-/// `work` (emptied first: a run cut off starts again).
+/// `work` (emptied first: a run cut off starts again). With `segments` (Table 5.2's ablation)
+/// the user judges, after the first episode, random segments of that first one — the
+/// baselines' segment length: 10 PDP steps on the swarm, 50 control steps on a DMC task —
+/// and the learner takes its directions relative to that initial behaviour.
 ///
 /// # Errors
 /// A node that cannot be made or fails.
 pub fn run(
     config: &AucConfig,
-    (domain, user): (Domain, u64),
+    (domain, user, segments): (Domain, u64, bool),
     tolerance: f64,
     budgets: &Budgets,
     (work, policies): (&Path, &Path),
@@ -69,6 +72,15 @@ pub fn run(
     let link = Link::<local::Service>::join(&name, "eval")?;
     let mut sim = pipeline::sim_node(config, &setup, &link)?;
     let mut user_node = pipeline::user_node(&setup, &link)?;
+    if segments {
+        let steps = match domain.is_swarm() {
+            true => 10 * config.safety.action_repeat.max(1),
+            false => 50,
+        };
+        let length = steps as f64 * setup.spec.control_timestep;
+        user_node =
+            user_node.judging_segments_of_the_first((length, setup.settle), user ^ 0x5e9_3e47);
+    }
     let mut controller = pipeline::controller_node(config, &setup, &link)?;
     let feedback_budget = budgets.auc_feedback;
     let mut driver = pipeline::driver(&setup, budgets.auc_episodes, Vec::new(), &link, None)?
@@ -79,6 +91,9 @@ pub fn run(
             matches!(outcome(&curve, tolerance), Outcome::Reached { .. }) || used >= feedback_budget
         });
     let mut learner = pipeline::learner_node(config, &setup, (work, false, false), &link)?;
+    if segments {
+        learner = learner.judging_the_first_reference();
+    }
     let mut nodes: Vec<&mut dyn PipelineNode> = vec![
         &mut driver,
         &mut sim,

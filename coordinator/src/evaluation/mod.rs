@@ -1,16 +1,19 @@
-//! `auc eval`: the thesis's Table 5.1 from one deterministic command — the protocol's maths in
-//! [`auc_eval::protocol`], the orchestration here.
+//! `auc eval`: the thesis's Tables 5.1 and 5.2 from one deterministic command each — the
+//! protocol's maths in [`auc_eval::protocol`], the orchestration here, a module per table
+//! ([`table_5_1`], [`table_5_2`]).
 //!
 //! **A run** of `auc eval table-5-1 --out DIR` writes, in `DIR`:
-//! * `eval.json` — what the evaluation is (table, budget, seed, users, methods, domains); an
-//!   evaluation started again on the same folder must be the same one, and resumes;
+//! * `eval.json` — what the evaluation is (table, budget, seed, users); an evaluation started
+//!   again on the same folder must be the same one, and resumes; which methods and domains a
+//!   run works on is not part of it (a folder fills up over several runs);
 //! * `calibration/<domain>.json` — the domain's floor, tolerance, users and weight
 //!   ([`calibrate`]);
 //! * `cells/<method>/<domain>/user-<seed>.json` — each finished (method, domain, user) run,
 //!   written as it finishes; a cell whose file exists is not run again;
 //! * `work/…` — a running cell's checkpoint (the baselines') and logs; `timing/…` — wall times;
 //! * at the end, `table-5-1.json`, `.md`, `.csv`, `timing.json`, `report.md` and
-//!   `plots/table-5-1-<domain>.svg`.
+//!   `plots/table-5-1-<domain>.svg`, over every cell finished so far (a cell whose users are not
+//!   all done says how many are).
 //!
 //! Cells run in child processes (`auc eval cell`), `--jobs` at a time; each is deterministic on
 //! its own, so the files are the same for any number of jobs, and a slice of the cells
@@ -22,6 +25,7 @@ pub mod baseline;
 pub mod budget;
 pub mod calibrate;
 pub mod table_5_1;
+pub mod table_5_2;
 
 use std::collections::BTreeMap;
 use std::io::IsTerminal as _;
@@ -49,6 +53,9 @@ use crate::config::AucConfig;
 pub enum MethodId {
     /// AUC through the pipeline's nodes.
     Auc,
+    /// Table 5.2's ablation: AUC whose user is shown random segments of the initial behaviour
+    /// instead of each episode flown.
+    AucSegments,
     /// Meta-Reward-Net.
     Mrn,
     /// SURF.
@@ -64,6 +71,7 @@ impl MethodId {
     pub fn name(self) -> &'static str {
         match self {
             Self::Auc => "AUC",
+            Self::AucSegments => "AUC, segments of the initial behaviour",
             Self::Mrn => "MRN",
             Self::Surf => "SURF",
             Self::Pebble => "PEBBLE",
@@ -75,6 +83,7 @@ impl MethodId {
     pub fn slug(self) -> &'static str {
         match self {
             Self::Auc => "auc",
+            Self::AucSegments => "auc-segments",
             Self::Mrn => "mrn",
             Self::Surf => "surf",
             Self::Pebble => "pebble",
@@ -85,7 +94,7 @@ impl MethodId {
     /// The PbRL method it runs, if it is a baseline.
     pub fn baseline(self) -> Option<Method> {
         match self {
-            Self::Auc => None,
+            Self::Auc | Self::AucSegments => None,
             Self::Mrn => Some(Method::Mrn),
             Self::Surf => Some(Method::Surf),
             Self::Pebble => Some(Method::Pebble),
@@ -100,6 +109,9 @@ pub enum TableId {
     /// Table 5.1.
     #[serde(rename = "table-5-1")]
     T51,
+    /// Table 5.2.
+    #[serde(rename = "table-5-2")]
+    T52,
 }
 
 impl TableId {
@@ -107,6 +119,7 @@ impl TableId {
     pub fn stem(self) -> &'static str {
         match self {
             Self::T51 => "table-5-1",
+            Self::T52 => "table-5-2",
         }
     }
 
@@ -114,6 +127,7 @@ impl TableId {
     pub fn number(self) -> &'static str {
         match self {
             Self::T51 => "5.1",
+            Self::T52 => "5.2",
         }
     }
 
@@ -121,12 +135,16 @@ impl TableId {
     pub fn methods(self) -> &'static [MethodId] {
         match self {
             Self::T51 => &table_5_1::METHODS,
+            Self::T52 => &table_5_2::METHODS,
         }
     }
 }
 
-/// What an evaluation is (`eval.json`): resuming checks it is the same.
+/// What an evaluation is (`eval.json`): resuming checks it is the same. Which of its cells a
+/// run works on (`--methods`, `--domains`, `--shard`) is not part of it: an evaluation's folder
+/// fills up over several runs, and its tables show the cells finished so far.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Identity {
     /// The table.
     pub table: TableId,
@@ -136,33 +154,22 @@ pub struct Identity {
     pub seed: u64,
     /// Users per method and domain, where `--users` set them (else the budget's).
     pub users: Option<usize>,
-    /// The rows run.
-    pub methods: Vec<MethodId>,
-    /// The columns run.
-    pub domains: Vec<String>,
 }
 
 impl Identity {
-    /// The domains.
-    ///
-    /// # Errors
-    /// An unknown domain.
-    pub fn domains(&self) -> anyhow::Result<Vec<Domain>> {
-        self.domains.iter().map(|d| Ok(d.parse()?)).collect()
-    }
-
     /// Users of `method` on `domain`.
     pub fn users_of(&self, method: MethodId, domain: Domain) -> usize {
         let b = self.budget.on(domain);
         self.users.unwrap_or(match method {
-            MethodId::Auc => b.auc_users,
+            MethodId::Auc | MethodId::AucSegments => b.auc_users,
             _ => b.baseline_users,
         })
     }
 
-    /// Users calibrated on `domain`: the most any method uses there.
+    /// Users calibrated on `domain`: the most any of the table's methods uses there.
     pub fn calibrated_users(&self, domain: Domain) -> usize {
-        self.methods
+        self.table
+            .methods()
             .iter()
             .map(|m| self.users_of(*m, domain))
             .max()
@@ -216,15 +223,19 @@ pub struct CellRecord {
     pub collisions: Option<u64>,
 }
 
-/// The cells of `identity` with its calibrations, in the order every slice is cut from.
+/// The cells of `methods` on the calibrated domains of `domains` under `identity`, in the order
+/// every slice is cut from.
 fn plan(
     identity: &Identity,
+    (methods, domains): (&[MethodId], &[Domain]),
     calibrations: &BTreeMap<String, Calibration>,
-) -> anyhow::Result<Vec<CellId>> {
+) -> Vec<CellId> {
     let mut cells = Vec::new();
-    for domain in identity.domains()? {
-        let calibration = &calibrations[domain.name()];
-        for &method in &identity.methods {
+    for &domain in domains {
+        let Some(calibration) = calibrations.get(domain.name()) else {
+            continue;
+        };
+        for &method in methods {
             for &user in calibration
                 .users
                 .iter()
@@ -238,7 +249,7 @@ fn plan(
             }
         }
     }
-    Ok(cells)
+    cells
 }
 
 /// `--shard I/N`.
@@ -269,6 +280,10 @@ pub fn parse_shard(text: &str) -> anyhow::Result<(usize, usize)> {
 pub struct Request {
     /// The evaluation.
     pub identity: Identity,
+    /// The rows to run now.
+    pub methods: Vec<MethodId>,
+    /// The columns to run now.
+    pub domains: Vec<Domain>,
     /// The output folder.
     pub out: PathBuf,
     /// Cells run at once.
@@ -323,7 +338,11 @@ fn calibration(
     if file.exists() {
         return Ok(read_json(&file)?);
     }
-    let baselines = identity.methods.iter().any(|m| m.baseline().is_some());
+    let baselines = identity
+        .table
+        .methods()
+        .iter()
+        .any(|m| m.baseline().is_some());
     let c = calibrate::calibrate(
         config,
         domain,
@@ -347,17 +366,28 @@ pub fn run(
 ) -> anyhow::Result<()> {
     let Request {
         identity,
+        methods,
+        domains,
         out,
         jobs,
         shard,
         inputs,
     } = request;
-    anyhow::ensure!(!identity.methods.is_empty(), "--methods: none given");
-    let domains = identity.domains()?;
+    anyhow::ensure!(!methods.is_empty(), "--methods: none given");
     anyhow::ensure!(!domains.is_empty(), "--domains: none given");
+    if let Some(m) = methods
+        .iter()
+        .find(|m| !identity.table.methods().contains(m))
+    {
+        bail!(
+            "--methods: {} is not a row of Table {}",
+            m.name(),
+            identity.table.number()
+        );
+    }
     open(config, identity, out)?;
     let mut calibrations = BTreeMap::new();
-    for &domain in &domains {
+    for &domain in domains {
         let c = calibration(config, identity, domain, (out, inputs))?;
         writeln!(
             log,
@@ -366,7 +396,7 @@ pub fn run(
         )?;
         calibrations.insert(domain.name().to_string(), c);
     }
-    let all = plan(identity, &calibrations)?;
+    let all = plan(identity, (methods, domains), &calibrations);
     let mine: Vec<CellId> = all
         .iter()
         .enumerate()
@@ -586,7 +616,7 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
             };
             let run = auc::run(
                 config,
-                (domain, cell.user),
+                (domain, cell.user, cell.method == MethodId::AucSegments),
                 tolerance,
                 &budgets,
                 (&work.join("learner"), &request.inputs.policies),
@@ -655,54 +685,68 @@ pub fn write_tables(out: &Path, log: &mut dyn std::io::Write) -> anyhow::Result<
     let identity: Identity = read_json(&out.join("eval.json"))?;
     let table = identity.table;
     let mut calibrations = BTreeMap::new();
-    for domain in identity.domains()? {
-        let c: Calibration = read_json(
-            &out.join("calibration")
-                .join(format!("{}.json", domain.name())),
-        )?;
-        calibrations.insert(domain.name().to_string(), c);
-    }
-    let cells = plan(&identity, &calibrations)?;
-    let mut by_cell: BTreeMap<String, BTreeMap<String, Vec<UserRun>>> = BTreeMap::new();
-    let mut timing = BTreeMap::new();
-    let mut missing = 0;
-    for cell in &cells {
-        let file = out.join("cells").join(cell.path()).with_extension("json");
-        if !file.exists() {
-            missing += 1;
-            continue;
+    for domain in Domain::ALL {
+        let file = out
+            .join("calibration")
+            .join(format!("{}.json", domain.name()));
+        if file.exists() {
+            let c: Calibration = read_json(&file)?;
+            calibrations.insert(domain.name().to_string(), c);
         }
-        let record: CellRecord = read_json(&file)?;
-        by_cell
+    }
+    let cells = plan(&identity, (table.methods(), &Domain::ALL), &calibrations);
+    let mut by_cell: BTreeMap<String, BTreeMap<String, (Vec<UserRun>, usize)>> = BTreeMap::new();
+    let mut timing = BTreeMap::new();
+    for cell in &cells {
+        let entry = by_cell
             .entry(cell.method.name().to_string())
             .or_default()
             .entry(cell.domain.name().to_string())
-            .or_default()
-            .push(record.run);
+            .or_default();
+        let file = out.join("cells").join(cell.path()).with_extension("json");
+        if !file.exists() {
+            entry.1 += 1;
+            continue;
+        }
+        let record: CellRecord = read_json(&file)?;
+        entry.0.push(record.run);
         let t = out.join("timing").join(cell.path()).with_extension("json");
         if let Ok(v) = read_json::<serde_json::Value>(&t) {
             timing.insert(cell.path().display().to_string(), v["wall_s"].clone());
         }
     }
+    // The rows and columns with a finished run.
+    by_cell.retain(|_, domains| {
+        domains.retain(|_, (runs, _)| !runs.is_empty());
+        !domains.is_empty()
+    });
     anyhow::ensure!(
-        missing == 0,
-        "{missing} of {} cells have no result yet in {}: run the evaluation (or merge its slices) first",
-        cells.len(),
+        !by_cell.is_empty(),
+        "{} holds no finished cell yet: run the evaluation (or merge its slices) first",
         out.display()
     );
+    let methods: Vec<String> = table
+        .methods()
+        .iter()
+        .map(|m| m.name().to_string())
+        .filter(|m| by_cell.contains_key(m))
+        .collect();
+    let domains: Vec<String> = Domain::ALL
+        .iter()
+        .map(|d| d.name().to_string())
+        .filter(|d| by_cell.values().any(|c| c.contains_key(d)))
+        .collect();
+    calibrations.retain(|d, _| domains.contains(d));
     let file = TableFile {
         table: table.number().into(),
         caption: match table {
             TableId::T51 => table_5_1::caption(identity.budget.name()),
+            TableId::T52 => table_5_2::caption(identity.budget.name()),
         },
         budget: identity.budget.name().into(),
         seed: identity.seed,
-        methods: identity
-            .methods
-            .iter()
-            .map(|m| m.name().to_string())
-            .collect(),
-        domains: identity.domains.clone(),
+        methods,
+        domains,
         tolerance: calibrations
             .iter()
             .map(|(d, c)| (d.clone(), c.tolerance))
@@ -726,18 +770,17 @@ pub fn write_tables(out: &Path, log: &mut dyn std::io::Write) -> anyhow::Result<
         cells: by_cell
             .into_iter()
             .map(|(m, domains)| {
-                (
-                    m,
-                    domains
-                        .into_iter()
-                        .map(|(d, runs)| (d, Cell::of(runs)))
-                        .collect(),
-                )
+                let cells = domains
+                    .into_iter()
+                    .map(|(d, (runs, pending))| (d, Cell::of(runs).pending(pending)))
+                    .collect();
+                (m, cells)
             })
             .collect(),
     };
     let thesis = match table {
         TableId::T51 => table_5_1::thesis(),
+        TableId::T52 => table_5_2::thesis(),
     };
     let stem = table.stem();
     let write = |name: &str, text: String| {

@@ -67,6 +67,8 @@ pub struct Setup {
     /// a DMC task starts from rest, and its first seconds say nothing about the velocity
     /// asked.
     pub settle: f64,
+    /// How the simulated user answers (the configuration's `[user]`).
+    pub user: PartialTeacherConfig,
 }
 
 impl Setup {
@@ -110,6 +112,7 @@ impl Setup {
             controller: config.controller,
             gains: config.swarm.gains.clone(),
             settle: domain.settle(),
+            user: config.user.clone(),
         })
     }
 
@@ -149,8 +152,8 @@ pub fn sim_node<S: Service>(
 pub fn user_node<S: Service>(setup: &Setup, link: &Link<S>) -> anyhow::Result<UserNode<S>> {
     let config = PartialTeacherConfig {
         // A DMC task starts from rest: its first seconds say nothing about the velocity asked.
-        settle: setup.settle,
-        ..PartialTeacherConfig::default()
+        settle: setup.user.settle.max(setup.settle),
+        ..setup.user.clone()
     };
     let teacher = PartialTeacher::new(setup.target.clone(), config, setup.seed ^ 0x7eac_4e55)?;
     Ok(UserNode::new(

@@ -54,6 +54,9 @@ pub struct NodeState {
     pub acks_sent: u64,
 }
 
+/// A published reference as the node keeps it: knot times and means.
+type Knots = (Vec<f64>, Vec<Vec<f64>>);
+
 /// The safety term's weights, and the anchors the controller sent: `p_safe` at its states,
 /// by episode and step.
 struct Safety<S: Service> {
@@ -83,6 +86,9 @@ pub struct LearnerNode<S: Service> {
     sequences: Sequences,
     /// The last reference published: knot times and means.
     published: Option<(Vec<f64>, Vec<Vec<f64>>)>,
+    /// The first reference this process published, and whether directions are taken
+    /// relative to it instead of the last (Table 5.2's user judges the initial behaviour).
+    first: (Option<Knots>, bool),
     safety: Option<Safety<S>>,
     state_file: Option<std::path::PathBuf>,
     version: u64,
@@ -158,6 +164,7 @@ impl<S: Service> LearnerNode<S> {
             knots: knots.clamp(2, MAX_KNOTS),
             sequences: Sequences::default(),
             published: None,
+            first: (None, false),
             safety: None,
             version: 0,
             tally: FeedbackTally::default(),
@@ -250,7 +257,18 @@ impl<S: Service> LearnerNode<S> {
                 })
                 .collect(),
         ));
+        if self.first.0.is_none() {
+            self.first.0 = self.published.clone();
+        }
         Ok(())
+    }
+
+    /// Takes every direction relative to the first reference published — the behaviour the
+    /// run started from — instead of the last: for a user who judges that initial behaviour
+    /// whatever the robot flies now (Table 5.2's ablation).
+    pub fn judging_the_first_reference(mut self) -> Self {
+        self.first.1 = true;
+        self
     }
 
     /// Takes up the state a previous process of this node left; whether there was one.
@@ -393,7 +411,10 @@ impl<S: Service> LearnerNode<S> {
     /// between its knots. It is what the controller is asked to realise: the swarm's PDPs as
     /// applied, the velocity a DMC task's loop drives its measured velocity to.
     fn run_at(&self, t: f64) -> Option<Vec<f64>> {
-        let (times, means) = self.published.as_ref()?;
+        let (times, means) = match self.first {
+            (Some(ref first), true) => first,
+            _ => self.published.as_ref()?,
+        };
         let (a, b, w) = between_knots(times, t);
         Some(
             means[a]
