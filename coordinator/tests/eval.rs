@@ -377,6 +377,18 @@ fn every_cell_of_the_quick_table_5_2_has_a_number_or_over_budget_and_the_ablatio
         markdown.contains("403.2") && markdown.contains("509.3"),
         "{markdown}"
     );
+    // The Fig. 5.2 view, per row and domain: every PDP's panel.
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for row in ["auc", "auc-segments"] {
+        let name = format!("plots/table-5-2-{row}-drone-swarm-prediction.svg");
+        let svg = std::fs::read_to_string(out.join(&name)).unwrap();
+        assert_eq!(
+            svg.matches("<polygon").count(),
+            4,
+            "{name}: a ± 2σ band per PDP"
+        );
+        assert!(report.contains(&name), "{report}");
+    }
     let _ = std::fs::remove_dir_all(&root);
 }
 

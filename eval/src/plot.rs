@@ -197,6 +197,85 @@ pub fn feedback_plot(
     Ok(svg)
 }
 
+/// One knot of [`prediction_plot`]: time, and per PDP the predicted mean, its variance and the
+/// user's target.
+pub type PredictedKnot = (f64, Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// The Fig. 5.2 view of one run: per PDP (a panel each, named `names[i]`), the user's target
+/// (black) against the learner's predicted trajectory at the reference's knots (blue, mean ±
+/// 2σ): `knots[k] = (time, mean, variance, target)`, each with a value per PDP.
+///
+/// # Errors
+/// A drawing failure, named.
+pub fn prediction_plot(
+    title: &str,
+    names: &[String],
+    knots: &[PredictedKnot],
+) -> anyhow::Result<String> {
+    let fail = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing {title}'s prediction: {e}");
+    let t_end = knots.last().map_or(1.0, |k| k.0).max(1e-9);
+    let mut svg = String::new();
+    {
+        let height = 40 + 180 * names.len().max(1) as u32;
+        let root = SVGBackend::with_string(&mut svg, (640, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| fail(&e))?;
+        let root = root
+            .titled(title, ("sans-serif", 14))
+            .map_err(|e| fail(&e))?;
+        for (i, (panel, name)) in root
+            .split_evenly((names.len().max(1), 1))
+            .iter()
+            .zip(names)
+            .enumerate()
+        {
+            let band: Vec<(f64, f64, f64)> = knots
+                .iter()
+                .map(|(t, m, v, _)| (*t, m[i], 2.0 * v[i].max(0.0).sqrt()))
+                .collect();
+            let values = band
+                .iter()
+                .flat_map(|(_, m, s)| [m - s, m + s])
+                .chain(knots.iter().map(|k| k.3[i]));
+            let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            });
+            let pad = ((hi - lo) * 0.05).max(1e-9);
+            let mut chart = ChartBuilder::on(panel)
+                .caption(name, ("sans-serif", 12))
+                .margin(8)
+                .x_label_area_size(22)
+                .y_label_area_size(44)
+                .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))
+                .map_err(|e| fail(&e))?;
+            chart
+                .configure_mesh()
+                .disable_mesh()
+                .x_desc("time (s)")
+                .draw()
+                .map_err(|e| fail(&e))?;
+            let mut area: Vec<(f64, f64)> = band.iter().map(|(t, m, s)| (*t, m + s)).collect();
+            area.extend(band.iter().rev().map(|(t, m, s)| (*t, m - s)));
+            chart
+                .draw_series(std::iter::once(Polygon::new(area, BLUE.mix(0.2).filled())))
+                .map_err(|e| fail(&e))?;
+            chart
+                .draw_series(LineSeries::new(
+                    band.iter().map(|(t, m, _)| (*t, *m)),
+                    BLUE.stroke_width(2),
+                ))
+                .map_err(|e| fail(&e))?;
+            chart
+                .draw_series(LineSeries::new(
+                    knots.iter().map(|k| (k.0, k.3[i])),
+                    BLACK.stroke_width(2),
+                ))
+                .map_err(|e| fail(&e))?;
+        }
+        root.present().map_err(|e| fail(&e))?;
+    }
+    Ok(svg)
+}
+
 #[cfg(test)]
 mod tests {
     use auc_domains::Domain;

@@ -29,6 +29,22 @@ pub struct AucRun {
     pub steps: u64,
     /// Colliding pair-steps over the run (the swarm).
     pub collisions: u64,
+    /// The last reference the learner published, beside the user's target at its knots.
+    pub prediction: Prediction,
+}
+
+/// The learner's last predicted trajectory and the user's target, at the reference's knots (the
+/// Fig. 5.2 view).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Prediction {
+    /// Knot times (s).
+    pub times: Vec<f64>,
+    /// The predicted mean, a row per knot.
+    pub mean: Vec<Vec<f64>>,
+    /// Its variance.
+    pub var: Vec<Vec<f64>>,
+    /// The user's target.
+    pub target: Vec<Vec<f64>>,
 }
 
 /// The evaluations of `episodes`: each one's error against the feedback of those before it.
@@ -104,8 +120,19 @@ pub fn run(
     run_round_robin(&mut nodes)?;
     let refused = Refused::of(&nodes);
     drop(nodes);
-    let (results, _) = driver.finish(learner.tally(), &refused)?;
+    let (results, reference) = driver.finish(learner.tally(), &refused)?;
+    let column = |key: &str| -> anyhow::Result<Vec<Vec<f64>>> {
+        Ok(serde_json::from_value(reference[key].clone())?)
+    };
+    let times: Vec<f64> = serde_json::from_value(reference["times"].clone())?;
+    let prediction = Prediction {
+        target: times.iter().map(|&t| setup.target.at(t)).collect(),
+        mean: column("mean")?,
+        var: column("var")?,
+        times,
+    };
     Ok(AucRun {
+        prediction,
         curve: curve(&results.episodes),
         episodes: results.episodes.len() as u32,
         steps: results.episodes.iter().map(|e| u64::from(e.steps)).sum(),

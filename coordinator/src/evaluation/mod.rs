@@ -221,6 +221,9 @@ pub struct CellRecord {
     pub episodes_or_labelled: u64,
     /// Colliding pair-steps over an AUC run (the swarm); `None` for a baseline.
     pub collisions: Option<u64>,
+    /// An AUC run's last predicted trajectory beside the user's target (the Fig. 5.2 view).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prediction: Option<auc::Prediction>,
 }
 
 /// The cells of `methods` on the calibrated domains of `domains` under `identity`, in the order
@@ -629,6 +632,7 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
                 steps: run.steps,
                 episodes_or_labelled: u64::from(run.episodes),
                 collisions: domain.is_swarm().then_some(run.collisions),
+                prediction: Some(run.prediction),
             }
         }
         Some(method) => {
@@ -658,6 +662,7 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
                 steps: run.env_steps,
                 episodes_or_labelled: run.labelled,
                 collisions: None,
+                prediction: None,
             }
         }
     };
@@ -697,6 +702,7 @@ pub fn write_tables(out: &Path, log: &mut dyn std::io::Write) -> anyhow::Result<
     let cells = plan(&identity, (table.methods(), &Domain::ALL), &calibrations);
     let mut by_cell: BTreeMap<String, BTreeMap<String, (Vec<UserRun>, usize)>> = BTreeMap::new();
     let mut timing = BTreeMap::new();
+    let mut predictions = BTreeMap::new();
     for cell in &cells {
         let entry = by_cell
             .entry(cell.method.name().to_string())
@@ -709,6 +715,11 @@ pub fn write_tables(out: &Path, log: &mut dyn std::io::Write) -> anyhow::Result<
             continue;
         }
         let record: CellRecord = read_json(&file)?;
+        if let Some(p) = &record.prediction
+            && !predictions.contains_key(&(cell.method, cell.domain.name()))
+        {
+            predictions.insert((cell.method, cell.domain.name()), (cell.user, p.clone()));
+        }
         entry.0.push(record.run);
         let t = out.join("timing").join(cell.path()).with_extension("json");
         if let Ok(v) = read_json::<serde_json::Value>(&t) {
@@ -815,6 +826,35 @@ pub fn write_tables(out: &Path, log: &mut dyn std::io::Write) -> anyhow::Result<
         let name = format!("plots/{stem}-{domain}.svg");
         write(&name, svg)?;
         report += &format!("\n![{domain}]({name})\n");
+    }
+    // The Fig. 5.2 view: each AUC row's first finished user per domain.
+    for ((method, domain), (user, p)) in &predictions {
+        let Ok(parsed) = domain.parse::<Domain>() else {
+            continue;
+        };
+        let names: Vec<String> = parsed
+            .pdps(p.mean.first().map_or(0, Vec::len))
+            .iter()
+            .map(|s| format!("{} ({})", s.name, s.unit))
+            .collect();
+        let knots: Vec<_> = p
+            .times
+            .iter()
+            .zip(&p.mean)
+            .zip(&p.var)
+            .zip(&p.target)
+            .map(|(((t, m), v), g)| (*t, m.clone(), v.clone(), g.clone()))
+            .collect();
+        let title = format!(
+            "{}, {domain}, user {user}: target (black), last prediction ± 2σ (blue)",
+            method.name()
+        );
+        let name = format!("plots/{stem}-{}-{domain}-prediction.svg", method.slug());
+        write(
+            &name,
+            auc_eval::plot::prediction_plot(&title, &names, &knots)?,
+        )?;
+        report += &format!("\n![{title}]({name})\n");
     }
     write("report.md", report)?;
     writeln!(
