@@ -110,6 +110,13 @@ fn assert_same(a: &Path, b: &Path) {
     }
 }
 
+const DOMAINS: [&str; 4] = [
+    "drone-swarm",
+    "walker-walk",
+    "cheetah-run",
+    "quadruped-walk",
+];
+
 const SWARM: &[&str] = &[
     "--domains",
     "drone-swarm",
@@ -242,12 +249,7 @@ fn every_cell_of_the_quick_table_has_a_number_or_over_budget_on_all_four_domains
         serde_json::from_slice(&std::fs::read(out.join("table-5-1.json")).unwrap()).unwrap();
     let markdown = std::fs::read_to_string(out.join("table-5-1.md")).unwrap();
     for method in ["AUC", "MRN", "SURF", "PEBBLE", "SAC on r_user"] {
-        for domain in [
-            "drone-swarm",
-            "walker-walk",
-            "cheetah-run",
-            "quadruped-walk",
-        ] {
+        for domain in DOMAINS {
             let cell = &table["cells"][method][domain];
             let users = cell["per_user"]
                 .as_array()
@@ -265,12 +267,7 @@ fn every_cell_of_the_quick_table_has_a_number_or_over_budget_on_all_four_domains
         }
         assert!(markdown.contains(&format!("| {method} |")), "{markdown}");
     }
-    for domain in [
-        "drone-swarm",
-        "walker-walk",
-        "cheetah-run",
-        "quadruped-walk",
-    ] {
+    for domain in DOMAINS {
         assert!(table["tolerance"][domain].as_f64().unwrap() >= 0.05);
         assert!(table["weight"][domain].as_f64().unwrap() > 0.0);
         assert!(out.join(format!("plots/table-5-1-{domain}.svg")).is_file());
@@ -337,12 +334,7 @@ fn every_cell_of_the_quick_table_5_2_has_a_number_or_over_budget_and_the_ablatio
     let rows = ["AUC", "AUC, segments of the initial behaviour"];
     assert_eq!(table["methods"], serde_json::json!(rows));
     for method in rows {
-        for domain in [
-            "drone-swarm",
-            "walker-walk",
-            "cheetah-run",
-            "quadruped-walk",
-        ] {
+        for domain in DOMAINS {
             let cell = &table["cells"][method][domain];
             let users = cell["per_user"]
                 .as_array()

@@ -43,8 +43,9 @@ pub struct Budgets {
     /// Environment steps of the baselines' initial behaviour collected before the first
     /// query.
     pub before_first_query: u64,
-    /// SURF's reward-learning iterations per round and unlabelled pairs per labelled one (its
-    /// paper's 1000 and 100 but in `quick`, one rule for every domain).
+    /// SURF's reward-learning epochs per round and unlabelled pairs kept per labelled one (its
+    /// paper's 1000 and 100 in `full`; 50 and 10 in `quick` and `standard`, one rule for every
+    /// domain).
     pub surf: (usize, usize),
 }
 
@@ -88,7 +89,10 @@ impl Budget {
                 per_round: 100,
                 interact: 5000,
                 before_first_query: episode,
-                surf: (1000, 100),
+                // SURF's reward learning runs `reward_update` epochs over every labelled pair
+                // each round: with 2000 queries, its 1000 would be 15 000 updates of 640 pairs a
+                // round. PEBBLE's 50 epochs, and 10 unlabelled pairs kept per labelled one.
+                surf: (50, 10),
             },
             Self::Full => Budgets {
                 auc_users: 10,

@@ -606,9 +606,22 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
     };
     let started = Instant::now();
     let tolerance = calibration.tolerance;
+    // The cell's record of a run whose evaluations are `curve`; the rest is filled in below.
+    let record = |curve: &[auc_eval::protocol::Evaluation]| CellRecord {
+        method: cell.method.name().into(),
+        domain: domain.name().into(),
+        run: UserRun::of(cell.user, curve, tolerance),
+        steps: 0,
+        episodes_or_labelled: 0,
+        collisions: None,
+        prediction: None,
+    };
     let record = match cell.method.baseline() {
         None => {
             let mut progress = |episodes: &[auc_eval::EpisodeResult]| {
+                if episodes.is_empty() {
+                    return note("first episode".into());
+                }
                 let used: u64 = episodes.iter().map(|e| e.feedback).sum();
                 let error = episodes.last().map_or(f64::NAN, |e| e.pdp_error);
                 note(format!(
@@ -626,13 +639,11 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
                 &mut progress,
             )?;
             CellRecord {
-                method: cell.method.name().into(),
-                domain: domain.name().into(),
-                run: UserRun::of(cell.user, &run.curve, tolerance),
                 steps: run.steps,
                 episodes_or_labelled: u64::from(run.episodes),
                 collisions: domain.is_swarm().then_some(run.collisions),
                 prediction: Some(run.prediction),
+                ..record(&run.curve)
             }
         }
         Some(method) => {
@@ -656,13 +667,9 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
                 &mut progress,
             )?;
             CellRecord {
-                method: cell.method.name().into(),
-                domain: domain.name().into(),
-                run: UserRun::of(cell.user, &run.curve, tolerance),
                 steps: run.env_steps,
                 episodes_or_labelled: run.labelled,
-                collisions: None,
-                prediction: None,
+                ..record(&run.curve)
             }
         }
     };

@@ -18,17 +18,6 @@ pub const METHODS: [MethodId; 5] = [
 /// The thesis's Table 5.1 (feedback needed; drone swarm, walker-walk, cheetah-run,
 /// quadruped-walk).
 pub fn thesis() -> Thesis {
-    let row = |v: [f64; 4]| {
-        [
-            "drone-swarm",
-            "walker-walk",
-            "cheetah-run",
-            "quadruped-walk",
-        ]
-        .into_iter()
-        .zip(v)
-        .collect()
-    };
     [
         ("AUC", row([180.9, 59.2, 160.3, 302.3])),
         ("MRN", row([1003.3, 182.1, 242.5, 692.2])),
@@ -36,6 +25,19 @@ pub fn thesis() -> Thesis {
         ("PEBBLE", row([1210.3, 602.4, 890.3, 1030.1])),
     ]
     .into_iter()
+    .collect()
+}
+
+/// A row of the thesis's figures: drone swarm, walker-walk, cheetah-run, quadruped-walk.
+pub fn row(values: [f64; 4]) -> std::collections::BTreeMap<&'static str, f64> {
+    [
+        "drone-swarm",
+        "walker-walk",
+        "cheetah-run",
+        "quadruped-walk",
+    ]
+    .into_iter()
+    .zip(values)
     .collect()
 }
 
@@ -53,8 +55,12 @@ pub fn caption(budget: &str) -> String {
         match budget {
             "quick" =>
                 " (one user, a few episodes or a thousand steps: most cells are over \
-                        budget; SURF with 50 reward updates and 10 unlabelled pairs per \
-                        labelled one, not its paper's 1000 and 100)",
+                        budget; SURF with 50 reward-learning epochs a round and 10 unlabelled \
+                        pairs per labelled one, not its paper's 1000 and 100)",
+            "standard" =>
+                " (SURF with 50 reward-learning epochs a round and 10 unlabelled \
+                           pairs per labelled one, not its paper's 1000 and 100: an epoch \
+                           passes over every labelled pair, and this budget asks 2000)",
             _ => "",
         }
     )

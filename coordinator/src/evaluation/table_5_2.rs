@@ -7,6 +7,7 @@
 use auc_eval::table::Thesis;
 
 use super::MethodId;
+use super::table_5_1::row;
 
 /// The table's rows.
 pub const METHODS: [MethodId; 2] = [MethodId::Auc, MethodId::AucSegments];
@@ -14,17 +15,6 @@ pub const METHODS: [MethodId; 2] = [MethodId::Auc, MethodId::AucSegments];
 /// The thesis's figures: Table 5.1's AUC row, and Table 5.2's (drone swarm, walker-walk,
 /// cheetah-run, quadruped-walk).
 pub fn thesis() -> Thesis {
-    let row = |v: [f64; 4]| {
-        [
-            "drone-swarm",
-            "walker-walk",
-            "cheetah-run",
-            "quadruped-walk",
-        ]
-        .into_iter()
-        .zip(v)
-        .collect()
-    };
     [
         ("AUC", row([180.9, 59.2, 160.3, 302.3])),
         (
