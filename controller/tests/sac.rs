@@ -174,3 +174,37 @@ fn the_exported_policy_acts_as_the_agent_does_and_stays_put_while_training_goes_
     assert!(refused.contains("the actor maps"), "{refused}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_centred_actor_acts_0_deterministically_and_still_explores_and_a_forgotten_replay_is_empty() {
+    let mut agent = Sac::new(6, 3, config(4)).unwrap();
+    let mut env = PointMass::new();
+    let obs = env.reset(3).unwrap();
+    let mut obs6 = obs.clone();
+    obs6.resize(6, 0.5);
+    assert!(
+        agent
+            .act(&obs6, true)
+            .unwrap()
+            .iter()
+            .any(|a| a.abs() > 1e-6)
+    );
+    agent.centre_actor().unwrap();
+    for k in 0..5 {
+        let o: Vec<f64> = (0..6).map(|i| (i * 7 + k) as f64 * 0.37 - 2.0).collect();
+        assert_eq!(
+            agent.act(&o, true).unwrap(),
+            vec![0.0; 3],
+            "observation {o:?}"
+        );
+    }
+    // The spread is untouched: sampled actions are not all 0.
+    let sampled = agent.act(&obs6, false).unwrap();
+    assert!(sampled.iter().any(|a| a.abs() > 1e-3), "{sampled:?}");
+    for _ in 0..10 {
+        agent.observe(&obs6, &sampled, 1.0, &obs6, false);
+    }
+    assert_eq!(agent.buffer_len(), 10);
+    agent.forget_replay();
+    assert_eq!(agent.buffer_len(), 0);
+}

@@ -74,7 +74,10 @@ fn results(out: &Path) -> Vec<(String, Vec<u8>)> {
         for entry in std::fs::read_dir(dir).unwrap() {
             let path = entry.unwrap().path();
             let name = path.strip_prefix(root).unwrap().display().to_string();
-            if name.starts_with("timing") || name.starts_with("work") {
+            if name.starts_with("timing")
+                || name.starts_with("work")
+                || name.starts_with("provenance")
+            {
                 continue;
             }
             if path.is_dir() {

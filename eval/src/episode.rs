@@ -157,3 +157,55 @@ impl EpisodeRecord {
         self.result
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use auc_domains::Domain;
+
+    use super::*;
+
+    #[test]
+    fn a_baselines_judged_states_are_judged_as_auc_s_episodes_are() {
+        let domain = Domain::WALKER_WALK;
+        let specs = domain.pdps(1);
+        let user = TargetTrajectory::generate(3, &specs, &domain.wish(&specs), 20.0).unwrap();
+        let judged: Vec<(f64, Vec<f64>)> = (0..400)
+            .map(|k| {
+                let t = k as f64 * 0.05;
+                (t, vec![1.0 + (t * 3.0).sin()])
+            })
+            .collect();
+        for watches in [Watches::Applied, Watches::Measured] {
+            let judge = Judge {
+                user: user.clone(),
+                watches,
+                settle: 3.0,
+            };
+            // The record AUC's driver keeps, fed the same states.
+            let mut perception = Perception::default();
+            let shown: Vec<Shown> = judged
+                .iter()
+                .map(|(t, p)| (*t, p.clone(), p.clone()))
+                .collect();
+            let perceived: Vec<Vec<f64>> =
+                judged.iter().map(|(t, p)| perception.see(*t, p)).collect();
+            assert_eq!(judge.error_of(&judged), judge.error(&shown, &perceived));
+        }
+        // Perception smooths what is measured: the errors differ, the applied one is the raw.
+        let applied = Judge {
+            user: user.clone(),
+            watches: Watches::Applied,
+            settle: 3.0,
+        };
+        let measured = Judge {
+            user: user.clone(),
+            watches: Watches::Measured,
+            settle: 3.0,
+        };
+        assert_ne!(applied.error_of(&judged), measured.error_of(&judged));
+        let after: Vec<&(f64, Vec<f64>)> = judged.iter().filter(|(t, _)| *t >= 3.0).collect();
+        let times: Vec<f64> = after.iter().map(|s| s.0).collect();
+        let rows: Vec<Vec<f64>> = after.iter().map(|s| s.1.clone()).collect();
+        assert_eq!(applied.error_of(&judged), user.error(&times, &rows));
+    }
+}

@@ -147,3 +147,80 @@ pub fn mean_curve(cell: &Cell) -> Vec<(f64, f64, f64, f64)> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::protocol::{Evaluation, UserRun};
+
+    fn run(user: u64, curve: &[(u64, f64)]) -> UserRun {
+        let curve: Vec<Evaluation> = curve
+            .iter()
+            .map(|&(feedback, error)| Evaluation { feedback, error })
+            .collect();
+        UserRun::of(user, &curve, 0.05)
+    }
+
+    #[test]
+    fn the_mean_curve_holds_each_users_latest_error_at_every_point_of_any_of_them() {
+        let cell = Cell::of(vec![
+            run(1, &[(0, 0.10), (10, 0.04), (20, 0.03), (30, 0.02)]),
+            run(2, &[(0, 0.20), (15, 0.10)]),
+        ]);
+        let curve = mean_curve(&cell);
+        let xs: Vec<f64> = curve.iter().map(|c| c.0).collect();
+        assert_eq!(xs, vec![0.0, 10.0, 15.0, 20.0, 30.0]);
+        // At 10: user 1 at 0.04, user 2 still at its first 0.20.
+        let at10 = curve[1];
+        assert!(
+            (at10.1 - 0.12).abs() < 1e-12 && at10.2 == 0.04 && at10.3 == 0.20,
+            "{at10:?}"
+        );
+        // At 30: 0.02 and user 2's last, 0.10.
+        let last = curve[4];
+        assert!((last.1 - 0.06).abs() < 1e-12, "{last:?}");
+    }
+
+    #[test]
+    fn the_markdown_and_csv_show_ours_beside_the_thesis_with_over_budget_and_pending_users() {
+        let reached = Cell::of(vec![run(1, &[(0, 0.1), (5, 0.04), (9, 0.03), (12, 0.02)])]);
+        let over = Cell::of(vec![run(1, &[(0, 0.1), (20, 0.09)])]).pending(2);
+        let file = TableFile {
+            table: "5.1".into(),
+            caption: "A caption.".into(),
+            budget: "quick".into(),
+            seed: 0,
+            methods: vec!["AUC".into(), "PEBBLE".into()],
+            domains: vec!["drone-swarm".into()],
+            tolerance: [("drone-swarm".to_string(), 0.05)].into(),
+            floor: [("drone-swarm".to_string(), 0.02)].into(),
+            weight: BTreeMap::new(),
+            users: [("drone-swarm".to_string(), vec![1, 2, 3])].into(),
+            replaced: [("drone-swarm".to_string(), 1)].into(),
+            cells: [
+                (
+                    "AUC".to_string(),
+                    [("drone-swarm".to_string(), reached)].into(),
+                ),
+                (
+                    "PEBBLE".to_string(),
+                    [("drone-swarm".to_string(), over)].into(),
+                ),
+            ]
+            .into(),
+        };
+        let thesis: Thesis = [("AUC", [("drone-swarm", 180.9)].into())].into();
+        let md = file.markdown(&thesis);
+        assert!(md.contains("| AUC | 5.0 | 180.9 |"), "{md}");
+        assert!(md.contains("| PEBBLE | > 20 [1 of 3 users] | – |"), "{md}");
+        assert!(
+            md.contains("| drone-swarm | 0.0200 | 0.0500 | – | 1, 2, 3 | 1 |"),
+            "{md}"
+        );
+        let csv = file.csv(&thesis);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines.len(), 3, "{csv}");
+        assert_eq!(lines[1], "AUC,drone-swarm,5,0,1,5.0,180.9");
+        assert!(lines[2].starts_with("PEBBLE,drone-swarm,,1,1,"), "{csv}");
+    }
+}

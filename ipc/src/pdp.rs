@@ -102,3 +102,26 @@ pub fn action_to_pdps(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_action_about_the_defaults_is_the_default_at_0_and_the_ends_at_1_either_side() {
+        let specs = [
+            PdpSpec::bounded("a", (0.0, 10.0), 2.0, "m"),
+            PdpSpec {
+                integer: true,
+                ..PdpSpec::bounded("n", (1.0, 9.0), 3.0, "")
+            },
+        ];
+        assert_eq!(action_about_defaults(&[0.0, 0.0], &specs), vec![2.0, 3.0]);
+        assert_eq!(action_about_defaults(&[1.0, 1.0], &specs), vec![10.0, 9.0]);
+        assert_eq!(action_about_defaults(&[-1.0, -1.0], &specs), vec![0.0, 1.0]);
+        // Linear on each side, clamped, integers rounded.
+        assert_eq!(action_about_defaults(&[0.5, -0.5], &specs), vec![6.0, 2.0]);
+        assert_eq!(action_about_defaults(&[-0.5, 0.3], &specs), vec![1.0, 5.0]);
+        assert_eq!(action_about_defaults(&[7.0, -7.0], &specs), vec![10.0, 1.0]);
+    }
+}

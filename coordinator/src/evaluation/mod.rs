@@ -11,6 +11,7 @@
 //! * `cells/<method>/<domain>/user-<seed>.json` — each finished (method, domain, user) run,
 //!   written as it finishes; a cell whose file exists is not run again;
 //! * `work/…` — a running cell's checkpoint (the baselines') and logs; `timing/…` — wall times;
+//!   `provenance.json` — every run on the folder: command, commit, machine, cells and time;
 //! * at the end, `table-5-1.json`, `.md`, `.csv`, `timing.json`, `report.md` and
 //!   `plots/table-5-1-<domain>.svg`, over every cell finished so far (a cell whose users are not
 //!   all done says how many are).
@@ -424,10 +425,56 @@ pub fn run(
         todo.len(),
         jobs
     )?;
+    let started = Instant::now();
     run_cells(&todo, (*jobs).max(1), (out, inputs), log)?;
+    record_provenance(out, (todo.len(), started.elapsed().as_secs_f64()))?;
     if shard.is_none() {
         write_tables(out, log)?;
     }
+    Ok(())
+}
+
+/// Appends this run of the evaluation to `provenance.json`: the command, the commit of the
+/// working tree it ran in (with `-dirty` when it had changes; none outside a git checkout), the
+/// machine, and how many cells it ran in how long. (Wall-clock figures stay out of the tables.)
+fn record_provenance(out: &Path, (cells, wall_s): (usize, f64)) -> anyhow::Result<()> {
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .stderr(std::process::Stdio::null())
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    let commit = git(&["rev-parse", "HEAD"]).map(|c| {
+        let dirty =
+            git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+        if dirty { format!("{c}-dirty") } else { c }
+    });
+    let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| {
+        t.lines()
+            .find(|l| l.starts_with("model name"))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+    });
+    let entry = serde_json::json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "commit": commit,
+        "machine": {
+            "cpu": cpu,
+            "cores": std::thread::available_parallelism().map_or(1, usize::from),
+        },
+        "cells_run": cells,
+        "wall_s": wall_s,
+    });
+    let file = out.join("provenance.json");
+    let mut all: Vec<serde_json::Value> = match file.exists() {
+        true => read_json(&file)?,
+        false => Vec::new(),
+    };
+    all.push(entry);
+    write_json(&file, &all)?;
     Ok(())
 }
 
@@ -903,6 +950,15 @@ pub fn merge(dirs: &[PathBuf], out: &Path, log: &mut dyn std::io::Write) -> anyh
             copy_tree(&dir.join(sub), &out.join(sub))?;
         }
     }
+    // Every slice's runs, in the order of the folders given.
+    let mut provenance: Vec<serde_json::Value> = Vec::new();
+    for dir in dirs {
+        let file = dir.join("provenance.json");
+        if file.exists() {
+            provenance.extend(read_json::<Vec<serde_json::Value>>(&file)?);
+        }
+    }
+    write_json(&out.join("provenance.json"), &provenance)?;
     write_json(&out.join("eval.json"), &identity)?;
     std::fs::write(out.join("config.toml"), config)?;
     write_tables(out, log)
