@@ -41,13 +41,14 @@ fn eval_args(config: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
 /// `auc eval TABLE --budget quick --seed 0` with `extra` into `out`.
 fn table_args(table: &str, config: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
     let policies = repo().join("policies");
-    let mut args: Vec<String> = ["eval", table, "--budget", "quick", "--config"]
+    let mut args: Vec<String> = ["eval", table, "--budget", "quick"]
         .iter()
         .map(|s| s.to_string())
         .collect();
     if !extra.contains(&"--seed") {
         args.extend(["--seed".to_string(), "0".to_string()]);
     }
+    args.push("--config".into());
     args.push(config.display().to_string());
     args.push("--out".into());
     args.push(out.display().to_string());
@@ -77,6 +78,7 @@ fn results(out: &Path) -> Vec<(String, Vec<u8>)> {
             if name.starts_with("timing")
                 || name.starts_with("work")
                 || name.starts_with("provenance")
+                || name == "lock"
             {
                 continue;
             }
@@ -305,6 +307,21 @@ fn an_evaluation_folder_refuses_another_evaluation_and_bad_arguments_are_named()
         "{}",
         common::stderr(&output)
     );
+    // A folder another evaluation is working on (it holds the lock).
+    let busy = root.join("busy");
+    std::fs::create_dir_all(&busy).unwrap();
+    let held = std::fs::File::create(busy.join("lock")).unwrap();
+    held.try_lock().unwrap();
+    let args = eval_args(&config, &busy, SWARM);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let output = common::auc(&args);
+    assert!(!output.status.success());
+    assert!(
+        common::stderr(&output).contains("another auc eval is working on"),
+        "{}",
+        common::stderr(&output)
+    );
+    drop(held);
     for (bad, says) in [
         (&["--domains", "mars-walk"][..], "mars-walk"),
         (&["--shard", "2/2"][..], "--shard"),

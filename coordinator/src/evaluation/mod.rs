@@ -329,6 +329,29 @@ fn open(config: &AucConfig, identity: &Identity, out: &Path) -> anyhow::Result<(
     Ok(())
 }
 
+/// Holds `out/lock` for the run: one evaluation at a time works on a folder (two would run the
+/// same cell in the same work folder). The lock goes with the process, however it ends.
+fn lock(out: &Path) -> anyhow::Result<std::fs::File> {
+    let path = out.join("lock");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "another auc eval is working on {} (it holds {}); wait for it or give another --out",
+            out.display(),
+            path.display()
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("locking {}", path.display()))
+        }
+    }
+}
+
 /// The calibration of `domain` in `out` (computed and written first if it is not there).
 fn calibration(
     config: &AucConfig,
@@ -390,6 +413,7 @@ pub fn run(
         );
     }
     open(config, identity, out)?;
+    let _lock = lock(out)?;
     let mut calibrations = BTreeMap::new();
     for &domain in domains {
         let c = calibration(config, identity, domain, (out, inputs))?;
@@ -932,6 +956,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, log: &mut dyn std::io::Write) -> anyh
     let config = std::fs::read_to_string(first.join("config.toml"))
         .with_context(|| format!("reading {}", first.join("config.toml").display()))?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let _lock = lock(out)?;
     for dir in dirs {
         let theirs: Identity = read_json(&dir.join("eval.json"))?;
         anyhow::ensure!(
