@@ -283,7 +283,20 @@ fn every_cell_of_the_quick_table_has_a_number_or_over_budget_on_all_four_domains
         "{markdown}"
     );
     let csv = std::fs::read_to_string(out.join("table-5-1.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 1 + 5 * 4, "{csv}");
+    // And the safety term's row, on the swarm only.
+    assert_eq!(csv.lines().count(), 1 + 5 * 4 + 1, "{csv}");
+    let safe = &table["cells"]["AUC, safety term on"];
+    assert!(
+        safe["drone-swarm"]["per_user"][0]["best_error"].is_number(),
+        "{safe}"
+    );
+    assert!(safe.get("walker-walk").is_none(), "{safe}");
+    for row in ["auc", "auc-safety"] {
+        assert!(
+            out.join(format!("plots/table-5-1-{row}-drone-swarm-prediction.svg"))
+                .is_file()
+        );
+    }
     let _ = std::fs::remove_dir_all(&root);
 }
 

@@ -57,6 +57,9 @@ pub enum MethodId {
     /// Table 5.2's ablation: AUC whose user is shown random segments of the initial behaviour
     /// instead of each episode flown.
     AucSegments,
+    /// AUC with the safety term on (thesis §5.1; the swarm only): what it costs in samples,
+    /// and the Fig. 5.2 view with it beside the one without.
+    AucSafety,
     /// Meta-Reward-Net.
     Mrn,
     /// SURF.
@@ -73,6 +76,7 @@ impl MethodId {
         match self {
             Self::Auc => "AUC",
             Self::AucSegments => "AUC, segments of the initial behaviour",
+            Self::AucSafety => "AUC, safety term on",
             Self::Mrn => "MRN",
             Self::Surf => "SURF",
             Self::Pebble => "PEBBLE",
@@ -85,6 +89,7 @@ impl MethodId {
         match self {
             Self::Auc => "auc",
             Self::AucSegments => "auc-segments",
+            Self::AucSafety => "auc-safety",
             Self::Mrn => "mrn",
             Self::Surf => "surf",
             Self::Pebble => "pebble",
@@ -92,10 +97,15 @@ impl MethodId {
         }
     }
 
+    /// Whether it has a cell on `domain` (the safety term is the swarm's).
+    pub fn runs_on(self, domain: Domain) -> bool {
+        self != Self::AucSafety || domain.is_swarm()
+    }
+
     /// The PbRL method it runs, if it is a baseline.
     pub fn baseline(self) -> Option<Method> {
         match self {
-            Self::Auc | Self::AucSegments => None,
+            Self::Auc | Self::AucSegments | Self::AucSafety => None,
             Self::Mrn => Some(Method::Mrn),
             Self::Surf => Some(Method::Surf),
             Self::Pebble => Some(Method::Pebble),
@@ -162,7 +172,7 @@ impl Identity {
     pub fn users_of(&self, method: MethodId, domain: Domain) -> usize {
         let b = self.budget.on(domain);
         self.users.unwrap_or(match method {
-            MethodId::Auc | MethodId::AucSegments => b.auc_users,
+            MethodId::Auc | MethodId::AucSegments | MethodId::AucSafety => b.auc_users,
             _ => b.baseline_users,
         })
     }
@@ -240,6 +250,9 @@ fn plan(
             continue;
         };
         for &method in methods {
+            if !method.runs_on(domain) {
+                continue;
+            }
             for &user in calibration
                 .users
                 .iter()
@@ -700,6 +713,16 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
                     episodes.len(),
                     budgets.auc_feedback
                 ));
+            };
+            let safe;
+            let config = match cell.method {
+                MethodId::AucSafety => {
+                    let mut with = config.clone();
+                    with.safety.enabled = true;
+                    safe = with;
+                    &safe
+                }
+                _ => config,
             };
             let run = auc::run(
                 config,

@@ -7,8 +7,9 @@ use auc_eval::table::Thesis;
 use super::MethodId;
 
 /// The table's rows.
-pub const METHODS: [MethodId; 5] = [
+pub const METHODS: [MethodId; 6] = [
     MethodId::Auc,
+    MethodId::AucSafety,
     MethodId::Mrn,
     MethodId::Surf,
     MethodId::Pebble,
@@ -49,7 +50,8 @@ pub fn caption(budget: &str) -> String {
          feedback any used; `(n over)`: n users did not). AUC counts feedback samples (one \
          intervention at one moment, however many PDPs it names), the PbRL baselines the \
          queries asked of B-Pref's oracle teacher judging the return biased toward the user, \
-         the SAC reference environment steps of SAC on that biased return itself (no teacher). \
+         the SAC reference environment steps of SAC on that biased return itself (no teacher); \
+         on the swarm, AUC with the safety term on (thesis §5.1) as well. \
          Simulated users, seeded: the thesis's human-study data is not available. Budget: \
          `{budget}`{}.",
         match budget {
