@@ -60,12 +60,30 @@ fn table_args(table: &str, config: &Path, out: &Path, extra: &[&str]) -> Vec<Str
     args
 }
 
-fn eval(config: &Path, out: &Path, extra: &[&str]) -> String {
-    let args = eval_args(config, out, extra);
+/// `auc` with `args`.
+fn auc(args: &[String]) -> std::process::Output {
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let output = common::auc(&args);
+    common::auc(&args)
+}
+
+/// `auc eval TABLE` (quick, seed 0 unless `extra` gives one) into `out`, which must succeed:
+/// what it printed.
+fn eval_table(table: &str, config: &Path, out: &Path, extra: &[&str]) -> String {
+    let output = auc(&table_args(table, config, out, extra));
     assert!(output.status.success(), "{}", common::stderr(&output));
     String::from_utf8(output.stdout).unwrap()
+}
+
+fn eval(config: &Path, out: &Path, extra: &[&str]) -> String {
+    eval_table("table-5-1", config, out, extra)
+}
+
+/// `auc eval table-5-1` into `out`, which must fail saying `says`.
+fn refused(config: &Path, out: &Path, extra: &[&str], says: &str) {
+    let output = auc(&eval_args(config, out, extra));
+    assert!(!output.status.success());
+    let stderr = common::stderr(&output);
+    assert!(stderr.contains(says), "{stderr}");
 }
 
 /// Every file of the evaluation that says what it found (not the wall times, the logs or the
@@ -311,43 +329,19 @@ fn an_evaluation_folder_refuses_another_evaluation_and_bad_arguments_are_named()
         r#"{"table":"table-5-1","budget":"quick","seed":7,"users":null}"#,
     )
     .unwrap();
-    let args = eval_args(&config, &out, SWARM);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let output = common::auc(&args);
-    assert!(!output.status.success());
-    assert!(
-        common::stderr(&output).contains("holds another evaluation"),
-        "{}",
-        common::stderr(&output)
-    );
+    refused(&config, &out, SWARM, "holds another evaluation");
     // A folder another evaluation is working on (it holds the lock).
     let busy = root.join("busy");
     std::fs::create_dir_all(&busy).unwrap();
     let held = std::fs::File::create(busy.join("lock")).unwrap();
     held.try_lock().unwrap();
-    let args = eval_args(&config, &busy, SWARM);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let output = common::auc(&args);
-    assert!(!output.status.success());
-    assert!(
-        common::stderr(&output).contains("another auc eval is working on"),
-        "{}",
-        common::stderr(&output)
-    );
+    refused(&config, &busy, SWARM, "another auc eval is working on");
     drop(held);
     for (bad, says) in [
         (&["--domains", "mars-walk"][..], "mars-walk"),
         (&["--shard", "2/2"][..], "--shard"),
     ] {
-        let args = eval_args(&config, &root.join("x"), bad);
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let output = common::auc(&args);
-        assert!(!output.status.success());
-        assert!(
-            common::stderr(&output).contains(says),
-            "{}",
-            common::stderr(&output)
-        );
+        refused(&config, &root.join("x"), bad, says);
     }
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -358,10 +352,7 @@ fn every_cell_of_the_quick_table_5_2_has_a_number_or_over_budget_and_the_ablatio
     let root = folder("t52");
     let config = config(&root);
     let out = root.join("out");
-    let args = table_args("table-5-2", &config, &out, &["--jobs", "2"]);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let output = common::auc(&args);
-    assert!(output.status.success(), "{}", common::stderr(&output));
+    eval_table("table-5-2", &config, &out, &["--jobs", "2"]);
     let table: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("table-5-2.json")).unwrap()).unwrap();
     let rows = ["AUC", "AUC, segments of the initial behaviour"];

@@ -105,6 +105,38 @@ impl PreferenceEnv for UserReward<'_> {
     }
 }
 
+/// What a policy does with an observation.
+type Act<'a> = dyn FnMut(&[f64]) -> Result<Vec<f64>, ControllerError> + 'a;
+
+/// What the user judged over an episode: per step the time and the PDPs.
+pub type Judged = Vec<(f64, Vec<f64>)>;
+
+/// One episode on `env` from the evaluation seed, each action `act(observation)`: what the
+/// user judged at each step (time, PDPs) and the mean task reward per step.
+///
+/// # Errors
+/// The environment's or `act`'s failure.
+pub fn deterministic_episode(
+    env: &mut UserBiasedEnv,
+    act: &mut Act<'_>,
+) -> Result<(Judged, f64), ControllerError> {
+    let mut obs = env.reset(INITIAL_EPISODE_SEED)?;
+    let (mut judged, mut reward) = (Vec::new(), 0.0);
+    loop {
+        let step = env.step(&act(&obs)?)?;
+        reward += step.reward;
+        if let Some((t, shown)) = env.judged() {
+            judged.push((t, shown.to_vec()));
+        }
+        obs = step.observation;
+        if step.terminal || step.truncated {
+            break;
+        }
+    }
+    let mean = reward / judged.len().max(1) as f64;
+    Ok((judged, mean))
+}
+
 /// The PDP error of one deterministic episode of `agent` on `env`, judged by `judge`.
 ///
 /// # Errors
@@ -114,19 +146,7 @@ pub fn evaluation_error(
     env: &mut UserBiasedEnv,
     judge: &Judge,
 ) -> Result<f64, ControllerError> {
-    let mut obs = env.reset(INITIAL_EPISODE_SEED)?;
-    let mut judged = Vec::new();
-    loop {
-        let action = agent.act(&obs, true)?;
-        let step = env.step(&action)?;
-        if let Some((t, shown)) = env.judged() {
-            judged.push((t, shown.to_vec()));
-        }
-        obs = step.observation;
-        if step.terminal || step.truncated {
-            break;
-        }
-    }
+    let (judged, _) = deterministic_episode(env, &mut |obs| agent.act(obs, true))?;
     Ok(judge.error_of(&judged))
 }
 

@@ -24,7 +24,7 @@ use auc_ipc::node::{PipelineNode, run_round_robin};
 use auc_sim::Domain;
 use serde::{Deserialize, Serialize};
 
-use super::baseline::{INITIAL_EPISODE_SEED, initial_action, initial_agent};
+use super::baseline::{deterministic_episode, initial_action, initial_agent};
 use crate::config::AucConfig;
 use crate::pipeline::{self, KNOTS, OracleNode, RUN_ID, Setup};
 
@@ -193,17 +193,9 @@ fn initial_task_reward(
             (env.observation_dim(), env.action_dim()),
         )?),
     };
-    let mut obs = env.reset(INITIAL_EPISODE_SEED)?;
-    let (mut sum, mut steps) = (0.0, 0usize);
-    loop {
-        let action = initial_action(agent.as_mut(), &obs, env.action_dim())?;
-        let step = env.step(&action)?;
-        sum += step.reward;
-        steps += 1;
-        obs = step.observation;
-        if step.terminal || step.truncated {
-            break;
-        }
-    }
-    Ok(sum / steps.max(1) as f64)
+    let act = env.action_dim();
+    let (_, mean) = deterministic_episode(&mut env, &mut |obs| {
+        initial_action(agent.as_mut(), obs, act)
+    })?;
+    Ok(mean)
 }
