@@ -526,6 +526,26 @@ pub enum BenchCommand {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// B-Pref's reward ensemble on random labelled pairs: an epoch of PEBBLE's reward learning,
+    /// an iteration of SURF's, a relabelling pass; for `scripts/bench_reward.py` to set beside
+    /// the same ensemble in PyTorch.
+    Reward {
+        /// Input features per step (walker-walk's observation, phase and action by default).
+        #[arg(long, default_value_t = 31)]
+        dim: usize,
+        /// Steps per segment.
+        #[arg(long, default_value_t = 50)]
+        steps: usize,
+        /// Labelled pairs.
+        #[arg(long, default_value_t = 1000)]
+        pairs: usize,
+        /// Timed epochs (and SURF iterations), after one untimed.
+        #[arg(long, default_value_t = 3)]
+        epochs: usize,
+        /// Also write the figures as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Round trips SimState → Command between two processes over iceoryx2's shared memory, next
     /// to a Unix-socket ping-pong of the same sizes in the same run: median and 99th percentile.
     Ipc {

@@ -1,5 +1,6 @@
 //! The numerical toolkit the learner (f64), the controller and the baselines (f32) share.
 //!
+//! * [`dense`]: a dense layer (affine map and activation) as one op on the `gemm` kernels.
 //! * [`adam`]: one Adam over candle variables, generic over the float it updates in, with
 //!   state that can follow a growing parameter and a checkpoint of its moments.
 //! * [`init`]: PyTorch's `nn.Linear` initialisation from a seeded generator (candle's own
@@ -8,6 +9,7 @@
 //!   error naming the op.
 
 pub mod adam;
+pub mod dense;
 pub mod init;
 pub mod op;
 

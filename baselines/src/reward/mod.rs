@@ -9,6 +9,7 @@
 //! one step per minibatch; an epoch is one pass; learning stops early once the mean training
 //! accuracy exceeds 97 %. The agent's reward is the members' mean.
 
+use auc_numerics::dense::{Activation, dense};
 use auc_numerics::{Adam, AdamConfig};
 use candle_core::{D, Device, Tensor, Var};
 use rand::SeedableRng;
@@ -66,45 +67,56 @@ impl Default for RewardConfig {
     }
 }
 
-/// One member: weights `[in, out]` and biases `[out]` per layer.
+/// One member: per layer the weights `[in + 1, out]`, the bias their last row, each layer one
+/// [`dense`] op (LeakyReLU between layers, tanh on the output).
 #[derive(Debug)]
 struct Member {
-    layers: Vec<(Var, Var)>,
+    layers: Vec<Var>,
 }
+
+/// PyTorch's `LeakyReLU` slope.
+const LEAKY_SLOPE: f32 = 0.01;
 
 impl Member {
     fn new(sizes: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> candle_core::Result<Self> {
         let mut layers = Vec::new();
         for w in sizes.windows(2) {
             let (fan_in, fan_out) = (w[0], w[1]);
-            let mut weights = auc_numerics::init::linear(rng, fan_in, fan_out);
-            let biases = weights.split_off(fan_in * fan_out);
-            layers.push((
-                Var::from_tensor(&Tensor::from_vec(weights, (fan_in, fan_out), device)?)?,
-                Var::from_tensor(&Tensor::from_vec(biases, fan_out, device)?)?,
-            ));
+            // `linear` draws the weights then the biases: the bias row comes last.
+            let values = auc_numerics::init::linear(rng, fan_in, fan_out);
+            layers.push(Var::from_tensor(&Tensor::from_vec(
+                values,
+                (fan_in + 1, fan_out),
+                device,
+            )?)?);
         }
         Ok(Self { layers })
     }
 
-    /// `x` `[N, d]` → rewards `[N]` in (−1, 1).
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let mut h = x.clone();
+    /// `x` `[N, d]` → rewards `[N]` in (−1, 1), with gradients to the weights unless
+    /// `detached`.
+    fn forward(&self, x: &Tensor, detached: bool) -> candle_core::Result<Tensor> {
+        let mut h = x.contiguous()?;
         let last = self.layers.len() - 1;
-        for (i, (w, b)) in self.layers.iter().enumerate() {
-            h = h.matmul(w.as_tensor())?.broadcast_add(b.as_tensor())?;
-            h = if i < last {
-                // LeakyReLU with PyTorch's slope.
-                h.maximum(&(&h * 0.01)?)?
+        for (i, w) in self.layers.iter().enumerate() {
+            let activation = if i < last {
+                Activation::LeakyRelu(LEAKY_SLOPE)
             } else {
-                h.tanh()?
+                Activation::Tanh
             };
+            let w = if detached {
+                w.as_tensor().detach()
+            } else {
+                w.as_tensor().clone()
+            };
+            // The first layer's input is data: no gradient for it.
+            h = dense(&h, &w, activation, !detached, i > 0)?;
         }
         h.squeeze(1)
     }
 
     fn vars(&self) -> Vec<&Var> {
-        self.layers.iter().flat_map(|(w, b)| [w, b]).collect()
+        self.layers.iter().collect()
     }
 }
 
@@ -220,8 +232,8 @@ impl RewardModel {
         self.members
             .iter()
             .map(|m| {
-                m.forward(&x)
-                    .and_then(|r| r.detach().to_vec1::<f32>())
+                m.forward(&x, true)
+                    .and_then(|r| r.to_vec1::<f32>())
                     .map_err(tensor_error)
             })
             .collect()
@@ -398,7 +410,10 @@ impl RewardModel {
             target.extend_from_slice(&pair.target);
         }
         let x = Tensor::from_vec(x, (2 * b * h, self.dim), &self.device)?;
-        let logits = member.forward(&x)?.reshape((b, 2, h))?.sum(D::Minus1)?;
+        let logits = member
+            .forward(&x, false)?
+            .reshape((b, 2, h))?
+            .sum(D::Minus1)?;
         Ok((logits, Tensor::from_vec(target, (b, 2), &self.device)?))
     }
 }
@@ -415,7 +430,7 @@ impl RewardModel {
         let x = Tensor::from_slice(x, (n, self.dim), &self.device).map_err(tensor_error)?;
         let mut sum: Option<Tensor> = None;
         for member in &self.members {
-            let r = member.forward(&x).map_err(tensor_error)?;
+            let r = member.forward(&x, false).map_err(tensor_error)?;
             sum = Some(match sum {
                 None => r,
                 Some(s) => (s + r).map_err(tensor_error)?,

@@ -1,5 +1,5 @@
-//! A reward model's checkpoint: its scalars as JSON, its members, optimiser and pairs as
-//! named tensors.
+//! A reward model's checkpoint: its scalars as JSON, its members (`reward.{member}.{layer}`:
+//! weights with the bias as last row), optimiser and pairs as named tensors.
 
 use std::collections::HashMap;
 
@@ -32,9 +32,8 @@ impl RewardModel {
     pub fn state(&self) -> Result<(RewardState, Vec<(String, Tensor)>), BaselineError> {
         let mut tensors = Vec::new();
         for (m, member) in self.members.iter().enumerate() {
-            for (l, (w, b)) in member.layers.iter().enumerate() {
-                tensors.push((format!("reward.{m}.{l}.w"), w.as_tensor().clone()));
-                tensors.push((format!("reward.{m}.{l}.b"), b.as_tensor().clone()));
+            for (l, w) in member.layers.iter().enumerate() {
+                tensors.push((format!("reward.{m}.{l}"), w.as_tensor().clone()));
             }
         }
         tensors.extend(self.adam.named("reward.adam")?);
@@ -131,11 +130,9 @@ impl RewardModel {
             Ok(values)
         };
         for (m, member) in model.members.iter().enumerate() {
-            for (l, (w, b)) in member.layers.iter().enumerate() {
-                let wv = get(&format!("reward.{m}.{l}.w"), w.dims())?;
+            for (l, w) in member.layers.iter().enumerate() {
+                let wv = get(&format!("reward.{m}.{l}"), w.dims())?;
                 w.set(&Tensor::from_vec(wv, w.shape(), &model.device)?)?;
-                let bv = get(&format!("reward.{m}.{l}.b"), b.dims())?;
-                b.set(&Tensor::from_vec(bv, b.shape(), &model.device)?)?;
             }
         }
         model.adam.load("reward.adam", tensors)?;

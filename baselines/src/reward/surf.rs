@@ -246,7 +246,9 @@ impl RewardModel {
             x.extend_from_slice(b);
         }
         let x = Tensor::from_vec(x, (2 * p * stored, self.dim), &self.device)?;
-        let r = self.members[m].forward(&x)?.reshape((p, 2, stored))?;
+        let r = self.members[m]
+            .forward(&x, false)?
+            .reshape((p, 2, stored))?;
         let mask = Tensor::from_slice(masks, (p, 2, stored), &self.device)?;
         let cropped = (&r * mask)?.sum(D::Minus1)?;
         let central = r.detach().narrow(2, window, h)?.sum(D::Minus1)?;

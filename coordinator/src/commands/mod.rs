@@ -96,6 +96,13 @@ pub fn dispatch(
             json.as_deref(),
             out,
         ),
+        Command::Bench(BenchCommand::Reward {
+            dim,
+            steps,
+            pairs,
+            epochs,
+            json,
+        }) => baseline::bench_reward((dim, steps, pairs), epochs, json.as_deref(), out),
         Command::Bench(BenchCommand::Ipc { round_trips, json }) => {
             bench_ipc::run(round_trips, json.as_deref(), out)
         }

@@ -111,3 +111,137 @@ pub fn bench(
     }
     Ok(())
 }
+
+/// The figures of `auc bench reward`.
+#[derive(Debug, Clone, Serialize)]
+struct RewardFigures {
+    /// Input features per step, steps per segment, labelled pairs.
+    dim: usize,
+    steps: usize,
+    pairs: usize,
+    /// PEBBLE's (and MRN's) reward learning: seconds per epoch over the labelled pairs.
+    epoch_s: f64,
+    /// SURF's: seconds per iteration (a minibatch of labelled pairs and `μ` times as many
+    /// unlabelled ones, per member), and the `μ` it used.
+    surf_iteration_s: f64,
+    surf_mu: usize,
+    /// Relabelling: seconds for the members' mean reward of `relabel_rows` rows.
+    relabel_s: f64,
+    relabel_rows: usize,
+}
+
+/// Runs `auc bench reward`: B-Pref's reward ensemble (3 members, 3 × 256, LeakyReLU, tanh; Adam;
+/// minibatches of 128) on random labelled pairs, for `scripts/bench_reward.py` to set beside
+/// the same ensemble in PyTorch: an epoch of PEBBLE's learning, an iteration of SURF's, a
+/// relabelling pass.
+///
+/// # Errors
+/// A failure in the model.
+pub fn reward(
+    (dim, steps, pairs): (usize, usize, usize),
+    epochs: usize,
+    json: Option<&Path>,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
+    use auc_baselines::{Label, RewardConfig, RewardModel, SurfConfig};
+
+    // Random features: the cost does not depend on what they hold.
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut segment = move |steps: usize| -> Vec<f32> {
+        (0..steps * dim)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                ((state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) as f32
+            })
+            .collect()
+    };
+    let config = RewardConfig {
+        // Every epoch runs: none stops early on accuracy.
+        stop_accuracy: 1.0,
+        ..RewardConfig::default()
+    };
+    let labels = [Label::First, Label::Second];
+    let mut labelled = |count: usize, steps: usize| -> Vec<(Vec<f32>, Vec<f32>, Label)> {
+        (0..count)
+            .map(|k| (segment(steps), segment(steps), labels[k % 2]))
+            .collect()
+    };
+
+    let mut model = RewardModel::new(dim, config, 0)?;
+    model.add(&labelled(pairs, steps))?;
+    model.train_epoch()?;
+    let started = Instant::now();
+    for _ in 0..epochs {
+        model.train_epoch()?;
+    }
+    let epoch_s = started.elapsed().as_secs_f64() / epochs.max(1) as f64;
+
+    let rows = 100_000_usize.div_ceil(steps) * steps;
+    // The first segment of each of `rows / steps` pairs: `rows` rows.
+    let features: Vec<f32> = labelled(rows / steps, steps)
+        .into_iter()
+        .flat_map(|(a, _, _)| a)
+        .collect();
+    let started = Instant::now();
+    let rewards = model.reward(&features)?;
+    let relabel_s = started.elapsed().as_secs_f64();
+    anyhow::ensure!(
+        rewards.len() == rows,
+        "relabelling gave {} rewards",
+        rewards.len()
+    );
+
+    let surf = SurfConfig {
+        reward_update: 1,
+        ..SurfConfig::default()
+    };
+    let stored = steps + 2 * surf.window;
+    let batch = config.batch_size;
+    let mut semi = RewardModel::new(dim, config, 0)?;
+    semi.add(&labelled(batch, stored))?;
+    let unlabelled: Vec<(Vec<f32>, Vec<f32>)> = labelled(batch * surf.mu, stored)
+        .into_iter()
+        .map(|(a, b, _)| (a, b))
+        .collect();
+    semi.add_unlabelled(&unlabelled)?;
+    // One labelled minibatch held: `reward_update` iterations a call.
+    semi.semi_train(&surf, steps)?;
+    let iterations = epochs.max(1);
+    let started = Instant::now();
+    semi.semi_train(
+        &SurfConfig {
+            reward_update: iterations,
+            ..surf
+        },
+        steps,
+    )?;
+    let surf_iteration_s = started.elapsed().as_secs_f64() / iterations as f64;
+
+    let figures = RewardFigures {
+        dim,
+        steps,
+        pairs,
+        epoch_s,
+        surf_iteration_s,
+        surf_mu: surf.mu,
+        relabel_s,
+        relabel_rows: rows,
+    };
+    writeln!(
+        out,
+        "reward ensemble (3 × 256, inputs {dim}, segments of {steps} steps, {} thread(s)): \
+         PEBBLE epoch over {pairs} pairs {:.3} s; SURF iteration (128 labelled + {} unlabelled \
+         pairs per member) {:.3} s; relabelling {rows} rows {:.3} s",
+        std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into()),
+        figures.epoch_s,
+        batch * surf.mu,
+        figures.surf_iteration_s,
+        figures.relabel_s
+    )?;
+    if let Some(path) = json {
+        write_json(path, &figures)?;
+    }
+    Ok(())
+}

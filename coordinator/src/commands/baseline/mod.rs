@@ -541,7 +541,7 @@ pub fn export(run: &Path, out: &Path, log: &mut dyn std::io::Write) -> anyhow::R
 
 mod bench;
 
-pub use bench::bench;
+pub use bench::{bench, reward as bench_reward};
 
 #[cfg(test)]
 mod tests;
