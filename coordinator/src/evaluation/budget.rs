@@ -44,8 +44,8 @@ pub struct Budgets {
     /// query.
     pub before_first_query: u64,
     /// SURF's reward-learning epochs per round and unlabelled pairs kept per labelled one (its
-    /// paper's 1000 and 100 in `full`; 50 and 10 in `quick` and `standard`, one rule for every
-    /// domain).
+    /// walker settings, 1000 and 100, in `full`; 6 and 10 in `quick` and `standard`, one rule
+    /// for every domain).
     pub surf: (usize, usize),
 }
 
@@ -77,7 +77,7 @@ impl Budget {
                 per_round: 10,
                 interact: if swarm { 120 } else { 500 },
                 before_first_query: episode,
-                surf: (50, 10),
+                surf: (6, 10),
             },
             Self::Standard => Budgets {
                 auc_users: 10,
@@ -90,9 +90,12 @@ impl Budget {
                 interact: 5000,
                 before_first_query: episode,
                 // SURF's reward learning runs `reward_update` epochs over every labelled pair
-                // each round: with 2000 queries, its 1000 would be 15 000 updates of 640 pairs a
-                // round. PEBBLE's 50 epochs, and 10 unlabelled pairs kept per labelled one.
-                surf: (50, 10),
+                // each round, an update being 128 labelled and 512 unlabelled pairs of 60 steps
+                // per member (4.9 s on one core on a DMC task): its walker setting, 1000, would
+                // be 15 600 updates a round at 2000 queries. 6 puts 984 updates over the 20
+                // rounds (a DMC cell in about two hours); its pool keeps 10 unlabelled pairs per
+                // query (its configuration's default), not 100.
+                surf: (6, 10),
             },
             Self::Full => Budgets {
                 auc_users: 10,
