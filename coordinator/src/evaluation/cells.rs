@@ -15,12 +15,13 @@ use super::{CellId, CellRecord, Identity, Inputs, MethodId, auc, baseline};
 use crate::config::AucConfig;
 
 /// Runs `cells` as child processes, `jobs` at a time, with a progress bar each and one overall
-/// on a terminal (a line per finished cell otherwise).
+/// on a terminal (a line per finished cell otherwise); `done` after each that succeeds.
 pub(super) fn run_cells(
     cells: &[CellId],
     jobs: usize,
     (out, inputs): (&Path, &Inputs),
     log: &mut dyn std::io::Write,
+    done: &mut dyn FnMut() -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
     let exe = std::env::current_exe().context("finding the auc executable")?;
@@ -95,13 +96,16 @@ pub(super) fn run_cells(
                     bar.finish_and_clear();
                     overall.inc(1);
                     let line = match status.success() {
-                        true => format!(
-                            "{} {} user {}: done in {:.0} s",
-                            cell.method.name(),
-                            cell.domain,
-                            cell.user,
-                            started.elapsed().as_secs_f64()
-                        ),
+                        true => {
+                            done()?;
+                            format!(
+                                "{} {} user {}: done in {:.0} s",
+                                cell.method.name(),
+                                cell.domain,
+                                cell.user,
+                                started.elapsed().as_secs_f64()
+                            )
+                        }
                         false => {
                             let work = out.join("work").join(cell.path());
                             let text = std::fs::read_to_string(work.with_extension("log"))

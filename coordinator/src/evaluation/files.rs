@@ -13,48 +13,102 @@ use auc_sim::Domain;
 use super::calibrate::Calibration;
 use super::{CellRecord, Identity, MethodId, TableId, lock, plan, table_5_1, table_5_2};
 
-/// Appends this run of the evaluation to `provenance.json`: the command, the commit of the
-/// working tree it ran in (with `-dirty` when it had changes; none outside a git checkout), the
-/// machine, and how many cells it ran in how long. (Wall-clock figures stay out of the tables.)
-pub(super) fn record_provenance(out: &Path, (cells, wall_s): (usize, f64)) -> anyhow::Result<()> {
-    let git = |args: &[&str]| {
-        std::process::Command::new("git")
-            .args(args)
-            .stderr(std::process::Stdio::null())
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-    };
-    let commit = git(&["rev-parse", "HEAD"]).map(|c| {
-        let dirty =
-            git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
-        if dirty { format!("{c}-dirty") } else { c }
-    });
-    let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| {
-        t.lines()
-            .find(|l| l.starts_with("model name"))
-            .and_then(|l| l.split_once(':'))
-            .map(|(_, v)| v.trim().to_string())
-    });
-    let entry = serde_json::json!({
-        "command": std::env::args().collect::<Vec<_>>().join(" "),
-        "commit": commit,
-        "machine": {
-            "cpu": cpu,
-            "cores": std::thread::available_parallelism().map_or(1, usize::from),
-        },
-        "cells_run": cells,
-        "wall_s": wall_s,
-    });
-    let file = out.join("provenance.json");
-    let mut all: Vec<serde_json::Value> = match file.exists() {
-        true => read_json(&file)?,
-        false => Vec::new(),
-    };
-    all.push(entry);
-    write_json(&file, &all)?;
-    Ok(())
+/// This run's entry in `provenance.json`: the command, the commit of the working tree it ran in
+/// (with `-dirty` when it had changes; none outside a git checkout), the machine, the cells it
+/// planned and has run, in how long, and whether it finished. Written when the run starts and
+/// again after every cell, so a run that is stopped leaves what it did. (Wall-clock figures
+/// stay out of the tables.)
+pub(super) struct Provenance {
+    file: PathBuf,
+    index: usize,
+    entry: serde_json::Value,
+    started: std::time::Instant,
+}
+
+impl Provenance {
+    /// Appends this run's entry, `planned` cells to run.
+    ///
+    /// # Errors
+    /// An unreadable `provenance.json`; a failed write.
+    pub(super) fn start(out: &Path, planned: usize) -> anyhow::Result<Self> {
+        let git = |args: &[&str]| {
+            std::process::Command::new("git")
+                .args(args)
+                .stderr(std::process::Stdio::null())
+                .output()
+                .ok()
+                .filter(|o| o.status.success())
+                .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        };
+        let commit = git(&["rev-parse", "HEAD"]).map(|c| {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            if dirty { format!("{c}-dirty") } else { c }
+        });
+        let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        });
+        let entry = serde_json::json!({
+            "command": std::env::args().collect::<Vec<_>>().join(" "),
+            "commit": commit,
+            "machine": {
+                "cpu": cpu,
+                "cores": std::thread::available_parallelism().map_or(1, usize::from),
+            },
+            "cells_planned": planned,
+            "cells_run": 0,
+            "wall_s": 0.0,
+            "finished": false,
+        });
+        let file = out.join("provenance.json");
+        let all: Vec<serde_json::Value> = match file.exists() {
+            true => read_json(&file)?,
+            false => Vec::new(),
+        };
+        let mut me = Self {
+            file,
+            index: all.len(),
+            entry,
+            started: std::time::Instant::now(),
+        };
+        me.write(all)?;
+        Ok(me)
+    }
+
+    /// One more cell run.
+    ///
+    /// # Errors
+    /// A failed write.
+    pub(super) fn cell_done(&mut self) -> anyhow::Result<()> {
+        let done = self.entry["cells_run"].as_u64().unwrap_or(0) + 1;
+        self.entry["cells_run"] = done.into();
+        self.rewrite()
+    }
+
+    /// The run ended: every planned cell run.
+    ///
+    /// # Errors
+    /// A failed write.
+    pub(super) fn finish(mut self) -> anyhow::Result<()> {
+        self.entry["finished"] = true.into();
+        self.rewrite()
+    }
+
+    fn rewrite(&mut self) -> anyhow::Result<()> {
+        let all: Vec<serde_json::Value> = read_json(&self.file)?;
+        self.write(all)
+    }
+
+    fn write(&mut self, mut all: Vec<serde_json::Value>) -> anyhow::Result<()> {
+        self.entry["wall_s"] = self.started.elapsed().as_secs_f64().into();
+        all.truncate(self.index);
+        all.push(self.entry.clone());
+        write_json(&self.file, &all)?;
+        Ok(())
+    }
 }
 
 /// A cell's users' runs, and how many are still to run.

@@ -30,7 +30,6 @@ pub mod table_5_2;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use anyhow::{Context as _, bail};
 use auc_baselines::Method;
@@ -460,9 +459,11 @@ pub fn run(
         todo.len(),
         jobs
     )?;
-    let started = Instant::now();
-    cells::run_cells(&todo, (*jobs).max(1), (out, inputs), log)?;
-    files::record_provenance(out, (todo.len(), started.elapsed().as_secs_f64()))?;
+    let mut provenance = files::Provenance::start(out, todo.len())?;
+    cells::run_cells(&todo, (*jobs).max(1), (out, inputs), log, &mut || {
+        provenance.cell_done()
+    })?;
+    provenance.finish()?;
     if shard.is_none() {
         write_tables(out, log)?;
     }
