@@ -225,8 +225,10 @@ fn the_quick_swarm_table_is_the_same_for_one_job_or_two_after_a_kill_and_from_me
     let deadline = Instant::now() + common::watchdog_limit();
     let cells = killed.join("cells");
     let some_cell = || walk_count(&cells) >= 1;
+    let mut ended = false;
     while !some_cell() && Instant::now() < deadline {
         if child.try_wait().unwrap().is_some() {
+            ended = true;
             break;
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -241,6 +243,25 @@ fn the_quick_swarm_table_is_the_same_for_one_job_or_two_after_a_kill_and_from_me
     let _ = child.wait();
     eval(&config, &killed, &[SWARM, &["--jobs", "2"]].concat());
     assert_same(&two, &killed);
+    // Both runs are in the provenance: the stopped one with what it planned and ran, not
+    // finished; the restart with the rest.
+    let provenance: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(killed.join("provenance.json")).unwrap()).unwrap();
+    assert_eq!(provenance.len(), 2, "{provenance:?}");
+    let count = |entry: &serde_json::Value, key: &str| entry[key].as_u64().unwrap();
+    let (stopped, restart) = (&provenance[0], &provenance[1]);
+    assert_eq!(count(stopped, "cells_planned"), 3, "{stopped}");
+    assert_eq!(stopped["finished"], serde_json::json!(ended), "{stopped}");
+    assert_eq!(restart["finished"], serde_json::json!(true), "{restart}");
+    assert_eq!(
+        count(restart, "cells_run"),
+        count(restart, "cells_planned"),
+        "{restart}"
+    );
+    assert!(
+        count(stopped, "cells_run") + count(restart, "cells_planned") <= 3,
+        "{provenance:?}"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }
 
