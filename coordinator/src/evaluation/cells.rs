@@ -42,37 +42,9 @@ pub(super) fn run_cells(
     loop {
         while running.len() < jobs {
             let Some(cell) = queue.next() else { break };
-            let work = out.join("work").join(cell.path());
-            std::fs::create_dir_all(&work)?;
-            let stderr = std::fs::File::create(work.with_extension("log"))?;
-            let child = std::process::Command::new(&exe)
-                .args(["eval", "cell", "--out"])
-                .arg(out)
-                .args([
-                    "--method",
-                    cell.method.slug(),
-                    "--domain",
-                    cell.domain.name(),
-                ])
-                .args(["--user", &cell.user.to_string()])
-                .arg("--policies")
-                .arg(&inputs.policies)
-                .arg("--initial")
-                .arg(&inputs.initial)
-                .arg("--config")
-                .arg(out.join("config.toml"))
-                .stdin(std::process::Stdio::null())
-                .stdout(std::process::Stdio::null())
-                .stderr(stderr)
-                .spawn()
-                .with_context(|| format!("starting {}", exe.display()))?;
+            let child = spawn(&exe, cell, (out, inputs))?;
             let bar = bars.add(ProgressBar::new_spinner());
-            bar.set_prefix(format!(
-                "{} {} user {}",
-                cell.method.name(),
-                cell.domain,
-                cell.user
-            ));
+            bar.set_prefix(cell.label());
             bar.set_style(
                 ProgressStyle::with_template("  {prefix}: {msg} ({elapsed})")
                     .unwrap_or_else(|_| ProgressStyle::default_spinner()),
@@ -115,18 +87,8 @@ pub(super) fn run_cells(
                                 .rev()
                                 .find(|l| !l.trim().is_empty())
                                 .unwrap_or("");
-                            failed.push(format!(
-                                "{} {} user {}: {last}",
-                                cell.method.name(),
-                                cell.domain,
-                                cell.user
-                            ));
-                            format!(
-                                "{} {} user {}: failed ({status}): {last}",
-                                cell.method.name(),
-                                cell.domain,
-                                cell.user
-                            )
+                            failed.push(format!("{}: {last}", cell.label()));
+                            format!("{}: failed ({status}): {last}", cell.label())
                         }
                     };
                     if tty {
@@ -144,6 +106,39 @@ pub(super) fn run_cells(
         bail!("{} cells failed: {}", failed.len(), failed.join("; "));
     }
     Ok(())
+}
+
+/// Starts `auc eval cell` for `cell` of the evaluation in `out`, its standard error into the
+/// cell's log under `work/`.
+fn spawn(
+    exe: &Path,
+    cell: &CellId,
+    (out, inputs): (&Path, &Inputs),
+) -> anyhow::Result<std::process::Child> {
+    let work = out.join("work").join(cell.path());
+    std::fs::create_dir_all(&work)?;
+    let stderr = std::fs::File::create(work.with_extension("log"))?;
+    std::process::Command::new(exe)
+        .args(["eval", "cell", "--out"])
+        .arg(out)
+        .args([
+            "--method",
+            cell.method.slug(),
+            "--domain",
+            cell.domain.name(),
+        ])
+        .args(["--user", &cell.user.to_string()])
+        .arg("--policies")
+        .arg(&inputs.policies)
+        .arg("--initial")
+        .arg(&inputs.initial)
+        .arg("--config")
+        .arg(out.join("config.toml"))
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(stderr)
+        .spawn()
+        .with_context(|| format!("starting {}", exe.display()))
 }
 
 /// What `auc eval cell` was asked: one cell of the evaluation in `out`.

@@ -212,6 +212,11 @@ impl CellId {
             .join(self.domain.name())
             .join(format!("user-{}", self.user))
     }
+
+    /// How the progress lines name it: row, column, user.
+    pub fn label(&self) -> String {
+        format!("{} {} user {}", self.method.name(), self.domain, self.user)
+    }
 }
 
 /// A finished cell's file.
