@@ -88,6 +88,27 @@ pub fn dense(
     )
 }
 
+/// The weights of dense layers of the given widths (`sizes[0]` inputs, `sizes[last]` outputs),
+/// each `[in + 1, out]` with the bias as its last row, uniform in `±1/√fan_in` as PyTorch's
+/// `nn.Linear` initialises them (`crate::init::linear` draws the weights, then the biases).
+///
+/// # Errors
+/// On tensor allocation failure.
+pub fn layers(
+    sizes: &[usize],
+    rng: &mut rand_chacha::ChaCha8Rng,
+    device: &candle_core::Device,
+) -> candle_core::Result<Vec<candle_core::Var>> {
+    sizes
+        .windows(2)
+        .map(|w| {
+            let (fan_in, fan_out) = (w[0], w[1]);
+            let values = crate::init::linear(rng, fan_in, fan_out);
+            candle_core::Var::from_tensor(&Tensor::from_vec(values, (fan_in + 1, fan_out), device)?)
+        })
+        .collect()
+}
+
 /// `dst[m×n] = lhs[m×k] · rhs[k×n]` (+ `dst` when `accumulate`), every matrix given by its
 /// row and column strides.
 #[allow(clippy::too_many_arguments)]

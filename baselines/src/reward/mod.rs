@@ -79,17 +79,7 @@ const LEAKY_SLOPE: f32 = 0.01;
 
 impl Member {
     fn new(sizes: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> candle_core::Result<Self> {
-        let mut layers = Vec::new();
-        for w in sizes.windows(2) {
-            let (fan_in, fan_out) = (w[0], w[1]);
-            // `linear` draws the weights then the biases: the bias row comes last.
-            let values = auc_numerics::init::linear(rng, fan_in, fan_out);
-            layers.push(Var::from_tensor(&Tensor::from_vec(
-                values,
-                (fan_in + 1, fan_out),
-                device,
-            )?)?);
-        }
+        let layers = auc_numerics::dense::layers(sizes, rng, device)?;
         Ok(Self { layers })
     }
 

@@ -26,16 +26,7 @@ impl Mlp {
         rng: &mut ChaCha8Rng,
         device: &Device,
     ) -> candle_core::Result<Self> {
-        let mut layers = Vec::with_capacity(sizes.len().saturating_sub(1));
-        for w in sizes.windows(2) {
-            let (fan_in, fan_out) = (w[0], w[1]);
-            let values = auc_numerics::init::linear(rng, fan_in, fan_out);
-            layers.push(Var::from_tensor(&Tensor::from_vec(
-                values,
-                (fan_in + 1, fan_out),
-                device,
-            )?)?);
-        }
+        let layers = auc_numerics::dense::layers(sizes, rng, device)?;
         Ok(Self { layers })
     }
 
