@@ -7,8 +7,10 @@
 //! * **Reached**: at the first of three consecutive evaluations within `τ_d` (error ≤ `τ_d`);
 //!   the count is the feedback used up to that first one. A single dip does not count. A run
 //!   that never does reports its best error and where it got it, never a number of feedback.
-//! * **Weight**: `w_d = |r̄_task| / (D · τ_d²)`, so that an RMS PDP error of `τ_d` costs as much
-//!   per step as the task reward.
+//! * **Weight**: `w_d = max(|r̄_task|, r̄_task − r̄_target) / (D · τ_d²)`, so that an RMS PDP
+//!   error of `τ_d` costs as much per step as the initial behaviour's task reward, or as much as
+//!   following the user's target costs in task reward where that is more: the biased return is
+//!   then best near the user's target, not where the task reward alone is.
 
 use serde::{Deserialize, Serialize};
 
@@ -40,10 +42,16 @@ pub fn median(values: &[f64]) -> Option<f64> {
     })
 }
 
-/// The biased teacher's weight `w_d = |r̄_task| / (D · τ_d²)` for a mean per-step task reward
-/// `mean_task_reward` of the initial behaviour, `pdps` PDPs and the tolerance `tolerance`.
-pub fn bias_weight(mean_task_reward: f64, pdps: usize, tolerance: f64) -> f64 {
-    mean_task_reward.abs() / (pdps.max(1) as f64 * tolerance * tolerance)
+/// The biased teacher's weight `w_d = max(|r̄_task|, r̄_task − r̄_target) / (D · τ_d²)` for the
+/// mean per-step task reward `initial` of the initial behaviour and `target` of the users'
+/// targets followed (their median), `pdps` PDPs and the tolerance `tolerance`.
+///
+/// The mean alone is not enough where the task reward's spread over behaviours dwarfs it:
+/// on the swarm the defaults earn −0.10 a step and the users' targets followed −0.4 to −2.1
+/// (closer flying, clearance shortfalls), so a weight from the mean made the defaults' error
+/// cheaper than following the target, and SAC on `r_user` moved away from it.
+pub fn bias_weight(initial: f64, target: f64, pdps: usize, tolerance: f64) -> f64 {
+    initial.abs().max(initial - target) / (pdps.max(1) as f64 * tolerance * tolerance)
 }
 
 /// One evaluation of a run: the feedback used so far (AUC's samples, a baseline's queries) and
@@ -295,14 +303,28 @@ mod tests {
     #[test]
     fn the_bias_weight_makes_an_error_of_the_tolerance_cost_the_task_reward() {
         let (reward, pdps, tau) = (-0.8, 4, 0.1);
-        let w = bias_weight(reward, pdps, tau);
+        // The target followed earns as much or more: the task reward's size sets the weight.
+        let w = bias_weight(reward, reward, pdps, tau);
         // D PDPs each off by τ (in range units): w Σ (τ)² = |r̄|.
         let cost = w * (pdps as f64) * tau * tau;
         assert!((cost - 0.8).abs() < 1e-12);
         assert_eq!(
-            bias_weight(0.8, pdps, tau),
+            bias_weight(0.8, 0.8, pdps, tau),
             w,
             "the sign of the task reward does not matter"
         );
+        assert_eq!(bias_weight(reward, 3.0, pdps, tau), w);
+    }
+
+    #[test]
+    fn where_following_the_target_costs_more_than_the_task_reward_that_cost_sets_the_weight() {
+        // The swarm's figures: −0.10 a step at the defaults, −1.3 following the target.
+        let (pdps, tau) = (4, 0.05);
+        let w = bias_weight(-0.1, -1.3, pdps, tau);
+        let cost = w * (pdps as f64) * tau * tau;
+        assert!((cost - 1.2).abs() < 1e-12, "{cost}");
+        // The defaults' error (0.087 RMS) then costs more than following the target does.
+        let defaults = w * (pdps as f64) * 0.087 * 0.087;
+        assert!(-0.1 - defaults < -1.3, "{defaults}");
     }
 }

@@ -90,6 +90,28 @@ pub fn action_about_defaults(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
         .collect()
 }
 
+/// The action [`action_about_defaults`] maps onto `pdps` (each clamped into its range): how a
+/// policy whose actions are PDPs about the defaults flies given PDPs. A default at an end of its
+/// range maps every value onto that end's action `0`.
+pub fn action_for_pdps_about_defaults(pdps: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
+    pdps.iter()
+        .zip(specs)
+        .map(|(v, p)| {
+            let v = v.clamp(p.low, p.high);
+            let side = if v >= p.default {
+                p.high - p.default
+            } else {
+                p.default - p.low
+            };
+            if side > 0.0 {
+                (v - p.default) / side
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
 /// Maps an action in `[-1, 1]ⁿ` onto the PDP ranges (clamped; integer PDPs rounded, as the
 /// plant applies them): how a policy whose actions are PDPs sets them.
 pub fn action_to_pdps(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
@@ -123,5 +145,31 @@ mod tests {
         assert_eq!(action_about_defaults(&[0.5, -0.5], &specs), vec![6.0, 2.0]);
         assert_eq!(action_about_defaults(&[-0.5, 0.3], &specs), vec![1.0, 5.0]);
         assert_eq!(action_about_defaults(&[7.0, -7.0], &specs), vec![10.0, 1.0]);
+    }
+
+    #[test]
+    fn the_action_for_given_pdps_flies_them() {
+        let specs = [
+            PdpSpec::bounded("a", (0.0, 10.0), 2.0, "m"),
+            PdpSpec {
+                integer: true,
+                ..PdpSpec::bounded("n", (1.0, 9.0), 3.0, "")
+            },
+        ];
+        for pdps in [[2.0, 3.0], [6.0, 2.0], [0.0, 9.0], [10.0, 1.0], [7.5, 6.0]] {
+            let action = action_for_pdps_about_defaults(&pdps, &specs);
+            assert!(
+                action.iter().all(|a| (-1.0..=1.0).contains(a)),
+                "{action:?}"
+            );
+            let flown = action_about_defaults(&action, &specs);
+            assert!((flown[0] - pdps[0]).abs() < 1e-12, "{flown:?} for {pdps:?}");
+            assert_eq!(flown[1], pdps[1]);
+        }
+        // Outside the range: its end.
+        assert_eq!(
+            action_for_pdps_about_defaults(&[-3.0, 20.0], &specs),
+            vec![-1.0, 1.0]
+        );
     }
 }

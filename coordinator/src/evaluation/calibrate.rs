@@ -10,8 +10,11 @@
 //! * The users: candidates from seed `S` upward whose initial behaviour — one episode with every
 //!   PDP at its default, what AUC flies before any feedback and the swarm's baselines start
 //!   from — has an error above `τ_d`, the first K of them.
-//! * `w_d = |r̄_task| / (D τ_d²)` ([`auc_eval::protocol::bias_weight`]), `r̄_task` the mean
-//!   per-step task reward of one deterministic episode of the baselines' initial behaviour.
+//! * `w_d = max(|r̄_task|, r̄_task − r̄_target) / (D τ_d²)` ([`auc_eval::protocol::bias_weight`]),
+//!   `r̄_task` the mean per-step task reward of one deterministic episode of the baselines'
+//!   initial behaviour, `r̄_target` the median over the floor's candidates of that of their
+//!   targets followed: on the swarm the baselines' plant flying the target's PDPs, on a DMC
+//!   task the oracle episode of the floor (the behaviour policy tracking the target).
 
 use std::path::Path;
 
@@ -60,7 +63,10 @@ pub struct Calibration {
 pub struct Weight {
     /// The mean per-step task reward of the baselines' initial behaviour.
     pub mean_task_reward: f64,
-    /// `|r̄| / (D τ²)`.
+    /// The median over the floor's candidates of the mean per-step task reward of their targets
+    /// followed.
+    pub target_task_reward: f64,
+    /// `max(|r̄|, r̄ − r̄_target) / (D τ²)`.
     pub weight: f64,
 }
 
@@ -124,9 +130,14 @@ pub fn calibrate(
     let users = users.max(1);
     let setup = |seed: u64| Setup::of(config, domain, seed, policies);
     let mut oracle = Vec::with_capacity(users);
+    let mut followed = Vec::with_capacity(users);
     for seed in (first_seed..).take(users) {
-        let error = fly_fixed(config, &setup(seed)?, Fixed::Target)?.pdp_error;
-        oracle.push((seed, error));
+        let user = setup(seed)?;
+        let episode = fly_fixed(config, &user, Fixed::Target)?;
+        oracle.push((seed, episode.pdp_error));
+        if baselines {
+            followed.push(target_task_reward(config, (&user, seed), &episode)?);
+        }
     }
     let floor = median(&oracle.iter().map(|o| o.1).collect::<Vec<_>>())
         .with_context(|| format!("the oracle's errors on {domain} are not numbers"))?;
@@ -153,9 +164,14 @@ pub fn calibrate(
         true => {
             let mean_task_reward =
                 initial_task_reward(config, domain, initial_dir(initial_policies, domain))?;
+            let target_task_reward = median(&followed).with_context(|| {
+                format!("the task rewards of {domain}'s targets followed are not numbers")
+            })?;
+            let pdps = setup(first_seed)?.spec.pdps.len();
             Some(Weight {
                 mean_task_reward,
-                weight: bias_weight(mean_task_reward, setup(first_seed)?.spec.pdps.len(), tol),
+                target_task_reward,
+                weight: bias_weight(mean_task_reward, target_task_reward, pdps, tol),
             })
         }
         false => None,
@@ -176,6 +192,35 @@ pub fn calibrate(
 /// Where a DMC task's initial policy is: `<initial>/<domain>`.
 pub fn initial_dir(initial: &Path, domain: Domain) -> std::path::PathBuf {
     initial.join(domain.name())
+}
+
+/// The mean per-step task reward of user `seed`'s target (of `user`) followed: on the swarm one
+/// deterministic episode of the baselines' plant flying the target's PDPs (from the initial
+/// behaviour's episode seed), on a DMC task the oracle's episode `oracle` (the behaviour policy
+/// tracking the target; the baselines' plant has no policy that does).
+fn target_task_reward(
+    config: &AucConfig,
+    (user, seed): (&Setup, u64),
+    oracle: &EpisodeResult,
+) -> anyhow::Result<f64> {
+    if !user.domain.is_swarm() {
+        return Ok(oracle.episode_return / f64::from(oracle.steps.max(1)));
+    }
+    let mut env = crate::commands::baseline::user_biased(config, user.domain.name(), seed)?;
+    let target = env.target().clone();
+    let specs = &user.spec.pdps;
+    let dt = env.time().dt;
+    let mut steps = 0_u32;
+    let (_, mean) = deterministic_episode(&mut env, &mut |_| {
+        // The PDPs held from this step's start are judged against the target there.
+        let at = f64::from(steps) * dt;
+        steps += 1;
+        Ok(auc_ipc::pdp::action_for_pdps_about_defaults(
+            &target.at(at),
+            specs,
+        ))
+    })?;
+    Ok(mean)
 }
 
 /// The mean per-step task reward of one deterministic episode of the baselines' initial
