@@ -218,7 +218,7 @@ fn table_file(
     TableFile {
         table: table.number().into(),
         caption: match table {
-            TableId::T51 => table_5_1::caption(identity.budget.name()),
+            TableId::T51 => table_5_1::caption(identity.budget),
             TableId::T52 => table_5_2::caption(identity.budget.name()),
         },
         budget: identity.budget.name().into(),

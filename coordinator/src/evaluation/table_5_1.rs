@@ -3,8 +3,10 @@
 //! reference's environment steps on the biased return itself.
 
 use auc_eval::table::Thesis;
+use auc_sim::Domain;
 
 use super::MethodId;
+use super::budget::Budget;
 
 /// The table's rows.
 pub const METHODS: [MethodId; 6] = [
@@ -43,7 +45,13 @@ pub fn row(values: [f64; 4]) -> std::collections::BTreeMap<&'static str, f64> {
 }
 
 /// The caption.
-pub fn caption(budget: &str) -> String {
+pub fn caption(budget: Budget) -> String {
+    // SURF's rule is one for every domain.
+    let (epochs, kept) = budget.on(Domain::WALKER_WALK).surf;
+    let surf = format!(
+        "SURF with {epochs} reward-learning epochs a round and {kept} unlabelled pairs per \
+         labelled one, not its paper's 1000 and 100"
+    );
     format!(
         "Feedback needed to bring the behaviour within the tolerance τ of the user's target \
          (mean over the users that reached it; `> F`: no user did within the budget, F the most \
@@ -53,17 +61,17 @@ pub fn caption(budget: &str) -> String {
          the SAC reference environment steps of SAC on that biased return itself (no teacher); \
          on the swarm, AUC with the safety term on (thesis §5.1) as well. \
          Simulated users, seeded: the thesis's human-study data is not available. Budget: \
-         `{budget}`{}.",
+         `{}`{}.",
+        budget.name(),
         match budget {
-            "quick" =>
-                " (one user, a few episodes or a thousand steps: most cells are over \
-                        budget; SURF with 50 reward-learning epochs a round and 10 unlabelled \
-                        pairs per labelled one, not its paper's 1000 and 100)",
-            "standard" =>
-                " (SURF with 50 reward-learning epochs a round and 10 unlabelled \
-                           pairs per labelled one, not its paper's 1000 and 100: an epoch \
-                           passes over every labelled pair, and this budget asks 2000)",
-            _ => "",
+            Budget::Quick => format!(
+                " (one user, a few episodes or a thousand steps: most cells are over budget; \
+                 {surf})"
+            ),
+            Budget::Standard => format!(
+                " ({surf}: an epoch passes over every labelled pair, and this budget asks 2000)"
+            ),
+            Budget::Full => String::new(),
         }
     )
 }
