@@ -129,15 +129,20 @@ pub fn action_to_pdps(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
 mod tests {
     use super::*;
 
-    #[test]
-    fn an_action_about_the_defaults_is_the_default_at_0_and_the_ends_at_1_either_side() {
-        let specs = [
+    /// A continuous PDP whose default is off-centre, and an integer one.
+    fn two_specs() -> [PdpSpec; 2] {
+        [
             PdpSpec::bounded("a", (0.0, 10.0), 2.0, "m"),
             PdpSpec {
                 integer: true,
                 ..PdpSpec::bounded("n", (1.0, 9.0), 3.0, "")
             },
-        ];
+        ]
+    }
+
+    #[test]
+    fn an_action_about_the_defaults_is_the_default_at_0_and_the_ends_at_1_either_side() {
+        let specs = two_specs();
         assert_eq!(action_about_defaults(&[0.0, 0.0], &specs), vec![2.0, 3.0]);
         assert_eq!(action_about_defaults(&[1.0, 1.0], &specs), vec![10.0, 9.0]);
         assert_eq!(action_about_defaults(&[-1.0, -1.0], &specs), vec![0.0, 1.0]);
@@ -149,13 +154,7 @@ mod tests {
 
     #[test]
     fn the_action_for_given_pdps_flies_them() {
-        let specs = [
-            PdpSpec::bounded("a", (0.0, 10.0), 2.0, "m"),
-            PdpSpec {
-                integer: true,
-                ..PdpSpec::bounded("n", (1.0, 9.0), 3.0, "")
-            },
-        ];
+        let specs = two_specs();
         for pdps in [[2.0, 3.0], [6.0, 2.0], [0.0, 9.0], [10.0, 1.0], [7.5, 6.0]] {
             let action = action_for_pdps_about_defaults(&pdps, &specs);
             assert!(

@@ -207,8 +207,7 @@ fn target_task_reward(
         return Ok(oracle.episode_return / f64::from(oracle.steps.max(1)));
     }
     let mut env = crate::commands::baseline::user_biased(config, user.domain.name(), seed)?;
-    let target = env.target().clone();
-    let specs = &user.spec.pdps;
+    let (target, specs) = (&user.target, &user.spec.pdps);
     let dt = env.time().dt;
     let mut steps = 0_u32;
     let (_, mean) = deterministic_episode(&mut env, &mut |_| {
