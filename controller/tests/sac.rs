@@ -208,3 +208,72 @@ fn a_centred_actor_acts_0_deterministically_and_still_explores_and_a_forgotten_r
     agent.forget_replay();
     assert_eq!(agent.buffer_len(), 0);
 }
+
+/// The temperature after `steps` of training with its step size `rate` set at construction, or
+/// set on a fresh agent afterwards (`late`).
+fn temperature_after(rate: Option<f64>, late: bool, steps: u64) -> f64 {
+    let mut agent = if late {
+        let mut agent = Sac::new(4, 2, config(3)).unwrap();
+        agent.set_alpha_learning_rate(rate).unwrap();
+        agent
+    } else {
+        Sac::new(
+            4,
+            2,
+            SacConfig {
+                alpha_learning_rate: rate,
+                ..config(3)
+            },
+        )
+        .unwrap()
+    };
+    let mut state = TrainerState::default();
+    train(
+        &mut agent,
+        &mut PointMass::new(),
+        &mut state,
+        steps,
+        &mut |_, _, _| Ok(()),
+    )
+    .unwrap();
+    agent.alpha().unwrap()
+}
+
+#[test]
+fn the_temperature_steps_at_its_own_rate_set_at_construction_or_later_and_a_bad_rate_is_refused() {
+    let steps = 700;
+    let initial = config(3).initial_alpha;
+    let shared = temperature_after(None, false, steps);
+    let slow = temperature_after(Some(1e-5), false, steps);
+    assert!(
+        (slow - initial).abs() < 0.1 * (shared - initial).abs(),
+        "α moved {initial} → {slow} at 1e-5, → {shared} at the networks' 1e-3"
+    );
+    assert_eq!(temperature_after(Some(1e-5), true, steps), slow);
+    assert_eq!(temperature_after(Some(1e-3), false, steps), shared);
+
+    let mut agent = Sac::new(4, 2, config(0)).unwrap();
+    for bad in [0.0, -1e-4, f64::NAN] {
+        let refused = agent
+            .set_alpha_learning_rate(Some(bad))
+            .unwrap_err()
+            .to_string();
+        assert!(refused.contains("sac.alpha_learning_rate"), "{refused}");
+        let refused = Sac::new(
+            4,
+            2,
+            SacConfig {
+                alpha_learning_rate: Some(bad),
+                ..config(0)
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(refused.contains("sac.alpha_learning_rate"), "{refused}");
+    }
+    assert_eq!(
+        agent.config().alpha_learning_rate,
+        None,
+        "a refused rate changes nothing"
+    );
+}

@@ -122,10 +122,12 @@ impl Default for PbrlConfig {
             reward: RewardConfig::default(),
             surf: SurfConfig::default(),
             mrn: MrnConfig::default(),
-            // B-Pref's walker settings where one CPU core affords them: lr 5e-4, α₀ = 0.1;
-            // the controller's 2×256 networks and batch 256 instead of 2×1024 and 1024.
+            // B-Pref's walker settings where one CPU core affords them: lr 5e-4, the
+            // temperature's 1e-4, α₀ = 0.1; the controller's 2×256 networks and batch 256
+            // instead of 2×1024 and 1024.
             sac: SacConfig {
                 learning_rate: 5e-4,
+                alpha_learning_rate: Some(1e-4),
                 initial_alpha: 0.1,
                 ..SacConfig::default()
             },

@@ -182,12 +182,15 @@ impl Pbrl {
     }
 
     /// A run that starts from a trained agent (the DMC baselines' unbiased-teacher policy); its
-    /// replay buffer and optimisers come along.
+    /// replay buffer and optimisers come along, its temperature stepped at the run's
+    /// `sac.alpha_learning_rate` from now on.
     ///
     /// # Errors
     /// [`BaselineError::Setting`] for bad settings.
-    pub fn with_agent(config: PbrlConfig, sac: Sac) -> Result<Self, BaselineError> {
+    pub fn with_agent(config: PbrlConfig, mut sac: Sac) -> Result<Self, BaselineError> {
         config.validate()?;
+        sac.set_alpha_learning_rate(config.sac.alpha_learning_rate)
+            .map_err(controller)?;
         let (obs_dim, act_dim) = sac.dims();
         let seed = config.seed;
         Ok(Self {

@@ -75,7 +75,10 @@ impl Sac {
             Var::from_tensor(&Tensor::new(&[config.initial_alpha.ln() as f32], &device)?)?;
         let lr = config.learning_rate;
         let actor_opt = Adam::new(&actor.vars(), AdamConfig::with_learning_rate(lr));
-        let alpha_opt = Adam::new(&[&log_alpha], AdamConfig::with_learning_rate(lr));
+        let alpha_opt = Adam::new(
+            &[&log_alpha],
+            AdamConfig::with_learning_rate(config.temperature_learning_rate()),
+        );
         Ok(Self {
             buffer: ReplayBuffer::new(config.buffer_capacity, obs_dim, act_dim),
             norm: RunningNorm::new(obs_dim, config.observation_clip),
@@ -100,6 +103,23 @@ impl Sac {
     /// The settings.
     pub fn config(&self) -> &SacConfig {
         &self.config
+    }
+
+    /// Steps the temperature at `rate` from now on (`None`: the networks' step size); its Adam
+    /// moments are kept.
+    ///
+    /// # Errors
+    /// [`ControllerError::Setting`] for a rate that is not positive and finite.
+    pub fn set_alpha_learning_rate(&mut self, rate: Option<f64>) -> Result<(), ControllerError> {
+        let config = SacConfig {
+            alpha_learning_rate: rate,
+            ..self.config.clone()
+        };
+        config.validate().map_err(|e| e.within("sac"))?;
+        self.alpha_opt
+            .set_learning_rate(config.temperature_learning_rate());
+        self.config = config;
+        Ok(())
     }
 
     /// Gradient updates done.

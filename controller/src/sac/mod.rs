@@ -80,8 +80,11 @@ pub struct SacConfig {
     pub gamma: f64,
     /// Polyak coefficient of the target critics.
     pub tau: f64,
-    /// Step size of the actor, critics and temperature.
+    /// Step size of the actor and critics (and of the temperature unless
+    /// `alpha_learning_rate` is set).
     pub learning_rate: f64,
+    /// Step size of the temperature (B-Pref's `alpha_lr`); `None`: `learning_rate`.
+    pub alpha_learning_rate: Option<f64>,
     /// Initial temperature α.
     pub initial_alpha: f64,
     /// Target entropy (default `−action_dim`).
@@ -105,6 +108,7 @@ impl Default for SacConfig {
             gamma: 0.99,
             tau: 0.005,
             learning_rate: 3e-4,
+            alpha_learning_rate: None,
             initial_alpha: 1.0,
             target_entropy: None,
             learning_starts: 1000,
@@ -116,6 +120,11 @@ impl Default for SacConfig {
 }
 
 impl SacConfig {
+    /// The temperature's step size: `alpha_learning_rate`, or the networks' `learning_rate`.
+    pub fn temperature_learning_rate(&self) -> f64 {
+        self.alpha_learning_rate.unwrap_or(self.learning_rate)
+    }
+
     /// Checks every setting (keys relative to the `[sac]` section).
     ///
     /// # Errors
@@ -137,6 +146,9 @@ impl SacConfig {
         setting::within("gamma", self.gamma, 0.0, 1.0)?;
         setting::fraction("tau", self.tau)?;
         setting::positive("learning_rate", self.learning_rate)?;
+        if let Some(rate) = self.alpha_learning_rate {
+            setting::positive("alpha_learning_rate", rate)?;
+        }
         setting::positive("initial_alpha", self.initial_alpha)?;
         if let Some(entropy) = self.target_entropy {
             setting::finite("target_entropy", entropy)?;
