@@ -1,0 +1,85 @@
+#!/usr/bin/env python3
+"""Brings finished evaluation cells from a run's folder into the committed results.
+
+    scripts/collect_cells.py SRC DST [--withdraw METHOD/DOMAIN ...] [--auc target/release/auc]
+
+SRC is an `auc eval ... --out SRC` folder (typically a clean worktree's `results/table-5-1`),
+DST the committed one. Every finished cell under SRC/cells that DST lacks or holds differently
+is copied with its timing file; `--withdraw` first removes DST's cells and timings of a
+method/domain (cells of older code being replaced). SRC's provenance entries that DST lacks are
+added (an entry with the same command and commit replaces DST's). Then `auc eval merge` rewrites
+the tables, plots, report and timing.json from DST's cells. Maintainers' tooling: the project
+itself needs no Python.
+"""
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("src", type=Path)
+    ap.add_argument("dst", type=Path)
+    ap.add_argument("--withdraw", action="append", default=[])
+    ap.add_argument("--auc", default="target/release/auc")
+    a = ap.parse_args()
+
+    for md in a.withdraw:
+        for sub in ("cells", "timing"):
+            d = a.dst / sub / md
+            if d.exists():
+                print(f"withdrawn: {d}")
+                shutil.rmtree(d)
+
+    copied = 0
+    for cell in sorted((a.src / "cells").rglob("*.json")):
+        rel = cell.relative_to(a.src / "cells")
+        dst = a.dst / "cells" / rel
+        if dst.exists() and dst.read_bytes() == cell.read_bytes():
+            continue
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(cell, dst)
+        timing = a.src / "timing" / rel
+        if timing.exists():
+            (a.dst / "timing" / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(timing, a.dst / "timing" / rel)
+        else:
+            print(f"warning: no timing for {rel}", file=sys.stderr)
+        print(f"cell: {rel}")
+        copied += 1
+
+    ours = json.loads((a.dst / "provenance.json").read_text())
+    for entry in json.loads((a.src / "provenance.json").read_text()):
+        if entry in ours:
+            continue
+        same = [
+            i
+            for i, e in enumerate(ours)
+            if e.get("command") == entry.get("command") and e.get("commit") == entry.get("commit")
+        ]
+        if same:
+            ours[same[0]] = entry
+        else:
+            ours.append(entry)
+        print(f"provenance: {entry.get('command')} @ {entry.get('commit', '')[:7]}")
+    (a.dst / "provenance.json").write_text(json.dumps(ours, indent=2) + "\n")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "merged"
+        subprocess.run([a.auc, "eval", "merge", str(a.dst), "--out", str(out)], check=True)
+        for f in out.iterdir():
+            if f.is_file() and f.name != "lock":
+                shutil.copyfile(f, a.dst / f.name)
+        shutil.rmtree(a.dst / "plots", ignore_errors=True)
+        shutil.copytree(out / "plots", a.dst / "plots")
+    print(f"{copied} cells collected")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
