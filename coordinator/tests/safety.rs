@@ -65,6 +65,7 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
         .map(|i| Sample {
             t: 2.0 * i as f64 + 0.3,
             targets: BTreeMap::from([(0, 3.5)]),
+            about: Default::default(),
         })
         .collect();
     let space = pdp_space(&spec);

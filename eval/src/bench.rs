@@ -363,6 +363,7 @@ fn new_item_ms(
         let item = auc_learner::Sample {
             t,
             targets: [(1, truth(t)[1])].into_iter().collect(),
+            about: Default::default(),
         };
         let started = Instant::now();
         model.add_samples(&[item])?;

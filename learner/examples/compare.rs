@@ -26,7 +26,7 @@ use auc_learner::{Ensemble, GplvmConfig, Prediction};
 /// One model to compare with ICM.
 enum Variant {
     /// The GPLVM with these settings.
-    Gplvm(GplvmConfig),
+    Gplvm(Box<GplvmConfig>),
     /// A multitask GP with these settings.
     Icm(IcmConfig),
 }
@@ -116,7 +116,9 @@ fn main() -> Result<(), Box<dyn Error>> {
         let variant = if icm {
             Variant::Icm(serde_json::from_str(&text).map_err(|e| format!("{path}: {e}"))?)
         } else {
-            Variant::Gplvm(serde_json::from_str(&text).map_err(|e| format!("{path}: {e}"))?)
+            Variant::Gplvm(Box::new(
+                serde_json::from_str(&text).map_err(|e| format!("{path}: {e}"))?,
+            ))
         };
         variants.push((arg.clone(), variant));
     }
@@ -152,7 +154,7 @@ fn main() -> Result<(), Box<dyn Error>> {
             let settings = GplvmConfig {
                 seed,
                 supersede_window: 0.0,
-                ..settings.clone()
+                ..settings.as_ref().clone()
             };
             let model = Ensemble::fit_new(&space, &data.samples, &settings, None)?;
             let hidden = data.hidden_rmse(&model.predict(&times)?.mean);

@@ -84,6 +84,12 @@ pub struct Dataset {
     pub y: Vec<f64>,
     /// 1 where observed, 0 elsewhere, row-major `N × D`.
     pub mask: Vec<f64>,
+    /// Where an entry is a direction: `+1` ("increase": the target lay above `about`), `−1`
+    /// ("decrease"), 0 for a value (or a direction whose pseudo-target is clamped onto the
+    /// value applied), row-major `N × D`.
+    pub direction: Vec<f64>,
+    /// The standardised value applied that a direction was said about; 0 elsewhere.
+    pub about: Vec<f64>,
     /// `D`.
     pub dims: usize,
 }
@@ -105,6 +111,8 @@ impl Dataset {
             times: Vec::with_capacity(samples.len()),
             y: Vec::with_capacity(samples.len() * dims),
             mask: Vec::with_capacity(samples.len() * dims),
+            direction: Vec::with_capacity(samples.len() * dims),
+            about: Vec::with_capacity(samples.len() * dims),
             dims,
         };
         data.extend_superseding(samples, standardizer, (episode_duration, window));
@@ -153,6 +161,16 @@ impl Dataset {
                     None => {
                         self.y.push(0.0);
                         self.mask.push(0.0);
+                    }
+                }
+                match (s.targets.get(&d), s.about.get(&d)) {
+                    (Some(&v), Some(&applied)) if v != applied => {
+                        self.direction.push(if v > applied { 1.0 } else { -1.0 });
+                        self.about.push(standardizer.forward(d, applied));
+                    }
+                    _ => {
+                        self.direction.push(0.0);
+                        self.about.push(0.0);
                     }
                 }
             }
@@ -252,6 +270,7 @@ mod tests {
         Sample {
             t,
             targets: pairs.iter().copied().collect::<BTreeMap<_, _>>(),
+            about: Default::default(),
         }
     }
 

@@ -39,6 +39,13 @@ pub struct Sample {
     pub t: f64,
     /// Target value of each PDP named, by index.
     pub targets: BTreeMap<usize, f64>,
+    /// For each PDP named with a direction, the run's value the direction was said about (what
+    /// was applied at `t`): "increase" says the user's target lay above it, "decrease" below
+    /// (the answer likelihood, [`crate::GplvmConfig::answer_likelihood`], uses exactly that;
+    /// `targets` holds the stepped pseudo-target). Empty for given values, and in logs written
+    /// before it was kept.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub about: BTreeMap<usize, f64>,
 }
 
 impl FeedbackItem {
@@ -58,7 +65,7 @@ impl FeedbackItem {
             .as_object()
             .ok_or_else(|| LearnerError::Parse("not a JSON object".into()))?;
         for key in object.keys() {
-            if !["t", "observed", "seq", "targets", "from"].contains(&key.as_str()) {
+            if !["t", "observed", "seq", "targets", "about", "from"].contains(&key.as_str()) {
                 return Err(LearnerError::Parse(format!("unknown field \"{key}\"")));
             }
         }
@@ -162,6 +169,7 @@ impl FeedbackItem {
     ) -> Result<Sample, FeedbackError> {
         self.validate(space)?;
         let mut targets = BTreeMap::new();
+        let mut about = BTreeMap::new();
         for (&index, preference) in &self.observed {
             let axis = &space.axes[index];
             let target = match *preference {
@@ -181,12 +189,19 @@ impl FeedbackItem {
                         Direction::Keep => current,
                         Direction::Decrease => current - step(index),
                     };
+                    if direction != Direction::Keep {
+                        about.insert(index, current);
+                    }
                     moved.clamp(axis.low, axis.high)
                 }
             };
             targets.insert(index, target);
         }
-        Ok(Sample { t: self.t, targets })
+        Ok(Sample {
+            t: self.t,
+            targets,
+            about,
+        })
     }
 }
 
@@ -221,11 +236,28 @@ fn check_value(index: usize, value: f64, space: &PdpSpace) -> Result<(), Feedbac
 }
 
 impl Sample {
+    /// A sample of given target values (no directions).
+    pub fn new(t: f64, targets: BTreeMap<usize, f64>) -> Self {
+        Self {
+            t,
+            targets,
+            about: BTreeMap::new(),
+        }
+    }
+
     /// Checks a sample (as read back from a log) against `space`.
     ///
     /// # Errors
     /// The first [`FeedbackError`] found.
     pub fn validate(&self, space: &PdpSpace) -> Result<(), FeedbackError> {
+        for (&index, &value) in &self.about {
+            if !value.is_finite() {
+                return Err(FeedbackError::NotFinite {
+                    field: format!("about[\"{index}\"]"),
+                    value,
+                });
+            }
+        }
         let as_item = FeedbackItem {
             t: self.t,
             observed: self
@@ -311,6 +343,8 @@ struct LogLine<'a> {
     t: f64,
     observed: &'a BTreeMap<usize, Preference>,
     targets: &'a BTreeMap<usize, f64>,
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    about: &'a BTreeMap<usize, f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     from: Option<Origin>,
 }
@@ -398,6 +432,7 @@ impl FeedbackLog {
             t: item.t,
             observed: &item.observed,
             targets: &sample.targets,
+            about: &sample.about,
             from,
         };
         let mut text = serde_json::to_string(&line)
@@ -455,6 +490,7 @@ fn parse_record(
     let mut sample = Sample {
         t: item.t,
         targets: BTreeMap::new(),
+        about: BTreeMap::new(),
     };
     for (key, v) in targets {
         let index = parse_index(key, space)?;
@@ -467,6 +503,27 @@ fn parse_record(
         return Err(LearnerError::Parse(
             "\"targets\" and \"observed\" name different PDPs".into(),
         ));
+    }
+    if let Some(about) = value.get("about") {
+        let about = about
+            .as_object()
+            .ok_or_else(|| LearnerError::Parse("\"about\" is not an object".into()))?;
+        for (key, v) in about {
+            let index = parse_index(key, space)?;
+            let directed = matches!(
+                item.observed.get(&index),
+                Some(Preference::Direction(d)) if *d != Direction::Keep
+            );
+            if !directed {
+                return Err(LearnerError::Parse(format!(
+                    "about[\"{key}\"]: PDP {index} was not named with a direction"
+                )));
+            }
+            let value = v
+                .as_f64()
+                .ok_or_else(|| LearnerError::Parse(format!("about[\"{key}\"] is not a number")))?;
+            sample.about.insert(index, value);
+        }
     }
     sample.validate(space)?;
     let from = match value.get("from") {

@@ -471,7 +471,7 @@ mod tests {
                 if t < DURATION / 2.0 {
                     targets.insert(1, 2.0 * p[0]);
                 }
-                Sample { t, targets }
+                Sample::new(t, targets)
             })
             .collect();
         let space = PdpSpace::unbounded(2, DURATION);

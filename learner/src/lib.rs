@@ -39,5 +39,8 @@ pub use ensemble::Ensemble;
 pub use error::{FeedbackError, LearnerError};
 pub use feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Origin, Preference, Sample};
 pub use learner::Learner;
-pub use model::{ElboTerms, Gplvm, GplvmConfig, GplvmParams, Prediction, SafetyAnchor, SafetyTerm};
+pub use model::{
+    AnswerLikelihood, ElboTerms, Gplvm, GplvmConfig, GplvmParams, Prediction, SafetyAnchor,
+    SafetyTerm,
+};
 pub use space::PdpSpace;

@@ -81,7 +81,7 @@ impl Synthetic {
                 targets.insert(0, p[0]);
             }
             hidden.extend((0..4).filter(|d| !targets.contains_key(d)).map(|d| (i, d)));
-            samples.push(Sample { t, targets });
+            samples.push(Sample::new(t, targets));
         }
         Self { samples, hidden }
     }

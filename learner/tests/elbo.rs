@@ -31,6 +31,7 @@ fn tiny_samples() -> Vec<Sample> {
     let entry = |t: f64, pairs: &[(usize, f64)]| Sample {
         t,
         targets: pairs.iter().copied().collect::<BTreeMap<_, _>>(),
+        about: Default::default(),
     };
     vec![
         entry(1.0, &[(0, 0.5), (1, -0.2)]),
@@ -211,6 +212,7 @@ fn with_every_pdp_observed_at_known_inputs_the_elbo_is_sparse_gp_regression() {
         .map(|(i, &x)| Sample {
             t: i as f64,
             targets: outputs(x).iter().copied().enumerate().collect(),
+            about: Default::default(),
         })
         .collect();
     let space = PdpSpace::unbounded(dims, n as f64);

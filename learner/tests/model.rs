@@ -24,7 +24,7 @@ fn first_half(n: usize) -> Vec<Sample> {
             let skip = i % 3;
             let targets: BTreeMap<usize, f64> =
                 (0..3).filter(|&d| d != skip).map(|d| (d, p[d])).collect();
-            Sample { t, targets }
+            Sample::new(t, targets)
         })
         .collect()
 }
@@ -99,6 +99,7 @@ fn a_warm_start_keeps_what_was_learned_and_takes_in_the_new_item() {
     let new = Sample {
         t: far,
         targets: [(0, truth(far)[0])].into_iter().collect(),
+        about: Default::default(),
     };
     sut.add_samples(std::slice::from_ref(&new)).unwrap();
     assert_eq!(sut.len(), 13);
@@ -197,6 +198,7 @@ fn bad_settings_and_inputs_are_refused() {
     let outside = Sample {
         t: 99.0,
         targets: [(0, 1.0)].into_iter().collect(),
+        about: Default::default(),
     };
     assert!(Gplvm::new(&space, std::slice::from_ref(&outside), config()).is_err());
     let mut sut = Gplvm::new(&space, &samples, config()).unwrap();
@@ -302,6 +304,7 @@ fn an_ensemble_predicts_the_mixture_of_its_members_and_updates_them_all() {
     let outside = Sample {
         t: 2.0 * DURATION,
         targets: [(0, 1.0)].into_iter().collect(),
+        about: Default::default(),
     };
     assert!(sut.add_samples(&[outside]).is_err());
     assert!(sut.members().iter().all(|m| m.len() == 13));

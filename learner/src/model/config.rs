@@ -77,6 +77,9 @@ pub struct GplvmConfig {
     /// kept). Without it, directions taken relative to the reference flown average with the
     /// older targets at the same moment, and the reference moves by ever smaller amounts.
     pub supersede_window: f64,
+    /// A direction learned as what it says (`[learner.answer_likelihood]`; none: as a Gaussian
+    /// pseudo-target a step from the value applied).
+    pub answer_likelihood: Option<AnswerLikelihood>,
     /// The pipeline's feedback rate limit (`crate::limit`), per source: items it may send at
     /// once. With `feedback_rate` 4 and a burst of 1, one item per 0.25 s of episode time.
     pub feedback_burst: f64,
@@ -113,6 +116,31 @@ pub struct GplvmConfig {
     pub ensemble_within: f64,
     /// Seed of every random draw (minibatches, ε, initial inducing points).
     pub seed: u64,
+}
+
+/// The answer likelihood: a direction says the user's target lay above ("increase") or below
+/// ("decrease") the value the run applied then, learned through a probit
+/// `ε + (1 − 2ε) Φ(±(f − applied) / σ)` in the ELBO (Gauss–Hermite over `q(f)`) instead of as a
+/// Gaussian pseudo-target a step away; "keep" and given values stay Gaussian. An answer about an
+/// older behaviour then stays true as the behaviour moves past it (Chu & Ghahramani's preference
+/// GP is the classic form).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AnswerLikelihood {
+    /// The mistake rate `ε`: the chance an answer says the wrong direction.
+    pub mistake: f64,
+    /// The width `σ`, in steps of the PDP: how far from the applied value the target must lie
+    /// before the user says so reliably.
+    pub scale: f64,
+}
+
+impl Default for AnswerLikelihood {
+    fn default() -> Self {
+        Self {
+            mistake: 0.1,
+            scale: 0.5,
+        }
+    }
 }
 
 /// Where a model's first fit starts.
@@ -152,6 +180,7 @@ impl Default for GplvmConfig {
             lengthscale_per_pdp: true,
             lengthscale_spread: 0.3,
             supersede_window: 0.5,
+            answer_likelihood: None,
             feedback_burst: 1.0,
             feedback_rate: 4.0,
             feedback_burst_all: 4.0,
@@ -239,6 +268,10 @@ impl GplvmConfig {
         setting::non_negative("ensemble_within", self.ensemble_within)?;
         setting::non_negative("lengthscale_spread", self.lengthscale_spread)?;
         setting::non_negative("supersede_window", self.supersede_window)?;
+        if let Some(answers) = &self.answer_likelihood {
+            setting::within("answer_likelihood.mistake", answers.mistake, 0.0, 0.49)?;
+            setting::positive("answer_likelihood.scale", answers.scale)?;
+        }
         for (key, value) in [
             ("feedback_burst", self.feedback_burst),
             ("feedback_burst_all", self.feedback_burst_all),

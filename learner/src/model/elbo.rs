@@ -191,6 +191,37 @@ impl Gplvm {
         Ok((kl, l))
     }
 
+    /// `Σ E_q(f)[log(ε + (1 − 2ε) Φ(s (f − a) / σ_d))]` over the entries with a direction
+    /// `s = ±1` (0 elsewhere) about the applied value `a`, by Gauss–Hermite over each entry's
+    /// `q(f) = N(mean, var)`; `σ_d` is the likelihood's scale in the PDP's steps, standardised.
+    fn answer_log_likelihood(
+        &self,
+        answers: &crate::AnswerLikelihood,
+        f: &crate::svgp::Marginals,
+        direction: &Tensor,
+        about: &Tensor,
+    ) -> Result<Tensor, LearnerError> {
+        const NODES: usize = 12;
+        let dims = self.space.dims();
+        let inverse_scale: Vec<f64> = (0..dims)
+            .map(|d| self.standardizer.scale[d] / (answers.scale * self.space.axes[d].step))
+            .collect();
+        let inverse_scale = Tensor::from_vec(inverse_scale, (dims, 1), &self.device)?;
+        let sd = f.var.maximum(1e-12)?.sqrt()?;
+        let (nodes, weights) = crate::quadrature::gauss_hermite(NODES);
+        let eps = answers.mistake;
+        let mut total = Tensor::zeros(f.mean.shape(), DType::F64, &self.device)?;
+        for (&z, &w) in nodes.iter().zip(&weights) {
+            let at = (&f.mean + (&sd * z)?)?;
+            let signed = ((at - about)? * direction)?.broadcast_mul(&inverse_scale)?;
+            let phi = ((signed * std::f64::consts::FRAC_1_SQRT_2)?.erf()? + 1.0)? * 0.5;
+            let p = phi?.affine(1.0 - 2.0 * eps, eps)?.maximum(1e-300)?;
+            total = (total + (p.log()? * w)?)?;
+        }
+        // Entries without a direction (0) are masked out.
+        Ok((total * direction.sqr()?)?.sum_all()?)
+    }
+
     pub(super) fn elbo_graph(
         &self,
         batch: &[usize],
@@ -248,18 +279,31 @@ impl Gplvm {
         // Targets and mask of the batch, `[D, J·B]`, gathered on the host. Unobserved targets
         // are selected away here, before any arithmetic: whatever the data holds in those slots
         // (NaN included) cannot reach the ELBO or its gradient.
+        // With the answer likelihood, a direction's entry leaves the Gaussian part for its own.
+        let answers = self.config.answer_likelihood.as_ref();
         let mut y_host = Vec::with_capacity(dims * j * b);
         let mut mask_host = Vec::with_capacity(dims * j * b);
+        let mut direction_host = Vec::with_capacity(dims * j * b);
+        let mut about_host = Vec::with_capacity(dims * j * b);
         for d in 0..dims {
             for _ in 0..j {
                 for &i in batch {
-                    let observed = self.data.mask[i * dims + d] > 0.0;
-                    y_host.push(if observed {
-                        self.data.y[i * dims + d]
+                    let k = i * dims + d;
+                    let observed = self.data.mask[k] > 0.0;
+                    let direction = if observed && answers.is_some() {
+                        self.data.direction[k]
                     } else {
                         0.0
+                    };
+                    let gaussian = observed && direction == 0.0;
+                    y_host.push(if gaussian { self.data.y[k] } else { 0.0 });
+                    mask_host.push(if gaussian { 1.0 } else { 0.0 });
+                    direction_host.push(direction);
+                    about_host.push(if direction == 0.0 {
+                        0.0
+                    } else {
+                        self.data.about[k]
                     });
-                    mask_host.push(if observed { 1.0 } else { 0.0 });
                 }
             }
         }
@@ -270,7 +314,16 @@ impl Gplvm {
         let log_lik = (squared.broadcast_div(&noise)? * -0.5)?
             .broadcast_sub(&(self.log_noise.unsqueeze(1)? * 0.5)?)?
             .affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?;
-        let log_lik = ((log_lik * mask_b)?.sum_all()? * (n as f64 / b as f64 / j as f64))?;
+        let log_lik = (log_lik * mask_b)?.sum_all()?;
+        let log_lik = match answers {
+            Some(answers) if direction_host.iter().any(|&d| d != 0.0) => {
+                let direction = Tensor::from_vec(direction_host, (dims, j * b), &self.device)?;
+                let about = Tensor::from_vec(about_host, (dims, j * b), &self.device)?;
+                (log_lik + self.answer_log_likelihood(answers, &f, &direction, &about)?)?
+            }
+            _ => log_lik,
+        };
+        let log_lik = (log_lik * (n as f64 / b as f64 / j as f64))?;
         let kl_u = (self.svgp.kl_with(&factors)? + kl_private)?;
         let (kl_x, l_time) = match &self.layer {
             Some(layer) => (layer.kl()?, self.prior_factor()?.l.clone()),

@@ -13,7 +13,7 @@ fn samples() -> Vec<Sample> {
             if i % 3 == 0 {
                 targets.insert(2, t * 0.1);
             }
-            Sample { t, targets }
+            Sample::new(t, targets)
         })
         .collect()
 }

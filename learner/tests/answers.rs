@@ -1,0 +1,165 @@
+//! The answer likelihood: a direction is learned as what it says — the user's target lay above
+//! ("increase") or below ("decrease") the value applied then — with a mistake rate; without it
+//! the applied values are unused. The log keeps them.
+
+#![allow(clippy::unwrap_used)]
+
+use std::collections::BTreeMap;
+
+use auc_learner::{
+    AnswerLikelihood, Direction, FeedbackItem, Gplvm, GplvmConfig, Learner, PdpSpace, PdpSpec,
+    Preference, Sample,
+};
+
+const DURATION: f64 = 10.0;
+
+fn space() -> PdpSpace {
+    PdpSpace {
+        axes: vec![
+            PdpSpec::bounded("a", (0.0, 2.0), 1.0, ""),
+            PdpSpec::bounded("b", (0.0, 2.0), 1.0, ""),
+        ],
+        episode_duration: DURATION,
+    }
+}
+
+/// PDP 1's given values early in the episode; later, PDP 0's pseudo-targets at 1.0 said about
+/// `applied` (below 1.0: "increase", above: "decrease"). The pseudo-targets, and so the
+/// standardisation, are the same whatever `applied` is.
+fn samples(applied: f64, about_unnamed: bool) -> Vec<Sample> {
+    let mut out: Vec<Sample> = [0.5, 1.5, 2.5, 3.5]
+        .iter()
+        .map(|&t| Sample::new(t, BTreeMap::from([(1, 1.0)])))
+        .collect();
+    for t in [5.5, 6.5, 7.5, 8.5, 9.5] {
+        let mut s = Sample::new(t, BTreeMap::from([(0, 1.0)]));
+        s.about.insert(0, applied);
+        if about_unnamed {
+            // PDP 1 is not named here: a value about it must change nothing.
+            s.about.insert(1, 0.3);
+        }
+        out.push(s);
+    }
+    out
+}
+
+fn fitted(samples: &[Sample], answers: Option<AnswerLikelihood>) -> Gplvm {
+    let config = GplvmConfig {
+        latent_dims: 1,
+        initial_iterations: 600,
+        answer_likelihood: answers,
+        ..GplvmConfig::default()
+    };
+    let mut sut = Gplvm::new(&space(), samples, config).unwrap();
+    sut.fit(sut.config().initial_iterations).unwrap();
+    sut
+}
+
+/// PDP 0's predicted mean over the answers' part of the episode.
+fn late_mean(model: &Gplvm) -> f64 {
+    let times = [6.0, 7.0, 8.0, 9.0];
+    let p = model.predict(&times).unwrap();
+    p.mean.iter().map(|m| m[0]).sum::<f64>() / times.len() as f64
+}
+
+fn likelihood(mistake: f64) -> Option<AnswerLikelihood> {
+    Some(AnswerLikelihood {
+        mistake,
+        ..AnswerLikelihood::default()
+    })
+}
+
+#[test]
+fn a_direction_moves_the_posterior_its_way_and_less_when_mistakes_are_likelier() {
+    // Without the likelihood the applied values are not used: the same fit either way.
+    let up = late_mean(&fitted(&samples(0.95, false), None));
+    let down = late_mean(&fitted(&samples(1.05, false), None));
+    assert_eq!(up, down);
+
+    let shift = |mistake: f64| {
+        let up = late_mean(&fitted(&samples(0.95, false), likelihood(mistake)));
+        let down = late_mean(&fitted(&samples(1.05, false), likelihood(mistake)));
+        (up, down)
+    };
+    let (up_sure, down_sure) = shift(0.02);
+    let (up_unsure, down_unsure) = shift(0.3);
+    assert!(
+        up_sure > 1.0 && up_unsure > 1.0 && down_sure < 1.0 && down_unsure < 1.0,
+        "increase about 0.95 → {up_sure:.4} / {up_unsure:.4}, decrease about 1.05 → \
+         {down_sure:.4} / {down_unsure:.4} (mistake rate 0.02 / 0.3)"
+    );
+    assert!(
+        up_unsure - down_unsure < up_sure - down_sure,
+        "a likelier mistake moves it less: {} against {}",
+        up_unsure - down_unsure,
+        up_sure - down_sure
+    );
+}
+
+#[test]
+fn an_applied_value_of_a_pdp_not_named_changes_nothing() {
+    let plain = fitted(&samples(0.95, false), likelihood(0.1));
+    let extra = fitted(&samples(0.95, true), likelihood(0.1));
+    let times = [1.0, 5.0, 9.0];
+    let (a, b) = (
+        plain.predict(&times).unwrap(),
+        extra.predict(&times).unwrap(),
+    );
+    assert_eq!(a.mean, b.mean);
+    assert_eq!(a.var, b.var);
+}
+
+#[test]
+fn the_log_keeps_what_each_direction_was_said_about_and_refuses_a_bad_one() {
+    let dir = std::env::temp_dir().join(format!("auc-answers-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("feedback.jsonl");
+    let config = GplvmConfig {
+        latent_dims: 1,
+        initial_iterations: 50,
+        update_iterations: 10,
+        restarts: vec![],
+        answer_likelihood: likelihood(0.1),
+        ..GplvmConfig::default()
+    };
+    let item = |t: f64, observed: &[(usize, Direction)]| FeedbackItem {
+        t,
+        observed: observed
+            .iter()
+            .map(|&(i, d)| (i, Preference::Direction(d)))
+            .collect(),
+    };
+    let mut learner = Learner::open(&path, space(), config.clone()).unwrap();
+    learner
+        .receive(
+            item(2.0, &[(0, Direction::Increase), (1, Direction::Keep)]),
+            Some(&[0.7, 1.3]),
+        )
+        .unwrap();
+    learner
+        .receive(item(6.0, &[(1, Direction::Decrease)]), Some(&[0.9, 1.1]))
+        .unwrap();
+    let written: Vec<_> = learner.log().samples();
+    assert_eq!(
+        written[0].about,
+        BTreeMap::from([(0, 0.7)]),
+        "a keep is a value"
+    );
+    assert_eq!(written[1].about, BTreeMap::from([(1, 1.1)]));
+    drop(learner);
+    let reopened = Learner::open(&path, space(), config.clone()).unwrap();
+    assert_eq!(reopened.log().samples(), written);
+    drop(reopened);
+
+    // A value "about" a PDP that was not named with a direction is refused, naming it.
+    let text = std::fs::read_to_string(&path).unwrap();
+    let bad = text.replace("\"about\":{\"1\":1.1}", "\"about\":{\"0\":1.1}");
+    assert_ne!(bad, text);
+    std::fs::write(&path, bad).unwrap();
+    let refused = Learner::open(&path, space(), config)
+        .unwrap_err()
+        .to_string();
+    assert!(refused.contains("about[\"0\"]"), "{refused}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
