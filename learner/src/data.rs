@@ -85,11 +85,14 @@ pub struct Dataset {
     /// 1 where observed, 0 elsewhere, row-major `N × D`.
     pub mask: Vec<f64>,
     /// Where an entry is a direction: `+1` ("increase": the target lay above `about`), `−1`
-    /// ("decrease"), 0 for a value (or a direction whose pseudo-target is clamped onto the
-    /// value applied), row-major `N × D`.
+    /// ("decrease"), 0 for a value or a "keep" (and for a direction whose pseudo-target is
+    /// clamped onto the value applied at the range's end, which is then a keep), row-major `N × D`.
     pub direction: Vec<f64>,
     /// The standardised value applied that a direction was said about; 0 elsewhere.
     pub about: Vec<f64>,
+    /// 1 where an entry is a "keep" said about the value applied (its target is that value), 0
+    /// elsewhere, row-major `N × D`.
+    pub keep: Vec<f64>,
     /// `D`.
     pub dims: usize,
 }
@@ -113,6 +116,7 @@ impl Dataset {
             mask: Vec::with_capacity(samples.len() * dims),
             direction: Vec::with_capacity(samples.len() * dims),
             about: Vec::with_capacity(samples.len() * dims),
+            keep: Vec::with_capacity(samples.len() * dims),
             dims,
         };
         data.extend_superseding(samples, standardizer, (episode_duration, window));
@@ -163,16 +167,18 @@ impl Dataset {
                         self.mask.push(0.0);
                     }
                 }
-                match (s.targets.get(&d), s.about.get(&d)) {
-                    (Some(&v), Some(&applied)) if v != applied => {
-                        self.direction.push(if v > applied { 1.0 } else { -1.0 });
-                        self.about.push(standardizer.forward(d, applied));
-                    }
-                    _ => {
-                        self.direction.push(0.0);
-                        self.about.push(0.0);
-                    }
-                }
+                let (direction, about, keep) = match (s.targets.get(&d), s.about.get(&d)) {
+                    (Some(&v), Some(&applied)) if v != applied => (
+                        if v > applied { 1.0 } else { -1.0 },
+                        standardizer.forward(d, applied),
+                        0.0,
+                    ),
+                    (Some(_), Some(_)) => (0.0, 0.0, 1.0),
+                    _ => (0.0, 0.0, 0.0),
+                };
+                self.direction.push(direction);
+                self.about.push(about);
+                self.keep.push(keep);
             }
         }
     }

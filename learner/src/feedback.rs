@@ -40,10 +40,10 @@ pub struct Sample {
     /// Target value of each PDP named, by index.
     pub targets: BTreeMap<usize, f64>,
     /// For each PDP named with a direction, the run's value the direction was said about (what
-    /// was applied at `t`): "increase" says the user's target lay above it, "decrease" below
-    /// (the answer likelihood, [`crate::GplvmConfig::answer_likelihood`], uses exactly that;
-    /// `targets` holds the stepped pseudo-target). Empty for given values, and in logs written
-    /// before it was kept.
+    /// was applied at `t`): "increase" says the user's target lay above it, "decrease" below,
+    /// "keep" near it (the answer likelihood, [`crate::GplvmConfig::answer_likelihood`], uses
+    /// exactly that; `targets` holds the stepped pseudo-target). Empty for given values, and in
+    /// logs written before it was kept.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub about: BTreeMap<usize, f64>,
 }
@@ -189,9 +189,7 @@ impl FeedbackItem {
                         Direction::Keep => current,
                         Direction::Decrease => current - step(index),
                     };
-                    if direction != Direction::Keep {
-                        about.insert(index, current);
-                    }
+                    about.insert(index, current);
                     moved.clamp(axis.low, axis.high)
                 }
             };
@@ -510,10 +508,7 @@ fn parse_record(
             .ok_or_else(|| LearnerError::Parse("\"about\" is not an object".into()))?;
         for (key, v) in about {
             let index = parse_index(key, space)?;
-            let directed = matches!(
-                item.observed.get(&index),
-                Some(Preference::Direction(d)) if *d != Direction::Keep
-            );
+            let directed = matches!(item.observed.get(&index), Some(Preference::Direction(_)));
             if !directed {
                 return Err(LearnerError::Parse(format!(
                     "about[\"{key}\"]: PDP {index} was not named with a direction"

@@ -141,11 +141,7 @@ fn the_log_keeps_what_each_direction_was_said_about_and_refuses_a_bad_one() {
         .receive(item(6.0, &[(1, Direction::Decrease)]), Some(&[0.9, 1.1]))
         .unwrap();
     let written: Vec<_> = learner.log().samples();
-    assert_eq!(
-        written[0].about,
-        BTreeMap::from([(0, 0.7)]),
-        "a keep is a value"
-    );
+    assert_eq!(written[0].about, BTreeMap::from([(0, 0.7), (1, 1.3)]));
     assert_eq!(written[1].about, BTreeMap::from([(1, 1.1)]));
     drop(learner);
     let reopened = Learner::open(&path, space(), config.clone()).unwrap();

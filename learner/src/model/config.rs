@@ -121,7 +121,8 @@ pub struct GplvmConfig {
 /// The answer likelihood: a direction says the user's target lay above ("increase") or below
 /// ("decrease") the value the run applied then, learned through a probit
 /// `ε + (1 − 2ε) Φ(±(f − applied) / σ)` in the ELBO (Gauss–Hermite over `q(f)`) instead of as a
-/// Gaussian pseudo-target a step away; "keep" and given values stay Gaussian. An answer about an
+/// Gaussian pseudo-target a step away; a "keep" is a Gaussian of width `σ` at the value applied,
+/// given values stay Gaussian with the learned noise. An answer about an
 /// older behaviour then stays true as the behaviour moves past it (Chu & Ghahramani's preference
 /// GP is the classic form).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

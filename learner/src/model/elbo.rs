@@ -191,6 +191,11 @@ impl Gplvm {
         Ok((kl, l))
     }
 
+    /// The answer likelihood's width `σ_d` on PDP `d`, standardised.
+    fn answer_width(&self, answers: &crate::AnswerLikelihood, d: usize) -> f64 {
+        answers.scale * self.space.axes[d].step / self.standardizer.scale[d]
+    }
+
     /// `Σ E_q(f)[log(ε + (1 − 2ε) Φ(s (f − a) / σ_d))]` over the entries with a direction
     /// `s = ±1` (0 elsewhere) about the applied value `a`, by Gauss–Hermite over each entry's
     /// `q(f) = N(mean, var)`; `σ_d` is the likelihood's scale in the PDP's steps, standardised.
@@ -204,7 +209,7 @@ impl Gplvm {
         const NODES: usize = 12;
         let dims = self.space.dims();
         let inverse_scale: Vec<f64> = (0..dims)
-            .map(|d| self.standardizer.scale[d] / (answers.scale * self.space.axes[d].step))
+            .map(|d| 1.0 / self.answer_width(answers, d))
             .collect();
         let inverse_scale = Tensor::from_vec(inverse_scale, (dims, 1), &self.device)?;
         let sd = f.var.maximum(1e-12)?.sqrt()?;
@@ -285,6 +290,7 @@ impl Gplvm {
         let mut mask_host = Vec::with_capacity(dims * j * b);
         let mut direction_host = Vec::with_capacity(dims * j * b);
         let mut about_host = Vec::with_capacity(dims * j * b);
+        let mut keep_host = Vec::with_capacity(dims * j * b);
         for d in 0..dims {
             for _ in 0..j {
                 for &i in batch {
@@ -295,9 +301,15 @@ impl Gplvm {
                     } else {
                         0.0
                     };
-                    let gaussian = observed && direction == 0.0;
-                    y_host.push(if gaussian { self.data.y[k] } else { 0.0 });
+                    let keep = observed && answers.is_some() && self.data.keep[k] > 0.0;
+                    let gaussian = observed && direction == 0.0 && !keep;
+                    y_host.push(if gaussian || keep {
+                        self.data.y[k]
+                    } else {
+                        0.0
+                    });
                     mask_host.push(if gaussian { 1.0 } else { 0.0 });
+                    keep_host.push(if keep { 1.0 } else { 0.0 });
                     direction_host.push(direction);
                     about_host.push(if direction == 0.0 {
                         0.0
@@ -310,18 +322,41 @@ impl Gplvm {
         let y_b = Tensor::from_vec(y_host, (dims, j * b), &self.device)?;
         let mask_b = Tensor::from_vec(mask_host, (dims, j * b), &self.device)?;
         let noise = self.log_noise.exp()?.unsqueeze(1)?;
-        let squared = ((y_b - &f.mean)?.sqr()? + &f.var)?;
+        let squared = ((&y_b - &f.mean)?.sqr()? + &f.var)?;
         let log_lik = (squared.broadcast_div(&noise)? * -0.5)?
             .broadcast_sub(&(self.log_noise.unsqueeze(1)? * 0.5)?)?
             .affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?;
         let log_lik = (log_lik * mask_b)?.sum_all()?;
         let log_lik = match answers {
-            Some(answers) if direction_host.iter().any(|&d| d != 0.0) => {
-                let direction = Tensor::from_vec(direction_host, (dims, j * b), &self.device)?;
-                let about = Tensor::from_vec(about_host, (dims, j * b), &self.device)?;
-                (log_lik + self.answer_log_likelihood(answers, &f, &direction, &about)?)?
+            Some(answers) => {
+                let mut log_lik = log_lik;
+                if keep_host.iter().any(|&k| k > 0.0) {
+                    // A "keep" says the target is near the value applied: a Gaussian of the
+                    // likelihood's width, not of the noise learned from given values (which a
+                    // run of keeps at one value would shrink to nothing).
+                    let keep = Tensor::from_vec(keep_host, (dims, j * b), &self.device)?;
+                    let width: Vec<f64> =
+                        (0..dims).map(|d| self.answer_width(answers, d)).collect();
+                    let variance = Tensor::from_vec(
+                        width.iter().map(|w| w * w).collect::<Vec<_>>(),
+                        (dims, 1),
+                        &self.device,
+                    )?;
+                    let log_variance = variance.log()?;
+                    let kept = (squared.broadcast_div(&variance)? * -0.5)?
+                        .broadcast_sub(&(log_variance * 0.5)?)?
+                        .affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?;
+                    log_lik = (log_lik + (kept * keep)?.sum_all()?)?;
+                }
+                if direction_host.iter().any(|&d| d != 0.0) {
+                    let direction = Tensor::from_vec(direction_host, (dims, j * b), &self.device)?;
+                    let about = Tensor::from_vec(about_host, (dims, j * b), &self.device)?;
+                    log_lik =
+                        (log_lik + self.answer_log_likelihood(answers, &f, &direction, &about)?)?;
+                }
+                log_lik
             }
-            _ => log_lik,
+            None => log_lik,
         };
         let log_lik = (log_lik * (n as f64 / b as f64 / j as f64))?;
         let kl_u = (self.svgp.kl_with(&factors)? + kl_private)?;
