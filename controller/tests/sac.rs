@@ -19,6 +19,20 @@ fn config(seed: u64) -> SacConfig {
     }
 }
 
+/// `steps` of training on a fresh point mass from a fresh trainer state, no checkpoints.
+fn train_from_scratch(agent: &mut Sac, steps: u64) -> TrainerState {
+    let mut state = TrainerState::default();
+    train(
+        agent,
+        &mut PointMass::new(),
+        &mut state,
+        steps,
+        &mut |_, _, _| Ok(()),
+    )
+    .unwrap();
+    state
+}
+
 fn final_distance(agent: &mut Sac, episodes: u64) -> f64 {
     let mut env = PointMass::new();
     let mut total = 0.0;
@@ -40,15 +54,7 @@ fn final_distance(agent: &mut Sac, episodes: u64) -> f64 {
 fn sac_learns_to_bring_a_point_mass_to_the_target_within_a_bounded_budget() {
     let mut agent = Sac::new(4, 2, config(1)).unwrap();
     let before = final_distance(&mut agent, 20);
-    let mut state = TrainerState::default();
-    train(
-        &mut agent,
-        &mut PointMass::new(),
-        &mut state,
-        4_000,
-        &mut |_, _, _| Ok(()),
-    )
-    .unwrap();
+    train_from_scratch(&mut agent, 4_000);
     let after = final_distance(&mut agent, 20);
     assert!(
         after < 0.15,
@@ -59,15 +65,7 @@ fn sac_learns_to_bring_a_point_mass_to_the_target_within_a_bounded_budget() {
 
 fn run(seed: u64, steps: u64) -> (Vec<f32>, TrainerState) {
     let mut agent = Sac::new(4, 2, config(seed)).unwrap();
-    let mut state = TrainerState::default();
-    train(
-        &mut agent,
-        &mut PointMass::new(),
-        &mut state,
-        steps,
-        &mut |_, _, _| Ok(()),
-    )
-    .unwrap();
+    let state = train_from_scratch(&mut agent, steps);
     (agent.parameters().unwrap(), state)
 }
 
@@ -227,15 +225,7 @@ fn temperature_after(rate: Option<f64>, late: bool, steps: u64) -> f64 {
         )
         .unwrap()
     };
-    let mut state = TrainerState::default();
-    train(
-        &mut agent,
-        &mut PointMass::new(),
-        &mut state,
-        steps,
-        &mut |_, _, _| Ok(()),
-    )
-    .unwrap();
+    train_from_scratch(&mut agent, steps);
     agent.alpha().unwrap()
 }
 

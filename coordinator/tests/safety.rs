@@ -62,11 +62,7 @@ fn p_safe_at_recorded_states_pulls_the_learners_trajectory_towards_it() {
 
     // The user spoke about the attractive threshold only, through the episode.
     let samples: Vec<Sample> = (0..10)
-        .map(|i| Sample {
-            t: 2.0 * i as f64 + 0.3,
-            targets: BTreeMap::from([(0, 3.5)]),
-            about: Default::default(),
-        })
+        .map(|i| Sample::new(2.0 * i as f64 + 0.3, BTreeMap::from([(0, 3.5)])))
         .collect();
     let space = pdp_space(&spec);
     let config = GplvmConfig {

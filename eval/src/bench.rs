@@ -360,11 +360,7 @@ fn new_item_ms(
         }
         let mut model = auc_learner::Ensemble::from_members(members)?;
         let t = DURATION * (k as f64 + 0.5) / 5.0;
-        let item = auc_learner::Sample {
-            t,
-            targets: [(1, truth(t)[1])].into_iter().collect(),
-            about: Default::default(),
-        };
+        let item = auc_learner::Sample::new(t, [(1, truth(t)[1])].into_iter().collect());
         let started = Instant::now();
         model.add_samples(&[item])?;
         let added = Instant::now();

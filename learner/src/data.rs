@@ -273,11 +273,7 @@ mod tests {
     use std::collections::BTreeMap;
 
     fn sample(t: f64, pairs: &[(usize, f64)]) -> Sample {
-        Sample {
-            t,
-            targets: pairs.iter().copied().collect::<BTreeMap<_, _>>(),
-            about: Default::default(),
-        }
+        Sample::new(t, pairs.iter().copied().collect::<BTreeMap<_, _>>())
     }
 
     #[test]

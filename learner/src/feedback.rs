@@ -485,11 +485,7 @@ fn parse_record(
         .get("targets")
         .and_then(Value::as_object)
         .ok_or_else(|| LearnerError::Parse("missing object \"targets\"".into()))?;
-    let mut sample = Sample {
-        t: item.t,
-        targets: BTreeMap::new(),
-        about: BTreeMap::new(),
-    };
+    let mut sample = Sample::new(item.t, BTreeMap::new());
     for (key, v) in targets {
         let index = parse_index(key, space)?;
         let value = v

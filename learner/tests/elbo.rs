@@ -28,10 +28,8 @@ fn lower(raw: &[f64], log_diag: &[f64], m: usize) -> DMatrix<f64> {
 }
 
 fn tiny_samples() -> Vec<Sample> {
-    let entry = |t: f64, pairs: &[(usize, f64)]| Sample {
-        t,
-        targets: pairs.iter().copied().collect::<BTreeMap<_, _>>(),
-        about: Default::default(),
+    let entry = |t: f64, pairs: &[(usize, f64)]| {
+        Sample::new(t, pairs.iter().copied().collect::<BTreeMap<_, _>>())
     };
     vec![
         entry(1.0, &[(0, 0.5), (1, -0.2)]),
@@ -209,11 +207,7 @@ fn with_every_pdp_observed_at_known_inputs_the_elbo_is_sparse_gp_regression() {
     let samples: Vec<Sample> = inputs
         .iter()
         .enumerate()
-        .map(|(i, &x)| Sample {
-            t: i as f64,
-            targets: outputs(x).iter().copied().enumerate().collect(),
-            about: Default::default(),
-        })
+        .map(|(i, &x)| Sample::new(i as f64, outputs(x).iter().copied().enumerate().collect()))
         .collect();
     let space = PdpSpace::unbounded(dims, n as f64);
     // Titsias's bound is for one kernel shared by the outputs.

@@ -96,11 +96,7 @@ fn a_warm_start_keeps_what_was_learned_and_takes_in_the_new_item() {
     let mut sut = fitted(&samples);
     let far = 16.0;
     let before = sut.predict(&[2.5, far]).unwrap();
-    let new = Sample {
-        t: far,
-        targets: [(0, truth(far)[0])].into_iter().collect(),
-        about: Default::default(),
-    };
+    let new = Sample::new(far, [(0, truth(far)[0])].into_iter().collect());
     sut.add_samples(std::slice::from_ref(&new)).unwrap();
     assert_eq!(sut.len(), 13);
     sut.fit(sut.config().update_iterations).unwrap();
@@ -195,11 +191,7 @@ fn bad_settings_and_inputs_are_refused() {
         )
         .is_err()
     );
-    let outside = Sample {
-        t: 99.0,
-        targets: [(0, 1.0)].into_iter().collect(),
-        about: Default::default(),
-    };
+    let outside = Sample::new(99.0, [(0, 1.0)].into_iter().collect());
     assert!(Gplvm::new(&space, std::slice::from_ref(&outside), config()).is_err());
     let mut sut = Gplvm::new(&space, &samples, config()).unwrap();
     assert!(sut.add_samples(&[outside]).is_err());
@@ -301,11 +293,7 @@ fn an_ensemble_predicts_the_mixture_of_its_members_and_updates_them_all() {
     assert!(sut.members().iter().all(|m| m.len() == 13));
     assert!(before.iter().zip(&after).all(|(b, a)| b != a));
     // A sample outside the space reaches no member.
-    let outside = Sample {
-        t: 2.0 * DURATION,
-        targets: [(0, 1.0)].into_iter().collect(),
-        about: Default::default(),
-    };
+    let outside = Sample::new(2.0 * DURATION, [(0, 1.0)].into_iter().collect());
     assert!(sut.add_samples(&[outside]).is_err());
     assert!(sut.members().iter().all(|m| m.len() == 13));
     assert!(Ensemble::from_members(Vec::new()).is_err());

@@ -321,11 +321,8 @@ impl Gplvm {
         }
         let y_b = Tensor::from_vec(y_host, (dims, j * b), &self.device)?;
         let mask_b = Tensor::from_vec(mask_host, (dims, j * b), &self.device)?;
-        let noise = self.log_noise.exp()?.unsqueeze(1)?;
         let squared = ((&y_b - &f.mean)?.sqr()? + &f.var)?;
-        let log_lik = (squared.broadcast_div(&noise)? * -0.5)?
-            .broadcast_sub(&(self.log_noise.unsqueeze(1)? * 0.5)?)?
-            .affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?;
+        let log_lik = gaussian_log_density(&squared, &self.log_noise.unsqueeze(1)?)?;
         let log_lik = (log_lik * mask_b)?.sum_all()?;
         let log_lik = match answers {
             Some(answers) => {
@@ -335,17 +332,11 @@ impl Gplvm {
                     // likelihood's width, not of the noise learned from given values (which a
                     // run of keeps at one value would shrink to nothing).
                     let keep = Tensor::from_vec(keep_host, (dims, j * b), &self.device)?;
-                    let width: Vec<f64> =
-                        (0..dims).map(|d| self.answer_width(answers, d)).collect();
-                    let variance = Tensor::from_vec(
-                        width.iter().map(|w| w * w).collect::<Vec<_>>(),
-                        (dims, 1),
-                        &self.device,
-                    )?;
-                    let log_variance = variance.log()?;
-                    let kept = (squared.broadcast_div(&variance)? * -0.5)?
-                        .broadcast_sub(&(log_variance * 0.5)?)?
-                        .affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?;
+                    let log_variance: Vec<f64> = (0..dims)
+                        .map(|d| 2.0 * self.answer_width(answers, d).ln())
+                        .collect();
+                    let log_variance = Tensor::from_vec(log_variance, (dims, 1), &self.device)?;
+                    let kept = gaussian_log_density(&squared, &log_variance)?;
                     log_lik = (log_lik + (kept * keep)?.sum_all()?)?;
                 }
                 if direction_host.iter().any(|&d| d != 0.0) {
@@ -449,4 +440,12 @@ impl Gplvm {
         let deviation = (f.mean - target)?.abs()?.broadcast_maximum(&epsilon)?;
         Ok(((deviation * mask)?.sum_all()? * term.lambda)?)
     }
+}
+
+/// `log N(y; f, σ²)` in expectation over `f`, per entry, from `squared` = `E[(y − f)²]` `[D, ·]`
+/// and the log variances `[D, 1]`.
+fn gaussian_log_density(squared: &Tensor, log_variance: &Tensor) -> Result<Tensor, LearnerError> {
+    Ok((squared.broadcast_div(&log_variance.exp()?)? * -0.5)?
+        .broadcast_sub(&(log_variance * 0.5)?)?
+        .affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?)
 }
