@@ -8,11 +8,13 @@
 //!   mujoco-3.17.0/lib/libmujoco.so -> libmujoco.so.3.17.0
 //!   dm_control-1.0.50/suite/{walker,cheetah,quadruped}.xml   (AUC_DM_CONTROL_DIR overrides)
 //!   dm_control-1.0.50/suite/common/{materials,skybox,visual}.xml
+//!   npm/three-0.187.0.tgz                  the npm registry's tarball, kept as the offline cache
+//!   three-0.187.0/{three.module.js,three.core.js,LICENSE}   the browser client's 3D library
 //! ```
 
 use std::path::{Path, PathBuf};
 
-use crate::{AssetError, DM_CONTROL_VERSION, MUJOCO_VERSION};
+use crate::{AssetError, DM_CONTROL_VERSION, MUJOCO_VERSION, THREE_VERSION};
 
 /// Names a folder holding `libmujoco.so` (MuJoCo 3.17.0); nothing is downloaded then.
 pub const MUJOCO_DIR_VAR: &str = "MUJOCO_DYNAMIC_LINK_DIR";
@@ -38,7 +40,13 @@ pub struct Layout {
     pub mujoco_lib_dir: PathBuf,
     /// The unpacked dm_control package (holds `suite/`).
     pub dm_control_dir: PathBuf,
+    /// three.js's ES module build and its licence (the browser client serves them).
+    pub three_dir: PathBuf,
 }
+
+/// The three.js files the browser client serves, from the npm package's `build/` folder (and
+/// its licence).
+pub const THREE_FILES: [&str; 3] = ["three.module.js", "three.core.js", "LICENSE"];
 
 impl Layout {
     /// The layout under `root`, ignoring the environment.
@@ -47,6 +55,7 @@ impl Layout {
         Self {
             mujoco_lib_dir: root.join(format!("mujoco-{MUJOCO_VERSION}")).join("lib"),
             dm_control_dir: root.join(format!("dm_control-{DM_CONTROL_VERSION}")),
+            three_dir: root.join(format!("three-{THREE_VERSION}")),
             root,
         }
     }
@@ -104,6 +113,27 @@ impl Layout {
                         "run `cargo xtask setup` (it downloads the dm-control=={DM_CONTROL_VERSION} \
                          wheel with pip), or set {DM_CONTROL_DIR_VAR} to an unpacked dm_control \
                          package folder"
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks that three.js's files are present.
+    ///
+    /// # Errors
+    /// [`AssetError::Missing`] naming the first file that is not there and how to provide it.
+    pub fn check_three(&self) -> Result<(), AssetError> {
+        for file in THREE_FILES {
+            let path = self.three_dir.join(file);
+            if !path.is_file() {
+                return Err(AssetError::Missing {
+                    what: format!("three.js {THREE_VERSION} file"),
+                    path,
+                    hint: format!(
+                        "run `cargo xtask setup` (it downloads three@{THREE_VERSION} from the \
+                         npm registry)"
                     ),
                 });
             }

@@ -27,3 +27,5 @@ pub const MUJOCO_VERSION: &str = "3.17.0";
 /// The dm_control release whose models and rewards we reproduce (the one that accepts MuJoCo
 /// 3.17.0).
 pub const DM_CONTROL_VERSION: &str = "1.0.50";
+/// The three.js release the browser client draws with (from the npm registry).
+pub const THREE_VERSION: &str = "0.187.0";

@@ -8,8 +8,8 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::layout::{DM_CONTROL_DIR_VAR, DM_CONTROL_FILES, MUJOCO_DIR_VAR};
-use crate::{AssetError, DM_CONTROL_VERSION, Layout, MUJOCO_VERSION};
+use crate::layout::{DM_CONTROL_DIR_VAR, DM_CONTROL_FILES, MUJOCO_DIR_VAR, THREE_FILES};
+use crate::{AssetError, DM_CONTROL_VERSION, Layout, MUJOCO_VERSION, THREE_VERSION};
 
 /// How to fetch wheels.
 #[derive(Debug, Clone)]
@@ -45,7 +45,137 @@ pub fn ensure(layout: &Layout, fetcher: &Fetcher) -> Result<Report, AssetError> 
     let mut report = Report::default();
     ensure_mujoco(layout, fetcher, &mut report)?;
     ensure_dm_control(layout, fetcher, &mut report)?;
+    ensure_three(layout, fetcher, &mut report)?;
     Ok(report)
+}
+
+/// The npm registry's tarball of three.js and its `dist.integrity` (sha-512, base64).
+const THREE_TARBALL: &str = "https://registry.npmjs.org/three/-/three-0.187.0.tgz";
+const THREE_SHA512: &str =
+    "Qiu7R+Cmh8CstZsY1uJOSWnVlfo7ZtNLV7mF8Jltk3LB3AtDu9cRZlcnRKkAk8Y4z6KKw35z7Y7Urd7jWY8etA==";
+
+fn ensure_three(layout: &Layout, fetcher: &Fetcher, report: &mut Report) -> Result<(), AssetError> {
+    if layout.check_three().is_err() {
+        let tarball = three_tarball(layout, fetcher)?;
+        let members: Vec<(String, PathBuf)> = THREE_FILES
+            .iter()
+            .map(|file| {
+                let inside = if *file == "LICENSE" {
+                    format!("package/{file}")
+                } else {
+                    format!("package/build/{file}")
+                };
+                (inside, layout.three_dir.join(file))
+            })
+            .collect();
+        unpack_tarball(&tarball, &members)?;
+        report.lines.push(format!(
+            "three.js: unpacked {} files into {}",
+            members.len(),
+            layout.three_dir.display()
+        ));
+    }
+    report.lines.push(format!(
+        "three.js {THREE_VERSION}: {}",
+        layout.three_dir.display()
+    ));
+    Ok(())
+}
+
+/// Whether `bytes` are the tarball the registry published.
+fn is_three_tarball(bytes: &[u8]) -> bool {
+    use base64::Engine as _;
+    use sha2::Digest as _;
+    base64::engine::general_purpose::STANDARD.encode(sha2::Sha512::digest(bytes)) == THREE_SHA512
+}
+
+/// The cached three.js tarball, downloading it first where needed (with Python's `urllib`: the
+/// interpreter that fetches the wheels), and checked against the registry's checksum.
+fn three_tarball(layout: &Layout, fetcher: &Fetcher) -> Result<PathBuf, AssetError> {
+    let dir = layout.root.join("npm");
+    let path = dir.join(format!("three-{THREE_VERSION}.tgz"));
+    let manual = format!(
+        "to provide it by hand, download {THREE_TARBALL} where there is network and copy it to {}",
+        path.display()
+    );
+    if let Ok(bytes) = std::fs::read(&path) {
+        if is_three_tarball(&bytes) {
+            return Ok(path);
+        }
+        let _ = std::fs::remove_file(&path);
+    }
+    std::fs::create_dir_all(&dir).map_err(|e| AssetError::io("creating", &dir, e))?;
+    let partial = dir.join(format!(
+        "three-{THREE_VERSION}.tgz.part{}",
+        std::process::id()
+    ));
+    let output = Command::new(&fetcher.python)
+        .args([
+            "-c",
+            "import sys, urllib.request; urllib.request.urlretrieve(sys.argv[1], sys.argv[2])",
+            THREE_TARBALL,
+        ])
+        .arg(&partial)
+        .output()
+        .map_err(|e| {
+            AssetError::Fetch(format!(
+                "cannot run {} to download {THREE_TARBALL} ({e}); {manual}",
+                fetcher.python.display()
+            ))
+        })?;
+    if !output.status.success() {
+        let _ = std::fs::remove_file(&partial);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let last = stderr.lines().last().unwrap_or("");
+        return Err(AssetError::Fetch(format!(
+            "could not download {THREE_TARBALL} ({}: {last}); {manual}",
+            output.status
+        )));
+    }
+    let bytes = std::fs::read(&partial).map_err(|e| AssetError::io("reading", &partial, e))?;
+    if !is_three_tarball(&bytes) {
+        let _ = std::fs::remove_file(&partial);
+        return Err(AssetError::Fetch(format!(
+            "{THREE_TARBALL} arrived with another sha-512 than the registry publishes; {manual}"
+        )));
+    }
+    std::fs::rename(&partial, &path).map_err(|e| AssetError::io("renaming", &path, e))?;
+    Ok(path)
+}
+
+/// Extracts `members` (name in the archive → destination) from a gzipped tarball.
+///
+/// # Errors
+/// [`AssetError::Wheel`] when the file is not a gzipped tarball or lacks a member;
+/// [`AssetError::Io`] on write failures.
+pub fn unpack_tarball(tarball: &Path, members: &[(String, PathBuf)]) -> Result<(), AssetError> {
+    let error = |message: String| AssetError::Wheel {
+        path: tarball.to_path_buf(),
+        message,
+    };
+    let file = std::fs::File::open(tarball).map_err(|e| AssetError::io("opening", tarball, e))?;
+    let mut archive = tar::Archive::new(flate2::read::GzDecoder::new(file));
+    let mut found = vec![None; members.len()];
+    for entry in archive.entries().map_err(|e| error(e.to_string()))? {
+        let mut entry = entry.map_err(|e| error(e.to_string()))?;
+        let name = entry
+            .path()
+            .map_err(|e| error(e.to_string()))?
+            .to_string_lossy()
+            .into_owned();
+        if let Some(i) = members.iter().position(|(m, _)| *m == name) {
+            let mut bytes = Vec::new();
+            entry
+                .read_to_end(&mut bytes)
+                .map_err(|e| error(format!("reading {name}: {e}")))?;
+            found[i] = Some(bytes);
+        }
+    }
+    for ((member, destination), bytes) in members.iter().zip(found) {
+        let bytes = bytes.ok_or_else(|| error(format!("no member {member}")))?;
+        write_atomically(destination, &bytes)?;
+    }
+    Ok(())
 }
 
 fn ensure_mujoco(
@@ -395,5 +525,58 @@ mod tests {
             .to_string();
         assert!(message.contains("elsewhere/libmujoco.so"), "{message}");
         assert!(!root.join("wheels").exists());
+    }
+
+    #[test]
+    fn a_cached_three_tarball_of_other_bytes_is_not_trusted_and_the_error_says_how_to_provide_it() {
+        let root = scratch("three");
+        let layout = Layout::under(&root);
+        let cached = root.join("npm").join("three-0.187.0.tgz");
+        std::fs::create_dir_all(cached.parent().unwrap()).unwrap();
+        std::fs::write(&cached, b"not the registry's tarball").unwrap();
+        let no_python = Fetcher {
+            python: "/nonexistent/python3".into(),
+        };
+        let message = ensure_three(&layout, &no_python, &mut Report::default())
+            .unwrap_err()
+            .to_string();
+        assert!(message.contains(THREE_TARBALL), "{message}");
+        assert!(message.contains(&cached.display().to_string()), "{message}");
+        assert!(!cached.exists(), "the bad copy is thrown away");
+        assert!(layout.check_three().is_err());
+        std::fs::remove_dir_all(root).unwrap();
+    }
+
+    #[test]
+    fn a_tarball_is_unpacked_by_member_and_one_without_the_member_is_refused_by_name() {
+        let root = scratch("tarball");
+        std::fs::create_dir_all(&root).unwrap();
+        let path = root.join("t.tgz");
+        let gz = flate2::write::GzEncoder::new(
+            std::fs::File::create(&path).unwrap(),
+            flate2::Compression::default(),
+        );
+        let mut builder = tar::Builder::new(gz);
+        let body = b"export const REVISION = '187';";
+        let mut header = tar::Header::new_gnu();
+        header.set_size(body.len() as u64);
+        header.set_mode(0o644);
+        header.set_cksum();
+        builder
+            .append_data(&mut header, "package/build/three.core.js", &body[..])
+            .unwrap();
+        builder.into_inner().unwrap().finish().unwrap();
+        let out = root.join("out").join("three.core.js");
+        unpack_tarball(
+            &path,
+            &[("package/build/three.core.js".into(), out.clone())],
+        )
+        .unwrap();
+        assert_eq!(std::fs::read(&out).unwrap(), body);
+        let message = unpack_tarball(&path, &[("package/LICENSE".into(), root.join("L"))])
+            .unwrap_err()
+            .to_string();
+        assert!(message.contains("no member package/LICENSE"), "{message}");
+        std::fs::remove_dir_all(root).unwrap();
     }
 }

@@ -25,7 +25,7 @@ pub use iceoryx2::prelude::{ipc, local};
 pub use iceoryx2::service::Service;
 
 use crate::message::{
-    Ack, Command, Control, Feedback, Hello, Reference, Request, Safe, SimState, Tally,
+    Ack, Command, Control, Feedback, Hello, Poses, Reference, Request, Safe, SimState, Tally,
 };
 
 /// A transport failure: what was being done and iceoryx2's reason.
@@ -108,6 +108,9 @@ pub const TALLY: Topic<Tally> = Topic::new("auc/tally", 1, 64, 1);
 pub const REQUEST: Topic<Request> = Topic::new("auc/request", 0, 64, 8);
 /// The safety model's `p_safe` at the controller's anchor states (an episode's worth and more).
 pub const SAFE: Topic<Safe> = Topic::new("auc/safe", 0, 4096, 1);
+/// The moving geoms' poses with every state (the latest for late joiners); a viewer that falls
+/// behind loses the oldest, which it would skip anyway.
+pub const POSES: Topic<Poses> = Topic::new("auc/poses", 1, 64, 1);
 
 /// The iceoryx2 configuration of a run: the defaults with `auc_<run>_` as the prefix of every
 /// file it creates.

@@ -8,6 +8,7 @@
 //! * [`swarm::SwarmEnv`]: the potential-field drone swarm of the thesis, whose action is its PDP
 //!   vector.
 //! * [`replay`]: restoring a recorded integration state and replaying actions.
+//! * [`scene`]: the visible geoms and the moving ones' poses, for a viewer.
 //! * [`bench`]: `Env::step` against a bare `mj_step` loop on the same model.
 
 pub mod bench;
@@ -20,6 +21,7 @@ pub mod numpy;
 pub mod physics;
 pub mod replay;
 pub mod rewards;
+pub mod scene;
 pub mod swarm;
 
 pub use auc_domains::Domain;

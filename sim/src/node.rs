@@ -8,9 +8,10 @@
 
 use auc_ipc::PdpSpec;
 use auc_ipc::journal::{self, Journal, JournalError};
-use auc_ipc::link::{COMMAND, CONTROL, Inbox, Link, Outbox, SIM_STATE, Service, Wakeup};
+use auc_ipc::link::{COMMAND, CONTROL, Inbox, Link, Outbox, POSES, SIM_STATE, Service, Wakeup};
 use auc_ipc::message::{
-    Command, Control, ControlKind, Expect, MAX_OBSERVATION, MAX_PDPS, MessageError, SimState, fill,
+    Command, Control, ControlKind, Expect, MAX_GEOMS, MAX_OBSERVATION, MAX_PDPS, MessageError,
+    Poses, SimState, fill,
 };
 use auc_ipc::node::{NodeError, PipelineNode, Progress};
 use auc_ipc::ports::{Ports, Wakeups};
@@ -49,6 +50,9 @@ pub struct SimNode<S: Service> {
     specs: Vec<PdpSpec>,
     duration: f64,
     states: Outbox<S, SimState>,
+    /// The moving geoms' poses for viewers, with every state; `None` for a model with more
+    /// than a message holds (the run goes on undrawn).
+    poses: Option<(Outbox<S, Poses>, crate::scene::Moving)>,
     commands: Inbox<S, Command>,
     control: Inbox<S, Control>,
     wakeups: Wakeups<S>,
@@ -95,8 +99,15 @@ impl<S: Service> SimNode<S> {
         let specs = spec.pdps.clone();
         let duration = spec.duration();
         let mut ports = Ports::new(link, NODE);
+        let moving = crate::scene::Moving::of(env.physics().model());
+        let poses = if moving.len() <= MAX_GEOMS {
+            Some((ports.outbox(&POSES)?, moving))
+        } else {
+            None
+        };
         Ok(Self {
             states: ports.outbox(&SIM_STATE)?,
+            poses,
             commands: ports.inbox(&COMMAND)?,
             control: ports.inbox(&CONTROL)?,
             wakeups: ports.wakeups(),
@@ -279,6 +290,17 @@ impl<S: Service> SimNode<S> {
 
     fn publish(&mut self, state: SimState) -> Result<(), NodeError> {
         self.states.send(state).map_err(NodeError::of(NODE))?;
+        if let Some((outbox, moving)) = &self.poses {
+            let (position, orientation) = moving.poses(self.env.physics());
+            let poses = Poses::new(
+                self.run_id,
+                (state.episode, state.step, state.time),
+                &position,
+                &orientation,
+            )
+            .map_err(|e| NodeError::new(NODE, format!("the geoms' poses: {e}")))?;
+            outbox.send(poses).map_err(NodeError::of(NODE))?;
+        }
         self.last = Some(state);
         self.phase = if state.done == 1 {
             Phase::Idle

@@ -14,6 +14,7 @@
 //! | [`Tally`] | learner → coordinator | once an episode's feedback is in: what it took in |
 //! | [`Request`] | clients → coordinator | pause or resume the run |
 //! | [`Safe`] | controller → learner | with safety on: `p_safe` at the anchor states it answers |
+//! | [`Poses`] | simulator → clients | with every state: the moving geoms' poses, to draw the robot |
 //!
 //! Vectors are stored in arrays of a fixed capacity with their length beside them; entries past
 //! the length are zero.
@@ -30,6 +31,8 @@ pub const MAX_ACTION: usize = 32;
 pub const MAX_PDPS: usize = 8;
 /// The most knots of a [`Reference`].
 pub const MAX_KNOTS: usize = 128;
+/// The most moving geoms a [`Poses`] carries (a swarm of 40 drones; a DMC body's few dozen).
+pub const MAX_GEOMS: usize = 64;
 
 /// Why a received message was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -222,12 +225,14 @@ pub fn fill<const N: usize>(field: &'static str, values: &[f64]) -> Result<[f64;
 
 mod control;
 mod feedback;
+mod poses;
 mod reference;
 mod safety;
 mod state;
 
 pub use control::{Control, ControlKind, Hello, Request, RequestKind, Role};
 pub use feedback::{Ack, AckStatus, Direction, Feedback, Preference, Sequences, Tally};
+pub use poses::Poses;
 pub use reference::{Reference, between_knots};
 pub use safety::Safe;
 pub use state::{Command, SimState};
