@@ -48,7 +48,8 @@ pub enum Command {
     /// Lists the running pipelines, one per line, the run id first.
     Runs,
     /// A person's preference client on a running pipeline (`auc runs` lists them): the
-    /// terminal UI, or with `--send` one feedback message from the command line.
+    /// terminal UI, with `--web` the browser client, or with `--send` one feedback message from
+    /// the command line.
     Client(ClientArgs),
     /// Simulator tools.
     #[command(subcommand)]
@@ -362,6 +363,17 @@ pub struct ClientArgs {
     /// Print the run's episode, step and time now, and exit.
     #[arg(long, conflicts_with_all = ["send", "pause", "resume"])]
     pub status: bool,
+    /// The browser client: serve a page (its URL is printed) with the live robot in 3D, each
+    /// PDP over the episode and the feedback controls, until the run ends.
+    #[arg(long, conflicts_with_all = ["send", "pause", "resume", "status"])]
+    pub web: bool,
+    /// With `--web`: the port (default: any free one).
+    #[arg(long, requires = "web", default_value_t = 0)]
+    pub port: u16,
+    /// With `--web`: the address to listen on. Only 127.0.0.1 (the default) keeps the page on
+    /// this machine; the token in the URL guards it either way.
+    #[arg(long, requires = "web", default_value = "127.0.0.1")]
+    pub listen: std::net::IpAddr,
 }
 
 /// A node of run `--run`.

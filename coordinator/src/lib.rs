@@ -10,6 +10,7 @@ pub mod pipeline;
 pub mod policies;
 pub mod registry;
 pub mod tui;
+pub mod web;
 
 use std::process::ExitCode;
 

@@ -110,7 +110,7 @@ pub fn stop_requested<S: iceoryx2::service::Service>(
 /// it was. So the WaitSet leaves signals alone and a node looks itself, before each wait and
 /// after one cut short: it stops for these two and sleeps on through the others. (A signal that
 /// lands between the look and the wait is seen at the next tick.)
-fn stop_signal() -> Option<&'static str> {
+pub fn stop_signal() -> Option<&'static str> {
     match SignalHandler::last_signal() {
         Some(NonFatalFetchableSignal::Interrupt) => Some("SIGINT"),
         Some(NonFatalFetchableSignal::Terminate) => Some("SIGTERM"),

@@ -67,7 +67,8 @@ pub fn defaults(specs: &[PdpSpec]) -> Vec<f64> {
 /// Maps `a` in `[-1, 1]` (clamped) onto `[low, high]`: how every policy's action entry becomes
 /// a PDP or an actuator's control.
 pub fn from_unit(a: f64, (low, high): (f64, f64)) -> f64 {
-    low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (high - low)
+    // Clamped again: rounding may step an ulp past an end.
+    (low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (high - low)).clamp(low, high)
 }
 
 /// Maps an action in `[-1, 1]ⁿ` onto the PDP ranges about their defaults (clamped; integer PDPs
@@ -85,6 +86,9 @@ pub fn action_about_defaults(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
             } else {
                 p.default + a * (p.default - p.low)
             };
+            // Rounding may step an ulp past an end (1 − 1 · (1 − 0.1) = 0.09999999999999998),
+            // which the plant refuses as out of range.
+            let value = value.clamp(p.low, p.high);
             if p.integer { value.round() } else { value }
         })
         .collect()
@@ -128,6 +132,29 @@ pub fn action_to_pdps(action: &[f64], specs: &[PdpSpec]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_ends_of_the_action_are_the_ends_of_the_range_to_the_bit() {
+        // 1 − 1 · (1 − 0.1) is 0.09999999999999998 in floating point: a baseline's SAC acting
+        // at −1 on the swarm's obstacle threshold was refused as below 0.1.
+        let p = PdpSpec::bounded("T_OR", (0.1, 3.0), 1.0, "m");
+        assert_eq!(
+            action_about_defaults(&[-1.0], std::slice::from_ref(&p)),
+            [0.1]
+        );
+        assert_eq!(
+            action_about_defaults(&[1.0], std::slice::from_ref(&p)),
+            [3.0]
+        );
+        for (low, high) in [(0.1, 3.0), (0.2, 4.0), (-1.3, 0.7), (1.0, 12.0)] {
+            assert_eq!(from_unit(-1.0, (low, high)), low);
+            assert_eq!(from_unit(1.0, (low, high)), high);
+            for k in 0..=1000 {
+                let v = from_unit(-1.0 + f64::from(k) / 500.0, (low, high));
+                assert!((low..=high).contains(&v), "{v} outside [{low}, {high}]");
+            }
+        }
+    }
 
     /// A continuous PDP whose default is off-centre, and an integer one.
     fn two_specs() -> [PdpSpec; 2] {

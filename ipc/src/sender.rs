@@ -15,7 +15,8 @@ pub struct FeedbackSender<S: Service> {
     hellos: Inbox<S, Hello>,
     run_id: u64,
     source: u64,
-    sequence: u64,
+    /// The next sequence number of each source this sender speaks for (its own first).
+    sequences: std::collections::BTreeMap<u64, u64>,
     /// Sent and not answered, in the order sent.
     unanswered: Vec<Feedback>,
 }
@@ -25,7 +26,7 @@ impl<S: Service> std::fmt::Debug for FeedbackSender<S> {
         f.debug_struct("FeedbackSender")
             .field("run_id", &self.run_id)
             .field("source", &self.source)
-            .field("sequence", &self.sequence)
+            .field("sequences", &self.sequences)
             .field("unanswered", &self.unanswered.len())
             .finish_non_exhaustive()
     }
@@ -43,14 +44,26 @@ impl<S: Service> FeedbackSender<S> {
             hellos: link.inbox(&HELLO)?,
             run_id,
             source,
-            sequence: 0,
+            sequences: [(source, 0)].into(),
             unanswered: Vec::new(),
         })
     }
 
     /// The source and the sequence number the next message must carry.
     pub fn next(&self) -> (u64, u64) {
-        (self.source, self.sequence)
+        (self.source, self.sequences[&self.source])
+    }
+
+    /// Speaks for `source` too (one sender for the browsers of a web client, each a source of
+    /// its own with its own rate limit), and returns the source and the sequence number its next
+    /// message must carry (0 for a new one).
+    pub fn add_source(&mut self, source: u64) -> (u64, u64) {
+        (source, *self.sequences.entry(source).or_insert(0))
+    }
+
+    /// The sequence number `source`'s next message must carry, if this sender speaks for it.
+    pub fn next_of(&self, source: u64) -> Option<(u64, u64)> {
+        self.sequences.get(&source).map(|&q| (source, q))
     }
 
     /// Sends `message`, made with [`Self::next`], and keeps it until it is answered.
@@ -59,9 +72,8 @@ impl<S: Service> FeedbackSender<S> {
     /// [`LinkError`] for a message of another run, source or sequence (nothing is sent); a
     /// transport failure.
     pub fn send(&mut self, message: Feedback) -> Result<(), LinkError> {
-        if (message.run_id, message.source, message.sequence)
-            != (self.run_id, self.source, self.sequence)
-        {
+        let expected = self.sequences.get(&message.source).copied();
+        if message.run_id != self.run_id || expected != Some(message.sequence) {
             return Err(LinkError {
                 action: "sending feedback".into(),
                 reason: format!(
@@ -71,14 +83,19 @@ impl<S: Service> FeedbackSender<S> {
                     message.source,
                     message.sequence,
                     self.run_id,
-                    self.source,
-                    self.sequence
+                    message.source,
+                    expected.map_or_else(
+                        || "none (not a source of this sender)".into(),
+                        |q| q.to_string()
+                    )
                 ),
             });
         }
         self.feedback.send(message)?;
         self.unanswered.push(message);
-        self.sequence += 1;
+        if let Some(q) = self.sequences.get_mut(&message.source) {
+            *q += 1;
+        }
         Ok(())
     }
 
@@ -92,8 +109,9 @@ impl<S: Service> FeedbackSender<S> {
         let mut arrived = false;
         while let Some(ack) = self.acks.receive()? {
             arrived = true;
-            if ack.source == self.source && ack.run_id == self.run_id {
-                self.unanswered.retain(|f| f.sequence != ack.sequence);
+            if self.sequences.contains_key(&ack.source) && ack.run_id == self.run_id {
+                self.unanswered
+                    .retain(|f| (f.source, f.sequence) != (ack.source, ack.sequence));
             }
             heard(&ack);
         }

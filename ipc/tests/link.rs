@@ -296,6 +296,37 @@ fn a_feedback_sender_sends_again_what_is_unanswered_when_a_learner_greets_the_ru
     while !sut.follow(|_| {}).unwrap() {}
     let again = drain(&inbox, &woken, 2);
     assert_eq!(again, first[1..]);
+    // A sender that speaks for a second source (a browser of the web client) numbers its
+    // messages apart; a source it does not speak for is refused; an answer to the second
+    // source answers that one's message only.
+    let other = source + 100;
+    assert_eq!(sut.next_of(other), None);
+    let stranger = Feedback::new(
+        run_id,
+        (other, 0),
+        (0, 2.0),
+        &[(0, Preference::Direction(Direction::Keep))],
+    )
+    .unwrap();
+    assert!(sut.send(stranger).is_err());
+    assert_eq!(sut.add_source(other), (other, 0));
+    sut.send(stranger).unwrap();
+    assert_eq!(sut.next_of(other), Some((other, 1)));
+    assert_eq!(
+        sut.next(),
+        (source, 3),
+        "the first source's numbers are its own"
+    );
+    assert_eq!(drain(&inbox, &woken, 1), [stranger]);
+    acks.send(answer(other, 0)).unwrap();
+    while !sut.follow(|_| {}).unwrap() {}
+    assert_eq!(
+        sut.unanswered()
+            .iter()
+            .map(|f| (f.source, f.sequence))
+            .collect::<Vec<_>>(),
+        [(source, 1), (source, 2)]
+    );
 }
 
 #[test]

@@ -54,11 +54,8 @@ fn every_domain_has_a_scene_whose_moving_parts_move_when_the_plant_steps() {
         // The first pose is the scene's.
         for p in scene.parts.iter().filter(|p| p.moving.is_some()) {
             let i = p.moving.unwrap();
-            for k in 0..3 {
-                assert!(
-                    (f64::from(before[i][k]) - p.position[k]).abs() < 1e-5,
-                    "{name}"
-                );
+            for (b, s) in before[i].iter().zip(p.position) {
+                assert!((f64::from(*b) - s).abs() < 1e-5, "{name}");
             }
         }
         let action: Vec<f64> = env

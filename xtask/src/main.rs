@@ -54,11 +54,14 @@ fn main() -> ExitCode {
         .map(OsString::from)
         .chain(rest)
         .collect(),
-        Some("test") => ["test", "--workspace"]
-            .iter()
-            .map(OsString::from)
-            .chain(rest)
-            .collect(),
+        Some("test") => {
+            ensure_chromium();
+            ["test", "--workspace"]
+                .iter()
+                .map(OsString::from)
+                .chain(rest)
+                .collect()
+        }
         _ => {
             eprintln!("unknown command {command:?}; {USAGE}");
             return ExitCode::from(2);
@@ -85,5 +88,48 @@ fn main() -> ExitCode {
             eprintln!("cannot run cargo: {e}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The browser client's tests drive a headless Chromium: Debian's `chromium`, installed with
+/// apt where it is missing (as root, or through sudo). `AUC_CHROMIUM` names another browser.
+fn ensure_chromium() {
+    let found = |name: &str| {
+        Command::new(name)
+            .arg("--version")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    let wanted = std::env::var("AUC_CHROMIUM").unwrap_or_else(|_| "chromium".into());
+    if found(&wanted) || std::env::var_os("AUC_CHROMIUM").is_some() {
+        return;
+    }
+    let root = Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|o| o.stdout.starts_with(b"0"));
+    let apt = |args: &[&str]| {
+        let mut command = if root {
+            Command::new("apt-get")
+        } else {
+            let mut c = Command::new("sudo");
+            c.args(["-n", "apt-get"]);
+            c
+        };
+        command
+            .args(args)
+            .env("DEBIAN_FRONTEND", "noninteractive")
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    eprintln!("setup: installing Debian's chromium for the browser client's tests");
+    let install = ["install", "-y", "-q", "--no-install-recommends", "chromium"];
+    if !(apt(&install) || (apt(&["update", "-q"]) && apt(&install))) {
+        eprintln!(
+            "setup: could not install chromium; the browser client's tests (coordinator/tests/\
+             web.rs) need it: `apt-get install chromium`, or set AUC_CHROMIUM to a Chromium"
+        );
     }
 }

@@ -37,6 +37,14 @@ pub fn dispatch(
             use auc_ipc::message::RequestKind;
             match (&args.send, args.pause, args.resume) {
                 _ if args.status => client::status(&args.run, out),
+                _ if args.web => crate::web::serve(
+                    &args.run,
+                    &crate::web::Options {
+                        listen: args.listen,
+                        port: args.port,
+                    },
+                    out,
+                ),
                 (Some(text), ..) => client::send(&args.run, text, args.follow, out),
                 (None, true, _) => client::request(&args.run, RequestKind::Pause),
                 (None, _, true) => client::request(&args.run, RequestKind::Resume),

@@ -5,6 +5,7 @@
 #![allow(dead_code)]
 
 use std::io::Read;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -103,4 +104,116 @@ pub fn auc(args: &[&str]) -> Output {
 /// The standard error of a run, as text.
 pub fn stderr(output: &Output) -> String {
     String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+/// How long one wait for an event may take: well inside the watchdog.
+pub fn patience() -> Duration {
+    watchdog_limit() / 3
+}
+
+/// Polls `done` until it holds, failing the test naming `what` after [`patience`].
+pub fn wait_until(what: &str, mut done: impl FnMut() -> bool) {
+    let deadline = Instant::now() + patience();
+    while !done() {
+        assert!(Instant::now() < deadline, "deadline: {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// A scratch folder with its own registry of running pipelines, and a configuration file when
+/// the test gives one.
+pub struct Scratch(pub PathBuf, pub Option<PathBuf>);
+
+impl Scratch {
+    pub fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("auc-client-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("runs")).unwrap();
+        Self(dir, None)
+    }
+
+    /// The scratch with every `auc` run under the settings `toml`.
+    pub fn with_config(mut self, toml: &str) -> Self {
+        let file = self.0.join("auc.toml");
+        std::fs::write(&file, toml).unwrap();
+        self.1 = Some(file);
+        self
+    }
+
+    pub fn command(&self, args: &[&str]) -> Command {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_auc"));
+        if let Some(config) = &self.1 {
+            command.arg("--config").arg(config);
+        }
+        command.args(args).env("AUC_RUNS_DIR", self.0.join("runs"));
+        command
+    }
+
+    pub fn auc(&self, args: &[&str]) -> Output {
+        output_within(self.command(args), watchdog_limit())
+    }
+
+    /// Starts `auc run ARGS --out <scratch>/run` in the background.
+    pub fn start(&self, args: &[&str]) -> (Child, PathBuf) {
+        self.start_in("run", args)
+    }
+
+    /// Starts `auc run ARGS --out <scratch>/<name>` in the background.
+    pub fn start_in(&self, name: &str, args: &[&str]) -> (Child, PathBuf) {
+        let out = self.0.join(name);
+        let mut all = vec!["run"];
+        all.extend_from_slice(args);
+        all.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        let child = self
+            .command(&all)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        (child, out)
+    }
+
+    /// The id of the running pipeline writing to `dir`, once `auc runs` lists it.
+    pub fn run_id(&self, dir: &Path) -> String {
+        let dir = std::fs::canonicalize(dir.parent().unwrap())
+            .unwrap()
+            .join(dir.file_name().unwrap());
+        let deadline = Instant::now() + patience();
+        loop {
+            let runs = self.auc(&["runs"]);
+            let text = String::from_utf8_lossy(&runs.stdout).into_owned();
+            if let Some(line) = text.lines().find(|l| l.ends_with(dir.to_str().unwrap())) {
+                return line.split_whitespace().next().unwrap().to_string();
+            }
+            assert!(
+                Instant::now() < deadline,
+                "watchdog: the run never registered"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Waits for `child` to end under the watchdog.
+pub fn finish(mut child: Child) -> Output {
+    let deadline = Instant::now() + watchdog_limit();
+    while child.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("watchdog: the run did not end");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+pub fn results(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap()
 }
