@@ -583,6 +583,10 @@ pub enum BenchCommand {
         /// Also write the results as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// A third mode: `auc run` watched by the browser client in a headless Chromium
+        /// (`AUC_CHROMIUM` or `chromium`), attached as soon as the run registers.
+        #[arg(long)]
+        browser: bool,
     },
     /// The far end of `auc bench ipc` (started by it): echoes each state as a command, first
     /// over iceoryx2 in run `--run`, then over the Unix socket `--socket`.

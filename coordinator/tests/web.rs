@@ -270,7 +270,7 @@ fn watched(domain: &str) {
         "--user",
         "none",
         "--episodes",
-        "1",
+        "2",
         "--pace",
         "1",
     ]);
@@ -298,8 +298,11 @@ fn watched(domain: &str) {
          return c.toDataURL() === document.querySelector('#view canvas').toDataURL(); })()",
     );
     assert_eq!(blank, json!(false));
-    // Increase on PDP 0, then Send: taken in, exactly that item in the log, and the reference
-    // that takes it in is higher there.
+    // Paused from the page (so the episode cannot end while the learner answers, however
+    // slow the machine), increase on PDP 0, then Send: taken in, exactly that item in the log,
+    // and the reference that takes it in is higher there.
+    chromium.eval("document.getElementById('pause').click(); true");
+    chromium.wait("the run paused", "auc.paused === true");
     chromium.eval(
         "document.getElementById('inc-0').click(); document.getElementById('send').click(); true",
     );
@@ -321,6 +324,8 @@ fn watched(domain: &str) {
         sent["after"]["0"].as_f64().unwrap(),
     );
     assert!(after > before, "{domain}: + moved PDP 0 {before} → {after}");
+    chromium.eval("document.getElementById('pause').click(); true");
+    chromium.wait("the run resumed", "auc.paused === false");
     let log = std::fs::read_to_string(dir.join("feedback.jsonl")).unwrap();
     let lines: Vec<Value> = log
         .lines()

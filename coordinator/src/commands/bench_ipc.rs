@@ -263,13 +263,17 @@ pub struct PipelineSpeed {
 pub fn pipeline(
     config: &crate::config::AucConfig,
     (domain, episodes, passes): (&str, u32, usize),
-    json: Option<&Path>,
+    (json, browser): (Option<&Path>, bool),
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
     anyhow::ensure!(passes >= 1, "--passes must be at least 1");
     let scratch = std::env::temp_dir().join(format!("auc-bench-pipeline-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&scratch);
-    let mut speeds = [("run", Vec::new(), 0u64), ("single", Vec::new(), 0u64)];
+    let mut speeds = vec![("run", Vec::new(), 0u64), ("single", Vec::new(), 0u64)];
+    if browser {
+        speeds.push(("run+browser", Vec::new(), 0u64));
+    }
+    let mut attached_after = Vec::new();
     for pass in 0..passes {
         for (mode, times, steps) in &mut speeds {
             let dir = scratch.join(format!("{mode}-{pass}"));
@@ -285,12 +289,19 @@ pub fn pipeline(
             };
             let mut sink = Vec::new();
             let started = Instant::now();
-            if *mode == "run" {
-                super::run::run(config, &args, &mut sink)?;
-            } else {
+            let watcher = (*mode == "run+browser").then(|| watch_in_browser(dir.clone()));
+            if *mode == "single" {
                 super::single::run(config, &args, &mut sink)?;
+            } else {
+                super::run::run(config, &args, &mut sink)?;
             }
             let elapsed = started.elapsed().as_secs_f64();
+            if let Some(watcher) = watcher {
+                let attached = watcher
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("the browser's watcher panicked"))??;
+                attached_after.push(attached.as_secs_f64() / elapsed);
+            }
             let results: serde_json::Value =
                 serde_json::from_str(&std::fs::read_to_string(dir.join("results.json"))?)?;
             *steps = results["episodes"]
@@ -330,9 +341,111 @@ pub fn pipeline(
         "auc run / auc single: {:.2}",
         summary[0].median_steps_per_s / summary[1].median_steps_per_s
     )?;
+    if let Some(watched) = summary.get(2) {
+        writeln!(
+            out,
+            "auc run with a browser / auc run: {:.2} (the page connected {} of the way into each pass)",
+            watched.median_steps_per_s / summary[0].median_steps_per_s,
+            attached_after
+                .iter()
+                .map(|f| format!("{:.0} %", 100.0 * f))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )?;
+    }
     if let Some(path) = json {
         std::fs::write(path, serde_json::to_string_pretty(&summary)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
+}
+
+/// Waits for the run writing to `dir` to register, attaches `auc client --web` to it and a
+/// headless Chromium to that page, and keeps both until the run ends. Returns how long after
+/// its start the page connected.
+fn watch_in_browser(dir: std::path::PathBuf) -> std::thread::JoinHandle<anyhow::Result<Duration>> {
+    std::thread::spawn(move || {
+        use std::io::BufRead as _;
+        let started = Instant::now();
+        let patience = Duration::from_secs(120);
+        let id = loop {
+            // The last two folders name the pass (the registry may hold the path resolved).
+            let tail = |p: &Path| {
+                p.iter()
+                    .rev()
+                    .take(2)
+                    .map(|c| c.to_owned())
+                    .collect::<Vec<_>>()
+            };
+            if let Some(e) = crate::registry::list()?
+                .into_iter()
+                .find(|e| tail(&e.dir) == tail(&dir))
+            {
+                break e.run;
+            }
+            anyhow::ensure!(started.elapsed() < patience, "the run never registered");
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        let mut web = std::process::Command::new(std::env::current_exe()?)
+            .args(["client", "--run", &id, "--web"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()?;
+        let mut line = String::new();
+        std::io::BufReader::new(web.stdout.take().context("no stdout")?).read_line(&mut line)?;
+        let url = line
+            .split_whitespace()
+            .find(|w| w.starts_with("http://"))
+            .with_context(|| format!("no URL in {line:?}"))?
+            .to_string();
+        let profile =
+            std::env::temp_dir().join(format!("auc-bench-chromium-{}", std::process::id()));
+        let chromium = std::env::var("AUC_CHROMIUM").unwrap_or_else(|_| "chromium".into());
+        let mut browser = std::process::Command::new(&chromium)
+            .args([
+                "--headless=new",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--use-angle=swiftshader",
+                "--enable-unsafe-swiftshader",
+                "--window-size=1280,720",
+            ])
+            .arg(format!("--user-data-dir={}", profile.display()))
+            .arg(&url)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .with_context(|| format!("starting {chromium}"))?;
+        // Connected once the server counts a WebSocket.
+        let counts = format!("{url}counts");
+        let attached = loop {
+            if crate::registry::find(&id).is_err() {
+                break started.elapsed();
+            }
+            if http_get_json(&counts).is_some_and(|c| c["connections"].as_u64() > Some(0)) {
+                break started.elapsed();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let _ = web.wait();
+        let _ = browser.kill();
+        let _ = browser.wait();
+        let _ = std::fs::remove_dir_all(&profile);
+        Ok(attached)
+    })
+}
+
+/// `GET url` on 127.0.0.1 as JSON, if it answers.
+fn http_get_json(url: &str) -> Option<serde_json::Value> {
+    let rest = url.strip_prefix("http://")?;
+    let (host, path) = rest.split_once('/')?;
+    let mut stream = std::net::TcpStream::connect(host).ok()?;
+    write!(
+        stream,
+        "GET /{path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
+    let mut text = String::new();
+    stream.read_to_string(&mut text).ok()?;
+    serde_json::from_str(text.split_once("\r\n\r\n")?.1).ok()
 }

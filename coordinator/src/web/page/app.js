@@ -110,13 +110,22 @@ function resize() {
   camera.aspect = w / Math.max(h, 1);
   camera.updateProjectionMatrix();
   overview();
+  redraw();
 }
 window.addEventListener('resize', resize);
 
-function render() {
-  renderer.render(scene, camera);
-  auc.rendered++;
-  requestAnimationFrame(render);
+// Drawn when something changed (a frame, a resize), at most once per display refresh: a page
+// left open costs the machine nothing between frames (a CPU-rendered WebGL page redrawn 60 times
+// a second slowed an unpaced run by a fifth on two cores).
+let dirty = false;
+function redraw() {
+  if (dirty) return;
+  dirty = true;
+  requestAnimationFrame(() => {
+    dirty = false;
+    renderer.render(scene, camera);
+    auc.rendered++;
+  });
 }
 
 // A hash of the 3D canvas's pixels: the test sees whether two frames differ.
@@ -268,7 +277,7 @@ function onMessage(m) {
       rows();
       resize();
       auc.ready = true;
-      requestAnimationFrame(render);
+      redraw();
       break;
     case 'history':
       history = m.rows.map(([t, a]) => [t, ...a]);
@@ -278,7 +287,7 @@ function onMessage(m) {
       auc.episode = m.episode; auc.step = m.step; auc.t = m.t; auc.frames++;
       history.push([m.t, ...m.applied]);
       if (m.p.length) pose(m.p, m.q);
-      status(); plots();
+      status(); plots(); redraw();
       break;
     case 'reference':
       reference = m;
