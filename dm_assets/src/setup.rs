@@ -31,6 +31,9 @@ impl Default for Fetcher {
 pub struct Report {
     /// Lines saying what was fetched, unpacked or found.
     pub lines: Vec<String>,
+    /// What could not be set up and is needed only by a part (three.js, for the browser
+    /// client): said always, and setup goes on.
+    pub warnings: Vec<String>,
 }
 
 /// Makes sure the MuJoCo library and the dm_control models are where `layout` says.
@@ -45,7 +48,13 @@ pub fn ensure(layout: &Layout, fetcher: &Fetcher) -> Result<Report, AssetError> 
     let mut report = Report::default();
     ensure_mujoco(layout, fetcher, &mut report)?;
     ensure_dm_control(layout, fetcher, &mut report)?;
-    ensure_three(layout, fetcher, &mut report)?;
+    // Only the browser client needs three.js: without it everything else still works, and
+    // `auc client --web` says what is missing.
+    if let Err(e) = ensure_three(layout, fetcher, &mut report) {
+        report
+            .warnings
+            .push(format!("three.js (for `auc client --web` only): {e}"));
+    }
     Ok(report)
 }
 
@@ -577,6 +586,32 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(message.contains("no member package/LICENSE"), "{message}");
+        std::fs::remove_dir_all(root).unwrap();
+    }
+
+    #[test]
+    fn without_three_js_setup_goes_on_and_says_what_only_the_browser_client_lacks() {
+        let root = scratch("no-three");
+        let layout = Layout::under(&root);
+        std::fs::create_dir_all(&layout.mujoco_lib_dir).unwrap();
+        for name in ["libmujoco.so.3.17.0", "libmujoco.so"] {
+            std::fs::write(layout.mujoco_lib_dir.join(name), b"").unwrap();
+        }
+        for file in DM_CONTROL_FILES {
+            let path = layout.dm_control_dir.join(file);
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            std::fs::write(path, b"<mujoco/>").unwrap();
+        }
+        let no_python = Fetcher {
+            python: "/nonexistent/python3".into(),
+        };
+        let report = ensure(&layout, &no_python).unwrap();
+        assert_eq!(report.warnings.len(), 1, "{report:?}");
+        assert!(
+            report.warnings[0].contains("auc client --web"),
+            "{report:?}"
+        );
+        assert!(report.warnings[0].contains(THREE_TARBALL), "{report:?}");
         std::fs::remove_dir_all(root).unwrap();
     }
 }

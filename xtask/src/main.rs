@@ -27,6 +27,9 @@ fn main() -> ExitCode {
     let quiet = command != "setup";
     match ensure(&layout, &Fetcher::default()) {
         Ok(report) => {
+            for warning in &report.warnings {
+                eprintln!("setup: {warning}");
+            }
             if !quiet {
                 for line in report.lines {
                     println!("{line}");
