@@ -415,6 +415,43 @@ fn a_wrong_token_a_flood_and_malformed_frames_are_refused_and_counted_and_the_ru
     let mut socket = connect();
     let _ = socket.send(tungstenite::Message::text("x".repeat(64 * 1024)));
     let _ = closed_with(&mut socket);
+    // Two browsers at once: each a feedback source of its own, each hearing its own answer.
+    let mut a = connect();
+    let mut b = connect();
+    let said = |t: f64| {
+        tungstenite::Message::text(
+            json!({"type": "feedback", "token": token, "episode": 0, "t": t, "pdps": {"1": "-"}})
+                .to_string(),
+        )
+    };
+    a.send(said(3.0)).unwrap();
+    b.send(said(3.5)).unwrap();
+    let answer = |socket: &mut tungstenite::WebSocket<_>| -> Value {
+        let deadline = Instant::now() + patience();
+        loop {
+            assert!(Instant::now() < deadline, "deadline: an answer");
+            let message = socket.read().unwrap();
+            let Ok(text) = message.to_text() else {
+                continue;
+            };
+            let value: Value = serde_json::from_str(text).unwrap();
+            if value["type"] == "ack" {
+                return value;
+            }
+        }
+    };
+    let (to_a, to_b) = (answer(&mut a), answer(&mut b));
+    assert_eq!(
+        (&to_a["status"], &to_b["status"]),
+        (&json!("accepted"), &json!("accepted"))
+    );
+    assert_ne!(to_a["to"], to_b["to"], "one source per browser");
+    assert_eq!(
+        (&to_a["sequence"], &to_b["sequence"]),
+        (&json!(0), &json!(0))
+    );
+    // Gone without a closing handshake (a tab closed): not a fault, not counted.
+    drop((a, b));
     // A flood of feedback on one connection: held to the browser's rate; what passes meets the
     // learner's rate limit (one item of a source's burst).
     let mut flood = connect();
@@ -433,7 +470,7 @@ fn a_wrong_token_a_flood_and_malformed_frames_are_refused_and_counted_and_the_ru
             + c["feedback_refused"].as_u64().unwrap()
     };
     wait_until("the flood accounted for", || {
-        accounted(&web.counts()) == 2000
+        accounted(&web.counts()) == 2002
     });
     let counts = web.counts();
     assert_eq!(counts["malformed"], 3, "{counts}");
@@ -450,8 +487,12 @@ fn a_wrong_token_a_flood_and_malformed_frames_are_refused_and_counted_and_the_ru
     drop(flood);
     drop(web);
     let r = results(&dir);
-    // The episode ran to its end, and the flood's source had one item taken in.
+    // The episode ran to its end; the two browsers' items and one of the flood's were taken
+    // in, each from a source of its own.
     assert!(r["episodes"][0]["steps"].as_u64().unwrap() > 300, "{r}");
-    assert_eq!(r["feedback_total"], 1, "{r}");
+    assert_eq!(r["feedback_total"], 3, "{r}");
+    let sources = r["feedback_by_source"].as_object().unwrap();
+    assert_eq!(sources.len(), 3, "{r}");
+    assert!(sources.values().all(|n| n == 1), "{r}");
     assert_eq!(r["refused"]["malformed"], 0, "{r}");
 }

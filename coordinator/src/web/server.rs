@@ -270,7 +270,12 @@ async fn browser(mut socket: WebSocket, shared: Arc<Shared>) {
                     let text = e.to_string();
                     if text.contains("too long") || text.contains("Space limit") {
                         shared.counts.oversized.fetch_add(1, Ordering::Relaxed);
-                    } else {
+                    } else if !(text.contains("without closing handshake")
+                        || text.contains("reset")
+                        || text.contains("closed"))
+                    {
+                        // A browser that went away (a closed tab) is no fault; a frame that
+                        // breaks the protocol is.
                         shared.counts.malformed.fetch_add(1, Ordering::Relaxed);
                     }
                     break;
