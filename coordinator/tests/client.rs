@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{Scratch, finish, patience, quick_learner, results, stderr, wait_until};
+use common::{Scratch, finish, finish_ok, patience, quick_learner, results, stderr, wait_until};
 
 fn shm_files(run: &str) -> Vec<String> {
     std::fs::read_dir("/dev/shm")
@@ -88,12 +88,7 @@ fn a_client_attached_mid_run_moves_the_next_reference_the_way_it_said() {
     assert!(after < before, "T_OR=- moved it {before} → {after}");
     let resumed = scratch.auc(&["client", "--run", &id, "--resume"]);
     assert!(resumed.status.success(), "{}", stderr(&resumed));
-    let ended = finish(run);
-    assert!(
-        ended.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ended.stderr)
-    );
+    finish_ok(run);
     // The run counted the one item it took in, and nothing it refused; it is in the log; the
     // run is listed no more.
     let r = results(&dir);
@@ -626,12 +621,7 @@ fn runs_at_once_keep_to_themselves_and_one_interrupted_leaves_the_others_be() {
     }
     // Each ends as its own undisturbed single-process run.
     for ((child, dir, id), seed) in runs.into_iter().zip(seeds) {
-        let ended = finish(child);
-        assert!(
-            ended.status.success(),
-            "{}",
-            String::from_utf8_lossy(&ended.stderr)
-        );
+        finish_ok(child);
         assert_same_run(
             &scratch.0.join(format!("calm-{seed}")),
             &dir,

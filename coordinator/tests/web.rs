@@ -12,13 +12,13 @@
 
 mod common;
 
-use std::io::{BufRead as _, Read as _, Write as _};
+use std::io::BufRead as _;
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{Scratch, finish, patience, quick_learner, results, wait_until};
+use common::{Scratch, finish_ok, patience, quick_learner, results, wait_until};
 use serde_json::{Value, json};
 
 /// `auc client --run ID --web`, and the URL it printed.
@@ -77,50 +77,9 @@ fn path_of(url: &str) -> String {
     format!("/{}", url.splitn(4, '/').nth(3).unwrap())
 }
 
-/// An HTTP/1.1 GET: status and body (status 0 where nothing answered). The body is read to its
-/// Content-Length (Chromium's DevTools server keeps the connection open).
+/// An HTTP/1.1 GET: status and body (status 0 where nothing answered).
 fn http_get(host: &str, path: &str) -> (u16, String) {
-    let Ok(mut stream) = TcpStream::connect(host) else {
-        return (0, String::new());
-    };
-    let _ = stream.set_read_timeout(Some(patience()));
-    if write!(
-        stream,
-        "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
-    )
-    .is_err()
-    {
-        return (0, String::new());
-    }
-    let mut reader = std::io::BufReader::new(stream);
-    let mut head = String::new();
-    let mut length = 0;
-    loop {
-        let mut line = String::new();
-        match reader.read_line(&mut line) {
-            Ok(0) | Err(_) => return (0, String::new()),
-            Ok(_) => {}
-        }
-        if let Some((name, value)) = line.split_once(':')
-            && name.eq_ignore_ascii_case("content-length")
-        {
-            length = value.trim().parse().unwrap_or(0);
-        }
-        if line == "\r\n" {
-            break;
-        }
-        head.push_str(&line);
-    }
-    let mut body = vec![0; length];
-    if reader.read_exact(&mut body).is_err() {
-        return (0, String::new());
-    }
-    let status = head
-        .split_whitespace()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0);
-    (status, String::from_utf8_lossy(&body).into_owned())
+    auc_coordinator::web::http_get(host, path, patience()).unwrap_or((0, String::new()))
 }
 
 /// A headless Chromium and a DevTools session on its page.
@@ -133,23 +92,13 @@ struct Chromium {
 
 impl Chromium {
     fn launch(name: &str) -> Self {
-        let binary = std::env::var("AUC_CHROMIUM").unwrap_or_else(|_| "chromium".into());
         let profile =
             std::env::temp_dir().join(format!("auc-chromium-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&profile);
         std::fs::create_dir_all(&profile).unwrap();
-        let child = std::process::Command::new(&binary)
-            .args([
-                "--headless=new",
-                "--no-sandbox",
-                "--disable-gpu",
-                "--use-angle=swiftshader",
-                "--enable-unsafe-swiftshader",
-                "--no-first-run",
-                "--remote-debugging-port=0",
-                "--window-size=1280,720",
-            ])
-            .arg(format!("--user-data-dir={}", profile.display()))
+        let (binary, mut command) = auc_coordinator::web::headless_chromium(&profile);
+        let child = command
+            .arg("--remote-debugging-port=0")
             .arg("about:blank")
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -343,12 +292,7 @@ fn watched(domain: &str) {
         "the item is about the moment sent ({t}): {log}"
     );
     drop(chromium);
-    let ended = finish(run);
-    assert!(
-        ended.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ended.stderr)
-    );
+    finish_ok(run);
     let r = results(&dir);
     assert_eq!(r["feedback_total"], 1, "{r}");
     drop(web);
@@ -478,12 +422,7 @@ fn a_wrong_token_a_flood_and_malformed_frames_are_refused_and_counted_and_the_ru
     assert_eq!(counts["feedback_refused"], 0, "{counts}");
     assert!(counts["flooded"].as_u64().unwrap() > 0, "{counts}");
     assert!(counts["feedback_sent"].as_u64().unwrap() >= 1, "{counts}");
-    let ended = finish(run);
-    assert!(
-        ended.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ended.stderr)
-    );
+    finish_ok(run);
     drop(flood);
     drop(web);
     let r = results(&dir);

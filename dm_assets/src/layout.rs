@@ -103,21 +103,17 @@ impl Layout {
     /// # Errors
     /// [`AssetError::Missing`] naming the first file that is not there and how to provide it.
     pub fn check_dm_control(&self) -> Result<(), AssetError> {
-        for file in DM_CONTROL_FILES {
-            let path = self.dm_control_dir.join(file);
-            if !path.is_file() {
-                return Err(AssetError::Missing {
-                    what: format!("dm_control {DM_CONTROL_VERSION} model file"),
-                    path,
-                    hint: format!(
-                        "run `cargo xtask setup` (it downloads the dm-control=={DM_CONTROL_VERSION} \
-                         wheel with pip), or set {DM_CONTROL_DIR_VAR} to an unpacked dm_control \
-                         package folder"
-                    ),
-                });
-            }
-        }
-        Ok(())
+        first_missing(&self.dm_control_dir, &DM_CONTROL_FILES).map_or(Ok(()), |path| {
+            Err(AssetError::Missing {
+                what: format!("dm_control {DM_CONTROL_VERSION} model file"),
+                path,
+                hint: format!(
+                    "run `cargo xtask setup` (it downloads the dm-control=={DM_CONTROL_VERSION} \
+                     wheel with pip), or set {DM_CONTROL_DIR_VAR} to an unpacked dm_control \
+                     package folder"
+                ),
+            })
+        })
     }
 
     /// Checks that three.js's files are present.
@@ -125,20 +121,16 @@ impl Layout {
     /// # Errors
     /// [`AssetError::Missing`] naming the first file that is not there and how to provide it.
     pub fn check_three(&self) -> Result<(), AssetError> {
-        for file in THREE_FILES {
-            let path = self.three_dir.join(file);
-            if !path.is_file() {
-                return Err(AssetError::Missing {
-                    what: format!("three.js {THREE_VERSION} file"),
-                    path,
-                    hint: format!(
-                        "run `cargo xtask setup` (it downloads three@{THREE_VERSION} from the \
-                         npm registry)"
-                    ),
-                });
-            }
-        }
-        Ok(())
+        first_missing(&self.three_dir, &THREE_FILES).map_or(Ok(()), |path| {
+            Err(AssetError::Missing {
+                what: format!("three.js {THREE_VERSION} file"),
+                path,
+                hint: format!(
+                    "run `cargo xtask setup` (it downloads three@{THREE_VERSION} from the npm \
+                     registry)"
+                ),
+            })
+        })
     }
 
     /// Checks that `libmujoco.so` is present.
@@ -160,6 +152,11 @@ impl Layout {
             ),
         })
     }
+}
+
+/// The first of `files` (relative to `dir`) that is not there.
+fn first_missing(dir: &Path, files: &[&str]) -> Option<PathBuf> {
+    files.iter().map(|f| dir.join(f)).find(|p| !p.is_file())
 }
 
 /// `.deps` beside the workspace root, as this crate was compiled.

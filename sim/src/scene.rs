@@ -72,18 +72,17 @@ fn visible(group: i32, rgba: [f32; 4]) -> bool {
     VISIBLE_GROUPS.contains(&group) && rgba[3] > 0.0
 }
 
+/// The colour drawn: material `material`'s where there is one (-1: none), else `own`.
+fn rgba(model: &MjModel, material: i32, own: [f32; 4]) -> [f32; 4] {
+    usize::try_from(material).map_or(own, |m| model.mat_rgba()[m])
+}
+
 fn geom_rgba(model: &MjModel, g: usize) -> [f32; 4] {
-    match usize::try_from(model.geom_matid()[g]) {
-        Ok(m) => model.mat_rgba()[m],
-        Err(_) => model.geom_rgba()[g],
-    }
+    rgba(model, model.geom_matid()[g], model.geom_rgba()[g])
 }
 
 fn site_rgba(model: &MjModel, s: usize) -> [f32; 4] {
-    match usize::try_from(model.site_matid()[s]) {
-        Ok(m) => model.mat_rgba()[m],
-        Err(_) => model.site_rgba()[s],
-    }
+    rgba(model, model.site_matid()[s], model.site_rgba()[s])
 }
 
 /// MuJoCo's geom type code as a [`Shape`], with a mesh's or height field's bounding box

@@ -400,17 +400,8 @@ fn watch_in_browser(dir: std::path::PathBuf) -> std::thread::JoinHandle<anyhow::
             .to_string();
         let profile =
             std::env::temp_dir().join(format!("auc-bench-chromium-{}", std::process::id()));
-        let chromium = std::env::var("AUC_CHROMIUM").unwrap_or_else(|_| "chromium".into());
-        let mut browser = std::process::Command::new(&chromium)
-            .args([
-                "--headless=new",
-                "--no-sandbox",
-                "--disable-gpu",
-                "--use-angle=swiftshader",
-                "--enable-unsafe-swiftshader",
-                "--window-size=1280,720",
-            ])
-            .arg(format!("--user-data-dir={}", profile.display()))
+        let (chromium, mut command) = crate::web::headless_chromium(&profile);
+        let mut browser = command
             .arg(&url)
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
@@ -437,15 +428,7 @@ fn watch_in_browser(dir: std::path::PathBuf) -> std::thread::JoinHandle<anyhow::
 
 /// `GET url` on 127.0.0.1 as JSON, if it answers.
 fn http_get_json(url: &str) -> Option<serde_json::Value> {
-    let rest = url.strip_prefix("http://")?;
-    let (host, path) = rest.split_once('/')?;
-    let mut stream = std::net::TcpStream::connect(host).ok()?;
-    write!(
-        stream,
-        "GET /{path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
-    )
-    .ok()?;
-    let mut text = String::new();
-    stream.read_to_string(&mut text).ok()?;
-    serde_json::from_str(text.split_once("\r\n\r\n")?.1).ok()
+    let (host, path) = url.strip_prefix("http://")?.split_once('/')?;
+    let (_, body) = crate::web::http_get(host, &format!("/{path}"), Duration::from_secs(5))?;
+    serde_json::from_str(&body).ok()
 }

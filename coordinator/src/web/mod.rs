@@ -164,6 +164,11 @@ impl Shared {
     pub fn source_of(k: u64) -> u64 {
         source_id() * 1000 + k
     }
+
+    /// Whether `source` is one of this server's browsers ([`Self::source_of`]).
+    pub fn is_browser(source: u64) -> bool {
+        source / 1000 == source_id()
+    }
 }
 
 /// A random token of 128 bits, as hex.
@@ -379,7 +384,7 @@ fn bridge(
             send(serde_json::json!({"type": "control", "paused": paused}));
         }
         feedback.follow(|a| {
-            if a.source / 1000 == source_id() {
+            if Shared::is_browser(a.source) {
                 send(ack_json(a));
             }
         })?;
@@ -462,6 +467,72 @@ enum PageMessage {
     Resume { token: String },
 }
 
+/// A headless Chromium — `AUC_CHROMIUM`, else Debian's `chromium` — with software WebGL, a
+/// 1280×720 window and its profile in `profile`, not yet started; and the binary's name (for
+/// errors). The benchmark and the tests watch the page through it.
+pub fn headless_chromium(profile: &std::path::Path) -> (String, std::process::Command) {
+    let binary = std::env::var("AUC_CHROMIUM").unwrap_or_else(|_| "chromium".into());
+    let mut command = std::process::Command::new(&binary);
+    command
+        .args([
+            "--headless=new",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader",
+            "--no-first-run",
+            "--window-size=1280,720",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()));
+    (binary, command)
+}
+
+/// `GET path` from `host` over HTTP/1.1: the status and the body, read to its Content-Length
+/// (Chromium's DevTools server keeps the connection open); `None` when nothing answers within
+/// `timeout`.
+pub fn http_get(host: &str, path: &str, timeout: Duration) -> Option<(u16, String)> {
+    use std::io::{BufRead as _, Read as _, Write as _};
+    let mut stream = std::net::TcpStream::connect(host).ok()?;
+    stream.set_read_timeout(Some(timeout)).ok()?;
+    write!(
+        stream,
+        "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
+    let mut reader = std::io::BufReader::new(stream);
+    let mut status = None;
+    let mut length = 0;
+    loop {
+        let mut line = String::new();
+        if reader.read_line(&mut line).ok()? == 0 {
+            return None;
+        }
+        if line == "\r\n" {
+            break;
+        }
+        if status.is_none() {
+            status = line.split_whitespace().nth(1).and_then(|s| s.parse().ok());
+        } else if let Some((name, value)) = line.split_once(':')
+            && name.eq_ignore_ascii_case("content-length")
+        {
+            length = value.trim().parse().ok()?;
+        }
+    }
+    let mut body = vec![0; length];
+    reader.read_exact(&mut body).ok()?;
+    Some((status?, String::from_utf8_lossy(&body).into_owned()))
+}
+
+/// Whether `given` is `token`, compared in time independent of where they differ.
+pub fn same_token(given: &str, token: &str) -> bool {
+    given.len() == token.len()
+        && given
+            .bytes()
+            .zip(token.bytes())
+            .fold(0u8, |d, (a, b)| d | (a ^ b))
+            == 0
+}
+
 /// Parses one page message from browser `source`, checking its token.
 ///
 /// # Errors
@@ -474,14 +545,7 @@ pub fn parse_message(text: &str, token: &str, source: u64) -> anyhow::Result<Sai
         | PageMessage::Pause { token }
         | PageMessage::Resume { token } => token,
     };
-    // Compared in time independent of where they differ.
-    let same = given.len() == token.len()
-        && given
-            .bytes()
-            .zip(token.bytes())
-            .fold(0u8, |d, (a, b)| d | (a ^ b))
-            == 0;
-    anyhow::ensure!(same, "another token");
+    anyhow::ensure!(same_token(given, token), "another token");
     Ok(match message {
         PageMessage::Pause { .. } => Said::Request {
             source,

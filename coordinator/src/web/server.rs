@@ -74,12 +74,7 @@ pub fn start(listener: std::net::TcpListener, shared: Arc<Shared>) -> anyhow::Re
 }
 
 fn good_token(shared: &Shared, token: &str) -> bool {
-    let ok = token.len() == shared.token.len()
-        && token
-            .bytes()
-            .zip(shared.token.bytes())
-            .fold(0u8, |d, (a, b)| d | (a ^ b))
-            == 0;
+    let ok = super::same_token(token, &shared.token);
     if !ok {
         shared.counts.bad_token.fetch_add(1, Ordering::Relaxed);
     }
@@ -189,7 +184,7 @@ async fn close(mut socket: WebSocket, reason: &str) {
 /// out and the page's in.
 async fn browser(mut socket: WebSocket, shared: Arc<Shared>) {
     shared.counts.connections.fetch_add(1, Ordering::Relaxed);
-    shared.open.fetch_add(1, Ordering::Relaxed);
+    let _open = Open::new(&shared);
     let k = shared.next_browser.fetch_add(1, Ordering::Relaxed);
     let source = Shared::source_of(k);
     let mut outgoing = shared.out.subscribe();
@@ -253,7 +248,6 @@ async fn browser(mut socket: WebSocket, shared: Arc<Shared>) {
                         Err(e) => {
                             shared.counts.malformed.fetch_add(1, Ordering::Relaxed);
                             close(socket, &format!("{e:#}")).await;
-                            shared.open.fetch_sub(1, Ordering::Relaxed);
                             return;
                         }
                     }
@@ -261,7 +255,6 @@ async fn browser(mut socket: WebSocket, shared: Arc<Shared>) {
                 Some(Ok(Message::Binary(_))) => {
                     shared.counts.malformed.fetch_add(1, Ordering::Relaxed);
                     close(socket, "the page sends text").await;
-                    shared.open.fetch_sub(1, Ordering::Relaxed);
                     return;
                 }
                 Some(Ok(Message::Close(_))) | None => break,
@@ -283,7 +276,22 @@ async fn browser(mut socket: WebSocket, shared: Arc<Shared>) {
             },
         }
     }
-    shared.open.fetch_sub(1, Ordering::Relaxed);
+}
+
+/// One open connection, counted in [`Shared::open`] while it lives.
+struct Open(Arc<Shared>);
+
+impl Open {
+    fn new(shared: &Arc<Shared>) -> Self {
+        shared.open.fetch_add(1, Ordering::Relaxed);
+        Self(shared.clone())
+    }
+}
+
+impl Drop for Open {
+    fn drop(&mut self) {
+        self.0.open.fetch_sub(1, Ordering::Relaxed);
+    }
 }
 
 /// The browser a message is addressed to (`"to"`), if it is.

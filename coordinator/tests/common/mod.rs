@@ -214,6 +214,18 @@ pub fn finish(mut child: Child) -> Output {
     child.wait_with_output().unwrap()
 }
 
+/// Waits for `child` to end under the watchdog, and fails the test with its stderr unless it
+/// succeeded.
+pub fn finish_ok(child: Child) -> Output {
+    let ended = finish(child);
+    assert!(
+        ended.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ended.stderr)
+    );
+    ended
+}
+
 pub fn results(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap()
 }
