@@ -143,6 +143,7 @@ fn a_run_can_start_from_the_agent_an_unbiased_run_trained() {
     // Fine-tuning: no random actions, no state-entropy pre-training.
     assert_eq!(config["seed_steps"], 0, "{config}");
     assert_eq!(config["unsupervised"], false, "{config}");
+    let wrong = folder("wrong-init");
     let e = common::auc(&[
         "baseline",
         "train",
@@ -153,10 +154,11 @@ fn a_run_can_start_from_the_agent_an_unbiased_run_trained() {
         "--init",
         init,
         "--out",
-        folder("wrong-init").to_str().unwrap(),
+        wrong.to_str().unwrap(),
     ]);
     let e = common::stderr(&e);
     assert!(e.contains("drone-swarm run, not walker-walk"), "{e}");
+    assert!(!wrong.exists(), "a refused run made {}", wrong.display());
     for dir in [initial, tuned] {
         std::fs::remove_dir_all(dir).unwrap();
     }

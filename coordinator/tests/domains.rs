@@ -33,6 +33,7 @@ static STROLL: Definition = Definition {
     pdps: |_| velocity_pdp(&COMMANDS, 0.3),
     watches: Watches::Measured,
     settle: 1.5,
+    answer_delay: 0.5,
     commands: Some(COMMANDS),
     wish: |_| velocity_wish(&COMMANDS),
 };

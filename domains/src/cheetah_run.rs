@@ -1,6 +1,6 @@
 //! DeepMind Control's cheetah, run task: its forward velocity.
 
-use crate::dmc::{DmcPhysics, SETTLE, velocity_pdp, velocity_wish};
+use crate::dmc::{ANSWER_DELAY, DmcPhysics, SETTLE, velocity_pdp, velocity_wish};
 use crate::{CommandRange, Definition, DmcTask, Physics, Watches};
 
 /// The commands its behaviour policy follows: up to 4 m/s, for SAC's cheetah reaches 6 m/s
@@ -26,6 +26,7 @@ pub static DEFINITION: Definition = Definition {
     pdps: |_| velocity_pdp(&COMMANDS, 2.0),
     watches: Watches::Measured,
     settle: SETTLE,
+    answer_delay: ANSWER_DELAY,
     commands: Some(COMMANDS),
     wish: |_| velocity_wish(&COMMANDS),
 };

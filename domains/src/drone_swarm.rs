@@ -59,6 +59,8 @@ pub static DEFINITION: Definition = Definition {
     pdps: specs,
     watches: Watches::Applied,
     settle: 0.0,
+    // The user judges the PDPs as applied, at once.
+    answer_delay: 0.0,
     commands: None,
     wish,
 };

@@ -82,6 +82,10 @@ pub struct Definition {
     /// Episode time before which the user does not judge and the PDP error is not taken (s): a
     /// DMC task starts from rest, and its first seconds say nothing about the velocity asked.
     pub settle: f64,
+    /// How long after the reference asks for a value the user sees it (s): the plant's response
+    /// and, for a measured PDP, the user's perception of it. An answer about moment `t` is
+    /// about the reference flown at `t − answer_delay` (the learner takes it so).
+    pub answer_delay: f64,
     /// The velocity commands its behaviour policy is trained to follow (the DMC tasks).
     pub commands: Option<CommandRange>,
     /// What its simulated user wants of each PDP, given the PDPs.
@@ -161,6 +165,11 @@ impl Domain {
     /// When judging starts (s into the episode).
     pub fn settle(self) -> f64 {
         self.0.settle
+    }
+
+    /// How long after the reference asks for a value the user sees it (s).
+    pub fn answer_delay(self) -> f64 {
+        self.0.answer_delay
     }
 
     /// The commands its behaviour policy follows, if it has one.

@@ -1,6 +1,6 @@
 //! DeepMind Control's walker, walk task: its forward velocity.
 
-use crate::dmc::{DmcPhysics, SETTLE, velocity_pdp, velocity_wish};
+use crate::dmc::{ANSWER_DELAY, DmcPhysics, SETTLE, velocity_pdp, velocity_wish};
 use crate::{CommandRange, Definition, DmcTask, Physics, Watches};
 
 /// The commands its behaviour policy follows.
@@ -24,6 +24,7 @@ pub static DEFINITION: Definition = Definition {
     pdps: |_| velocity_pdp(&COMMANDS, 1.0),
     watches: Watches::Measured,
     settle: SETTLE,
+    answer_delay: ANSWER_DELAY,
     commands: Some(COMMANDS),
     wish: |_| velocity_wish(&COMMANDS),
 };

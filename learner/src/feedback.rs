@@ -35,7 +35,8 @@ pub struct FeedbackItem {
 /// A feedback item turned into targets: what the model is trained on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
-    /// When (s).
+    /// The moment it is about (s): the item's time, less the learner's answer delay
+    /// ([`crate::Learner::moment_of`]).
     pub t: f64,
     /// Target value of each PDP named, by index.
     pub targets: BTreeMap<usize, f64>,
@@ -65,7 +66,11 @@ impl FeedbackItem {
             .as_object()
             .ok_or_else(|| LearnerError::Parse("not a JSON object".into()))?;
         for key in object.keys() {
-            if !["t", "observed", "seq", "targets", "about", "from"].contains(&key.as_str()) {
+            if ![
+                "t", "observed", "seq", "targets", "about", "about_t", "from",
+            ]
+            .contains(&key.as_str())
+            {
                 return Err(LearnerError::Parse(format!("unknown field \"{key}\"")));
             }
         }
@@ -343,6 +348,9 @@ struct LogLine<'a> {
     targets: &'a BTreeMap<usize, f64>,
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     about: &'a BTreeMap<usize, f64>,
+    /// The moment the item is about, where it is not `t` (an answer delay).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    about_t: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     from: Option<Origin>,
 }
@@ -431,6 +439,7 @@ impl FeedbackLog {
             observed: &item.observed,
             targets: &sample.targets,
             about: &sample.about,
+            about_t: (sample.t.to_bits() != item.t.to_bits()).then_some(sample.t),
             from,
         };
         let mut text = serde_json::to_string(&line)
@@ -515,6 +524,12 @@ fn parse_record(
                 .ok_or_else(|| LearnerError::Parse(format!("about[\"{key}\"] is not a number")))?;
             sample.about.insert(index, value);
         }
+    }
+    if let Some(moment) = value.get("about_t") {
+        sample.t = moment
+            .as_f64()
+            .filter(|m| *m <= item.t)
+            .ok_or_else(|| LearnerError::Parse("\"about_t\" is not a number up to \"t\"".into()))?;
     }
     sample.validate(space)?;
     let from = match value.get("from") {

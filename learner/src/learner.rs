@@ -54,7 +54,8 @@ impl Learner {
     }
 
     /// Validates `item`, turns it into targets (directions relative to `run_at_t`, the run's
-    /// PDP vector at the item's time), logs it durably, then updates the model.
+    /// PDP vector at the moment the item is about, [`Self::moment_of`]), logs it durably, then
+    /// updates the model.
     ///
     /// # Errors
     /// A refused item ([`LearnerError::Feedback`]: nothing is logged or learned), a log write
@@ -68,6 +69,14 @@ impl Learner {
         self.receive_from(item, run_at_t, None)
     }
 
+    /// The moment of the behaviour an answer given at `t` is about: `t` less the answer delay
+    /// ([`GplvmConfig::answer_delay`]), never before the episode's start. The run's values a
+    /// direction is relative to are the reference's at that moment, and the model learns the
+    /// answer there.
+    pub fn moment_of(&self, t: f64) -> f64 {
+        (t - self.config.answer_delay.unwrap_or(0.0)).max(0.0)
+    }
+
     /// [`Self::receive`] for the item of pipeline message `from`, kept in the log.
     ///
     /// # Errors
@@ -79,9 +88,10 @@ impl Learner {
         from: Option<crate::feedback::Origin>,
     ) -> Result<&LogRecord, LearnerError> {
         let steps = self.steps_for(&item);
-        let sample = item.resolve_stepped(&self.space, run_at_t, &|i| {
+        let mut sample = item.resolve_stepped(&self.space, run_at_t, &|i| {
             steps.get(&i).copied().unwrap_or(self.space.axes[i].step)
         })?;
+        sample.t = self.moment_of(item.t);
         let seq = self.log.append_from(item, sample.clone(), from)?.seq;
         self.steps.push(steps);
         self.absorb(seq as usize, sample)?;

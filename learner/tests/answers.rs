@@ -159,3 +159,62 @@ fn the_log_keeps_what_each_direction_was_said_about_and_refuses_a_bad_one() {
     assert!(refused.contains("about[\"0\"]"), "{refused}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn an_answer_is_learned_at_its_moment_less_the_delay_and_the_log_keeps_that_moment() {
+    let dir = std::env::temp_dir().join(format!("auc-answers-delay-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("feedback.jsonl");
+    let config = GplvmConfig {
+        latent_dims: 1,
+        initial_iterations: 50,
+        update_iterations: 10,
+        restarts: vec![],
+        answer_delay: Some(0.75),
+        ..GplvmConfig::default()
+    };
+    let increase = |t: f64| FeedbackItem {
+        t,
+        observed: BTreeMap::from([(0, Preference::Direction(Direction::Increase))]),
+    };
+    let mut learner = Learner::open(&path, space(), config.clone()).unwrap();
+    assert_eq!(learner.moment_of(5.0), 4.25);
+    // Never before the episode's start.
+    assert_eq!(learner.moment_of(0.5), 0.0);
+    learner.receive(increase(5.0), Some(&[0.7, 1.3])).unwrap();
+    learner.receive(increase(0.5), Some(&[0.8, 1.3])).unwrap();
+    let written = learner.log().samples();
+    assert_eq!((written[0].t, written[1].t), (4.25, 0.0));
+    // The item keeps the moment the user spoke.
+    assert_eq!(learner.log().records()[0].item.t, 5.0);
+    drop(learner);
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains("\"about_t\":4.25"), "{text}");
+    let reopened = Learner::open(&path, space(), config.clone()).unwrap();
+    assert_eq!(reopened.log().samples(), written);
+    drop(reopened);
+
+    // Without a delay the log says nothing more.
+    let plain = dir.join("plain.jsonl");
+    let mut learner = Learner::open(
+        &plain,
+        space(),
+        GplvmConfig {
+            answer_delay: None,
+            ..config.clone()
+        },
+    )
+    .unwrap();
+    learner.receive(increase(5.0), Some(&[0.7, 1.3])).unwrap();
+    assert_eq!(learner.log().samples()[0].t, 5.0);
+    assert!(!std::fs::read_to_string(&plain).unwrap().contains("about_t"));
+
+    // A moment after the answer is refused, naming the field.
+    std::fs::write(&path, text.replace("\"about_t\":4.25", "\"about_t\":6.0")).unwrap();
+    let refused = Learner::open(&path, space(), config)
+        .unwrap_err()
+        .to_string();
+    assert!(refused.contains("about_t"), "{refused}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -483,7 +483,9 @@ pub fn headless_chromium(profile: &std::path::Path) -> (String, std::process::Co
             "--no-first-run",
             "--window-size=1280,720",
         ])
-        .arg(format!("--user-data-dir={}", profile.display()));
+        .arg(format!("--user-data-dir={}", profile.display()))
+        // Its scratch folders (`org.chromium.Chromium.*`) go with the profile, not into /tmp.
+        .env("TMPDIR", profile);
     (binary, command)
 }
 

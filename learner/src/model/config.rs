@@ -80,6 +80,11 @@ pub struct GplvmConfig {
     /// A direction learned as what it says (`[learner.answer_likelihood]`; none: as a Gaussian
     /// pseudo-target a step from the value applied).
     pub answer_likelihood: Option<AnswerLikelihood>,
+    /// How long before an answer's moment the behaviour it judges was asked for (s): an answer
+    /// at `t` is taken about the reference flown at `t − answer_delay`. None: the domain's (0 on
+    /// the swarm, whose user judges the PDPs as applied; 0.75 s on the DMC tasks, the policy's
+    /// response and the user's perception of a measured velocity).
+    pub answer_delay: Option<f64>,
     /// The pipeline's feedback rate limit (`crate::limit`), per source: items it may send at
     /// once. With `feedback_rate` 4 and a burst of 1, one item per 0.25 s of episode time.
     pub feedback_burst: f64,
@@ -182,6 +187,7 @@ impl Default for GplvmConfig {
             lengthscale_spread: 0.3,
             supersede_window: 0.5,
             answer_likelihood: None,
+            answer_delay: None,
             feedback_burst: 1.0,
             feedback_rate: 4.0,
             feedback_burst_all: 4.0,
@@ -269,6 +275,9 @@ impl GplvmConfig {
         setting::non_negative("ensemble_within", self.ensemble_within)?;
         setting::non_negative("lengthscale_spread", self.lengthscale_spread)?;
         setting::non_negative("supersede_window", self.supersede_window)?;
+        if let Some(delay) = self.answer_delay {
+            setting::non_negative("answer_delay", delay)?;
+        }
         if let Some(answers) = &self.answer_likelihood {
             setting::within("answer_likelihood.mistake", answers.mistake, 0.0, 0.49)?;
             setting::positive("answer_likelihood.scale", answers.scale)?;

@@ -533,7 +533,7 @@ impl<S: Service> LearnerNode<S> {
             t: feedback.time,
             observed,
         };
-        let run_at = self.run_at(feedback.time);
+        let run_at = self.run_at(self.learner.moment_of(feedback.time));
         let from = Some(Origin {
             source: feedback.source,
             sequence: feedback.sequence,

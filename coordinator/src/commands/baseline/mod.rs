@@ -368,7 +368,6 @@ fn open_run(
         )?;
         run
     } else {
-        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         let run = match &args.init {
             Some(init) => {
                 let theirs: RunId = read_json(&init.join("run.json"))?;
@@ -406,6 +405,8 @@ fn open_run(
             }
             None => Pbrl::new(settings.clone(), obs, act)?,
         };
+        // Only once the arguments hold: a refused --init leaves no folder behind.
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         write_json(&out.join("run.json"), id)?;
         write_json(&out.join("config.json"), &settings)?;
         run
