@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """Brings finished evaluation cells from a run's folder into the committed results.
 
-    scripts/collect_cells.py SRC DST [--withdraw METHOD/DOMAIN ...] [--auc target/release/auc]
+    scripts/collect_cells.py SRC DST [--only METHOD/DOMAIN ...] [--withdraw METHOD/DOMAIN ...]
+        [--auc target/release/auc]
 
 SRC is an `auc eval ... --out SRC` folder (typically a clean worktree's `results/table-5-1`),
 DST the committed one. Every finished cell under SRC/cells that DST lacks or holds differently
-is copied with its timing file; `--withdraw` first removes DST's cells and timings of a
+is copied with its timing file — with `--only`, only those of the method/domains named (a
+worktree also holds cells of older code that DST has replaced); `--withdraw` first removes DST's cells and timings of a
 method/domain (cells of older code being replaced). SRC's provenance entries that DST lacks are
 added (an entry with the same command and commit replaces DST's). Then `auc eval merge` rewrites
 the tables, plots, report and timing.json from DST's cells. Maintainers' tooling: the project
@@ -26,6 +28,7 @@ def main() -> int:
     ap.add_argument("src", type=Path)
     ap.add_argument("dst", type=Path)
     ap.add_argument("--withdraw", action="append", default=[])
+    ap.add_argument("--only", action="append", default=[])
     ap.add_argument("--auc", default="target/release/auc")
     a = ap.parse_args()
 
@@ -39,6 +42,8 @@ def main() -> int:
     copied = 0
     for cell in sorted((a.src / "cells").rglob("*.json")):
         rel = cell.relative_to(a.src / "cells")
+        if a.only and str(rel.parent) not in a.only:
+            continue
         dst = a.dst / "cells" / rel
         if dst.exists() and dst.read_bytes() == cell.read_bytes():
             continue

@@ -47,6 +47,7 @@ pub const SETTLE: f64 = 3.0;
 /// How long a DMC domain's user sees a commanded velocity after the reference asked for it (s):
 /// the behaviour policy's response (0.1–0.6 s) and the user's perception, an average over the
 /// last half second. Measured on the oracle's episodes (the target flown as the reference) of
-/// users 1000–1003 on each task: the perceived velocity lags the target by 0.5–1.25 s (the
-/// shift that fits them best; median 0.8 s). See `docs/notes/convergence.md`.
+/// users 1000–1007 on each task (`examples/answer_delay.rs`): the perceived velocity lags the
+/// target by 0.5–1.25 s (the shift that fits each best; median 0.81 s on the walker and the
+/// cheetah, 0.75 s on the quadruped). See `docs/notes/convergence.md`.
 pub const ANSWER_DELAY: f64 = 0.75;
