@@ -23,12 +23,14 @@ pub fn quick_learner() -> String {
 }
 
 /// How long one `auc` run may take before the watchdog kills it: far above what any test's run
-/// needs (a few seconds to a minute or two here). `AUC_TEST_WATCHDOG_S` sets another limit.
+/// needs, so that only a hang trips it — a few seconds to a minute or two here, the quick Table
+/// 5.1 over all four domains several minutes, and past 900 s once on a machine also running
+/// two baseline cells and the other evaluation tests. `AUC_TEST_WATCHDOG_S` sets another limit.
 pub fn watchdog_limit() -> Duration {
     let seconds = std::env::var("AUC_TEST_WATCHDOG_S")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(900);
+        .unwrap_or(2400);
     Duration::from_secs(seconds)
 }
 
