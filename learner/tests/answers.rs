@@ -55,6 +55,25 @@ fn fitted(samples: &[Sample], answers: Option<AnswerLikelihood>) -> Gplvm {
     sut
 }
 
+/// A fresh folder for test `name`'s log.
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("auc-answers-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A learner's settings for a short log: a small model, quickly fitted.
+fn short_log(config: GplvmConfig) -> GplvmConfig {
+    GplvmConfig {
+        latent_dims: 1,
+        initial_iterations: 50,
+        update_iterations: 10,
+        restarts: vec![],
+        ..config
+    }
+}
+
 /// PDP 0's predicted mean over the answers' part of the episode.
 fn late_mean(model: &Gplvm) -> f64 {
     let times = [6.0, 7.0, 8.0, 9.0];
@@ -111,18 +130,12 @@ fn an_applied_value_of_a_pdp_not_named_changes_nothing() {
 
 #[test]
 fn the_log_keeps_what_each_direction_was_said_about_and_refuses_a_bad_one() {
-    let dir = std::env::temp_dir().join(format!("auc-answers-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("about");
     let path = dir.join("feedback.jsonl");
-    let config = GplvmConfig {
-        latent_dims: 1,
-        initial_iterations: 50,
-        update_iterations: 10,
-        restarts: vec![],
+    let config = short_log(GplvmConfig {
         answer_likelihood: likelihood(0.1),
         ..GplvmConfig::default()
-    };
+    });
     let item = |t: f64, observed: &[(usize, Direction)]| FeedbackItem {
         t,
         observed: observed
@@ -162,18 +175,12 @@ fn the_log_keeps_what_each_direction_was_said_about_and_refuses_a_bad_one() {
 
 #[test]
 fn an_answer_is_learned_at_its_moment_less_the_delay_and_the_log_keeps_that_moment() {
-    let dir = std::env::temp_dir().join(format!("auc-answers-delay-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("delay");
     let path = dir.join("feedback.jsonl");
-    let config = GplvmConfig {
-        latent_dims: 1,
-        initial_iterations: 50,
-        update_iterations: 10,
-        restarts: vec![],
+    let config = short_log(GplvmConfig {
         answer_delay: Some(0.75),
         ..GplvmConfig::default()
-    };
+    });
     let increase = |t: f64| FeedbackItem {
         t,
         observed: BTreeMap::from([(0, Preference::Direction(Direction::Increase))]),

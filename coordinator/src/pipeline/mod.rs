@@ -313,12 +313,10 @@ pub fn learner_node<S: Service>(
     let learner_config = GplvmConfig {
         latent_dims: latent_dims(&config.learner, setup.spec.pdps.len()),
         seed: setup.seed,
-        answer_delay: Some(
-            config
-                .learner
-                .answer_delay
-                .unwrap_or(setup.domain.answer_delay()),
-        ),
+        answer_delay: config
+            .learner
+            .answer_delay
+            .or(Some(setup.domain.answer_delay())),
         ..config.learner.clone()
     };
     let space = pdp_space(&setup.spec);
