@@ -63,12 +63,32 @@ pub struct ControllerNode<S: Service> {
 }
 
 /// The safety model and where its anchors stand: one at the episode's first state answered,
-/// then one every `every` seconds.
+/// then one every `every` seconds — of the states at risk only, where `rule` says so.
 struct Anchoring {
     model: SafetyModel,
     every: f64,
+    rule: AnchorRule,
     /// The last anchor: episode and time.
     last: Option<(u32, f64)>,
+}
+
+/// Which states the safety term is anchored at: every one (no thresholds), or those whose
+/// smallest drone–drone or drone–obstacle clearance is under its threshold (m) — where the
+/// swarm came close to a collision, so the term pulls the reference toward `p_safe` there and
+/// leaves it to the user's answers elsewhere.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct AnchorRule {
+    /// `(drone–drone, drone–obstacle)` clearances under which a state is at risk.
+    pub below: Option<(f64, f64)>,
+}
+
+impl AnchorRule {
+    /// Whether `state` is one to anchor at.
+    pub fn at_risk(&self, state: &SimState) -> bool {
+        self.below.is_none_or(|(agents, obstacles)| {
+            state.min_agent_distance < agents || state.min_obstacle_distance < obstacles
+        })
+    }
 }
 
 impl<S: Service> std::fmt::Debug for ControllerNode<S> {
@@ -206,20 +226,22 @@ impl<S: Service> ControllerNode<S> {
     }
 
     /// Sends the safety model's `p_safe` at the states it answers, one every `every` seconds of
-    /// an episode from its first (the anchors of the learner's safety term), each before the
-    /// state's command: by the time the learner hears the episode has ended, it holds them all.
+    /// an episode from its first (the anchors of the learner's safety term) — of the states
+    /// `rule` counts as at risk only, where it has thresholds — each before the state's command:
+    /// by the time the learner hears the episode has ended, it holds them all.
     ///
     /// # Errors
     /// The anchors' topic that cannot be opened.
     pub fn with_safety(
         mut self,
-        (model, every): (SafetyModel, f64),
+        (model, every, rule): (SafetyModel, f64, AnchorRule),
         link: &Link<S>,
     ) -> Result<Self, NodeError> {
         let outbox = Ports::new(link, NODE).outbox(&SAFE)?;
         let anchoring = Anchoring {
             model,
             every,
+            rule,
             last: None,
         };
         self.safety = Some((anchoring, outbox));
@@ -233,6 +255,7 @@ impl<S: Service> ControllerNode<S> {
             return Ok(());
         };
         let due = state.done == 0
+            && anchoring.rule.at_risk(state)
             && anchoring.last.is_none_or(|(episode, t)| {
                 episode != state.episode || state.time >= t + anchoring.every - 1e-9
             });
@@ -347,5 +370,33 @@ impl<S: Service> PipelineNode for ControllerNode<S> {
         } else {
             Progress::Waiting
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+
+    fn state(agents: f64, obstacles: f64) -> SimState {
+        let mut state = SimState::new(1, (0, 0, 0.0), &[0.0], (&[0.0], &[0.0])).unwrap();
+        state.min_agent_distance = agents;
+        state.min_obstacle_distance = obstacles;
+        state
+    }
+
+    #[test]
+    fn without_thresholds_every_state_is_anchored_with_them_only_those_close_to_a_collision() {
+        let every = AnchorRule::default();
+        assert!(every.at_risk(&state(5.0, 5.0)));
+        let close = AnchorRule {
+            below: Some((0.05, 0.1)),
+        };
+        assert!(!close.at_risk(&state(0.05, 0.1)), "at the thresholds: not under");
+        assert!(!close.at_risk(&state(1e9, 2.0)), "the wire's +∞ and open space");
+        assert!(close.at_risk(&state(0.049, 2.0)), "two drones close");
+        assert!(close.at_risk(&state(2.0, 0.099)), "a drone near an obstacle");
+        assert!(close.at_risk(&state(-0.01, 0.5)), "a collision");
     }
 }

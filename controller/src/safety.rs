@@ -32,6 +32,10 @@ pub struct SafetyTask {
     pub epsilon: f64,
     /// Seconds between the states the term is anchored at.
     pub anchor_every: f64,
+    /// `[drone–drone, drone–obstacle]` clearances (m): where given, the term is anchored only at
+    /// states whose smallest clearance of either kind is under its threshold (the swarm came
+    /// close to a collision there); absent, at every state.
+    pub anchor_below: Option<[f64; 2]>,
 }
 
 impl Default for SafetyTask {
@@ -43,6 +47,7 @@ impl Default for SafetyTask {
             lambda: 0.1,
             epsilon: 0.05,
             anchor_every: 1.0,
+            anchor_below: None,
         }
     }
 }
@@ -57,6 +62,10 @@ impl SafetyTask {
         setting::positive("lambda", self.lambda)?;
         setting::positive("epsilon", self.epsilon)?;
         setting::positive("anchor_every", self.anchor_every)?;
+        if let Some([agents, obstacles]) = self.anchor_below {
+            setting::positive("anchor_below[0]", agents)?;
+            setting::positive("anchor_below[1]", obstacles)?;
+        }
         self.reward.validate().map_err(|e| e.within("reward"))
     }
 }
@@ -208,6 +217,21 @@ mod tests {
 
     use super::*;
     use auc_dm_assets::Obstacle;
+
+    #[test]
+    fn anchor_thresholds_must_be_positive_and_are_named_when_not() {
+        let mut task = SafetyTask {
+            anchor_below: Some([0.05, 0.1]),
+            ..SafetyTask::default()
+        };
+        task.validate().unwrap();
+        task.anchor_below = Some([0.05, -0.1]);
+        let e = task.validate().unwrap_err().to_string();
+        assert!(e.contains("anchor_below[1]"), "{e}");
+        task.anchor_below = Some([f64::NAN, 0.1]);
+        let e = task.validate().unwrap_err().to_string();
+        assert!(e.contains("anchor_below[0]"), "{e}");
+    }
 
     #[test]
     fn the_safety_observation_adds_each_drones_clearances() {

@@ -41,10 +41,10 @@ fn eval_args(config: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
 /// `auc eval TABLE --budget quick --seed 0` with `extra` into `out`.
 fn table_args(table: &str, config: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
     let policies = repo().join("policies");
-    let mut args: Vec<String> = ["eval", table, "--budget", "quick"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let mut args: Vec<String> = ["eval", table].iter().map(|s| s.to_string()).collect();
+    if !extra.contains(&"--budget") {
+        args.extend(["--budget".to_string(), "quick".to_string()]);
+    }
     if !extra.contains(&"--seed") {
         args.extend(["--seed".to_string(), "0".to_string()]);
     }
@@ -476,5 +476,69 @@ fn a_perfect_teacher_brings_auc_to_the_swarm_users_target_in_fewer_samples_than_
         reached(&with_perfect) > reached(&with_default),
         "{with_perfect:?} {with_default:?}"
     );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_truthful_user_brings_auc_within_tolerance_on_the_swarm_and_the_walker_in_a_bounded_number_of_answers()
+ {
+    // A user who names every PDP at every query, never errs and never skips — on seeds of this
+    // test's own (7000 on; tuning users are from 2000, reported ones from 5000, Table 5.1's
+    // from 1000), with the `standard` budget's 1000 samples. Measured with the tests' learner:
+    // swarm users 7000–7003 reach τ after 22, 9, 19, 10 samples, walker users 7000–7002 and
+    // 7005 (7003 and 7004 start within τ and are replaced) after 33, 12, 35, 45. The bounds
+    // leave more than twice that.
+    let root = folder("truthful");
+    let truthful = root.join("truthful.toml");
+    std::fs::create_dir_all(&root).unwrap();
+    std::fs::write(
+        &truthful,
+        common::quick_learner() + "[user]\nname_probability = [1.0]\nmistake = 0.0\nskip = 0.0\n",
+    )
+    .unwrap();
+    for (domain, bound) in [("drone-swarm", 60), ("walker-walk", 100)] {
+        let out = root.join(domain);
+        eval(
+            &truthful,
+            &out,
+            &[
+                "--budget",
+                "standard",
+                "--domains",
+                domain,
+                "--methods",
+                "auc",
+                "--users",
+                "4",
+                "--jobs",
+                "2",
+                "--seed",
+                "7000",
+            ],
+        );
+        let table: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("table-5-1.json")).unwrap()).unwrap();
+        let users = table["cells"]["AUC"][domain]["per_user"]
+            .as_array()
+            .unwrap();
+        assert_eq!(users.len(), 4, "{domain}: {users:?}");
+        for user in users {
+            let samples = user["feedback"].as_u64();
+            assert!(
+                samples.is_some_and(|n| n <= bound),
+                "{domain}: user {} reached τ after {samples:?} samples (bound {bound}); curve {}",
+                user["user"],
+                user["curve"]
+            );
+            let curve = user["curve"].as_array().unwrap();
+            let error = |point: &serde_json::Value| point[1].as_f64().unwrap();
+            assert!(
+                error(curve.last().unwrap()) < error(&curve[0]),
+                "{domain}: user {}: the error did not fall ({})",
+                user["user"],
+                user["curve"]
+            );
+        }
+    }
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
-use auc_controller::node::{ControllerNode, Segmenting};
+use auc_controller::node::{AnchorRule, ControllerNode, Segmenting};
 use auc_controller::safety::SafetyModel;
 use auc_controller::swarm_model::FieldSlopes;
 use auc_controller::tracking::{
@@ -249,7 +249,12 @@ pub fn controller_node<S: Service>(
         link,
     )?;
     Ok(match safety_model(config, setup)? {
-        Some(model) => node.with_safety((model, config.safety.anchor_every), link)?,
+        Some(model) => {
+            let rule = AnchorRule {
+                below: config.safety.anchor_below.map(|[a, o]| (a, o)),
+            };
+            node.with_safety((model, config.safety.anchor_every, rule), link)?
+        }
         None => node,
     })
 }
