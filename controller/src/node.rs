@@ -393,10 +393,19 @@ mod tests {
         let close = AnchorRule {
             below: Some((0.05, 0.1)),
         };
-        assert!(!close.at_risk(&state(0.05, 0.1)), "at the thresholds: not under");
-        assert!(!close.at_risk(&state(1e9, 2.0)), "the wire's +∞ and open space");
+        assert!(
+            !close.at_risk(&state(0.05, 0.1)),
+            "at the thresholds: not under"
+        );
+        assert!(
+            !close.at_risk(&state(1e9, 2.0)),
+            "the wire's +∞ and open space"
+        );
         assert!(close.at_risk(&state(0.049, 2.0)), "two drones close");
-        assert!(close.at_risk(&state(2.0, 0.099)), "a drone near an obstacle");
+        assert!(
+            close.at_risk(&state(2.0, 0.099)),
+            "a drone near an obstacle"
+        );
         assert!(close.at_risk(&state(-0.01, 0.5)), "a collision");
     }
 }

@@ -522,6 +522,15 @@ fn a_truthful_user_brings_auc_within_tolerance_on_the_swarm_and_the_walker_in_a_
             .as_array()
             .unwrap();
         assert_eq!(users.len(), 4, "{domain}: {users:?}");
+        // The report says how much of each target the last reference's band covers.
+        let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+        let row = format!("| AUC | {domain} | ");
+        assert!(
+            report
+                .lines()
+                .any(|l| l.starts_with(&row) && l.ends_with(" %; 4) |")),
+            "{report}"
+        );
         for user in users {
             let samples = user["feedback"].as_u64();
             assert!(

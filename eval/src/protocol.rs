@@ -213,6 +213,55 @@ impl Cell {
     }
 }
 
+/// The share of the user's target inside a prediction's 95 % band (mean ± 1.96 σ), over every
+/// PDP at the knots `times` from `judged_from` on: the target `lead` seconds later (linearly
+/// between its knots; knots whose later moment is past the last are left out), as a reference
+/// learned from answers given `lead` after what they judge leads the target by that much.
+/// `None` where no knot is judged, or the rows do not match.
+pub fn band_coverage(
+    times: &[f64],
+    (mean, var): (&[Vec<f64>], &[Vec<f64>]),
+    target: &[Vec<f64>],
+    (judged_from, lead): (f64, f64),
+) -> Option<f64> {
+    let n = times.len();
+    if mean.len() != n || var.len() != n || target.len() != n || n == 0 {
+        return None;
+    }
+    let last = times[n - 1];
+    let target_at = |t: f64| -> Vec<f64> {
+        let b = times.partition_point(|&x| x < t).clamp(1, n - 1);
+        let a = b - 1;
+        let span = times[b] - times[a];
+        let w = if span > 0.0 {
+            ((t - times[a]) / span).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        target[a]
+            .iter()
+            .zip(&target[b])
+            .map(|(x, y)| x + w * (y - x))
+            .collect()
+    };
+    let (mut inside, mut total) = (0usize, 0usize);
+    for (k, &t) in times.iter().enumerate() {
+        if t < judged_from || t + lead > last + 1e-9 {
+            continue;
+        }
+        let wanted = if n == 1 {
+            target[0].clone()
+        } else {
+            target_at(t + lead)
+        };
+        for ((m, v), g) in mean[k].iter().zip(&var[k]).zip(&wanted) {
+            total += 1;
+            inside += usize::from((m - g).abs() <= 1.96 * v.max(0.0).sqrt());
+        }
+    }
+    (total > 0).then(|| inside as f64 / total as f64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -326,5 +375,32 @@ mod tests {
         // The defaults' error (0.087 RMS) then costs more than following the target does.
         let defaults = w * (pdps as f64) * 0.087 * 0.087;
         assert!(-0.1 - defaults < -1.3, "{defaults}");
+    }
+
+    #[test]
+    fn the_band_covers_the_target_where_it_lies_within_1_96_sigma_of_the_mean_from_the_judged_part_on()
+     {
+        let times = [0.0, 1.0, 2.0, 3.0];
+        let mean = vec![vec![0.0]; 4];
+        let var = vec![vec![1.0]; 4];
+        // Inside at 1 and 2 (|1.9| ≤ 1.96), outside at 3; 0 is before the judged part.
+        let target = vec![vec![9.0], vec![1.9], vec![-1.9], vec![2.0]];
+        let c = band_coverage(&times, (&mean, &var), &target, (0.5, 0.0)).unwrap();
+        assert!((c - 2.0 / 3.0).abs() < 1e-12, "{c}");
+        // With a lead of 1 s the band at 1 and 2 is held against the target at 2 and 3; the
+        // knot at 3 has no later target and is left out.
+        let c = band_coverage(&times, (&mean, &var), &target, (0.5, 1.0)).unwrap();
+        assert!((c - 0.5).abs() < 1e-12, "{c}");
+        // Halfway between knots the target is interpolated: 0.5 s after 1.0 lies at 0.0.
+        let c = band_coverage(&times, (&mean, &var), &target, (0.5, 0.5)).unwrap();
+        assert!((c - 1.0).abs() < 1e-12, "{c}");
+        assert_eq!(
+            band_coverage(&times, (&mean, &var), &target[..3], (0.0, 0.0)),
+            None
+        );
+        assert_eq!(
+            band_coverage(&times, (&mean, &var), &target, (9.0, 0.0)),
+            None
+        );
     }
 }

@@ -115,11 +115,25 @@ impl Provenance {
 type Runs = (Vec<UserRun>, usize);
 
 /// What an evaluation's folder holds finished: per row and column its runs, the cells' wall
-/// times, and each AUC row's first user's last prediction per domain.
+/// times, each AUC row's first user's last prediction per domain, and every AUC user's band
+/// coverage ([`coverage_of`]).
 struct Finished {
     runs: BTreeMap<String, BTreeMap<String, Runs>>,
     timing: BTreeMap<String, serde_json::Value>,
     predictions: BTreeMap<(MethodId, &'static str), (u64, super::auc::Prediction)>,
+    coverage: BTreeMap<(MethodId, &'static str), Vec<f64>>,
+}
+
+/// The share of the user's target inside the last reference's 95 % band over the judged part
+/// (from the domain's settle on), the target held `δ` later on a domain whose answers are
+/// learned `δ` before they were given (the reference then leads the target by `δ`).
+fn coverage_of(domain: Domain, p: &super::auc::Prediction) -> Option<f64> {
+    auc_eval::protocol::band_coverage(
+        &p.times,
+        (&p.mean, &p.var),
+        &p.target,
+        (domain.settle(), domain.answer_delay()),
+    )
 }
 
 /// The calibrations in `out`, by domain.
@@ -147,6 +161,7 @@ fn finished(
         runs: BTreeMap::new(),
         timing: BTreeMap::new(),
         predictions: BTreeMap::new(),
+        coverage: BTreeMap::new(),
     };
     for cell in plan(
         identity,
@@ -166,6 +181,12 @@ fn finished(
         }
         let record: CellRecord = read_json(&file)?;
         if let Some(p) = record.prediction {
+            if let Some(c) = coverage_of(cell.domain, &p) {
+                done.coverage
+                    .entry((cell.method, cell.domain.name()))
+                    .or_default()
+                    .push(c);
+            }
             done.predictions
                 .entry((cell.method, cell.domain.name()))
                 .or_insert((cell.user, p));
@@ -315,6 +336,38 @@ fn plots(
     Ok(report)
 }
 
+/// The report's table of the AUC rows' band coverage per domain: the mean over the users, the
+/// range, the count; empty without an AUC run.
+fn coverage_table(coverage: &BTreeMap<(MethodId, &'static str), Vec<f64>>) -> String {
+    if coverage.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from(
+        "\nThe last reference's 95 % band (mean ± 1.96 σ) against the user's target over the \
+         judged part, the target taken the domain's answer delay later (0.75 s on the DMC \
+         tasks: a reference learned from delayed answers leads the target by it): the share of \
+         the target inside it, mean over the users (range; users). A calibrated band covers \
+         about 95 %.\n\n| method | domain | coverage |\n|---|---|---|\n",
+    );
+    for ((method, domain), values) in coverage {
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
+        let (lo, hi) = values
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        md += &format!(
+            "| {} | {domain} | {:.0} % ({:.0}–{:.0} %; {}) |\n",
+            method.name(),
+            100.0 * mean,
+            100.0 * lo,
+            100.0 * hi,
+            values.len()
+        );
+    }
+    md
+}
+
 /// Writes the table's files in `out` from its calibrations and finished cells: the JSON,
 /// Markdown, CSV, `timing.json`, the plots and `report.md`.
 ///
@@ -344,7 +397,8 @@ pub fn write_tables(out: &Path, log: &mut dyn std::io::Write) -> anyhow::Result<
         "timing.json",
         serde_json::to_string_pretty(&done.timing)? + "\n",
     )?;
-    let report = markdown + &plots(out, (stem, &file), &done.predictions)?;
+    let report =
+        markdown + &coverage_table(&done.coverage) + &plots(out, (stem, &file), &done.predictions)?;
     write("report.md", report)?;
     writeln!(
         log,
