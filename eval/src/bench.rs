@@ -60,6 +60,9 @@ pub struct LearnerRow {
     /// Wall time from a new feedback item to the updated prediction on the grid (ms), median of
     /// five items, first seed, each GPLVM.
     pub update_ms: [f64; GPLVMS],
+    /// The same to the first prediction the learner node sends in interactive mode (the first
+    /// [`auc_learner::node::INTERACTIVE_PART`] iterations of the update; the rest follow).
+    pub first_ms: [f64; GPLVMS],
 }
 
 /// What `auc bench learner` measured.
@@ -183,6 +186,7 @@ pub fn learner(
             methods,
             ms_per_iteration: timing.ms_per_iteration,
             update_ms: timing.update_ms,
+            first_ms: timing.first_ms,
             members: timing.members,
         };
         write_learner_row(&row, out)?;
@@ -192,8 +196,10 @@ pub fn learner(
         out,
         "coverage: the fraction of the ground truth inside the 95 % band (trajectory: every PDP on \
          the 601-point grid; hidden: the entries users did not name); new item: {} warm-start \
-         iterations and the 601-point prediction, median of five items (target {UPDATE_TARGET_MS:.0} ms)",
-        base.update_iterations
+         iterations and the 601-point prediction, median of five items (target {UPDATE_TARGET_MS:.0} ms); \
+         interactive first prediction: the first {} of them, the rest run before the next item",
+        base.update_iterations,
+        auc_learner::node::INTERACTIVE_PART
     )?;
     if let Some(dir) = dir {
         let result = LearnerBench {
@@ -225,6 +231,7 @@ struct GplvmTiming {
     members: [f64; GPLVMS],
     ms_per_iteration: [f64; GPLVMS],
     update_ms: [f64; GPLVMS],
+    first_ms: [f64; GPLVMS],
 }
 
 /// One seed of one `N`: every method fitted to the same synthetic feedback, its figures
@@ -279,8 +286,11 @@ fn bench_seed(
         );
         timing.members[k] += share * model.members().len() as f64;
         if first {
-            (timing.update_ms[k], timing.ms_per_iteration[k]) =
-                new_item_ms(&space, &data.samples, &model)?;
+            (
+                timing.update_ms[k],
+                timing.first_ms[k],
+                timing.ms_per_iteration[k],
+            ) = new_item_ms(&space, &data.samples, &model)?;
         }
     }
     let started = Instant::now();
@@ -339,43 +349,53 @@ fn bench_seed(
 }
 
 /// The median time over five new items, from taking one in (after `samples`, the models'
-/// parameters as fitted) to the updated prediction on the 601-point grid (ms); and the median
-/// wall time per warm-start SVI iteration (ms).
+/// parameters as fitted) to the updated prediction on the 601-point grid (ms), the same to the
+/// interactive mode's first prediction (its first [`auc_learner::node::INTERACTIVE_PART`]
+/// iterations), and the median wall time per warm-start SVI iteration (ms).
 fn new_item_ms(
     space: &auc_learner::PdpSpace,
     samples: &[auc_learner::Sample],
     fitted: &auc_learner::Ensemble,
-) -> anyhow::Result<(f64, f64)> {
+) -> anyhow::Result<(f64, f64, f64)> {
     use auc_learner::synthetic::{DURATION, truth};
     use std::time::Instant;
     let grid = auc_learner::synthetic::grid();
     let iterations = fitted.best().config().update_iterations;
-    let (mut latencies, mut per_iteration) = (Vec::new(), Vec::new());
-    for k in 0..5 {
+    let first = auc_learner::node::INTERACTIVE_PART.min(iterations);
+    let copy = || -> anyhow::Result<auc_learner::Ensemble> {
         let mut members = Vec::new();
         for member in fitted.members() {
             let mut model = auc_learner::Gplvm::new(space, samples, member.config().clone())?;
             model.set_params(&member.params()?)?;
             members.push(model);
         }
-        let mut model = auc_learner::Ensemble::from_members(members)?;
+        Ok(auc_learner::Ensemble::from_members(members)?)
+    };
+    let (mut latencies, mut firsts, mut per_iteration) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..5 {
         let t = DURATION * (k as f64 + 0.5) / 5.0;
         let item = auc_learner::Sample::new(t, [(1, truth(t)[1])].into_iter().collect());
+        let mut model = copy()?;
         let started = Instant::now();
-        model.add_samples(&[item])?;
+        model.add_samples(std::slice::from_ref(&item))?;
         let added = Instant::now();
         model.fit(iterations)?;
         let trained = Instant::now();
         let _ = model.predict(&grid)?;
         latencies.push(started.elapsed().as_secs_f64() * 1e3);
         per_iteration.push((trained - added).as_secs_f64() * 1e3 / iterations.max(1) as f64);
+        let mut model = copy()?;
+        let started = Instant::now();
+        model.add_samples(&[item])?;
+        model.fit_part(iterations, 0..first)?;
+        let _ = model.predict(&grid)?;
+        firsts.push(started.elapsed().as_secs_f64() * 1e3);
     }
-    latencies.sort_by(f64::total_cmp);
-    per_iteration.sort_by(f64::total_cmp);
-    Ok((
-        latencies[latencies.len() / 2],
-        per_iteration[per_iteration.len() / 2],
-    ))
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    Ok((median(latencies), median(firsts), median(per_iteration)))
 }
 
 /// Prints one `N`'s table.
@@ -418,11 +438,14 @@ fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::
             .count();
         writeln!(
             out,
-            "  {name}: below ICM's trajectory RMSE on {wins} of {} seeds, {:.2} starts kept, {:.3} ms per SVI iteration, new item -> prediction {:.1} ms",
+            "  {name}: below ICM's trajectory RMSE on {wins} of {} seeds, {:.2} starts kept, {:.3} ms per SVI iteration, new item -> prediction {:.1} ms ({:.2} × the target), interactive first prediction {:.1} ms ({:.2} ×)",
             row.seeds.len(),
             row.members[k],
             row.ms_per_iteration[k],
-            row.update_ms[k]
+            row.update_ms[k],
+            row.update_ms[k] / UPDATE_TARGET_MS,
+            row.first_ms[k],
+            row.first_ms[k] / UPDATE_TARGET_MS
         )?;
     }
     Ok(())

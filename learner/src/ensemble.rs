@@ -145,14 +145,30 @@ impl Ensemble {
     /// # Errors
     /// The first member's failure.
     pub fn fit(&mut self, iterations: usize) -> Result<(), LearnerError> {
+        self.fit_part(iterations, 0..iterations)
+    }
+
+    /// Iterations `part` of a [`Self::fit`] of `iterations` on every member
+    /// ([`Gplvm::fit_part`]): consecutive parts make the same fit as one call.
+    ///
+    /// # Errors
+    /// The first member's failure.
+    pub fn fit_part(
+        &mut self,
+        iterations: usize,
+        part: std::ops::Range<usize>,
+    ) -> Result<(), LearnerError> {
         if let [only] = self.members.as_mut_slice() {
-            return only.fit(iterations);
+            return only.fit_part(iterations, part);
         }
         std::thread::scope(|scope| {
             let handles: Vec<_> = self
                 .members
                 .iter_mut()
-                .map(|member| scope.spawn(move || member.fit(iterations)))
+                .map(|member| {
+                    let part = part.clone();
+                    scope.spawn(move || member.fit_part(iterations, part))
+                })
                 .collect();
             handles.into_iter().try_for_each(joined)
         })

@@ -23,6 +23,11 @@ pub struct Learner {
     safety: Option<SafetyTerm>,
     /// Per record, the step each direction it holds was (or would have been) taken with.
     steps: Vec<BTreeMap<usize, f64>>,
+    /// Where set ([`Self::respond_after`]), a warm-started update runs only this many of its
+    /// iterations when its item comes in; the rest wait for [`Self::continue_update`].
+    first_part: Option<usize>,
+    /// The warm-started update under way: its iterations done and in all.
+    pending: Option<(usize, usize)>,
 }
 
 impl Learner {
@@ -42,6 +47,8 @@ impl Learner {
             model: None,
             safety: None,
             steps: Vec::new(),
+            first_part: None,
+            pending: None,
         };
         for record in learner.log.records().to_vec() {
             let steps = learner.steps_for(&record.item);
@@ -149,11 +156,15 @@ impl Learner {
     /// space fitted to one item); refitting as the data doubles keeps the total work within
     /// twice that of the last refit, and the schedule a function of the log alone.
     fn absorb(&mut self, n: usize, sample: Sample) -> Result<(), LearnerError> {
+        self.finish_update()?;
         let count = n + 1;
+        let total = self.config.update_iterations;
         match &mut self.model {
             Some(model) if !count.is_power_of_two() => {
                 model.add_samples(&[sample])?;
-                model.fit(self.config.update_iterations)?;
+                let first = self.first_part.map_or(total, |k| k.min(total));
+                model.fit_part(total, 0..first)?;
+                self.pending = (first < total).then_some((first, total));
             }
             _ => {
                 let samples: Vec<Sample> = self.log.samples().into_iter().take(count).collect();
@@ -168,11 +179,55 @@ impl Learner {
         Ok(())
     }
 
+    /// Lets a warm-started update answer sooner (a person watching the robot): with
+    /// `Some(k)`, taking an item in runs the first `k` of its update's iterations, the
+    /// prediction moves at once, and [`Self::continue_update`] runs the rest. Once every
+    /// update has been run to its end the model is the same, to the bit, as without: an
+    /// update under way is finished before the next item, a new safety term, or a refit.
+    pub fn respond_after(&mut self, iterations: Option<usize>) {
+        self.first_part = iterations;
+    }
+
+    /// Whether a warm-started update is under way ([`Self::respond_after`]).
+    pub fn updating(&self) -> bool {
+        self.pending.is_some()
+    }
+
+    /// Runs up to `iterations` more of the update under way; whether that finished it (`false`
+    /// when none was under way).
+    ///
+    /// # Errors
+    /// A numerical failure of the update (the item stays logged and is learned again on the
+    /// next rebuild).
+    pub fn continue_update(&mut self, iterations: usize) -> Result<bool, LearnerError> {
+        let (Some((done, total)), Some(model)) = (self.pending, &mut self.model) else {
+            self.pending = None;
+            return Ok(false);
+        };
+        let to = (done + iterations.max(1)).min(total);
+        self.pending = None;
+        model.fit_part(total, done..to)?;
+        if to < total {
+            self.pending = Some((to, total));
+            return Ok(false);
+        }
+        Ok(true)
+    }
+
+    /// Runs the update under way, if any, to its end.
+    fn finish_update(&mut self) -> Result<(), LearnerError> {
+        if let Some((done, total)) = self.pending {
+            self.continue_update(total - done)?;
+        }
+        Ok(())
+    }
+
     /// Sets the safety term for the updates to come.
     ///
     /// # Errors
     /// An invalid term.
     pub fn set_safety(&mut self, safety: Option<SafetyTerm>) -> Result<(), LearnerError> {
+        self.finish_update()?;
         if let Some(model) = &mut self.model {
             model.set_safety(safety.clone())?;
         }

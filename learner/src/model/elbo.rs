@@ -16,9 +16,22 @@ impl Gplvm {
     /// # Errors
     /// [`LearnerError::Numerical`] if a factorisation fails.
     pub fn fit(&mut self, iterations: usize) -> Result<(), LearnerError> {
+        self.fit_part(iterations, 0..iterations)
+    }
+
+    /// Iterations `part` of a [`Self::fit`] of `iterations` (the step size where that fit has
+    /// it): a fit run in consecutive parts is the same, to the bit, as the fit in one call.
+    ///
+    /// # Errors
+    /// As [`Self::fit`].
+    pub fn fit_part(
+        &mut self,
+        iterations: usize,
+        part: std::ops::Range<usize>,
+    ) -> Result<(), LearnerError> {
         let top = self.config.learning_rate;
         let decay = self.config.final_learning_rate_fraction.clamp(1e-6, 1.0);
-        for k in 0..iterations {
+        for k in part.start..part.end.min(iterations) {
             let progress = k as f64 / iterations.saturating_sub(1).max(1) as f64;
             self.adam.set_learning_rate(top * decay.powf(progress));
             // With a latent layer the per-sample prior is not in the objective.

@@ -30,6 +30,12 @@ use crate::tally::FeedbackTally;
 /// The node's name in its errors and the run's counts.
 const NODE: &str = "learner";
 
+/// In interactive mode, the iterations of a new item's warm-started update run before the
+/// reference goes out (a person sees the robot answer within a fraction of the update), and
+/// those run at a time between messages until the update is done and the reference goes out
+/// again ([`Learner::respond_after`]).
+pub const INTERACTIVE_PART: usize = 20;
+
 /// What the node keeps across a restart of its process (the model, and the items it took in,
 /// are rebuilt from the log). Written when the node starts and after every message, before the
 /// message is answered.
@@ -147,6 +153,10 @@ impl<S: Service> LearnerNode<S> {
         state_file: Option<std::path::PathBuf>,
         link: &Link<S>,
     ) -> Result<Self, NodeError> {
+        let mut learner = learner;
+        if interactive {
+            learner.respond_after(Some(INTERACTIVE_PART));
+        }
         let mut ports = Ports::new(link, NODE);
         let mut node = Self {
             feedback: ports.inbox(&FEEDBACK)?,
@@ -609,6 +619,19 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
         // Every message that had arrived is in: what the latest finished episode gave.
         if let Some(episode) = self.ended {
             self.tell(episode)?;
+        }
+        if !worked && self.learner.updating() {
+            // Between messages: the rest of an item's update, then its reference.
+            let done = self
+                .learner
+                .continue_update(INTERACTIVE_PART)
+                .map_err(|e| NodeError::new(NODE, format!("the update: {e}")))?;
+            if done {
+                self.publish()?;
+                // The version a restart takes up from.
+                self.persist()?;
+            }
+            worked = true;
         }
         if worked {
             Ok(Progress::Worked)

@@ -1,0 +1,111 @@
+//! A learner that answers sooner (`Learner::respond_after`, the learner node's interactive
+//! mode): a new item's warm-started update runs a part of its iterations at once — the
+//! prediction moves — and the rest later; run to its end, in any parts, the model is the one
+//! the plain learner has, to the bit, and the one a rebuild from the log gives.
+
+#![allow(clippy::unwrap_used)]
+
+use std::collections::BTreeMap;
+
+use auc_learner::{Direction, FeedbackItem, GplvmConfig, Learner, PdpSpace, PdpSpec, Preference};
+
+fn space() -> PdpSpace {
+    PdpSpace {
+        axes: vec![
+            PdpSpec::bounded("a", (0.0, 2.0), 1.0, ""),
+            PdpSpec::bounded("b", (0.0, 2.0), 1.0, ""),
+        ],
+        episode_duration: 10.0,
+    }
+}
+
+/// Two starts (so the members train on threads), short fits: 30 iterations an update.
+fn config() -> GplvmConfig {
+    GplvmConfig {
+        latent_dims: 1,
+        initial_iterations: 60,
+        update_iterations: 30,
+        restarts: vec![0.2],
+        ..GplvmConfig::default()
+    }
+}
+
+/// Item `k`: "increase" PDP 0 and a value for PDP 1 at its own moment.
+fn item(k: usize) -> FeedbackItem {
+    FeedbackItem {
+        t: 1.0 + 1.7 * k as f64,
+        observed: BTreeMap::from([
+            (0, Preference::Direction(Direction::Increase)),
+            (1, Preference::Value(0.5 + 0.2 * k as f64)),
+        ]),
+    }
+}
+
+fn log_in(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("auc-respond-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join("feedback.jsonl")
+}
+
+/// The prediction's means on a grid, as bits.
+fn bits(learner: &Learner) -> Vec<u64> {
+    let times: Vec<f64> = (0..21).map(|k| 0.5 * k as f64).collect();
+    let p = learner.predict(&times).unwrap();
+    p.mean
+        .iter()
+        .chain(&p.var)
+        .flatten()
+        .map(|v| v.to_bits())
+        .collect()
+}
+
+#[test]
+fn an_update_in_parts_moves_the_prediction_at_once_and_ends_where_the_plain_one_does() {
+    let (plain_log, soon_log) = (log_in("plain"), log_in("soon"));
+    let mut plain = Learner::open(&plain_log, space(), config()).unwrap();
+    let mut soon = Learner::open(&soon_log, space(), config()).unwrap();
+    soon.respond_after(Some(5));
+    let applied = [1.0, 1.0];
+    // Items 0 and 1 are the 1st and 2nd samples: full fits, nothing left to run.
+    for k in 0..2 {
+        plain.receive(item(k), Some(&applied)).unwrap();
+        soon.receive(item(k), Some(&applied)).unwrap();
+        assert!(!soon.updating());
+    }
+    assert_eq!(bits(&plain), bits(&soon));
+    let before = bits(&soon);
+    // The 3rd: a warm-started update, 5 of its 30 iterations at once.
+    plain.receive(item(2), Some(&applied)).unwrap();
+    soon.receive(item(2), Some(&applied)).unwrap();
+    assert!(soon.updating());
+    let first = bits(&soon);
+    assert_ne!(first, before, "the prediction moves with the first part");
+    assert_ne!(first, bits(&plain), "and is not yet the whole update");
+    // The other 25 in parts of 10: done on the third.
+    let parts: Vec<bool> = (0..3).map(|_| soon.continue_update(10).unwrap()).collect();
+    assert_eq!(parts, [false, false, true]);
+    assert!(!soon.updating());
+    assert!(!soon.continue_update(10).unwrap(), "nothing under way");
+    assert_eq!(bits(&soon), bits(&plain), "the same model as in one call");
+    // An item that comes while an update is under way finishes it first. (The 4th sample is a
+    // refit, the 5th and 6th warm-started updates.)
+    for k in 3..6 {
+        plain.receive(item(k), Some(&applied)).unwrap();
+    }
+    soon.receive(item(3), Some(&applied)).unwrap();
+    assert!(!soon.updating(), "a refit runs whole");
+    soon.receive(item(4), Some(&applied)).unwrap();
+    assert!(!soon.continue_update(7).unwrap(), "12 of 30 done");
+    soon.receive(item(5), Some(&applied)).unwrap();
+    assert!(soon.updating());
+    while !soon.continue_update(4).unwrap() {}
+    assert_eq!(bits(&soon), bits(&plain));
+    // And the log rebuilds it.
+    drop(soon);
+    let rebuilt = Learner::open(&soon_log, space(), config()).unwrap();
+    assert_eq!(bits(&rebuilt), bits(&plain));
+    for log in [plain_log, soon_log] {
+        let _ = std::fs::remove_dir_all(log.parent().unwrap());
+    }
+}
