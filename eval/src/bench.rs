@@ -63,6 +63,10 @@ pub struct LearnerRow {
     /// The same to the first prediction the learner node sends in interactive mode (the first
     /// [`auc_learner::node::INTERACTIVE_PART`] iterations of the update; the rest follow).
     pub first_ms: [f64; GPLVMS],
+    /// The GPLVM as configured, from a first item to its first prediction (ms; first seed): its
+    /// full fit, and the interim model an interactive learner answers with while that fit runs
+    /// ([`auc_learner::INTERIM_ITERATIONS`] iterations of one start).
+    pub first_item_ms: [f64; 2],
 }
 
 /// What `auc bench learner` measured.
@@ -187,6 +191,7 @@ pub fn learner(
             ms_per_iteration: timing.ms_per_iteration,
             update_ms: timing.update_ms,
             first_ms: timing.first_ms,
+            first_item_ms: timing.first_item_ms,
             members: timing.members,
         };
         write_learner_row(&row, out)?;
@@ -232,6 +237,7 @@ struct GplvmTiming {
     ms_per_iteration: [f64; GPLVMS],
     update_ms: [f64; GPLVMS],
     first_ms: [f64; GPLVMS],
+    first_item_ms: [f64; 2],
 }
 
 /// One seed of one `N`: every method fitted to the same synthetic feedback, its figures
@@ -291,6 +297,9 @@ fn bench_seed(
                 timing.first_ms[k],
                 timing.ms_per_iteration[k],
             ) = new_item_ms(&space, &data.samples, &model)?;
+            if k == 0 {
+                timing.first_item_ms = first_item_ms(&space, &data.samples[..1], &settings)?;
+            }
         }
     }
     let started = Instant::now();
@@ -398,6 +407,30 @@ fn new_item_ms(
     Ok((median(latencies), median(firsts), median(per_iteration)))
 }
 
+/// From a first item to the prediction on the 601-point grid (ms): the full fit of `config`,
+/// and the interactive learner's interim model (one start, [`auc_learner::INTERIM_ITERATIONS`]
+/// iterations).
+fn first_item_ms(
+    space: &auc_learner::PdpSpace,
+    first: &[auc_learner::Sample],
+    config: &GplvmConfig,
+) -> anyhow::Result<[f64; 2]> {
+    let grid = auc_learner::synthetic::grid();
+    let interim = GplvmConfig {
+        initial_iterations: auc_learner::INTERIM_ITERATIONS.min(config.initial_iterations),
+        restarts: Vec::new(),
+        ..config.clone()
+    };
+    let mut out = [0.0; 2];
+    for (ms, config) in out.iter_mut().zip([config, &interim]) {
+        let started = std::time::Instant::now();
+        let model = auc_learner::Ensemble::fit_new(space, first, config, None)?;
+        let _ = model.predict(&grid)?;
+        *ms = started.elapsed().as_secs_f64() * 1e3;
+    }
+    Ok(out)
+}
+
 /// Prints one `N`'s table.
 fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::Result<()> {
     let icm = row.methods[ICM_ROW].mean_trajectory_rmse();
@@ -448,6 +481,12 @@ fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::
             row.first_ms[k] / UPDATE_TARGET_MS
         )?;
     }
+    let [full, interim] = row.first_item_ms;
+    writeln!(
+        out,
+        "  a first item: the full fit {full:.0} ms; the interactive learner's interim answer {interim:.1} ms ({:.2} × the target)",
+        interim / UPDATE_TARGET_MS
+    )?;
     Ok(())
 }
 

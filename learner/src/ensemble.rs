@@ -44,6 +44,24 @@ impl Ensemble {
         config: &GplvmConfig,
         safety: Option<&SafetyTerm>,
     ) -> Result<Self, LearnerError> {
+        let mut starts = Self::unfitted(space, samples, config, safety)?;
+        let iterations = config.initial_iterations;
+        starts.fit_part(iterations, 0..iterations)?;
+        starts.scored(config)
+    }
+
+    /// [`Self::fit_new`]'s starts, built (with `safety`) and not yet fitted: fit them with
+    /// [`Self::fit_part`] for `config.initial_iterations`, in as many parts as suits, then keep
+    /// the best with [`Self::scored`] — the same ensemble, to the bit, as [`Self::fit_new`].
+    ///
+    /// # Errors
+    /// Whatever [`Gplvm::new`] reports for any start.
+    pub fn unfitted(
+        space: &PdpSpace,
+        samples: &[Sample],
+        config: &GplvmConfig,
+        safety: Option<&SafetyTerm>,
+    ) -> Result<Self, LearnerError> {
         let mut starts = vec![config.clone()];
         if config.initialisation == Initialisation::Pca {
             // Each start draws its own minibatches, ε and inducing points too.
@@ -57,15 +75,32 @@ impl Ensemble {
                     }),
             );
         }
+        let members = starts
+            .into_iter()
+            .map(|start| {
+                let mut model = Gplvm::new(space, samples, start)?;
+                model.set_safety(safety.cloned())?;
+                Ok(model)
+            })
+            .collect::<Result<Vec<_>, LearnerError>>()?;
+        let scores = vec![f64::NAN; members.len()];
+        Ok(Self { members, scores })
+    }
+
+    /// Scores every member by its full-batch ELBO (in parallel; the same draws of `ε` for
+    /// each, from `config.seed`) and keeps those within `config.ensemble_within` nats of the
+    /// best, best first.
+    ///
+    /// # Errors
+    /// The first member's failure.
+    pub fn scored(self, config: &GplvmConfig) -> Result<Self, LearnerError> {
         let score_seed = config.seed ^ 0x5c0e;
         let fitted: Vec<Result<(Gplvm, f64), LearnerError>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = starts
+            let handles: Vec<_> = self
+                .members
                 .into_iter()
-                .map(|start| {
+                .map(|mut model| {
                     scope.spawn(move || {
-                        let mut model = Gplvm::new(space, samples, start)?;
-                        model.set_safety(safety.cloned())?;
-                        model.fit(model.config().initial_iterations)?;
                         let score = full_batch_elbo(&mut model, score_seed)?;
                         Ok((model, score))
                     })

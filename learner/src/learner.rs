@@ -26,9 +26,28 @@ pub struct Learner {
     /// Where set ([`Self::respond_after`]), a warm-started update runs only this many of its
     /// iterations when its item comes in; the rest wait for [`Self::continue_update`].
     first_part: Option<usize>,
-    /// The warm-started update under way: its iterations done and in all.
-    pending: Option<(usize, usize)>,
+    /// The fit under way ([`Self::respond_after`]).
+    pending: Option<Pending>,
 }
+
+/// A fit that answered before its end ([`Learner::respond_after`]).
+#[derive(Debug)]
+enum Pending {
+    /// The model's warm-started update: its iterations done and in all.
+    Update { done: usize, total: usize },
+    /// A refit's fresh starts, `done` of their `total` iterations run; the model meanwhile is
+    /// an interim one (the old model warm-started with the new item, or a short fit of one
+    /// start for the first item), which the fresh ensemble replaces when it is done.
+    Refit {
+        fresh: Ensemble,
+        done: usize,
+        total: usize,
+    },
+}
+
+/// The interim model's fit for a first item, while the refit runs ([`Learner::respond_after`]):
+/// one start, this many iterations.
+pub const INTERIM_ITERATIONS: usize = 150;
 
 impl Learner {
     /// Opens the log at `path` (creating it if absent) and rebuilds the model from it.
@@ -159,14 +178,15 @@ impl Learner {
         self.finish_update()?;
         let count = n + 1;
         let total = self.config.update_iterations;
-        match &mut self.model {
-            Some(model) if !count.is_power_of_two() => {
+        let first = self.first_part.map(|k| k.min(total));
+        match (&mut self.model, first) {
+            (Some(model), first) if !count.is_power_of_two() => {
                 model.add_samples(&[sample])?;
-                let first = self.first_part.map_or(total, |k| k.min(total));
+                let first = first.unwrap_or(total);
                 model.fit_part(total, 0..first)?;
-                self.pending = (first < total).then_some((first, total));
+                self.pending = (first < total).then_some(Pending::Update { done: first, total });
             }
-            _ => {
+            (_, None) => {
                 let samples: Vec<Sample> = self.log.samples().into_iter().take(count).collect();
                 self.model = Some(Ensemble::fit_new(
                     &self.space,
@@ -175,50 +195,109 @@ impl Learner {
                     self.safety.as_ref(),
                 )?);
             }
+            (old, Some(first)) => {
+                // A refit that answers at once: an interim model now, the fresh starts in parts.
+                let samples: Vec<Sample> = self.log.samples().into_iter().take(count).collect();
+                let fresh =
+                    Ensemble::unfitted(&self.space, &samples, &self.config, self.safety.as_ref())?;
+                match old {
+                    Some(model) => {
+                        model.add_samples(&[sample])?;
+                        model.fit_part(total, 0..first)?;
+                    }
+                    None => {
+                        let interim = GplvmConfig {
+                            initial_iterations: INTERIM_ITERATIONS
+                                .min(self.config.initial_iterations),
+                            restarts: Vec::new(),
+                            ..self.config.clone()
+                        };
+                        *old = Some(Ensemble::fit_new(
+                            &self.space,
+                            &samples,
+                            &interim,
+                            self.safety.as_ref(),
+                        )?);
+                    }
+                }
+                let total = self.config.initial_iterations;
+                self.pending = Some(Pending::Refit {
+                    fresh,
+                    done: 0,
+                    total,
+                });
+            }
         }
         Ok(())
     }
 
-    /// Lets a warm-started update answer sooner (a person watching the robot): with
-    /// `Some(k)`, taking an item in runs the first `k` of its update's iterations, the
-    /// prediction moves at once, and [`Self::continue_update`] runs the rest. Once every
+    /// Lets the learner answer sooner (a person watching the robot): with `Some(k)`, taking an
+    /// item in runs the first `k` of its warm-started update's iterations, or — where the item
+    /// calls for a refit — gives an interim model (the old one warm-started with the item for
+    /// `k` iterations, or for a first item one start fitted for [`INTERIM_ITERATIONS`]), so
+    /// the prediction moves at once; [`Self::continue_update`] runs the rest. Once every
     /// update has been run to its end the model is the same, to the bit, as without: an
     /// update under way is finished before the next item, a new safety term, or a refit.
     pub fn respond_after(&mut self, iterations: Option<usize>) {
         self.first_part = iterations;
     }
 
-    /// Whether a warm-started update is under way ([`Self::respond_after`]).
+    /// Whether an update or refit is under way ([`Self::respond_after`]).
     pub fn updating(&self) -> bool {
         self.pending.is_some()
     }
 
-    /// Runs up to `iterations` more of the update under way; whether that finished it (`false`
-    /// when none was under way).
+    /// Runs up to `iterations` more of the update or refit under way (a refit's on each of its
+    /// starts); whether that finished it (`false` when none was under way).
     ///
     /// # Errors
     /// A numerical failure of the update (the item stays logged and is learned again on the
     /// next rebuild).
     pub fn continue_update(&mut self, iterations: usize) -> Result<bool, LearnerError> {
-        let (Some((done, total)), Some(model)) = (self.pending, &mut self.model) else {
-            self.pending = None;
-            return Ok(false);
-        };
-        let to = (done + iterations.max(1)).min(total);
-        self.pending = None;
-        model.fit_part(total, done..to)?;
-        if to < total {
-            self.pending = Some((to, total));
-            return Ok(false);
+        match self.pending.take() {
+            None => Ok(false),
+            Some(Pending::Update { done, total }) => {
+                let Some(model) = &mut self.model else {
+                    return Ok(false);
+                };
+                let to = (done + iterations.max(1)).min(total);
+                model.fit_part(total, done..to)?;
+                if to < total {
+                    self.pending = Some(Pending::Update { done: to, total });
+                    return Ok(false);
+                }
+                Ok(true)
+            }
+            Some(Pending::Refit {
+                mut fresh,
+                done,
+                total,
+            }) => {
+                let to = (done + iterations.max(1)).min(total);
+                fresh.fit_part(total, done..to)?;
+                if to < total {
+                    self.pending = Some(Pending::Refit {
+                        fresh,
+                        done: to,
+                        total,
+                    });
+                    return Ok(false);
+                }
+                self.model = Some(fresh.scored(&self.config)?);
+                Ok(true)
+            }
         }
-        Ok(true)
     }
 
-    /// Runs the update under way, if any, to its end.
+    /// Runs the update or refit under way, if any, to its end.
     fn finish_update(&mut self) -> Result<(), LearnerError> {
-        if let Some((done, total)) = self.pending {
-            self.continue_update(total - done)?;
-        }
+        let left = match &self.pending {
+            None => return Ok(()),
+            Some(Pending::Update { done, total } | Pending::Refit { done, total, .. }) => {
+                total - done
+            }
+        };
+        self.continue_update(left)?;
         Ok(())
     }
 

@@ -38,7 +38,7 @@ pub use auc_ipc::PdpSpec;
 pub use ensemble::Ensemble;
 pub use error::{FeedbackError, LearnerError};
 pub use feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Origin, Preference, Sample};
-pub use learner::Learner;
+pub use learner::{INTERIM_ITERATIONS, Learner};
 pub use model::{
     AnswerLikelihood, ElboTerms, Gplvm, GplvmConfig, GplvmParams, Prediction, SafetyAnchor,
     SafetyTerm,

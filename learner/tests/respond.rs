@@ -1,7 +1,8 @@
 //! A learner that answers sooner (`Learner::respond_after`, the learner node's interactive
-//! mode): a new item's warm-started update runs a part of its iterations at once — the
-//! prediction moves — and the rest later; run to its end, in any parts, the model is the one
-//! the plain learner has, to the bit, and the one a rebuild from the log gives.
+//! mode): a new item's warm-started update runs a part of its iterations at once, and a refit
+//! answers with an interim model — the prediction moves — and the rest runs later; run to its
+//! end, in any parts, the model is the one the plain learner has, to the bit, and the one a
+//! rebuild from the log gives.
 
 #![allow(clippy::unwrap_used)]
 
@@ -19,11 +20,12 @@ fn space() -> PdpSpace {
     }
 }
 
-/// Two starts (so the members train on threads), short fits: 30 iterations an update.
+/// Two starts (so the members train on threads), short fits: 200 iterations a refit (more than
+/// the interim model's 150), 30 an update.
 fn config() -> GplvmConfig {
     GplvmConfig {
         latent_dims: 1,
-        initial_iterations: 60,
+        initial_iterations: 200,
         update_iterations: 30,
         restarts: vec![0.2],
         ..GplvmConfig::default()
@@ -67,13 +69,26 @@ fn an_update_in_parts_moves_the_prediction_at_once_and_ends_where_the_plain_one_
     let mut soon = Learner::open(&soon_log, space(), config()).unwrap();
     soon.respond_after(Some(5));
     let applied = [1.0, 1.0];
-    // Items 0 and 1 are the 1st and 2nd samples: full fits, nothing left to run.
-    for k in 0..2 {
-        plain.receive(item(k), Some(&applied)).unwrap();
-        soon.receive(item(k), Some(&applied)).unwrap();
-        assert!(!soon.updating());
-    }
-    assert_eq!(bits(&plain), bits(&soon));
+    // Item 0, the 1st sample, is a refit: an interim model at once (the prediction leaves the
+    // defaults), the fresh starts' 200 iterations later.
+    let defaults = bits(&soon);
+    plain.receive(item(0), Some(&applied)).unwrap();
+    soon.receive(item(0), Some(&applied)).unwrap();
+    assert!(soon.updating(), "the refit runs later");
+    let interim = bits(&soon);
+    assert_ne!(interim, defaults, "the interim model answers the item");
+    assert_ne!(interim, bits(&plain), "and is not the refit");
+    let parts: Vec<bool> = (0..3).map(|_| soon.continue_update(80).unwrap()).collect();
+    assert_eq!(parts, [false, false, true], "200 iterations in parts of 80");
+    assert!(!soon.updating());
+    assert_eq!(bits(&soon), bits(&plain), "the same refit as in one call");
+    // Item 1, the 2nd sample, another refit: the old model, warm-started with it, answers.
+    plain.receive(item(1), Some(&applied)).unwrap();
+    soon.receive(item(1), Some(&applied)).unwrap();
+    assert!(soon.updating());
+    assert_ne!(bits(&soon), bits(&plain));
+    while !soon.continue_update(70).unwrap() {}
+    assert_eq!(bits(&soon), bits(&plain));
     let before = bits(&soon);
     // The 3rd: a warm-started update, 5 of its 30 iterations at once.
     plain.receive(item(2), Some(&applied)).unwrap();
@@ -88,13 +103,16 @@ fn an_update_in_parts_moves_the_prediction_at_once_and_ends_where_the_plain_one_
     assert!(!soon.updating());
     assert!(!soon.continue_update(10).unwrap(), "nothing under way");
     assert_eq!(bits(&soon), bits(&plain), "the same model as in one call");
-    // An item that comes while an update is under way finishes it first. (The 4th sample is a
-    // refit, the 5th and 6th warm-started updates.)
+    // An item that comes while an update or a refit is under way finishes it first. (The 4th
+    // sample is a refit, the 5th and 6th warm-started updates.)
     for k in 3..6 {
         plain.receive(item(k), Some(&applied)).unwrap();
     }
     soon.receive(item(3), Some(&applied)).unwrap();
-    assert!(!soon.updating(), "a refit runs whole");
+    assert!(
+        !soon.continue_update(20).unwrap(),
+        "20 of the refit's 60 done"
+    );
     soon.receive(item(4), Some(&applied)).unwrap();
     assert!(!soon.continue_update(7).unwrap(), "12 of 30 done");
     soon.receive(item(5), Some(&applied)).unwrap();

@@ -9,7 +9,9 @@
 //! mode a new reference goes out when a source says it has finished an episode (its
 //! end-of-episode word, which arrives after all its feedback about it), so a run is the same
 //! however the processes are scheduled; in interactive mode, after every item the model takes
-//! in. Before any feedback the reference is every PDP at its default.
+//! in — after the first part of its update, or an interim model where the item calls for a
+//! refit — and again when the update, run between messages, is done. Before any feedback the
+//! reference is every PDP at its default.
 
 use auc_ipc::link::{
     ACK, CONTROL, FEEDBACK, Inbox, Link, Outbox, REFERENCE, SAFE, SIM_STATE, Service, TALLY, Wakeup,
@@ -31,9 +33,10 @@ use crate::tally::FeedbackTally;
 const NODE: &str = "learner";
 
 /// In interactive mode, the iterations of a new item's warm-started update run before the
-/// reference goes out (a person sees the robot answer within a fraction of the update), and
-/// those run at a time between messages until the update is done and the reference goes out
-/// again ([`Learner::respond_after`]).
+/// reference goes out (a person sees the robot answer within a fraction of the update; a refit
+/// answers with an interim model), and those run at a time between messages — on each of a
+/// refit's starts — until the update is done and the reference goes out again
+/// ([`Learner::respond_after`]).
 pub const INTERACTIVE_PART: usize = 20;
 
 /// What the node keeps across a restart of its process (the model, and the items it took in,
