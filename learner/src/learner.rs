@@ -9,6 +9,7 @@ use std::path::Path;
 
 use std::collections::BTreeMap;
 
+use crate::calibration::{Answer, HeldOut, band_scale};
 use crate::feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Preference, Sample};
 use crate::space::PdpSpace;
 use crate::{Ensemble, GplvmConfig, LearnerError, Prediction, SafetyTerm};
@@ -28,6 +29,11 @@ pub struct Learner {
     first_part: Option<usize>,
     /// The fit under way ([`Self::respond_after`]).
     pending: Option<Pending>,
+    /// Each answer against what the model predicted at its moment before it took it in
+    /// (kept with `band_calibration` on).
+    heldout: Vec<HeldOut>,
+    /// The factor on the predicted band's width those answers call for ([`crate::calibration`]).
+    band_scale: f64,
 }
 
 /// A fit that answered before its end ([`Learner::respond_after`]).
@@ -68,6 +74,8 @@ impl Learner {
             steps: Vec::new(),
             first_part: None,
             pending: None,
+            heldout: Vec::new(),
+            band_scale: 1.0,
         };
         for record in learner.log.records().to_vec() {
             let steps = learner.steps_for(&record.item);
@@ -176,6 +184,7 @@ impl Learner {
     /// twice that of the last refit, and the schedule a function of the log alone.
     fn absorb(&mut self, n: usize, sample: Sample) -> Result<(), LearnerError> {
         self.finish_update()?;
+        self.judge_band(&sample)?;
         let count = n + 1;
         let total = self.config.update_iterations;
         let first = self.first_part.map(|k| k.min(total));
@@ -229,6 +238,43 @@ impl Learner {
             }
         }
         Ok(())
+    }
+
+    /// With `band_calibration` on: the sample's answers against the band the model predicted at
+    /// their moment (the model as it stood before it, every update run to its end), and the
+    /// band's scale again.
+    fn judge_band(&mut self, sample: &Sample) -> Result<(), LearnerError> {
+        let (Some(settings), Some(model)) = (&self.config.band_calibration, &self.model) else {
+            return Ok(());
+        };
+        let p = model.predict(&[sample.t])?;
+        for (&d, &target) in &sample.targets {
+            let (mean, sd) = (p.mean[0][d], p.var[0][d].sqrt());
+            if !(sd > 0.0 && sd.is_finite()) {
+                continue;
+            }
+            let answer = match sample.about.get(&d) {
+                Some(&a) if target > a => Answer::Above(a),
+                Some(&a) if target < a => Answer::Below(a),
+                Some(&a) => Answer::Near(a),
+                None => Answer::Value(target),
+            };
+            let axis = &self.space.axes[d];
+            self.heldout.push(HeldOut {
+                answer,
+                mean,
+                sd,
+                keep: settings.keep_within * (axis.high - axis.low),
+            });
+        }
+        self.band_scale = band_scale(&self.heldout, settings);
+        Ok(())
+    }
+
+    /// The factor on the predicted band's width ([`crate::calibration`]; 1 without
+    /// `band_calibration`).
+    pub fn band_scale(&self) -> f64 {
+        self.band_scale
     }
 
     /// Lets the learner answer sooner (a person watching the robot): with `Some(k)`, taking an
@@ -355,7 +401,14 @@ impl Learner {
     /// Whatever prediction reports.
     pub fn predict(&self, times: &[f64]) -> Result<Prediction, LearnerError> {
         match &self.model {
-            Some(model) => model.predict(times),
+            Some(model) => {
+                let mut p = model.predict(times)?;
+                if self.band_scale != 1.0 {
+                    let factor = self.band_scale * self.band_scale;
+                    p.var.iter_mut().flatten().for_each(|v| *v *= factor);
+                }
+                Ok(p)
+            }
             None => {
                 let defaults: Vec<f64> = self.space.axes.iter().map(|a| a.default).collect();
                 Ok(Prediction {

@@ -16,6 +16,7 @@
 //!   starts from.
 //! * [`independent`]: independent per-PDP GP regression on time, the reference the model must beat.
 
+pub mod calibration;
 pub mod data;
 pub mod ensemble;
 pub mod error;
@@ -40,7 +41,7 @@ pub use error::{FeedbackError, LearnerError};
 pub use feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Origin, Preference, Sample};
 pub use learner::{INTERIM_ITERATIONS, Learner};
 pub use model::{
-    AnswerLikelihood, ElboTerms, Gplvm, GplvmConfig, GplvmParams, Prediction, SafetyAnchor,
-    SafetyTerm,
+    AnswerLikelihood, BandCalibration, ElboTerms, Gplvm, GplvmConfig, GplvmParams, Prediction,
+    SafetyAnchor, SafetyTerm,
 };
 pub use space::PdpSpace;

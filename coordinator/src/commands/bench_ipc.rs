@@ -326,7 +326,7 @@ pub fn pipeline(
         .collect();
     writeln!(
         out,
-        "drone swarm, {episodes} episodes per pass, {passes} passes per mode, alternating"
+        "{domain}, {episodes} episodes per pass, {passes} passes per mode, alternating"
     )?;
     writeln!(out, "{:<8} {:>8} {:>18}", "mode", "steps", "median steps/s")?;
     for s in &summary {

@@ -85,6 +85,9 @@ pub struct GplvmConfig {
     /// the swarm, whose user judges the PDPs as applied; 0.75 s on the DMC tasks, the policy's
     /// response and the user's perception of a measured velocity).
     pub answer_delay: Option<f64>,
+    /// The predicted band widened to what the answers say of it (`[learner.band_calibration]`;
+    /// none: the model's own band): [`crate::calibration`].
+    pub band_calibration: Option<BandCalibration>,
     /// The pipeline's feedback rate limit (`crate::limit`), per source: items it may send at
     /// once. With `feedback_rate` 4 and a burst of 1, one item per 0.25 s of episode time.
     pub feedback_burst: f64,
@@ -140,6 +143,34 @@ pub struct AnswerLikelihood {
     pub scale: f64,
 }
 
+/// How the predicted band is calibrated on the answers ([`crate::calibration`]): each answer
+/// is judged against what the model predicted at its moment before it took the answer in, and
+/// the band's width is scaled by the factor under which those answers are likeliest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BandCalibration {
+    /// The chance an answer is not what the user's target says (any of the three answers).
+    pub mistake: f64,
+    /// How near the applied value the target lies when the user says "keep", in fractions of
+    /// the PDP's range.
+    pub keep_within: f64,
+    /// The widest the band is made, as a multiple of the model's.
+    pub max_scale: f64,
+    /// Answers judged before the band is scaled at all.
+    pub min_answers: usize,
+}
+
+impl Default for BandCalibration {
+    fn default() -> Self {
+        Self {
+            mistake: 0.1,
+            keep_within: 0.03,
+            max_scale: 20.0,
+            min_answers: 10,
+        }
+    }
+}
+
 impl Default for AnswerLikelihood {
     fn default() -> Self {
         Self {
@@ -188,6 +219,7 @@ impl Default for GplvmConfig {
             supersede_window: 0.5,
             answer_likelihood: None,
             answer_delay: None,
+            band_calibration: None,
             feedback_burst: 1.0,
             feedback_rate: 4.0,
             feedback_burst_all: 4.0,
@@ -277,6 +309,18 @@ impl GplvmConfig {
         setting::non_negative("supersede_window", self.supersede_window)?;
         if let Some(delay) = self.answer_delay {
             setting::non_negative("answer_delay", delay)?;
+        }
+        if let Some(band) = &self.band_calibration {
+            setting::within("band_calibration.mistake", band.mistake, 0.0, 0.49)?;
+            setting::non_negative("band_calibration.keep_within", band.keep_within)?;
+            setting::finite("band_calibration.max_scale", band.max_scale)?;
+            if band.max_scale < 1.0 {
+                return Err(SettingError::new(
+                    "band_calibration.max_scale",
+                    band.max_scale,
+                    "must be at least 1 (the band is never narrowed)",
+                ));
+            }
         }
         if let Some(answers) = &self.answer_likelihood {
             setting::within("answer_likelihood.mistake", answers.mistake, 0.0, 0.49)?;
