@@ -9,7 +9,8 @@ DST the committed one. Every finished cell under SRC/cells that DST lacks or hol
 is copied with its timing file — with `--only`, only those of the method/domains named (a
 worktree also holds cells of older code that DST has replaced); `--withdraw` first removes DST's cells and timings of a
 method/domain (cells of older code being replaced). SRC's provenance entries that DST lacks are
-added (an entry with the same command and commit replaces DST's). Then `auc eval merge` rewrites
+added (one replaces a DST entry only where that is an earlier snapshot of the same run: same
+command and commit, no further along, and gone from SRC). Then `auc eval merge` rewrites
 the tables, plots, report and timing.json from DST's cells. Maintainers' tooling: the project
 itself needs no Python.
 """
@@ -59,20 +60,28 @@ def main() -> int:
         copied += 1
 
     ours = json.loads((a.dst / "provenance.json").read_text())
-    for entry in json.loads((a.src / "provenance.json").read_text()):
+    theirs = json.loads((a.src / "provenance.json").read_text())
+    for entry in theirs:
         if entry in ours:
             continue
-        same = [
+        # An earlier snapshot of this same run (a running evaluation rewrites its entry as it
+        # goes): same command and commit, no further along, and no longer in SRC. Two runs of
+        # one command at one commit are two entries, both kept.
+        stale = [
             i
             for i, e in enumerate(ours)
-            if e.get("command") == entry.get("command") and e.get("commit") == entry.get("commit")
+            if e.get("command") == entry.get("command")
+            and e.get("commit") == entry.get("commit")
+            and e not in theirs
+            and e.get("cells_run", 0) <= entry.get("cells_run", 0)
+            and e.get("wall_s", 0.0) <= entry.get("wall_s", 0.0)
         ]
-        if same:
-            ours[same[0]] = entry
+        if stale:
+            ours[stale[0]] = entry
         else:
             ours.append(entry)
         print(f"provenance: {entry.get('command')} @ {entry.get('commit', '')[:7]}")
-    (a.dst / "provenance.json").write_text(json.dumps(ours, indent=2) + "\n")
+    (a.dst / "provenance.json").write_text(json.dumps(ours, indent=2, ensure_ascii=False) + "\n")
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "merged"
