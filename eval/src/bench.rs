@@ -416,11 +416,7 @@ fn first_item_ms(
     config: &GplvmConfig,
 ) -> anyhow::Result<[f64; 2]> {
     let grid = auc_learner::synthetic::grid();
-    let interim = GplvmConfig {
-        initial_iterations: auc_learner::INTERIM_ITERATIONS.min(config.initial_iterations),
-        restarts: Vec::new(),
-        ..config.clone()
-    };
+    let interim = config.interim();
     let mut out = [0.0; 2];
     for (ms, config) in out.iter_mut().zip([config, &interim]) {
         let started = std::time::Instant::now();

@@ -32,23 +32,18 @@ pub struct Learner {
     /// Each answer against what the model predicted at its moment before it took it in
     /// (kept with `band_calibration` on).
     heldout: Vec<HeldOut>,
-    /// The factor on the predicted band's width those answers call for ([`crate::calibration`]).
-    band_scale: f64,
 }
 
-/// A fit that answered before its end ([`Learner::respond_after`]).
+/// A fit that answered before its end ([`Learner::respond_after`]): `done` of its `total`
+/// iterations run.
 #[derive(Debug)]
-enum Pending {
-    /// The model's warm-started update: its iterations done and in all.
-    Update { done: usize, total: usize },
-    /// A refit's fresh starts, `done` of their `total` iterations run; the model meanwhile is
-    /// an interim one (the old model warm-started with the new item, or a short fit of one
-    /// start for the first item), which the fresh ensemble replaces when it is done.
-    Refit {
-        fresh: Ensemble,
-        done: usize,
-        total: usize,
-    },
+struct Pending {
+    done: usize,
+    total: usize,
+    /// A refit's fresh starts, which replace the model when they are done (the model meanwhile
+    /// an interim one: the old model warm-started with the new item, or a short fit of one
+    /// start for the first item); none for a warm-started update of the model itself.
+    fresh: Option<Ensemble>,
 }
 
 /// The interim model's fit for a first item, while the refit runs ([`Learner::respond_after`]):
@@ -75,7 +70,6 @@ impl Learner {
             first_part: None,
             pending: None,
             heldout: Vec::new(),
-            band_scale: 1.0,
         };
         for record in learner.log.records().to_vec() {
             let steps = learner.steps_for(&record.item);
@@ -188,55 +182,45 @@ impl Learner {
         let count = n + 1;
         let total = self.config.update_iterations;
         let first = self.first_part.map(|k| k.min(total));
-        match (&mut self.model, first) {
-            (Some(model), first) if !count.is_power_of_two() => {
+        if let Some(model) = self.model.as_mut().filter(|_| !count.is_power_of_two()) {
+            model.add_samples(&[sample])?;
+            let first = first.unwrap_or(total);
+            model.fit_part(total, 0..first)?;
+            self.pending = (first < total).then_some(Pending {
+                done: first,
+                total,
+                fresh: None,
+            });
+            return Ok(());
+        }
+        let samples: Vec<Sample> = self.log.samples().into_iter().take(count).collect();
+        let safety = self.safety.as_ref();
+        let Some(first) = first else {
+            self.model = Some(Ensemble::fit_new(
+                &self.space,
+                &samples,
+                &self.config,
+                safety,
+            )?);
+            return Ok(());
+        };
+        // A refit that answers at once: an interim model now, the fresh starts in parts.
+        let fresh = Ensemble::unfitted(&self.space, &samples, &self.config, safety)?;
+        match &mut self.model {
+            Some(model) => {
                 model.add_samples(&[sample])?;
-                let first = first.unwrap_or(total);
                 model.fit_part(total, 0..first)?;
-                self.pending = (first < total).then_some(Pending::Update { done: first, total });
             }
-            (_, None) => {
-                let samples: Vec<Sample> = self.log.samples().into_iter().take(count).collect();
-                self.model = Some(Ensemble::fit_new(
-                    &self.space,
-                    &samples,
-                    &self.config,
-                    self.safety.as_ref(),
-                )?);
-            }
-            (old, Some(first)) => {
-                // A refit that answers at once: an interim model now, the fresh starts in parts.
-                let samples: Vec<Sample> = self.log.samples().into_iter().take(count).collect();
-                let fresh =
-                    Ensemble::unfitted(&self.space, &samples, &self.config, self.safety.as_ref())?;
-                match old {
-                    Some(model) => {
-                        model.add_samples(&[sample])?;
-                        model.fit_part(total, 0..first)?;
-                    }
-                    None => {
-                        let interim = GplvmConfig {
-                            initial_iterations: INTERIM_ITERATIONS
-                                .min(self.config.initial_iterations),
-                            restarts: Vec::new(),
-                            ..self.config.clone()
-                        };
-                        *old = Some(Ensemble::fit_new(
-                            &self.space,
-                            &samples,
-                            &interim,
-                            self.safety.as_ref(),
-                        )?);
-                    }
-                }
-                let total = self.config.initial_iterations;
-                self.pending = Some(Pending::Refit {
-                    fresh,
-                    done: 0,
-                    total,
-                });
+            None => {
+                let interim = self.config.interim();
+                self.model = Some(Ensemble::fit_new(&self.space, &samples, &interim, safety)?);
             }
         }
+        self.pending = Some(Pending {
+            done: 0,
+            total: self.config.initial_iterations,
+            fresh: Some(fresh),
+        });
         Ok(())
     }
 
@@ -267,14 +251,16 @@ impl Learner {
                 keep: settings.keep_within * (axis.high - axis.low),
             });
         }
-        self.band_scale = band_scale(&self.heldout, settings);
         Ok(())
     }
 
-    /// The factor on the predicted band's width ([`crate::calibration`]; 1 without
-    /// `band_calibration`).
+    /// The factor on the predicted band's width the answers so far call for
+    /// ([`crate::calibration`]; 1 without `band_calibration`).
     pub fn band_scale(&self) -> f64 {
-        self.band_scale
+        self.config
+            .band_calibration
+            .as_ref()
+            .map_or(1.0, |settings| band_scale(&self.heldout, settings))
     }
 
     /// Lets the learner answer sooner (a person watching the robot): with `Some(k)`, taking an
@@ -300,50 +286,31 @@ impl Learner {
     /// A numerical failure of the update (the item stays logged and is learned again on the
     /// next rebuild).
     pub fn continue_update(&mut self, iterations: usize) -> Result<bool, LearnerError> {
-        match self.pending.take() {
-            None => Ok(false),
-            Some(Pending::Update { done, total }) => {
-                let Some(model) = &mut self.model else {
-                    return Ok(false);
-                };
-                let to = (done + iterations.max(1)).min(total);
-                model.fit_part(total, done..to)?;
-                if to < total {
-                    self.pending = Some(Pending::Update { done: to, total });
-                    return Ok(false);
-                }
-                Ok(true)
-            }
-            Some(Pending::Refit {
-                mut fresh,
-                done,
-                total,
-            }) => {
-                let to = (done + iterations.max(1)).min(total);
-                fresh.fit_part(total, done..to)?;
-                if to < total {
-                    self.pending = Some(Pending::Refit {
-                        fresh,
-                        done: to,
-                        total,
-                    });
-                    return Ok(false);
-                }
-                self.model = Some(fresh.scored(&self.config)?);
-                Ok(true)
-            }
+        let Some(mut pending) = self.pending.take() else {
+            return Ok(false);
+        };
+        let to = (pending.done + iterations.max(1)).min(pending.total);
+        match (&mut pending.fresh, &mut self.model) {
+            (Some(fresh), _) => fresh.fit_part(pending.total, pending.done..to)?,
+            (None, Some(model)) => model.fit_part(pending.total, pending.done..to)?,
+            (None, None) => return Ok(false),
         }
+        if to < pending.total {
+            pending.done = to;
+            self.pending = Some(pending);
+            return Ok(false);
+        }
+        if let Some(fresh) = pending.fresh {
+            self.model = Some(fresh.scored(&self.config)?);
+        }
+        Ok(true)
     }
 
     /// Runs the update or refit under way, if any, to its end.
     fn finish_update(&mut self) -> Result<(), LearnerError> {
-        let left = match &self.pending {
-            None => return Ok(()),
-            Some(Pending::Update { done, total } | Pending::Refit { done, total, .. }) => {
-                total - done
-            }
-        };
-        self.continue_update(left)?;
+        if let Some(pending) = &self.pending {
+            self.continue_update(pending.total - pending.done)?;
+        }
         Ok(())
     }
 
@@ -403,8 +370,9 @@ impl Learner {
         match &self.model {
             Some(model) => {
                 let mut p = model.predict(times)?;
-                if self.band_scale != 1.0 {
-                    let factor = self.band_scale * self.band_scale;
+                let scale = self.band_scale();
+                if scale != 1.0 {
+                    let factor = scale * scale;
                     p.var.iter_mut().flatten().for_each(|v| *v *= factor);
                 }
                 Ok(p)

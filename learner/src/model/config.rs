@@ -236,6 +236,17 @@ impl Default for GplvmConfig {
 }
 
 impl GplvmConfig {
+    /// The interim model's settings, fitted to a first item while an interactive learner's
+    /// refit runs ([`crate::Learner::respond_after`]): one start, at most
+    /// [`crate::INTERIM_ITERATIONS`] iterations.
+    pub fn interim(&self) -> Self {
+        Self {
+            initial_iterations: crate::INTERIM_ITERATIONS.min(self.initial_iterations),
+            restarts: Vec::new(),
+            ..self.clone()
+        }
+    }
+
     /// The feedback rate limit these settings ask for.
     pub fn feedback_limit(&self) -> crate::limit::LimitSettings {
         crate::limit::LimitSettings {
