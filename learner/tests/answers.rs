@@ -4,24 +4,15 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::collections::BTreeMap;
 
 use auc_learner::{
-    AnswerLikelihood, Direction, FeedbackItem, Gplvm, GplvmConfig, Learner, PdpSpace, PdpSpec,
-    Preference, Sample,
+    AnswerLikelihood, Direction, FeedbackItem, Gplvm, GplvmConfig, Learner, Preference, Sample,
 };
 
-const DURATION: f64 = 10.0;
-
-fn space() -> PdpSpace {
-    PdpSpace {
-        axes: vec![
-            PdpSpec::bounded("a", (0.0, 2.0), 1.0, ""),
-            PdpSpec::bounded("b", (0.0, 2.0), 1.0, ""),
-        ],
-        episode_duration: DURATION,
-    }
-}
+use common::space;
 
 /// PDP 1's given values early in the episode; later, PDP 0's pseudo-targets at 1.0 said about
 /// `applied` (below 1.0: "increase", above: "decrease"). The pseudo-targets, and so the
@@ -57,10 +48,7 @@ fn fitted(samples: &[Sample], answers: Option<AnswerLikelihood>) -> Gplvm {
 
 /// A fresh folder for test `name`'s log.
 fn scratch(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("auc-answers-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::scratch(&format!("answers-{name}"))
 }
 
 /// A learner's settings for a short log: a small model, quickly fitted.

@@ -4,21 +4,13 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::collections::BTreeMap;
 
-use auc_learner::{
-    BandCalibration, Direction, FeedbackItem, GplvmConfig, Learner, PdpSpace, PdpSpec, Preference,
-};
+use auc_learner::{BandCalibration, Direction, FeedbackItem, GplvmConfig, Learner, Preference};
 
-fn space() -> PdpSpace {
-    PdpSpace {
-        axes: vec![
-            PdpSpec::bounded("a", (0.0, 2.0), 1.0, ""),
-            PdpSpec::bounded("b", (0.0, 2.0), 1.0, ""),
-        ],
-        episode_duration: 10.0,
-    }
-}
+use common::space;
 
 fn config(band: Option<BandCalibration>) -> GplvmConfig {
     GplvmConfig {
@@ -32,10 +24,7 @@ fn config(band: Option<BandCalibration>) -> GplvmConfig {
 }
 
 fn log_in(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("auc-band-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join("feedback.jsonl")
+    common::scratch(&format!("band-{name}")).join("feedback.jsonl")
 }
 
 /// Item `k`: "increase" on PDP 0 and a given value on PDP 1, at its own moment.

@@ -6,19 +6,13 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::collections::BTreeMap;
 
-use auc_learner::{Direction, FeedbackItem, GplvmConfig, Learner, PdpSpace, PdpSpec, Preference};
+use auc_learner::{Direction, FeedbackItem, GplvmConfig, Learner, Preference};
 
-fn space() -> PdpSpace {
-    PdpSpace {
-        axes: vec![
-            PdpSpec::bounded("a", (0.0, 2.0), 1.0, ""),
-            PdpSpec::bounded("b", (0.0, 2.0), 1.0, ""),
-        ],
-        episode_duration: 10.0,
-    }
-}
+use common::space;
 
 /// Two starts (so the members train on threads), short fits: 200 iterations a refit (more than
 /// the interim model's 150), 30 an update.
@@ -44,10 +38,7 @@ fn item(k: usize) -> FeedbackItem {
 }
 
 fn log_in(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("auc-respond-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join("feedback.jsonl")
+    common::scratch(&format!("respond-{name}")).join("feedback.jsonl")
 }
 
 /// The prediction's means on a grid, as bits.
