@@ -78,6 +78,42 @@ fn eval(config: &Path, out: &Path, extra: &[&str]) -> String {
     eval_table("table-5-1", config, out, extra)
 }
 
+/// `out`'s `table-5-1.json`.
+fn table_json(out: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(out.join("table-5-1.json")).unwrap()).unwrap()
+}
+
+/// AUC alone on `domain` for four users from `seed`, two jobs, with `extra`: the table's
+/// per-user entries.
+fn auc_per_user(
+    config: &Path,
+    out: &Path,
+    (domain, seed): (&str, &str),
+    extra: &[&str],
+) -> Vec<serde_json::Value> {
+    let args = [
+        extra,
+        &[
+            "--domains",
+            domain,
+            "--methods",
+            "auc",
+            "--users",
+            "4",
+            "--jobs",
+            "2",
+            "--seed",
+            seed,
+        ],
+    ]
+    .concat();
+    eval(config, out, &args);
+    table_json(out)["cells"]["AUC"][domain]["per_user"]
+        .as_array()
+        .unwrap()
+        .clone()
+}
+
 /// `auc eval table-5-1` into `out`, which must fail saying `says`.
 fn refused(config: &Path, out: &Path, extra: &[&str], says: &str) {
     let output = auc(&eval_args(config, out, extra));
@@ -154,8 +190,7 @@ fn the_quick_swarm_table_is_the_same_for_one_job_or_two_after_a_kill_and_from_me
     let two = root.join("two");
     let said = eval(&config, &two, &[SWARM, &["--jobs", "2"]].concat());
     assert!(said.contains("tables in"), "{said}");
-    let table: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(two.join("table-5-1.json")).unwrap()).unwrap();
+    let table = table_json(&two);
     assert_eq!(
         table["methods"],
         serde_json::json!(["AUC", "PEBBLE", "SAC on r_user"])
@@ -289,8 +324,7 @@ fn every_cell_of_the_quick_table_has_a_number_or_over_budget_on_all_four_domains
     let config = config(&root);
     let out = root.join("out");
     eval(&config, &out, &["--jobs", "2"]);
-    let table: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("table-5-1.json")).unwrap()).unwrap();
+    let table = table_json(&out);
     let markdown = std::fs::read_to_string(out.join("table-5-1.md")).unwrap();
     for method in ["AUC", "MRN", "SURF", "PEBBLE", "SAC on r_user"] {
         for domain in DOMAINS {
@@ -440,28 +474,7 @@ fn a_perfect_teacher_brings_auc_to_the_swarm_users_target_in_fewer_samples_than_
     )
     .unwrap();
     let counts = |config: &Path, name: &str| {
-        let out = root.join(name);
-        eval(
-            config,
-            &out,
-            &[
-                "--domains",
-                "drone-swarm",
-                "--methods",
-                "auc",
-                "--users",
-                "4",
-                "--jobs",
-                "2",
-                "--seed",
-                "1000",
-            ],
-        );
-        let table: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(out.join("table-5-1.json")).unwrap()).unwrap();
-        table["cells"]["AUC"]["drone-swarm"]["per_user"]
-            .as_array()
-            .unwrap()
+        auc_per_user(config, &root.join(name), ("drone-swarm", "1000"), &[])
             .iter()
             .map(|u| u["feedback"].as_u64())
             .collect::<Vec<_>>()
@@ -498,29 +511,7 @@ fn a_truthful_user_brings_auc_within_tolerance_on_the_swarm_and_the_walker_in_a_
     .unwrap();
     for (domain, bound) in [("drone-swarm", 60), ("walker-walk", 100)] {
         let out = root.join(domain);
-        eval(
-            &truthful,
-            &out,
-            &[
-                "--budget",
-                "standard",
-                "--domains",
-                domain,
-                "--methods",
-                "auc",
-                "--users",
-                "4",
-                "--jobs",
-                "2",
-                "--seed",
-                "7000",
-            ],
-        );
-        let table: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(out.join("table-5-1.json")).unwrap()).unwrap();
-        let users = table["cells"]["AUC"][domain]["per_user"]
-            .as_array()
-            .unwrap();
+        let users = auc_per_user(&truthful, &out, (domain, "7000"), &["--budget", "standard"]);
         assert_eq!(users.len(), 4, "{domain}: {users:?}");
         // The report says how much of each target the last reference's band covers.
         let report = std::fs::read_to_string(out.join("report.md")).unwrap();
