@@ -6,7 +6,8 @@
 
 SRC is an `auc eval ... --out SRC` folder (typically a clean worktree's `results/table-5-1`),
 DST the committed one. Every finished cell under SRC/cells that DST lacks or holds differently
-is copied with its timing file — with `--only`, only those of the method/domains named (a
+is copied with its timing file (SRC's configuration must be DST's, but for [learner] where
+no AUC cell is collected) — with `--only`, only those of the method/domains named (a
 worktree also holds cells of older code that DST has replaced); `--withdraw` first removes DST's cells and timings of a
 method/domain (cells of older code being replaced). SRC's provenance entries that DST lacks are
 added (one replaces a DST entry only where that is an earlier snapshot of the same run: same
@@ -21,7 +22,12 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import tomllib
 from pathlib import Path
+
+# What only AUC's rows read (coordinator::evaluation::AUC_ONLY): cells of the other rows made
+# under another [learner] are the same cells.
+AUC_ONLY = {"learner"}
 
 
 def main() -> int:
@@ -40,11 +46,19 @@ def main() -> int:
                 print(f"withdrawn: {d}")
                 shutil.rmtree(d)
 
+    ours_config = tomllib.loads((a.dst / "config.toml").read_text())
+    theirs_config = tomllib.loads((a.src / "config.toml").read_text())
+    changed = {k for k in ours_config.keys() | theirs_config.keys()
+               if ours_config.get(k) != theirs_config.get(k)}
+    if changed - AUC_ONLY:
+        sys.exit(f"{a.src} was made with another configuration ({sorted(changed)} differ)")
     copied = 0
     for cell in sorted((a.src / "cells").rglob("*.json")):
         rel = cell.relative_to(a.src / "cells")
         if a.only and str(rel.parent) not in a.only:
             continue
+        if changed and rel.parts[0].startswith("auc"):
+            sys.exit(f"{rel}: an AUC cell made with another [learner] than {a.dst}'s")
         dst = a.dst / "cells" / rel
         if dst.exists() and dst.read_bytes() == cell.read_bytes():
             continue

@@ -418,8 +418,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, log: &mut dyn std::io::Write) -> anyh
         bail!("auc eval merge: no folders given");
     };
     let identity: Identity = read_json(&first.join("eval.json"))?;
-    let config = std::fs::read_to_string(first.join("config.toml"))
-        .with_context(|| format!("reading {}", first.join("config.toml").display()))?;
+    let config = merged_config(dirs)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let _lock = lock(out)?;
     for dir in dirs {
@@ -429,12 +428,6 @@ pub fn merge(dirs: &[PathBuf], out: &Path, log: &mut dyn std::io::Write) -> anyh
             "{} holds another evaluation than {}",
             dir.display(),
             first.display()
-        );
-        let c = std::fs::read_to_string(dir.join("config.toml"))?;
-        anyhow::ensure!(
-            c == config,
-            "{} was made with another configuration",
-            dir.display()
         );
         for sub in ["calibration", "cells", "timing"] {
             copy_tree(&dir.join(sub), &out.join(sub))?;
@@ -452,6 +445,45 @@ pub fn merge(dirs: &[PathBuf], out: &Path, log: &mut dyn std::io::Write) -> anyh
     write_json(&out.join("eval.json"), &identity)?;
     std::fs::write(out.join("config.toml"), config)?;
     write_tables(out, log)
+}
+
+/// The configuration of slices to be merged: theirs, where they agree; where they differ
+/// only in what AUC's rows alone read ([`super::AUC_ONLY`]), that of the slices holding AUC's
+/// cells (they must agree), the other slices' cells not reading it.
+pub(crate) fn merged_config(dirs: &[PathBuf]) -> anyhow::Result<String> {
+    let mut texts = Vec::new();
+    for dir in dirs {
+        let file = dir.join("config.toml");
+        let text = std::fs::read_to_string(&file)
+            .with_context(|| format!("reading {}", file.display()))?;
+        texts.push((dir, text, super::auc_cells(dir) > 0));
+    }
+    let (first, config, _) = &texts[0];
+    for (dir, text, _) in &texts[1..] {
+        let changed = super::config_differences(config, text)?;
+        anyhow::ensure!(
+            changed
+                .iter()
+                .all(|s| super::AUC_ONLY.contains(&s.as_str())),
+            "{} was made with another configuration than {} ([{}] differ)",
+            dir.display(),
+            first.display(),
+            changed.join("], [")
+        );
+    }
+    let mut with_auc = texts.iter().filter(|(_, _, auc)| *auc);
+    let Some((auc_dir, auc_config, _)) = with_auc.next() else {
+        return Ok(config.clone());
+    };
+    if let Some((dir, _, _)) = with_auc.find(|(_, text, _)| text != auc_config) {
+        bail!(
+            "{} and {} hold cells of AUC's rows made with different [{}]",
+            auc_dir.display(),
+            dir.display(),
+            super::AUC_ONLY.join("], [")
+        );
+    }
+    Ok(auc_config.clone())
 }
 
 /// Copies every file under `from` to the same place under `to`; a file already there must be

@@ -313,9 +313,16 @@ pub struct Request {
     pub inputs: Inputs,
 }
 
-/// Opens (or checks) the evaluation in `out`: its `eval.json` and `config.toml`.
-fn open(config: &AucConfig, identity: &Identity, out: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+/// Opens (or checks) the evaluation in `out`: its `eval.json` and `config.toml`. A
+/// configuration that differs only where AUC's rows alone read it ([`AUC_ONLY`]) replaces the
+/// folder's when the folder holds no cell of those rows: the other rows' cells and the
+/// calibrations stand.
+fn open(
+    config: &AucConfig,
+    identity: &Identity,
+    out: &Path,
+    log: &mut dyn std::io::Write,
+) -> anyhow::Result<()> {
     let file = out.join("eval.json");
     if file.exists() {
         let theirs: Identity = read_json(&file)?;
@@ -331,17 +338,88 @@ fn open(config: &AucConfig, identity: &Identity, out: &Path) -> anyhow::Result<(
     }
     let toml = config.to_toml()?;
     let config_file = out.join("config.toml");
-    match std::fs::read_to_string(&config_file) {
-        Ok(theirs) if theirs != toml => bail!(
-            "{} was made with another configuration ({}); give another --out",
-            out.display(),
-            config_file.display()
-        ),
-        Ok(_) => {}
-        Err(_) => std::fs::write(&config_file, toml)
-            .with_context(|| format!("writing {}", config_file.display()))?,
+    let Ok(theirs) = std::fs::read_to_string(&config_file) else {
+        return std::fs::write(&config_file, toml)
+            .with_context(|| format!("writing {}", config_file.display()));
+    };
+    if theirs == toml {
+        return Ok(());
     }
+    let changed = config_differences(&theirs, &toml)
+        .with_context(|| format!("reading {}", config_file.display()))?;
+    let sections = changed.iter().map(|s| format!("[{s}]")).collect::<Vec<_>>();
+    if !changed.iter().all(|s| AUC_ONLY.contains(&s.as_str())) {
+        bail!(
+            "{} was made with another configuration ({}: {} differ); give another --out",
+            out.display(),
+            config_file.display(),
+            sections.join(", ")
+        );
+    }
+    let held = auc_cells(out);
+    if held > 0 {
+        bail!(
+            "{} holds {held} cells of AUC's rows made with another {} ({}); remove {} (and its \
+             timing/auc*) to run them with this one, or give another --out",
+            out.display(),
+            sections.join(", "),
+            config_file.display(),
+            out.join("cells").join("auc*").display()
+        );
+    }
+    std::fs::write(&config_file, toml)
+        .with_context(|| format!("writing {}", config_file.display()))?;
+    writeln!(
+        log,
+        "{}: {} changed; only AUC's rows read it and the folder holds none of their cells, so \
+         its other cells and calibrations stand under this configuration",
+        config_file.display(),
+        sections.join(", ")
+    )?;
     Ok(())
+}
+
+/// The sections of the configuration that only AUC's rows read (the learner's settings): a
+/// change there leaves the baselines' cells and the calibrations (which fly fixed references)
+/// as they are.
+pub const AUC_ONLY: &[&str] = &["learner"];
+
+/// The top-level sections (and keys) in which two configurations' TOML texts differ.
+///
+/// # Errors
+/// A text that is not TOML.
+pub fn config_differences(ours: &str, theirs: &str) -> anyhow::Result<Vec<String>> {
+    let ours: toml::Table = ours.parse()?;
+    let theirs: toml::Table = theirs.parse()?;
+    let keys: std::collections::BTreeSet<&String> = ours.keys().chain(theirs.keys()).collect();
+    Ok(keys
+        .into_iter()
+        .filter(|k| ours.get(*k) != theirs.get(*k))
+        .cloned()
+        .collect())
+}
+
+/// How many finished cells of the rows that read [`AUC_ONLY`] `out` holds.
+pub fn auc_cells(out: &Path) -> usize {
+    <MethodId as clap::ValueEnum>::value_variants()
+        .iter()
+        .filter(|m| m.baseline().is_none())
+        .filter_map(|m| json_files(&out.join("cells").join(m.slug())).ok())
+        .sum()
+}
+
+/// The `.json` files under `dir`, counted.
+fn json_files(dir: &Path) -> std::io::Result<usize> {
+    let mut n = 0;
+    for entry in std::fs::read_dir(dir)? {
+        let path = entry?.path();
+        if path.is_dir() {
+            n += json_files(&path)?;
+        } else if path.extension().is_some_and(|e| e == "json") {
+            n += 1;
+        }
+    }
+    Ok(n)
 }
 
 /// Holds `out/lock` for the run: one evaluation at a time works on a folder (two would run the
@@ -427,8 +505,9 @@ pub fn run(
             identity.table.number()
         );
     }
-    open(config, identity, out)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let _lock = lock(out)?;
+    open(config, identity, out, log)?;
     let mut calibrations = BTreeMap::new();
     for &domain in domains {
         let c = calibration(config, identity, domain, (out, inputs))?;
@@ -480,3 +559,93 @@ mod files;
 
 pub use cells::{CellRequest, run_cell};
 pub use files::{merge, write_tables};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("auc-eval-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn identity() -> Identity {
+        Identity {
+            table: TableId::T51,
+            budget: Budget::Quick,
+            seed: 1000,
+            users: None,
+        }
+    }
+
+    fn with_learner_iterations(n: usize) -> AucConfig {
+        let mut config = AucConfig::default();
+        config.learner.update_iterations = n;
+        config
+    }
+
+    fn cell(out: &Path, method: &str) {
+        let dir = out.join("cells").join(method).join("drone-swarm");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("user-1000.json"), "{}").unwrap();
+    }
+
+    #[test]
+    fn a_learner_change_replaces_the_configuration_only_where_no_auc_cell_was_made_with_the_old_one()
+    {
+        let out = scratch("open");
+        let old = AucConfig::default();
+        open(&old, &identity(), &out, &mut Vec::new()).unwrap();
+        cell(&out, "mrn");
+        // Only the learner differs and no AUC cell is held: the new one is taken, and said.
+        let new = with_learner_iterations(old.learner.update_iterations + 1);
+        let mut log = Vec::new();
+        open(&new, &identity(), &out, &mut log).unwrap();
+        let written = std::fs::read_to_string(out.join("config.toml")).unwrap();
+        assert_eq!(written, new.to_toml().unwrap());
+        assert!(String::from_utf8(log).unwrap().contains("[learner] changed"));
+        // An AUC cell made with it: another learner is refused, the file left as it was.
+        cell(&out, "auc-safety");
+        let newer = with_learner_iterations(old.learner.update_iterations + 2);
+        let e = open(&newer, &identity(), &out, &mut Vec::new()).unwrap_err();
+        assert!(e.to_string().contains("1 cells of AUC's rows"), "{e}");
+        assert_eq!(std::fs::read_to_string(out.join("config.toml")).unwrap(), written);
+        // Any other section is refused whatever the folder holds, and named.
+        let mut other = new.clone();
+        other.seed += 1;
+        let e = open(&other, &identity(), &out, &mut Vec::new()).unwrap_err();
+        assert!(e.to_string().contains("[seed] differ"), "{e}");
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    #[test]
+    fn slices_differing_in_the_learner_merge_under_the_one_their_auc_cells_were_made_with() {
+        let (a, b, c) = (scratch("merge-a"), scratch("merge-b"), scratch("merge-c"));
+        let write = |dir: &Path, config: &AucConfig| {
+            std::fs::write(dir.join("config.toml"), config.to_toml().unwrap()).unwrap();
+        };
+        let base = AucConfig::default().learner.update_iterations;
+        write(&a, &with_learner_iterations(base));
+        cell(&a, "pebble");
+        write(&b, &with_learner_iterations(base + 1));
+        cell(&b, "auc");
+        let merged = files::merged_config(&[a.clone(), b.clone()]).unwrap();
+        assert_eq!(merged, with_learner_iterations(base + 1).to_toml().unwrap());
+        // Two slices whose AUC cells saw different learners do not merge.
+        write(&c, &with_learner_iterations(base + 2));
+        cell(&c, "auc");
+        let e = files::merged_config(&[a.clone(), b.clone(), c.clone()]).unwrap_err();
+        assert!(e.to_string().contains("different [learner]"), "{e}");
+        // Nor do slices differing anywhere else.
+        let mut seed = with_learner_iterations(base);
+        seed.seed += 1;
+        write(&c, &seed);
+        let e = files::merged_config(&[a.clone(), c.clone()]).unwrap_err();
+        assert!(e.to_string().contains("[seed] differ"), "{e}");
+        for dir in [a, b, c] {
+            std::fs::remove_dir_all(dir).unwrap();
+        }
+    }
+}

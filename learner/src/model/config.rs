@@ -85,8 +85,9 @@ pub struct GplvmConfig {
     /// the swarm, whose user judges the PDPs as applied; 0.75 s on the DMC tasks, the policy's
     /// response and the user's perception of a measured velocity).
     pub answer_delay: Option<f64>,
-    /// The predicted band widened to what the answers say of it (`[learner.band_calibration]`;
-    /// none: the model's own band): [`crate::calibration`].
+    /// The predicted band widened to what the answers say of it (`[learner.band_calibration]`,
+    /// on by default: the model's own band is 4–7 times too narrow on the closed loop;
+    /// `max_scale = 1` keeps the model's band): [`crate::calibration`].
     pub band_calibration: Option<BandCalibration>,
     /// The pipeline's feedback rate limit (`crate::limit`), per source: items it may send at
     /// once. With `feedback_rate` 4 and a burst of 1, one item per 0.25 s of episode time.
@@ -219,7 +220,7 @@ impl Default for GplvmConfig {
             supersede_window: 0.5,
             answer_likelihood: None,
             answer_delay: None,
-            band_calibration: None,
+            band_calibration: Some(BandCalibration::default()),
             feedback_burst: 1.0,
             feedback_rate: 4.0,
             feedback_burst_all: 4.0,
