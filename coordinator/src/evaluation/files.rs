@@ -25,6 +25,29 @@ pub(super) struct Provenance {
     started: std::time::Instant,
 }
 
+/// The instruction set `gemm` runs its kernels in here (it chooses at run time; the workspace
+/// builds its AVX-512 ones): `x86-v4` (AVX-512), `x86-v3` (AVX2 and FMA) or `other`. The DMC
+/// tasks' AUC runs differ between the first two (last bits of some products, which the closed
+/// loop amplifies; the oracle floors, flown without the learner, agree): a cell reproduces on a
+/// machine of its level (`docs/notes/evaluation.md`).
+fn gemm_level() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+        {
+            return "x86-v4";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return "x86-v3";
+        }
+    }
+    "other"
+}
+
 impl Provenance {
     /// Appends this run's entry, `planned` cells to run.
     ///
@@ -57,6 +80,7 @@ impl Provenance {
             "machine": {
                 "cpu": cpu,
                 "cores": std::thread::available_parallelism().map_or(1, usize::from),
+                "gemm": gemm_level(),
             },
             "cells_planned": planned,
             "cells_run": 0,
