@@ -619,7 +619,13 @@ pub enum BenchCommand {
         /// The first seed (the tests use seeds below 100).
         #[arg(long, default_value_t = 100)]
         first_seed: u64,
-        /// Write `data-<N>-<seed>.json` and `results.json` into this folder.
+        /// The synthetic tasks, comma-separated (`learner/src/synthetic.rs`): `smooth`, the one
+        /// the defaults were first tuned on; `raw`, other frequencies and nonlinearities in raw
+        /// units of unequal scales; `bunched`, answers bunched in time and PDPs named rarely.
+        #[arg(long, value_delimiter = ',', default_values_t = ["smooth".to_string(), "raw".to_string(), "bunched".to_string()])]
+        generators: Vec<String>,
+        /// Write `data-<N>-<seed>.json` (`data-<task>-<N>-<seed>.json` but for the smooth task)
+        /// and `results.json` into this folder.
         #[arg(long)]
         out: Option<PathBuf>,
     },

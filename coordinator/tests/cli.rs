@@ -457,6 +457,32 @@ fn shm_files_starting(prefix: &str) -> Vec<String> {
 }
 
 #[test]
+fn the_learner_benchmark_reports_each_synthetic_task_named_and_refuses_an_unknown_one() {
+    let output = auc(&[
+        "bench",
+        "learner",
+        "--samples",
+        "10",
+        "--seeds",
+        "1",
+        "--iterations",
+        "5",
+        "--generators",
+        "raw,bunched",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        text.contains("raw task, N = 10") && text.contains("bunched task, N = 10"),
+        "{text}"
+    );
+    assert!(!text.contains("smooth task"), "{text}");
+    let bad = auc(&["bench", "learner", "--generators", "smooth,jagged"]);
+    assert!(!bad.status.success());
+    assert!(stderr(&bad).contains("\"jagged\""), "{}", stderr(&bad));
+}
+
+#[test]
 fn the_ipc_benchmark_runs_both_transports_between_two_processes_and_cleans_up() {
     let scratch = Scratch::new("bench-ipc");
     let json = scratch.0.join("ipc.json");

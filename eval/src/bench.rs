@@ -44,6 +44,8 @@ impl MethodFigures {
 /// What `auc bench learner` measured at one `N`.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct LearnerRow {
+    /// The synthetic task.
+    pub generator: auc_learner::synthetic::Generator,
     /// Feedback samples `N`.
     pub samples: usize,
     /// The seeds of the data and the fits.
@@ -100,7 +102,8 @@ const GPLVM_FLIPPED: [&str; 2] = ["GPLVM, signal per PDP", "GPLVM, one signal va
 /// The time within which a new feedback item should show in the prediction (ms).
 pub const UPDATE_TARGET_MS: f64 = 250.0;
 
-/// Runs `auc bench learner`: for each `N`, over its count of `seeds` (one count: every size's)
+/// Runs `auc bench learner`: for each of `generators` and each `N`, over its count of `seeds`
+/// (one count: every size's)
 /// from `first_seed`, the GPLVM as configured, the same with `signal_per_pdp` flipped, the GPLVM
 /// started from ICM, our ICM and independent GPs on the same synthetic feedback, with their
 /// errors, coverage, fit times and the seeds on which each GPLVM beats ICM; for the first seed,
@@ -112,9 +115,11 @@ pub fn learner(
     config: &GplvmConfig,
     sizes: &[usize],
     (iterations, seeds, first_seed): (usize, &[u64], u64),
+    generators: &[auc_learner::synthetic::Generator],
     dir: Option<&Path>,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
+    anyhow::ensure!(!generators.is_empty(), "--generators: none given");
     anyhow::ensure!(
         !sizes.is_empty() && sizes.iter().all(|&n| n >= 10),
         "--samples must list sizes of at least 10"
@@ -148,10 +153,13 @@ pub fn learner(
     }
     writeln!(
         out,
-        "Synthetic partial feedback (learner/src/synthetic.rs), seeds from {first_seed}; GPLVMs fit {iterations} SVI iterations",
+        "Synthetic partial feedback (learner/src/synthetic.rs; errors in units of each PDP's scale), seeds from {first_seed}; GPLVMs fit {iterations} SVI iterations",
     )?;
     let mut rows = Vec::new();
-    for (index, &n) in sizes.iter().enumerate() {
+    for (generator, (index, &n)) in generators
+        .iter()
+        .flat_map(|&g| sizes.iter().enumerate().map(move |size| (g, size)))
+    {
         let seeds = if seeds.len() == 1 {
             seeds[0]
         } else {
@@ -177,7 +185,7 @@ pub fn learner(
         for seed in first_seed..first_seed + seeds {
             let first = seed == first_seed;
             bench_seed(
-                (seed, n, share, first),
+                (generator, seed, n, share, first),
                 &configs,
                 &mut methods,
                 &mut timing,
@@ -185,6 +193,7 @@ pub fn learner(
             )?;
         }
         let row = LearnerRow {
+            generator,
             samples: n,
             seeds: (first_seed..first_seed + seeds).collect(),
             methods,
@@ -244,7 +253,7 @@ struct GplvmTiming {
 /// recorded (each weighted `share`, one over the seeds), the data written to `dir` where given;
 /// the GPLVMs' new-item times on the `first` seed.
 fn bench_seed(
-    (seed, n, share, first): (u64, usize, f64, bool),
+    (generator, seed, n, share, first): (auc_learner::synthetic::Generator, u64, usize, f64, bool),
     configs: &[GplvmConfig; GPLVMS],
     methods: &mut [MethodFigures],
     timing: &mut GplvmTiming,
@@ -252,24 +261,24 @@ fn bench_seed(
 ) -> anyhow::Result<()> {
     use auc_learner::icm::{Icm, IcmConfig};
     use auc_learner::independent::IndependentGps;
-    use auc_learner::synthetic::{DURATION, Synthetic, space, truth};
+    use auc_learner::synthetic::{DURATION, Generator};
     use auc_learner::{Ensemble, Prediction};
     use std::time::Instant;
 
-    let space = space();
+    let space = generator.space();
     let grid = auc_learner::synthetic::grid();
-    let data = Synthetic::generate(seed, n);
+    let data = generator.generate(seed, n);
     let times: Vec<f64> = data.samples.iter().map(|s| s.t).collect();
     let record =
         |figures: &mut MethodFigures, at_samples: &Prediction, on_grid: &Prediction, ms: f64| {
             figures
                 .trajectory_rmse
-                .push(Synthetic::trajectory_rmse(&grid, &on_grid.mean));
+                .push(generator.trajectory_rmse(&grid, &on_grid.mean));
             figures.hidden_rmse.push(data.hidden_rmse(&at_samples.mean));
             for (c, v) in figures
                 .trajectory_coverage
                 .iter_mut()
-                .zip(Synthetic::trajectory_coverage(&grid, on_grid))
+                .zip(generator.trajectory_coverage(&grid, on_grid))
             {
                 *c += share * v;
             }
@@ -338,9 +347,11 @@ fn bench_seed(
         ms,
     );
     if let Some(dir) = dir {
-        let truth_samples: Vec<[f64; 4]> = times.iter().map(|&t| truth(t)).collect();
-        let truth_grid: Vec<[f64; 4]> = grid.iter().map(|&t| truth(t)).collect();
+        let truth_samples: Vec<[f64; 4]> = times.iter().map(|&t| generator.truth(t)).collect();
+        let truth_grid: Vec<[f64; 4]> = grid.iter().map(|&t| generator.truth(t)).collect();
         let payload = serde_json::json!({
+            "generator": generator,
+            "scale": generator.scale(),
             "samples_count": n,
             "seed": seed,
             "duration": DURATION,
@@ -350,7 +361,11 @@ fn bench_seed(
             "grid": grid,
             "truth_grid": truth_grid,
         });
-        let path = dir.join(format!("data-{n}-{seed}.json"));
+        // The smooth task's files keep their names (`scripts/bench_gplvm.py` reads them).
+        let path = match generator {
+            Generator::Smooth => dir.join(format!("data-{n}-{seed}.json")),
+            other => dir.join(format!("data-{}-{n}-{seed}.json", other.name())),
+        };
         std::fs::write(&path, payload.to_string())
             .with_context(|| format!("writing {}", path.display()))?;
     }
@@ -433,7 +448,8 @@ fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::
     let icm_hidden = row.methods[ICM_ROW].mean_hidden_rmse();
     writeln!(
         out,
-        "\nN = {}, seeds {}–{} | trajectory RMSE (× ICM) | hidden RMSE (× ICM) | coverage: trajectory (PDP 0–3) | hidden | fit ms",
+        "\n{} task, N = {}, seeds {}–{} | trajectory RMSE (× ICM) | hidden RMSE (× ICM) | coverage: trajectory (PDP 0–3) | hidden | fit ms",
+        row.generator.name(),
         row.samples,
         row.seeds[0],
         row.seeds[row.seeds.len() - 1]

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use anyhow::Context as _;
+use auc_learner::synthetic::Generator;
 use auc_sim::Domain;
 
 use crate::config::AucConfig;
@@ -53,23 +54,28 @@ pub fn sim(
     Ok(())
 }
 
-/// Runs `auc bench learner` ([`auc_eval::bench::learner`]) with the configured learner.
+/// Runs `auc bench learner` ([`auc_eval::bench::learner`]) with the configured learner on the
+/// synthetic tasks named.
 ///
 /// # Errors
 /// As [`auc_eval::bench::learner`].
 pub fn learner(
     config: &AucConfig,
     sizes: &[usize],
-    iterations: usize,
-    seeds: &[u64],
-    first_seed: u64,
+    (iterations, seeds, first_seed): (usize, &[u64], u64),
+    generators: &[String],
     dir: Option<&Path>,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<()> {
+    let generators = generators
+        .iter()
+        .map(|name| Generator::from_name(name).map_err(|e| anyhow::anyhow!("--generators: {e}")))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     auc_eval::bench::learner(
         &config.learner,
         sizes,
         (iterations, seeds, first_seed),
+        &generators,
         dir,
         out,
     )

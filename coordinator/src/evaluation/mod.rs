@@ -594,7 +594,7 @@ mod tests {
 
     #[test]
     fn a_learner_change_replaces_the_configuration_only_where_no_auc_cell_was_made_with_the_old_one()
-    {
+     {
         let out = scratch("open");
         let old = AucConfig::default();
         open(&old, &identity(), &out, &mut Vec::new()).unwrap();
@@ -605,13 +605,20 @@ mod tests {
         open(&new, &identity(), &out, &mut log).unwrap();
         let written = std::fs::read_to_string(out.join("config.toml")).unwrap();
         assert_eq!(written, new.to_toml().unwrap());
-        assert!(String::from_utf8(log).unwrap().contains("[learner] changed"));
+        assert!(
+            String::from_utf8(log)
+                .unwrap()
+                .contains("[learner] changed")
+        );
         // An AUC cell made with it: another learner is refused, the file left as it was.
         cell(&out, "auc-safety");
         let newer = with_learner_iterations(old.learner.update_iterations + 2);
         let e = open(&newer, &identity(), &out, &mut Vec::new()).unwrap_err();
         assert!(e.to_string().contains("1 cells of AUC's rows"), "{e}");
-        assert_eq!(std::fs::read_to_string(out.join("config.toml")).unwrap(), written);
+        assert_eq!(
+            std::fs::read_to_string(out.join("config.toml")).unwrap(),
+            written
+        );
         // Any other section is refused whatever the folder holds, and named.
         let mut other = new.clone();
         other.seed += 1;
