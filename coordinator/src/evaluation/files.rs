@@ -486,9 +486,7 @@ pub(crate) fn merged_config(dirs: &[PathBuf]) -> anyhow::Result<String> {
     for (dir, text, _) in &texts[1..] {
         let changed = super::config_differences(config, text)?;
         anyhow::ensure!(
-            changed
-                .iter()
-                .all(|s| super::AUC_ONLY.contains(&s.as_str())),
+            super::only_auc_reads(&changed),
             "{} was made with another configuration than {} ([{}] differ)",
             dir.display(),
             first.display(),

@@ -348,7 +348,7 @@ fn open(
     let changed = config_differences(&theirs, &toml)
         .with_context(|| format!("reading {}", config_file.display()))?;
     let sections = changed.iter().map(|s| format!("[{s}]")).collect::<Vec<_>>();
-    if !changed.iter().all(|s| AUC_ONLY.contains(&s.as_str())) {
+    if !only_auc_reads(&changed) {
         bail!(
             "{} was made with another configuration ({}: {} differ); give another --out",
             out.display(),
@@ -383,6 +383,11 @@ fn open(
 /// change there leaves the baselines' cells and the calibrations (which fly fixed references)
 /// as they are.
 pub const AUC_ONLY: &[&str] = &["learner"];
+
+/// Whether every section in `changed` is one only AUC's rows read.
+pub fn only_auc_reads(changed: &[String]) -> bool {
+    changed.iter().all(|s| AUC_ONLY.contains(&s.as_str()))
+}
 
 /// The top-level sections (and keys) in which two configurations' TOML texts differ.
 ///
