@@ -116,6 +116,30 @@ pub enum EvalCommand {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Flies a finished evaluation's AUC users again, on past the point where they reached
+    /// the target, and measures how far the error climbs back (`stays-down.{json,md}` in
+    /// `--out`; resumes where it stopped).
+    #[command(name = "stays-down")]
+    StaysDown {
+        /// The finished evaluation (its configuration, calibration and budgets are used).
+        #[arg(long)]
+        from: PathBuf,
+        /// Where the runs and the summary go.
+        #[arg(long)]
+        out: PathBuf,
+        /// Episodes flown after the reached rule's third evaluation.
+        #[arg(long, default_value_t = 10)]
+        after: usize,
+        /// auc or auc-safety.
+        #[arg(long, value_enum, default_value_t = crate::evaluation::MethodId::Auc)]
+        method: crate::evaluation::MethodId,
+        /// The columns (default: every domain the evaluation calibrated).
+        #[arg(long, value_delimiter = ',')]
+        domains: Vec<String>,
+        /// Where the DMC tasks' behaviour policies are.
+        #[arg(long, default_value = "policies")]
+        policies: PathBuf,
+    },
     /// One cell of an evaluation (started by `auc eval table-…`).
     #[command(hide = true)]
     Cell {

@@ -398,6 +398,22 @@ fn an_evaluation_folder_refuses_another_evaluation_and_bad_arguments_are_named()
     ] {
         refused(&config, &root.join("x"), bad, says);
     }
+    // `auc eval stays-down` flies AUC's runs of a finished evaluation's folder, and says so.
+    let stays_down = |extra: &[&str], says: &str| {
+        let mut args = vec!["eval", "stays-down", "--out"];
+        let out = root.join("sd").display().to_string();
+        args.push(&out);
+        args.extend(extra);
+        let output = common::auc(&args);
+        assert!(!output.status.success());
+        let stderr = common::stderr(&output);
+        assert!(stderr.contains(says), "{stderr}");
+    };
+    let nowhere = root.join("nowhere").display().to_string();
+    stays_down(&["--from", &nowhere], "is not an evaluation's folder");
+    let here = out.display().to_string();
+    stays_down(&["--from", &here, "--method", "pebble"], "not pebble");
+    stays_down(&["--from", &here, "--after", "0"], "--after");
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -540,5 +556,40 @@ fn a_truthful_user_brings_auc_within_tolerance_on_the_swarm_and_the_walker_in_a_
             );
         }
     }
+    // Flown again past the reached point (`auc eval stays-down`): the same runs up to the
+    // table's stop, then two more evaluations, each climb measured.
+    let from = root.join("drone-swarm").display().to_string();
+    let sd = root.join("stays-down");
+    let policies = repo().join("policies").display().to_string();
+    let args = [
+        "eval",
+        "stays-down",
+        "--from",
+        &from,
+        "--after",
+        "2",
+        "--policies",
+        &policies,
+    ];
+    let output = common::auc(&[&args[..], &["--out", &sd.display().to_string()]].concat());
+    assert!(output.status.success(), "{}", common::stderr(&output));
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(sd.join("stays-down.json")).unwrap()).unwrap();
+    let swarm = &summary["domains"]["drone-swarm"];
+    assert_eq!(
+        (swarm["users"].as_u64(), swarm["reached"].as_u64()),
+        (Some(4), Some(4)),
+        "{swarm}"
+    );
+    for user in swarm["per_user"].as_array().unwrap() {
+        assert_eq!(user["same_as_table"], true, "{user}");
+        assert_eq!(user["evaluations_after"], 4, "{user}");
+        assert!(user["climb"].as_f64().is_some_and(|c| c >= 0.0), "{user}");
+    }
+    assert!(
+        std::fs::read_to_string(sd.join("stays-down.md"))
+            .unwrap()
+            .contains("| drone-swarm |")
+    );
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -86,11 +86,7 @@ pub enum Outcome {
 /// The outcome of a run whose evaluations, in order, are `curve`, against tolerance `tolerance`.
 /// An empty curve, or one whose errors are all NaN, is over budget with a NaN best error.
 pub fn outcome(curve: &[Evaluation], tolerance: f64) -> Outcome {
-    let within = |e: &Evaluation| e.error <= tolerance;
-    if let Some(start) = curve
-        .windows(CONSECUTIVE)
-        .position(|w| w.iter().all(within))
-    {
+    if let Some(start) = reached_at(curve, tolerance) {
         return Outcome::Reached {
             feedback: curve[start].feedback,
         };
@@ -113,6 +109,32 @@ pub fn outcome(curve: &[Evaluation], tolerance: f64) -> Outcome {
             at_feedback: 0,
         },
     }
+}
+
+/// Where a run whose evaluations are `curve` reached its target: the index of the first of
+/// [`CONSECUTIVE`] evaluations running within `tolerance`; `None` where it did not.
+pub fn reached_at(curve: &[Evaluation], tolerance: f64) -> Option<usize> {
+    let within = |e: &Evaluation| e.error <= tolerance;
+    curve
+        .windows(CONSECUTIVE)
+        .position(|w| w.iter().all(within))
+}
+
+/// How far a run's error climbed back once it had reached the target: the largest error of any
+/// evaluation after the reached one (the first of [`CONSECUTIVE`] within `tolerance`) less the
+/// error at the reached one, 0 where none lies above it; `None` where the run did not reach the
+/// target or has no evaluation after the reached one. "Stays down" is a climb within the
+/// user's "keep" band.
+pub fn climb_after_reached(curve: &[Evaluation], tolerance: f64) -> Option<f64> {
+    let start = reached_at(curve, tolerance)?;
+    let at = curve[start].error;
+    curve[start + 1..]
+        .iter()
+        .map(|e| e.error)
+        .fold(None, |top: Option<f64>, e| {
+            Some(top.map_or(e, |t| t.max(e)))
+        })
+        .map(|top| (top - at).max(0.0))
 }
 
 /// One user's run in a table cell.
@@ -281,6 +303,32 @@ mod tests {
         assert_eq!(median(&[0.4, 0.1, 0.2, 0.3]), Some(0.25));
         assert_eq!(median(&[]), None);
         assert_eq!(median(&[0.1, f64::NAN]), None);
+    }
+
+    #[test]
+    fn the_climb_after_reaching_is_measured_from_the_reached_evaluation() {
+        let tau = 0.1;
+        // Reached at the second evaluation (0.08); later errors peak at 0.13: a climb of 0.05,
+        // though the run went back under the tolerance after it.
+        let c = curve(&[
+            (0, 0.3),
+            (10, 0.08),
+            (20, 0.09),
+            (30, 0.07),
+            (40, 0.13),
+            (50, 0.06),
+        ]);
+        assert_eq!(reached_at(&c, tau), Some(1));
+        let climb = climb_after_reached(&c, tau).unwrap();
+        assert!((climb - 0.05).abs() < 1e-12, "{climb}");
+        // Only lower errors after it: no climb.
+        let c = curve(&[(0, 0.3), (10, 0.09), (20, 0.08), (30, 0.07)]);
+        assert_eq!(climb_after_reached(&c, tau), Some(0.0));
+        // Not reached (a pair within, then out; a single evaluation): none.
+        let c = curve(&[(0, 0.3), (10, 0.09), (20, 0.08), (30, 0.2)]);
+        assert_eq!(reached_at(&c, tau), None);
+        assert_eq!(climb_after_reached(&c, tau), None);
+        assert_eq!(climb_after_reached(&curve(&[(0, 0.01)]), tau), None);
     }
 
     #[test]

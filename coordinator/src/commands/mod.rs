@@ -146,6 +146,27 @@ pub fn dispatch(
         Command::Eval(EvalCommand::Merge { dirs, out: dir }) => {
             crate::evaluation::merge(&dirs, &dir, out)
         }
+        Command::Eval(EvalCommand::StaysDown {
+            from,
+            out: dir,
+            after,
+            method,
+            domains,
+            policies,
+        }) => crate::evaluation::stays_down::run(
+            &crate::evaluation::stays_down::Request {
+                from,
+                out: dir,
+                after,
+                method,
+                domains: domains
+                    .iter()
+                    .map(|d| d.parse())
+                    .collect::<Result<Vec<auc_sim::Domain>, _>>()?,
+                policies,
+            },
+            out,
+        ),
         Command::Eval(EvalCommand::Cell {
             out: dir,
             method,

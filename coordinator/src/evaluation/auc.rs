@@ -2,7 +2,8 @@
 //! controller, learner, the seeded simulated user, the episode driver), the user judging every
 //! episode it flies. Each episode is an evaluation: its PDP error against the feedback samples
 //! the learner had taken in before it. The run stops at the first episode that completes three
-//! within the tolerance, once it has used its feedback budget, or after its episodes.
+//! within the tolerance, once it has used its feedback budget, or after its episodes — or, asked
+//! to fly on once reached (`auc eval stays-down`), that many episodes after the third.
 
 use std::path::Path;
 
@@ -67,14 +68,16 @@ pub fn curve(episodes: &[EpisodeResult]) -> Vec<Evaluation> {
 /// `work` (emptied first: a run cut off starts again). With `segments` (Table 5.2's ablation)
 /// the user judges, after the first episode, random segments of that first one — the
 /// baselines' segment length: 10 PDP steps on the swarm, 50 control steps on a DMC task —
-/// and the learner takes its directions relative to that initial behaviour.
+/// and the learner takes its directions relative to that initial behaviour. With `after` > 0
+/// the run flies `after` more episodes once reached (beyond its episode budget and its
+/// feedback budget, where it reached the target within them): where its error goes then.
 ///
 /// # Errors
 /// A node that cannot be made or fails.
 pub fn run(
     config: &AucConfig,
     (domain, user, segments): (Domain, u64, bool),
-    tolerance: f64,
+    (tolerance, after): (f64, usize),
     budgets: &Budgets,
     (work, policies): (&Path, &Path),
     progress: &mut dyn FnMut(&[EpisodeResult]),
@@ -99,12 +102,21 @@ pub fn run(
     }
     let mut controller = pipeline::controller_node(config, &setup, &link)?;
     let feedback_budget = budgets.auc_feedback;
-    let mut driver = pipeline::driver(&setup, budgets.auc_episodes, Vec::new(), &link, None)?
-        .until(|episodes| {
+    let episodes = budgets.auc_episodes.saturating_add(after as u32);
+    // Once reached, the run stops at the third evaluation within the tolerance plus `after`.
+    let mut reached: Option<usize> = None;
+    let mut driver =
+        pipeline::driver(&setup, episodes, Vec::new(), &link, None)?.until(move |episodes| {
             progress(episodes);
             let curve = curve(episodes);
+            if reached.is_none() && matches!(outcome(&curve, tolerance), Outcome::Reached { .. }) {
+                reached = Some(curve.len());
+            }
             let used: u64 = episodes.iter().map(|e| e.feedback).sum();
-            matches!(outcome(&curve, tolerance), Outcome::Reached { .. }) || used >= feedback_budget
+            match reached {
+                Some(third) => curve.len() >= third + after,
+                None => used >= feedback_budget,
+            }
         });
     let mut learner = pipeline::learner_node(config, &setup, (work, false, false), &link)?;
     if segments {

@@ -225,7 +225,7 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
             let run = auc::run(
                 config,
                 (domain, cell.user, cell.method == MethodId::AucSegments),
-                tolerance,
+                (tolerance, 0),
                 &budgets,
                 (&work.join("learner"), &request.inputs.policies),
                 &mut progress,

@@ -25,6 +25,7 @@ pub mod auc;
 pub mod baseline;
 pub mod budget;
 pub mod calibrate;
+pub mod stays_down;
 pub mod table_5_1;
 pub mod table_5_2;
 

@@ -1,0 +1,322 @@
+//! `auc eval stays-down`: once AUC has reached a user's target, does its error stay there?
+//! (issue 26: "no climb back of more than the user's band once reached".) A table's AUC run
+//! stops at the reached rule's third evaluation, so its cells cannot say; this flies each of a
+//! finished evaluation's AUC users again — its configuration, calibration and budgets, the same
+//! run up to the reached point — and `after` more episodes past it, and measures the climb
+//! ([`auc_eval::protocol::climb_after_reached`]) against the simulated user's "keep" band.
+//!
+//! Writes, in `--out`: `users/<method>/<domain>/user-<seed>.json` as each run finishes (a run
+//! whose file exists is not flown again: an interrupted measurement resumes), then
+//! `stays-down.json` and `stays-down.md` over every finished run.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, bail};
+use auc_baselines::checkpoint::{read_json, write_json};
+use auc_eval::protocol::{UserRun, climb_after_reached, reached_at};
+use auc_sim::Domain;
+use serde::{Deserialize, Serialize};
+
+use super::{CellId, CellRecord, Identity, MethodId, auc, calibrate::Calibration};
+use crate::config::AucConfig;
+
+/// What `auc eval stays-down` is asked.
+#[derive(Debug, Clone)]
+pub struct Request {
+    /// The finished evaluation whose AUC users are flown again.
+    pub from: PathBuf,
+    /// Where the runs and the summary go.
+    pub out: PathBuf,
+    /// Episodes flown after the reached rule's third evaluation.
+    pub after: usize,
+    /// `auc` or `auc-safety`.
+    pub method: MethodId,
+    /// The columns (default: every domain `from` calibrated).
+    pub domains: Vec<Domain>,
+    /// The DMC tasks' behaviour policies.
+    pub policies: PathBuf,
+}
+
+/// One user's run flown on past its reached point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UserClimb {
+    /// The run (its curve includes the episodes after the reached point).
+    pub run: UserRun,
+    /// The error at the reached evaluation.
+    pub reached_error: Option<f64>,
+    /// The largest error after it.
+    pub max_after: Option<f64>,
+    /// [`climb_after_reached`].
+    pub climb: Option<f64>,
+    /// Evaluations after the reached one.
+    pub evaluations_after: usize,
+    /// Whether the run up to its table's stopping point is the table's cell (the same curve).
+    pub same_as_table: Option<bool>,
+    /// Colliding pair-steps over the whole run (the swarm).
+    pub collisions: Option<u64>,
+}
+
+/// A domain's runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DomainClimb {
+    /// The tolerance `τ_d`.
+    pub tolerance: f64,
+    /// Users flown.
+    pub users: usize,
+    /// Users that reached `τ_d`.
+    pub reached: usize,
+    /// Users whose climb after reaching stayed within the band.
+    pub stayed_down: usize,
+    /// The mean climb over the users that reached it.
+    pub mean_climb: Option<f64>,
+    /// The largest.
+    pub max_climb: Option<f64>,
+    /// Each user's.
+    pub per_user: Vec<UserClimb>,
+}
+
+/// `stays-down.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// The evaluation flown again.
+    pub from: String,
+    /// Its method.
+    pub method: String,
+    /// Episodes after the reached rule's third evaluation.
+    pub after: usize,
+    /// The simulated user's "keep" band (a fraction of each PDP's range): a climb within it
+    /// stays down.
+    pub band: f64,
+    /// Per domain.
+    pub domains: BTreeMap<String, DomainClimb>,
+}
+
+/// Flies the runs not yet flown, then writes the summary.
+///
+/// # Errors
+/// A folder that is not a finished evaluation, a method that is not AUC's, a failed run.
+pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()> {
+    if !matches!(request.method, MethodId::Auc | MethodId::AucSafety) {
+        bail!(
+            "stays-down flies AUC's runs: --method auc or auc-safety, not {}",
+            request.method.slug()
+        );
+    }
+    anyhow::ensure!(request.after > 0, "--after must be at least 1");
+    let from = &request.from;
+    let identity: Identity = read_json(&from.join("eval.json"))
+        .with_context(|| format!("{} is not an evaluation's folder", from.display()))?;
+    let mut config = AucConfig::load(Some(&from.join("config.toml")))?;
+    if request.method == MethodId::AucSafety {
+        config.safety.enabled = true;
+    }
+    let band = config.user.tolerance;
+    let domains = match request.domains.is_empty() {
+        true => Domain::ALL
+            .iter()
+            .copied()
+            .filter(|d| calibration_file(from, *d).exists())
+            .collect(),
+        false => request.domains.clone(),
+    };
+    let mut summary = Summary {
+        from: from.display().to_string(),
+        method: request.method.name().into(),
+        after: request.after,
+        band,
+        domains: BTreeMap::new(),
+    };
+    for domain in domains {
+        if !request.method.runs_on(domain) {
+            continue;
+        }
+        let calibration: Calibration = read_json(&calibration_file(from, domain))?;
+        let budgets = identity.budget.on(domain);
+        let users = identity.users_of(request.method, domain);
+        let mut per_user = Vec::new();
+        for &user in calibration.users.iter().take(users) {
+            let cell = CellId {
+                method: request.method,
+                domain,
+                user,
+            };
+            let file = request
+                .out
+                .join("users")
+                .join(cell.path())
+                .with_extension("json");
+            if let Ok(done) = read_json::<UserClimb>(&file) {
+                per_user.push(done);
+                continue;
+            }
+            let work = request.out.join("work").join(cell.path());
+            let flown = auc::run(
+                &config,
+                (domain, user, false),
+                (calibration.tolerance, request.after),
+                &budgets,
+                (&work, &request.policies),
+                &mut |_| {},
+            )?;
+            let table: Option<CellRecord> =
+                read_json(&from.join("cells").join(cell.path()).with_extension("json")).ok();
+            let climb = climb_of(
+                UserRun::of(user, &flown.curve, calibration.tolerance),
+                calibration.tolerance,
+                table.as_ref().map(|t| &t.run),
+                domain.is_swarm().then_some(flown.collisions),
+            );
+            std::fs::create_dir_all(file.parent().unwrap_or(&request.out))?;
+            write_json(&file, &climb)?;
+            std::fs::remove_dir_all(&work).ok();
+            writeln!(
+                log,
+                "{} {domain} user {user}: reached {}, climb after {}",
+                request.method.name(),
+                climb
+                    .run
+                    .feedback
+                    .map_or("no".into(), |f| format!("at {f}")),
+                climb.climb.map_or("–".into(), |c| format!("{c:.4}")),
+            )?;
+            per_user.push(climb);
+        }
+        summary.domains.insert(
+            domain.name().into(),
+            domain_climb(calibration.tolerance, band, per_user),
+        );
+    }
+    write_json(&request.out.join("stays-down.json"), &summary)?;
+    let markdown = markdown(&summary);
+    std::fs::write(request.out.join("stays-down.md"), &markdown)?;
+    write!(log, "{markdown}")?;
+    Ok(())
+}
+
+fn calibration_file(from: &Path, domain: Domain) -> PathBuf {
+    from.join("calibration")
+        .join(format!("{}.json", domain.name()))
+}
+
+/// One user's climb, from its run flown on (`run`) and its table's cell (`table`).
+pub fn climb_of(
+    run: UserRun,
+    tolerance: f64,
+    table: Option<&UserRun>,
+    collisions: Option<u64>,
+) -> UserClimb {
+    let curve: Vec<auc_eval::protocol::Evaluation> = run
+        .curve
+        .iter()
+        .map(|&(feedback, error)| auc_eval::protocol::Evaluation { feedback, error })
+        .collect();
+    let at = reached_at(&curve, tolerance);
+    let after = at.map_or(&[][..], |i| &curve[i + 1..]);
+    UserClimb {
+        reached_error: at.map(|i| curve[i].error),
+        max_after: after.iter().map(|e| e.error).reduce(f64::max),
+        climb: climb_after_reached(&curve, tolerance),
+        evaluations_after: after.len(),
+        same_as_table: table.map(|t| run.curve.starts_with(&t.curve)),
+        collisions,
+        run,
+    }
+}
+
+/// A domain's summary over its users' climbs, `band` the user's "keep" band.
+pub fn domain_climb(tolerance: f64, band: f64, per_user: Vec<UserClimb>) -> DomainClimb {
+    let climbs: Vec<f64> = per_user.iter().filter_map(|u| u.climb).collect();
+    DomainClimb {
+        tolerance,
+        users: per_user.len(),
+        reached: per_user.iter().filter(|u| u.run.feedback.is_some()).count(),
+        stayed_down: climbs.iter().filter(|&&c| c <= band).count(),
+        mean_climb: (!climbs.is_empty()).then(|| climbs.iter().sum::<f64>() / climbs.len() as f64),
+        max_climb: climbs.iter().copied().reduce(f64::max),
+        per_user,
+    }
+}
+
+/// `stays-down.md`: a row per domain.
+pub fn markdown(summary: &Summary) -> String {
+    let mut text = format!(
+        "{} flown {} episodes past the reached rule's third evaluation (from `{}`); a climb is \
+         the largest later error less the error where it reached τ_d, in units of each PDP's \
+         range; it stays down within the user's band ({}).\n\n\
+         | domain | τ_d | users | reached | stayed down | mean climb | largest climb | climb per user |\n\
+         |---|---|---|---|---|---|---|---|\n",
+        summary.method, summary.after, summary.from, summary.band
+    );
+    let number = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{x:.3}"));
+    for (domain, d) in &summary.domains {
+        let per_user: Vec<String> = d.per_user.iter().map(|u| number(u.climb)).collect();
+        text.push_str(&format!(
+            "| {domain} | {:.3} | {} | {} | {} | {} | {} | {} |\n",
+            d.tolerance,
+            d.users,
+            d.reached,
+            d.stayed_down,
+            number(d.mean_climb),
+            number(d.max_climb),
+            per_user.join(", ")
+        ));
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(user: u64, curve: &[(u64, f64)]) -> UserRun {
+        let evaluations: Vec<_> = curve
+            .iter()
+            .map(|&(feedback, error)| auc_eval::protocol::Evaluation { feedback, error })
+            .collect();
+        UserRun::of(user, &evaluations, 0.1)
+    }
+
+    #[test]
+    fn a_climb_within_the_band_stays_down_and_one_beyond_it_does_not() {
+        // The table's cell stopped at the third of three within τ = 0.1; flown on, one user's
+        // error climbs 0.02 (within a 0.03 band), the other's 0.06.
+        let table = run(1, &[(0, 0.3), (10, 0.08), (20, 0.09), (30, 0.07)]);
+        let calm = climb_of(
+            run(
+                1,
+                &[(0, 0.3), (10, 0.08), (20, 0.09), (30, 0.07), (40, 0.1)],
+            ),
+            0.1,
+            Some(&table),
+            Some(0),
+        );
+        assert_eq!(calm.same_as_table, Some(true));
+        assert_eq!(calm.evaluations_after, 3);
+        assert!((calm.climb.unwrap() - 0.02).abs() < 1e-12);
+        let climbing = climb_of(
+            run(
+                2,
+                &[(0, 0.3), (10, 0.08), (20, 0.09), (30, 0.07), (40, 0.14)],
+            ),
+            0.1,
+            None,
+            None,
+        );
+        // A run that never reached: no climb, not counted as staying down.
+        let never = climb_of(run(3, &[(0, 0.3), (10, 0.2)]), 0.1, None, None);
+        assert_eq!(never.climb, None);
+        let d = domain_climb(0.1, 0.03, vec![calm, climbing, never]);
+        assert_eq!((d.users, d.reached, d.stayed_down), (3, 2, 1));
+        assert!((d.max_climb.unwrap() - 0.06).abs() < 1e-12);
+        assert!((d.mean_climb.unwrap() - 0.04).abs() < 1e-12);
+        // A different run up to the table's stop is reported as such.
+        let other = climb_of(
+            run(1, &[(0, 0.3), (10, 0.05), (20, 0.09), (30, 0.07)]),
+            0.1,
+            Some(&table),
+            None,
+        );
+        assert_eq!(other.same_as_table, Some(false));
+    }
+}
