@@ -6,6 +6,7 @@
 //!   §3.1, integrated with RK4.
 //! * [`sac`]: soft actor-critic on candle, seeded, with checkpoints that resume exactly.
 //! * [`swarm_model`]: the drone swarm's linearised plant, `A = f(T_OR, T_CA, T_CR)`.
+//! * [`shield`]: on the swarm, every applied PDP at least its default near a collision.
 //! * [`tracking`]: per domain, what turns a reference segment into a command.
 //! * [`schedule`]: cutting a PDP trajectory into piecewise-constant reference segments, each at
 //!   least as long as the closed loop's settling time.
@@ -17,6 +18,7 @@ pub mod node;
 pub mod sac;
 pub mod safety;
 pub mod schedule;
+pub mod shield;
 pub mod swarm_model;
 pub mod tracking;
 

@@ -342,6 +342,10 @@ fn every_setting_is_checked_once_and_named_by_its_full_key() {
             "[safety.reward]\nshortfall_weight = nan\n",
             "safety.reward.shortfall_weight = NaN: must be a finite number ≥ 0",
         ),
+        (
+            "[safety.shield]\nhold = -1.0\n",
+            "safety.shield.hold = -1: must be a finite number ≥ 0",
+        ),
     ];
     for (i, (text, expected)) in cases.iter().enumerate() {
         let file = scratch.file(&format!("c{i}.toml"), text);
@@ -634,9 +638,15 @@ fn policies() -> String {
 
 /// Runs `auc run` and `auc single` on the same work and checks that every file of the run
 /// directory is the same, and that the processes left nothing in /dev/shm.
-fn run_equals_single(domain: &str, episodes: u32, seed: u64) {
-    let scratch = Scratch::new(&format!("run-{domain}"));
-    let config = scratch.file("quick.toml", &common::quick_learner());
+fn run_equals_single(domain: &str, episodes: u32, seed: u64) -> PathBuf {
+    run_equals_single_with(domain, (episodes, seed), "")
+}
+
+/// [`run_equals_single`] with `extra` added to the tests' configuration: the run directory of
+/// `auc single`.
+fn run_equals_single_with(domain: &str, (episodes, seed): (u32, u64), extra: &str) -> PathBuf {
+    let scratch = Scratch::new(&format!("run-{domain}-{}", extra.len()));
+    let config = scratch.file("quick.toml", &(common::quick_learner() + extra));
     let go = |command: &str, name: &str| {
         let dir = scratch.0.join(name);
         let output = auc(&[
@@ -698,16 +708,55 @@ fn run_equals_single(domain: &str, episodes: u32, seed: u64) {
         .trim_end_matches(':');
     let left = shm_files_starting(&format!("auc_{run_id}_"));
     assert!(left.is_empty(), "{left:?}");
+    let kept = std::env::temp_dir().join(format!(
+        "auc-kept-{domain}-{}-{}",
+        extra.len(),
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&kept);
+    std::fs::rename(&one, &kept).unwrap();
+    kept
 }
 
 #[test]
 fn run_as_processes_gives_the_same_results_as_single_to_the_byte_and_leaves_no_shared_memory() {
-    run_equals_single("drone-swarm", 2, 6);
+    let _ = std::fs::remove_dir_all(run_equals_single("drone-swarm", 2, 6));
+}
+
+#[test]
+fn behind_the_shield_run_equals_single_and_every_answer_is_about_pdps_at_least_their_defaults() {
+    // A margin no swarm keeps (1 m drone–drone): the shield acts at every state, so every PDP
+    // applied is at least its default, and the learner takes each direction relative to what
+    // was applied — between processes as in one.
+    let dir = run_equals_single_with(
+        "drone-swarm",
+        (2, 6),
+        "[safety.shield]\nagents = 1.0\nobstacles = 1.0\nhold = 1.0\n",
+    );
+    let defaults = [1.2, 0.7, 1.0, 4.0];
+    let log = std::fs::read_to_string(dir.join("feedback.jsonl")).unwrap();
+    let mut directions = 0;
+    for line in log.lines() {
+        let record: serde_json::Value = serde_json::from_str(line).unwrap();
+        let about = record["about"].as_object().cloned().unwrap_or_default();
+        for (pdp, value) in about {
+            let i: usize = pdp.parse().unwrap();
+            let v = value.as_f64().unwrap();
+            assert!(
+                v >= defaults[i],
+                "PDP {i}: a direction about {v} < {}",
+                defaults[i]
+            );
+            directions += 1;
+        }
+    }
+    assert!(directions > 0, "{log}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn walker_walk_run_as_processes_gives_the_same_results_as_single_to_the_byte() {
-    run_equals_single("walker-walk", 1, 3);
+    let _ = std::fs::remove_dir_all(run_equals_single("walker-walk", 1, 3));
 }
 
 #[test]

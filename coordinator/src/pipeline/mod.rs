@@ -239,7 +239,7 @@ pub fn controller_node<S: Service>(
     link: &Link<S>,
 ) -> anyhow::Result<ControllerNode<S>> {
     let node = ControllerNode::new(
-        tracking(setup)?,
+        shielded(config, setup, tracking(setup)?)?,
         RUN_ID,
         setup.domain(),
         Segmenting {
@@ -257,6 +257,27 @@ pub fn controller_node<S: Service>(
         }
         None => node,
     })
+}
+
+/// `tracking` behind the shield where `[safety.shield]` is given (the swarm only): near a
+/// collision, every applied PDP at least its default.
+fn shielded(
+    config: &AucConfig,
+    setup: &Setup,
+    tracking: Box<dyn Tracking>,
+) -> anyhow::Result<Box<dyn Tracking>> {
+    let Some(settings) = config.safety.shield else {
+        return Ok(tracking);
+    };
+    anyhow::ensure!(
+        setup.domain.is_swarm(),
+        "[safety.shield]: the shield is the drone swarm's, not {}'s",
+        setup.domain
+    );
+    let floor = setup.spec.pdps.iter().map(|p| p.default).collect();
+    Ok(Box::new(auc_controller::shield::Shielded::new(
+        tracking, floor, settings,
+    )?))
 }
 
 /// With `[safety] enabled`, the swarm's safety model (the controller sends its `p_safe` to the
@@ -335,6 +356,11 @@ pub fn learner_node<S: Service>(
         link,
     )?;
     let safety = &config.safety;
+    // Behind the shield, what was applied is what the user judged.
+    let node = match safety.shield {
+        Some(_) => node.relative_to_applied(),
+        None => node,
+    };
     if !safety.enabled {
         return Ok(node);
     }

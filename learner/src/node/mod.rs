@@ -66,6 +66,10 @@ pub struct NodeState {
 /// A published reference as the node keeps it: knot times and means.
 type Knots = (Vec<f64>, Vec<Vec<f64>>);
 
+/// An episode's states as [`LearnerNode::relative_to_applied`] keeps them: the episode, and
+/// each state's time and applied PDPs, in order.
+type AppliedLog = (u32, Vec<(f64, Vec<f64>)>);
+
 /// The safety term's weights, and the anchors the controller sent: `p_safe` at its states,
 /// by episode and step.
 struct Safety<S: Service> {
@@ -111,6 +115,9 @@ pub struct LearnerNode<S: Service> {
     /// A restarted node's sources whose messages it has not yet had in order: the sequence
     /// number it waits for of each.
     recovering: std::collections::BTreeMap<u64, u64>,
+    /// Where directions are taken relative to the PDPs applied (a shielded swarm): the
+    /// current episode's states, time and applied PDPs, in order.
+    applied: Option<AppliedLog>,
 }
 
 impl<S: Service> std::fmt::Debug for LearnerNode<S> {
@@ -185,6 +192,7 @@ impl<S: Service> LearnerNode<S> {
             told: None,
             acks_sent: 0,
             recovering: std::collections::BTreeMap::new(),
+            applied: None,
             state_file,
         };
         if !node.restore()? {
@@ -282,6 +290,27 @@ impl<S: Service> LearnerNode<S> {
     pub fn judging_the_first_reference(mut self) -> Self {
         self.first.1 = true;
         self
+    }
+
+    /// Takes every direction relative to the PDPs the plant applied at the moment it is about
+    /// (the simulator's states), not to the reference: where a shield in the controller
+    /// applied other PDPs than the reference, the user's "more" is about those. A moment of
+    /// an episode whose states the node has not seen (a restart mid-episode) falls back to the
+    /// reference.
+    pub fn relative_to_applied(mut self) -> Self {
+        self.applied = Some((0, Vec::new()));
+        self
+    }
+
+    /// The PDPs applied at time `t` of episode `episode`: those of the latest state at or
+    /// before it (the first state's before the first).
+    fn applied_at(&self, episode: u32, t: f64) -> Option<Vec<f64>> {
+        let (seen, states) = self.applied.as_ref()?;
+        if *seen != episode || states.is_empty() {
+            return None;
+        }
+        let after = states.partition_point(|(time, _)| *time <= t);
+        Some(states[after.saturating_sub(1)].1.clone())
     }
 
     /// Takes up the state a previous process of this node left; whether there was one.
@@ -386,6 +415,16 @@ impl<S: Service> LearnerNode<S> {
         if state.validate(&self.expect()).is_err() {
             self.tally.refused_states += 1;
             return Ok(());
+        }
+        if let Some((episode, states)) = &mut self.applied {
+            if *episode != state.episode {
+                *episode = state.episode;
+                states.clear();
+            }
+            // A state sent again (a restarted simulator) is kept once.
+            if states.last().is_none_or(|(t, _)| state.time > *t) {
+                states.push((state.time, state.applied_pdps().to_vec()));
+            }
         }
         if state.done == 1 && self.ended.is_none_or(|e| state.episode > e) {
             self.ended = Some(state.episode);
@@ -546,7 +585,12 @@ impl<S: Service> LearnerNode<S> {
             t: feedback.time,
             observed,
         };
-        let run_at = self.run_at(self.learner.moment_of(feedback.time));
+        let moment = self.learner.moment_of(feedback.time);
+        let run_at = match self.first.1 {
+            true => None,
+            false => self.applied_at(feedback.episode, moment),
+        }
+        .or_else(|| self.run_at(moment));
         let from = Some(Origin {
             source: feedback.source,
             sequence: feedback.sequence,
@@ -617,6 +661,13 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
                 break;
             };
             worked = true;
+            if self.applied.is_some() {
+                // The state an item is about was sent before the item: between processes it
+                // may have arrived only since the look above. Its applied PDPs are needed.
+                while let Some(state) = self.states.receive().map_err(NodeError::of(NODE))? {
+                    self.watch(&state)?;
+                }
+            }
             self.take(&feedback)?;
         }
         // Every message that had arrived is in: what the latest finished episode gave.

@@ -206,3 +206,39 @@ fn an_episode_is_tallied_once_its_last_state_and_its_feedback_are_in() {
     // What it says is what its state file says.
     assert_eq!(&read_state(&f.state()).unwrap().tally, node.tally());
 }
+
+#[test]
+fn relative_to_applied_a_direction_is_about_the_pdps_the_plant_applied_at_its_moment() {
+    let f = Fixture::new("applied");
+    let feedback = f.link.outbox(&FEEDBACK).unwrap();
+    let states = f.link.outbox(&SIM_STATE).unwrap();
+    let mut node = f.node().relative_to_applied();
+    let state = |(episode, step): (u32, u32), applied: [f64; 2]| {
+        SimState::new(
+            RUN,
+            (episode, step, f64::from(step)),
+            &[0.0, 0.0],
+            (&[0.5, 1.0], &applied),
+        )
+        .unwrap()
+    };
+    // The plant applied 0.2 from t = 1 and 0.9 from t = 3 (a shield, say), whatever the
+    // reference: "increase" at t = 2 is about 0.2, at t = 4 about 0.9.
+    states.send(state((0, 1), [0.2, 1.0])).unwrap();
+    states.send(state((0, 3), [0.9, 1.0])).unwrap();
+    feedback.send(item(0, 2.0)).unwrap();
+    feedback.send(item(1, 4.0)).unwrap();
+    node.step().unwrap();
+    let about = |node: &LearnerNode<local::Service>, seq: usize| {
+        node.learner().log().records()[seq].sample.about[&0]
+    };
+    assert_eq!((about(&node, 0), about(&node, 1)), (0.2, 0.9));
+    // An item about an episode whose states it has not seen: the reference, as without it.
+    let mut later = item(2, 2.0);
+    later.episode = 1;
+    feedback.send(later).unwrap();
+    node.step().unwrap();
+    let reference = node.run_at(2.0).unwrap()[0];
+    assert_eq!(about(&node, 2), reference);
+    assert!(reference != 0.2 && reference != 0.9, "{reference}");
+}
