@@ -28,11 +28,14 @@ pub struct ShieldSettings {
     pub hold: f64,
 }
 
+/// Chosen on the tuning users (swarm, seeds 2000–2009; `docs/notes/convergence.md`): the
+/// default PDPs fly a closest drone–drone clearance of 0.07–0.09 m, so margins under it leave
+/// them alone; 0.03 / 0.05 m left 2 colliding pair-steps on one user, 0.045 / 0.08 m none.
 impl Default for ShieldSettings {
     fn default() -> Self {
         Self {
-            agents: 0.03,
-            obstacles: 0.05,
+            agents: 0.045,
+            obstacles: 0.08,
             hold: 1.0,
         }
     }

@@ -130,12 +130,30 @@ pub enum EvalCommand {
         /// Episodes flown after the reached rule's third evaluation.
         #[arg(long, default_value_t = 10)]
         after: usize,
-        /// auc or auc-safety.
+        /// auc, auc-safety or auc-shield.
         #[arg(long, value_enum, default_value_t = crate::evaluation::MethodId::Auc)]
         method: crate::evaluation::MethodId,
         /// The columns (default: every domain the evaluation calibrated).
         #[arg(long, value_delimiter = ',')]
         domains: Vec<String>,
+        /// Where the DMC tasks' behaviour policies are.
+        #[arg(long, default_value = "policies")]
+        policies: PathBuf,
+    },
+    /// Flies the default PDPs over the same episodes as each of a finished evaluation's swarm
+    /// runs of one AUC row and sets their colliding pair-steps beside the run's
+    /// (`while-learning.{json,md}` in `--out`).
+    #[command(name = "while-learning")]
+    WhileLearning {
+        /// The finished evaluation.
+        #[arg(long)]
+        from: PathBuf,
+        /// Where the summary goes.
+        #[arg(long)]
+        out: PathBuf,
+        /// The row.
+        #[arg(long, value_enum, default_value_t = crate::evaluation::MethodId::Auc)]
+        method: crate::evaluation::MethodId,
         /// Where the DMC tasks' behaviour policies are.
         #[arg(long, default_value = "policies")]
         policies: PathBuf,

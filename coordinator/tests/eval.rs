@@ -414,6 +414,11 @@ fn an_evaluation_folder_refuses_another_evaluation_and_bad_arguments_are_named()
     let here = out.display().to_string();
     stays_down(&["--from", &here, "--method", "pebble"], "not pebble");
     stays_down(&["--from", &here, "--after", "0"], "--after");
+    let sd = root.join("sd").display().to_string();
+    let args = ["eval", "while-learning", "--from", &here, "--out", &sd];
+    let output = common::auc(&[&args[..], &["--method", "pebble"]].concat());
+    assert!(!output.status.success());
+    assert!(common::stderr(&output).contains("not pebble"));
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -591,5 +596,39 @@ fn a_truthful_user_brings_auc_within_tolerance_on_the_swarm_and_the_walker_in_a_
             .unwrap()
             .contains("| drone-swarm |")
     );
+    // Their collisions beside the default PDPs' over the same episodes (`auc eval
+    // while-learning`): a user each, as many episodes as its run flew.
+    let wl = root.join("while-learning");
+    let args = [
+        "eval",
+        "while-learning",
+        "--from",
+        &from,
+        "--policies",
+        &policies,
+    ];
+    let output = common::auc(&[&args[..], &["--out", &wl.display().to_string()]].concat());
+    assert!(output.status.success(), "{}", common::stderr(&output));
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(wl.join("while-learning.json")).unwrap()).unwrap();
+    let users = summary["per_user"].as_array().unwrap();
+    assert_eq!(users.len(), 4, "{summary}");
+    let as_safe = users
+        .iter()
+        .filter(|u| u["run"].as_u64() <= u["defaults"].as_u64())
+        .count();
+    assert_eq!(summary["as_safe"].as_u64(), Some(as_safe as u64));
+    for user in users {
+        let cell: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(
+                root.join("drone-swarm/cells/auc/drone-swarm")
+                    .join(format!("user-{}.json", user["user"])),
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(user["episodes"], cell["episodes_or_labelled"], "{user}");
+        assert_eq!(user["run"], cell["collisions"], "{user}");
+    }
     let _ = std::fs::remove_dir_all(&root);
 }

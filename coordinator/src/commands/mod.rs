@@ -167,6 +167,12 @@ pub fn dispatch(
             },
             out,
         ),
+        Command::Eval(EvalCommand::WhileLearning {
+            from,
+            out: dir,
+            method,
+            policies,
+        }) => crate::evaluation::while_learning::run((&from, &dir), method, &policies, out),
         Command::Eval(EvalCommand::Cell {
             out: dir,
             method,

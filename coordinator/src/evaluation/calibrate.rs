@@ -85,13 +85,30 @@ pub enum Fixed {
 /// # Errors
 /// A node that cannot be made or fails.
 pub fn fly_fixed(config: &AucConfig, setup: &Setup, fixed: Fixed) -> anyhow::Result<EpisodeResult> {
+    fly_fixed_episodes(config, setup, fixed, 1)?
+        .into_iter()
+        .next()
+        .context("the calibration episode did not finish")
+}
+
+/// The first `episodes` episodes of `setup`'s run (their seeds, the run's) flown with a fixed
+/// reference: each one's figures.
+///
+/// # Errors
+/// A node that cannot be made or fails.
+pub fn fly_fixed_episodes(
+    config: &AucConfig,
+    setup: &Setup,
+    fixed: Fixed,
+    episodes: u32,
+) -> anyhow::Result<Vec<EpisodeResult>> {
     static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let name = format!("eval-{}-{k}", std::process::id());
     let link = Link::<local::Service>::join(&name, "eval")?;
     let mut sim = pipeline::sim_node(config, setup, &link)?;
     let mut controller = pipeline::controller_node(config, setup, &link)?;
-    let mut driver = pipeline::driver(setup, 1, Vec::new(), &link, None)?;
+    let mut driver = pipeline::driver(setup, episodes, Vec::new(), &link, None)?;
     let domain = setup.domain();
     let defaults = auc_ipc::pdp::defaults(&setup.spec.pdps);
     let target = &setup.target;
@@ -108,11 +125,7 @@ pub fn fly_fixed(config: &AucConfig, setup: &Setup, fixed: Fixed) -> anyhow::Res
         &auc_learner::tally::FeedbackTally::default(),
         &auc_ipc::ports::Refused::default(),
     )?;
-    results
-        .episodes
-        .first()
-        .cloned()
-        .context("the calibration episode did not finish")
+    Ok(results.episodes)
 }
 
 /// Calibrates `domain` for `users` users from seed `first_seed`; with `baselines`, also the

@@ -212,16 +212,7 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
                     budgets.auc_feedback
                 ));
             };
-            let safe;
-            let config = match cell.method {
-                MethodId::AucSafety => {
-                    let mut with = config.clone();
-                    with.safety.enabled = true;
-                    safe = with;
-                    &safe
-                }
-                _ => config,
-            };
+            let config = &cell.method.auc_config(config);
             let run = auc::run(
                 config,
                 (domain, cell.user, cell.method == MethodId::AucSegments),

@@ -28,6 +28,7 @@ pub mod calibrate;
 pub mod stays_down;
 pub mod table_5_1;
 pub mod table_5_2;
+pub mod while_learning;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -58,6 +59,9 @@ pub enum MethodId {
     /// AUC with the safety term on (thesis §5.1; the swarm only): what it costs in samples,
     /// and the Fig. 5.2 view with it beside the one without.
     AucSafety,
+    /// AUC behind the shield (`[safety.shield]`, its defaults where the configuration gives
+    /// none; the swarm only): every applied PDP at least its default near a collision.
+    AucShield,
     /// Meta-Reward-Net.
     Mrn,
     /// SURF.
@@ -75,6 +79,7 @@ impl MethodId {
             Self::Auc => "AUC",
             Self::AucSegments => "AUC, segments of the initial behaviour",
             Self::AucSafety => "AUC, safety term on",
+            Self::AucShield => "AUC, shielded",
             Self::Mrn => "MRN",
             Self::Surf => "SURF",
             Self::Pebble => "PEBBLE",
@@ -88,6 +93,7 @@ impl MethodId {
             Self::Auc => "auc",
             Self::AucSegments => "auc-segments",
             Self::AucSafety => "auc-safety",
+            Self::AucShield => "auc-shield",
             Self::Mrn => "mrn",
             Self::Surf => "surf",
             Self::Pebble => "pebble",
@@ -95,15 +101,29 @@ impl MethodId {
         }
     }
 
-    /// Whether it has a cell on `domain` (the safety term is the swarm's).
+    /// Whether it has a cell on `domain` (the safety term and the shield are the swarm's).
     pub fn runs_on(self, domain: Domain) -> bool {
-        self != Self::AucSafety || domain.is_swarm()
+        !matches!(self, Self::AucSafety | Self::AucShield) || domain.is_swarm()
+    }
+
+    /// The configuration its AUC runs fly: `config` with the safety term on, or behind the
+    /// shield (its defaults where `config` gives none), for those rows.
+    pub fn auc_config(self, config: &AucConfig) -> AucConfig {
+        let mut with = config.clone();
+        match self {
+            Self::AucSafety => with.safety.enabled = true,
+            Self::AucShield => {
+                with.safety.shield.get_or_insert_with(Default::default);
+            }
+            _ => {}
+        }
+        with
     }
 
     /// The PbRL method it runs, if it is a baseline.
     pub fn baseline(self) -> Option<Method> {
         match self {
-            Self::Auc | Self::AucSegments | Self::AucSafety => None,
+            Self::Auc | Self::AucSegments | Self::AucSafety | Self::AucShield => None,
             Self::Mrn => Some(Method::Mrn),
             Self::Surf => Some(Method::Surf),
             Self::Pebble => Some(Method::Pebble),
@@ -170,7 +190,9 @@ impl Identity {
     pub fn users_of(&self, method: MethodId, domain: Domain) -> usize {
         let b = self.budget.on(domain);
         self.users.unwrap_or(match method {
-            MethodId::Auc | MethodId::AucSegments | MethodId::AucSafety => b.auc_users,
+            MethodId::Auc | MethodId::AucSegments | MethodId::AucSafety | MethodId::AucShield => {
+                b.auc_users
+            }
             _ => b.baseline_users,
         })
     }
@@ -575,6 +597,32 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir
+    }
+
+    #[test]
+    fn the_shielded_and_safety_rows_fly_their_settings_on_the_swarm_only() {
+        let plain = AucConfig::default();
+        assert_eq!(plain.safety.shield, None);
+        let shielded = MethodId::AucShield.auc_config(&plain);
+        assert_eq!(shielded.safety.shield, Some(Default::default()));
+        assert!(!shielded.safety.enabled);
+        // A shield the configuration gives is the one flown.
+        let mut given = plain.clone();
+        let settings = auc_controller::shield::ShieldSettings {
+            hold: 3.0,
+            ..Default::default()
+        };
+        given.safety.shield = Some(settings);
+        assert_eq!(
+            MethodId::AucShield.auc_config(&given).safety.shield,
+            Some(settings)
+        );
+        assert!(MethodId::AucSafety.auc_config(&plain).safety.enabled);
+        assert_eq!(MethodId::Auc.auc_config(&plain), plain);
+        for method in [MethodId::AucShield, MethodId::AucSafety] {
+            assert!(method.runs_on(Domain::DRONE_SWARM));
+            assert!(!method.runs_on(Domain::WALKER_WALK));
+        }
     }
 
     fn identity() -> Identity {

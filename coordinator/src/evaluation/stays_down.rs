@@ -30,7 +30,7 @@ pub struct Request {
     pub out: PathBuf,
     /// Episodes flown after the reached rule's third evaluation.
     pub after: usize,
-    /// `auc` or `auc-safety`.
+    /// `auc`, `auc-safety` or `auc-shield`.
     pub method: MethodId,
     /// The columns (default: every domain `from` calibrated).
     pub domains: Vec<Domain>,
@@ -97,9 +97,9 @@ pub struct Summary {
 /// # Errors
 /// A folder that is not a finished evaluation, a method that is not AUC's, a failed run.
 pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()> {
-    if !matches!(request.method, MethodId::Auc | MethodId::AucSafety) {
+    if request.method.baseline().is_some() || request.method == MethodId::AucSegments {
         bail!(
-            "stays-down flies AUC's runs: --method auc or auc-safety, not {}",
+            "stays-down flies AUC's runs: --method auc, auc-safety or auc-shield, not {}",
             request.method.slug()
         );
     }
@@ -107,10 +107,9 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
     let from = &request.from;
     let identity: Identity = read_json(&from.join("eval.json"))
         .with_context(|| format!("{} is not an evaluation's folder", from.display()))?;
-    let mut config = AucConfig::load(Some(&from.join("config.toml")))?;
-    if request.method == MethodId::AucSafety {
-        config.safety.enabled = true;
-    }
+    let config = request
+        .method
+        .auc_config(&AucConfig::load(Some(&from.join("config.toml")))?);
     let band = config.user.tolerance;
     let domains = match request.domains.is_empty() {
         true => Domain::ALL

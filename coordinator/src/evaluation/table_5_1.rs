@@ -9,9 +9,10 @@ use super::MethodId;
 use super::budget::Budget;
 
 /// The table's rows.
-pub const METHODS: [MethodId; 6] = [
+pub const METHODS: [MethodId; 7] = [
     MethodId::Auc,
     MethodId::AucSafety,
+    MethodId::AucShield,
     MethodId::Mrn,
     MethodId::Surf,
     MethodId::Pebble,
