@@ -9,7 +9,7 @@ use std::path::Path;
 
 use anyhow::Context as _;
 use auc_eval::EpisodeResult;
-use auc_eval::protocol::{Evaluation, Outcome, outcome};
+use auc_eval::protocol::{CONSECUTIVE, Evaluation, reached_at};
 use auc_ipc::link::{Link, local};
 use auc_ipc::node::{PipelineNode, run_round_robin};
 use auc_ipc::ports::Refused;
@@ -104,18 +104,13 @@ pub fn run(
     let feedback_budget = budgets.auc_feedback;
     let episodes = budgets.auc_episodes.saturating_add(after as u32);
     // Once reached, the run stops at the third evaluation within the tolerance plus `after`.
-    let mut reached: Option<usize> = None;
     let mut driver =
-        pipeline::driver(&setup, episodes, Vec::new(), &link, None)?.until(move |episodes| {
+        pipeline::driver(&setup, episodes, Vec::new(), &link, None)?.until(|episodes| {
             progress(episodes);
             let curve = curve(episodes);
-            if reached.is_none() && matches!(outcome(&curve, tolerance), Outcome::Reached { .. }) {
-                reached = Some(curve.len());
-            }
-            let used: u64 = episodes.iter().map(|e| e.feedback).sum();
-            match reached {
-                Some(third) => curve.len() >= third + after,
-                None => used >= feedback_budget,
+            match reached_at(&curve, tolerance) {
+                Some(start) => curve.len() >= start + CONSECUTIVE + after,
+                None => episodes.iter().map(|e| e.feedback).sum::<u64>() >= feedback_budget,
             }
         });
     let mut learner = pipeline::learner_node(config, &setup, (work, false, false), &link)?;

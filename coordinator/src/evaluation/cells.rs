@@ -164,10 +164,7 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
     let out = &request.out;
     let identity: Identity = read_json(&out.join("eval.json"))?;
     let domain: Domain = request.domain.parse()?;
-    let calibration: Calibration = read_json(
-        &out.join("calibration")
-            .join(format!("{}.json", domain.name())),
-    )?;
+    let calibration: Calibration = read_json(&super::calibration_file(out, domain))?;
     anyhow::ensure!(
         calibration.users.contains(&request.user),
         "user {} is not one of {domain}'s ({:?})",
@@ -256,7 +253,7 @@ pub fn run_cell(config: &AucConfig, request: &CellRequest) -> anyhow::Result<()>
             }
         }
     };
-    let file = out.join("cells").join(cell.path()).with_extension("json");
+    let file = cell.file(out);
     std::fs::create_dir_all(file.parent().unwrap_or(out))?;
     let timing = out.join("timing").join(cell.path()).with_extension("json");
     std::fs::create_dir_all(timing.parent().unwrap_or(out))?;

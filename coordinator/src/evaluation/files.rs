@@ -164,9 +164,7 @@ fn coverage_of(domain: Domain, p: &super::auc::Prediction) -> Option<f64> {
 fn calibrations(out: &Path) -> anyhow::Result<BTreeMap<String, Calibration>> {
     let mut calibrations = BTreeMap::new();
     for domain in Domain::ALL {
-        let file = out
-            .join("calibration")
-            .join(format!("{}.json", domain.name()));
+        let file = super::calibration_file(out, domain);
         if file.exists() {
             let c: Calibration = read_json(&file)?;
             calibrations.insert(domain.name().to_string(), c);
@@ -198,7 +196,7 @@ fn finished(
             .or_default()
             .entry(cell.domain.name().to_string())
             .or_default();
-        let file = out.join("cells").join(cell.path()).with_extension("json");
+        let file = cell.file(out);
         if !file.exists() {
             entry.1 += 1;
             continue;

@@ -236,6 +236,11 @@ impl CellId {
             .join(format!("user-{}", self.user))
     }
 
+    /// Its file in evaluation folder `out` (written once it has finished).
+    pub fn file(&self, out: &Path) -> PathBuf {
+        out.join("cells").join(self.path()).with_extension("json")
+    }
+
     /// How the progress lines name it: row, column, user.
     pub fn label(&self) -> String {
         format!("{} {} user {}", self.method.name(), self.domain, self.user)
@@ -407,6 +412,12 @@ fn open(
 /// as they are.
 pub const AUC_ONLY: &[&str] = &["learner"];
 
+/// Domain `domain`'s calibration in evaluation folder `out`.
+pub fn calibration_file(out: &Path, domain: Domain) -> PathBuf {
+    out.join("calibration")
+        .join(format!("{}.json", domain.name()))
+}
+
 /// Whether every section in `changed` is one only AUC's rows read.
 pub fn only_auc_reads(changed: &[String]) -> bool {
     changed.iter().all(|s| AUC_ONLY.contains(&s.as_str()))
@@ -480,9 +491,7 @@ fn calibration(
     domain: Domain,
     (out, inputs): (&Path, &Inputs),
 ) -> anyhow::Result<Calibration> {
-    let file = out
-        .join("calibration")
-        .join(format!("{}.json", domain.name()));
+    let file = calibration_file(out, domain);
     if file.exists() {
         return Ok(read_json(&file)?);
     }

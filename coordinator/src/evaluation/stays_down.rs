@@ -10,11 +10,11 @@
 //! `stays-down.json` and `stays-down.md` over every finished run.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
 use auc_baselines::checkpoint::{read_json, write_json};
-use auc_eval::protocol::{UserRun, climb_after_reached, reached_at};
+use auc_eval::protocol::{Evaluation, UserRun, climb_after_reached, reached_at};
 use auc_sim::Domain;
 use serde::{Deserialize, Serialize};
 
@@ -115,7 +115,7 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
         true => Domain::ALL
             .iter()
             .copied()
-            .filter(|d| calibration_file(from, *d).exists())
+            .filter(|d| super::calibration_file(from, *d).exists())
             .collect(),
         false => request.domains.clone(),
     };
@@ -130,7 +130,7 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
         if !request.method.runs_on(domain) {
             continue;
         }
-        let calibration: Calibration = read_json(&calibration_file(from, domain))?;
+        let calibration: Calibration = read_json(&super::calibration_file(from, domain))?;
         let budgets = identity.budget.on(domain);
         let users = identity.users_of(request.method, domain);
         let mut per_user = Vec::new();
@@ -158,10 +158,9 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
                 (&work, &request.policies),
                 &mut |_| {},
             )?;
-            let table: Option<CellRecord> =
-                read_json(&from.join("cells").join(cell.path()).with_extension("json")).ok();
+            let table: Option<CellRecord> = read_json(&cell.file(from)).ok();
             let climb = climb_of(
-                UserRun::of(user, &flown.curve, calibration.tolerance),
+                (user, &flown.curve),
                 calibration.tolerance,
                 table.as_ref().map(|t| &t.run),
                 domain.is_swarm().then_some(flown.collisions),
@@ -193,29 +192,21 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
     Ok(())
 }
 
-fn calibration_file(from: &Path, domain: Domain) -> PathBuf {
-    from.join("calibration")
-        .join(format!("{}.json", domain.name()))
-}
-
-/// One user's climb, from its run flown on (`run`) and its table's cell (`table`).
+/// User `user`'s climb, from the evaluations of its run flown on (`curve`) and its table's
+/// cell (`table`).
 pub fn climb_of(
-    run: UserRun,
+    (user, curve): (u64, &[Evaluation]),
     tolerance: f64,
     table: Option<&UserRun>,
     collisions: Option<u64>,
 ) -> UserClimb {
-    let curve: Vec<auc_eval::protocol::Evaluation> = run
-        .curve
-        .iter()
-        .map(|&(feedback, error)| auc_eval::protocol::Evaluation { feedback, error })
-        .collect();
-    let at = reached_at(&curve, tolerance);
+    let run = UserRun::of(user, curve, tolerance);
+    let at = reached_at(curve, tolerance);
     let after = at.map_or(&[][..], |i| &curve[i + 1..]);
     UserClimb {
         reached_error: at.map(|i| curve[i].error),
         max_after: after.iter().map(|e| e.error).reduce(f64::max),
-        climb: climb_after_reached(&curve, tolerance),
+        climb: climb_after_reached(curve, tolerance),
         evaluations_after: after.len(),
         same_as_table: table.map(|t| run.curve.starts_with(&t.curve)),
         collisions,
@@ -268,23 +259,26 @@ pub fn markdown(summary: &Summary) -> String {
 mod tests {
     use super::*;
 
-    fn run(user: u64, curve: &[(u64, f64)]) -> UserRun {
-        let evaluations: Vec<_> = curve
+    fn evaluations(curve: &[(u64, f64)]) -> Vec<Evaluation> {
+        curve
             .iter()
-            .map(|&(feedback, error)| auc_eval::protocol::Evaluation { feedback, error })
-            .collect();
-        UserRun::of(user, &evaluations, 0.1)
+            .map(|&(feedback, error)| Evaluation { feedback, error })
+            .collect()
     }
 
     #[test]
     fn a_climb_within_the_band_stays_down_and_one_beyond_it_does_not() {
         // The table's cell stopped at the third of three within τ = 0.1; flown on, one user's
         // error climbs 0.02 (within a 0.03 band), the other's 0.06.
-        let table = run(1, &[(0, 0.3), (10, 0.08), (20, 0.09), (30, 0.07)]);
+        let table = UserRun::of(
+            1,
+            &evaluations(&[(0, 0.3), (10, 0.08), (20, 0.09), (30, 0.07)]),
+            0.1,
+        );
         let calm = climb_of(
-            run(
+            (
                 1,
-                &[(0, 0.3), (10, 0.08), (20, 0.09), (30, 0.07), (40, 0.1)],
+                &evaluations(&[(0, 0.3), (10, 0.08), (20, 0.09), (30, 0.07), (40, 0.1)]),
             ),
             0.1,
             Some(&table),
@@ -294,16 +288,16 @@ mod tests {
         assert_eq!(calm.evaluations_after, 3);
         assert!((calm.climb.unwrap() - 0.02).abs() < 1e-12);
         let climbing = climb_of(
-            run(
+            (
                 2,
-                &[(0, 0.3), (10, 0.08), (20, 0.09), (30, 0.07), (40, 0.14)],
+                &evaluations(&[(0, 0.3), (10, 0.08), (20, 0.09), (30, 0.07), (40, 0.14)]),
             ),
             0.1,
             None,
             None,
         );
         // A run that never reached: no climb, not counted as staying down.
-        let never = climb_of(run(3, &[(0, 0.3), (10, 0.2)]), 0.1, None, None);
+        let never = climb_of((3, &evaluations(&[(0, 0.3), (10, 0.2)])), 0.1, None, None);
         assert_eq!(never.climb, None);
         let d = domain_climb(0.1, 0.03, vec![calm, climbing, never]);
         assert_eq!((d.users, d.reached, d.stayed_down), (3, 2, 1));
@@ -311,7 +305,10 @@ mod tests {
         assert!((d.mean_climb.unwrap() - 0.04).abs() < 1e-12);
         // A different run up to the table's stop is reported as such.
         let other = climb_of(
-            run(1, &[(0, 0.3), (10, 0.05), (20, 0.09), (30, 0.07)]),
+            (
+                1,
+                &evaluations(&[(0, 0.3), (10, 0.05), (20, 0.09), (30, 0.07)]),
+            ),
             0.1,
             Some(&table),
             None,

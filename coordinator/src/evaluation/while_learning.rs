@@ -6,8 +6,6 @@
 //!
 //! Writes `while-learning.json` and `while-learning.md` in `--out`.
 
-use std::collections::BTreeMap;
-
 use anyhow::{Context as _, bail};
 use auc_baselines::checkpoint::{read_json, write_json};
 use auc_sim::Domain;
@@ -65,11 +63,7 @@ pub fn run(
         .with_context(|| format!("{} is not an evaluation's folder", from.display()))?;
     let config = AucConfig::load(Some(&from.join("config.toml")))?;
     let domain = Domain::DRONE_SWARM;
-    let calibration: Calibration = read_json(
-        &from
-            .join("calibration")
-            .join(format!("{}.json", domain.name())),
-    )?;
+    let calibration: Calibration = read_json(&super::calibration_file(from, domain))?;
     let mut per_user = Vec::new();
     for &user in calibration
         .users
@@ -81,8 +75,7 @@ pub fn run(
             domain,
             user,
         };
-        let file = from.join("cells").join(cell.path()).with_extension("json");
-        let Ok(record) = read_json::<CellRecord>(&file) else {
+        let Ok(record) = read_json::<CellRecord>(&cell.file(from)) else {
             continue;
         };
         let setup = Setup::of(&config, domain, user, policies)?;
@@ -139,15 +132,12 @@ pub fn markdown(summary: &Summary) -> String {
         row(&|u| u.user.to_string()),
         "---|".repeat(summary.per_user.len()),
     );
-    let by: BTreeMap<&str, String> = [
+    for (key, cells) in [
         ("episodes", row(&|u| u.episodes.to_string())),
         ("run", row(&|u| u.run.to_string())),
         ("defaults", row(&|u| u.defaults.to_string())),
-    ]
-    .into_iter()
-    .collect();
-    for key in ["episodes", "run", "defaults"] {
-        text.push_str(&format!("| {key} | {} |\n", by[key]));
+    ] {
+        text.push_str(&format!("| {key} | {cells} |\n"));
     }
     text
 }

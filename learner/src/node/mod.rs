@@ -411,6 +411,16 @@ impl<S: Service> LearnerNode<S> {
         }
     }
 
+    /// Watches every state that has arrived; whether there was one.
+    fn watch_arrived(&mut self) -> Result<bool, NodeError> {
+        let mut any = false;
+        while let Some(state) = self.states.receive().map_err(NodeError::of(NODE))? {
+            any = true;
+            self.watch(&state)?;
+        }
+        Ok(any)
+    }
+
     fn watch(&mut self, state: &SimState) -> Result<(), NodeError> {
         if state.validate(&self.expect()).is_err() {
             self.tally.refused_states += 1;
@@ -646,10 +656,7 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
                 return Ok(Progress::Finished);
             }
             worked |= controlled;
-            while let Some(state) = self.states.receive().map_err(NodeError::of(NODE))? {
-                worked = true;
-                self.watch(&state)?;
-            }
+            worked |= self.watch_arrived()?;
             while let Some(safe) = match &self.safety {
                 Some(safety) => safety.inbox.receive().map_err(NodeError::of(NODE))?,
                 None => None,
@@ -664,9 +671,7 @@ impl<S: Service> PipelineNode for LearnerNode<S> {
             if self.applied.is_some() {
                 // The state an item is about was sent before the item: between processes it
                 // may have arrived only since the look above. Its applied PDPs are needed.
-                while let Some(state) = self.states.receive().map_err(NodeError::of(NODE))? {
-                    self.watch(&state)?;
-                }
+                self.watch_arrived()?;
             }
             self.take(&feedback)?;
         }
