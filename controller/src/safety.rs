@@ -36,11 +36,10 @@ pub struct SafetyTask {
     /// states whose smallest clearance of either kind is under its threshold (the swarm came
     /// close to a collision there); absent, at every state.
     pub anchor_below: Option<[f64; 2]>,
-    /// `[safety.shield]`, where given (the swarm): within its margins of a collision, every
-    /// applied PDP at least its default ([`crate::shield`]), and the learner taking answers
-    /// relative to the PDPs applied. Absent, off (and not written).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub shield: Option<crate::shield::ShieldSettings>,
+    /// `[safety.shield]`, on by default (the swarm's; the other domains have no clearances to
+    /// keep): within its margins of a collision, every applied PDP at least its default
+    /// ([`crate::shield`]), and the learner taking answers relative to the PDPs applied.
+    pub shield: crate::shield::ShieldSettings,
 }
 
 impl Default for SafetyTask {
@@ -53,7 +52,7 @@ impl Default for SafetyTask {
             epsilon: 0.05,
             anchor_every: 1.0,
             anchor_below: None,
-            shield: None,
+            shield: crate::shield::ShieldSettings::default(),
         }
     }
 }
@@ -72,9 +71,7 @@ impl SafetyTask {
             setting::positive("anchor_below[0]", agents)?;
             setting::positive("anchor_below[1]", obstacles)?;
         }
-        if let Some(shield) = &self.shield {
-            shield.validate().map_err(|e| e.within("shield"))?;
-        }
+        self.shield.validate().map_err(|e| e.within("shield"))?;
         self.reward.validate().map_err(|e| e.within("reward"))
     }
 }

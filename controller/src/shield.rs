@@ -20,6 +20,9 @@ use crate::tracking::Tracking;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ShieldSettings {
+    /// Whether it acts at all (on by default; `enabled = false` flies the reference as the
+    /// controller tracks it, however close the swarm comes).
+    pub enabled: bool,
     /// The drone–drone clearance (m) under which it acts.
     pub agents: f64,
     /// The drone–obstacle clearance (m) under which it acts.
@@ -34,6 +37,7 @@ pub struct ShieldSettings {
 impl Default for ShieldSettings {
     fn default() -> Self {
         Self {
+            enabled: true,
             agents: 0.045,
             obstacles: 0.08,
             hold: 1.0,
@@ -166,7 +170,7 @@ mod tests {
         let settings = ShieldSettings {
             agents: 0.03,
             obstacles: 0.05,
-            hold: 1.0,
+            ..ShieldSettings::default()
         };
         let mut shield = Shielded::new(inner, vec![0.5, 0.5], settings).unwrap();
         let segment = ReferenceSegment {

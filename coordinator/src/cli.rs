@@ -130,7 +130,7 @@ pub enum EvalCommand {
         /// Episodes flown after the reached rule's third evaluation.
         #[arg(long, default_value_t = 10)]
         after: usize,
-        /// auc, auc-safety or auc-shield.
+        /// auc or auc-safety.
         #[arg(long, value_enum, default_value_t = crate::evaluation::MethodId::Auc)]
         method: crate::evaluation::MethodId,
         /// The columns (default: every domain the evaluation calibrated).

@@ -356,17 +356,15 @@ fn every_cell_of_the_quick_table_has_a_number_or_over_budget_on_all_four_domains
         "{markdown}"
     );
     let csv = std::fs::read_to_string(out.join("table-5-1.csv")).unwrap();
-    // And the safety term's and the shield's rows, on the swarm only.
-    assert_eq!(csv.lines().count(), 1 + 5 * 4 + 2, "{csv}");
-    for row in ["AUC, safety term on", "AUC, shielded"] {
-        let swarm_only = &table["cells"][row];
-        assert!(
-            swarm_only["drone-swarm"]["per_user"][0]["best_error"].is_number(),
-            "{swarm_only}"
-        );
-        assert!(swarm_only.get("walker-walk").is_none(), "{swarm_only}");
-    }
-    for row in ["auc", "auc-safety", "auc-shield"] {
+    // And the safety term's row, on the swarm only.
+    assert_eq!(csv.lines().count(), 1 + 5 * 4 + 1, "{csv}");
+    let swarm_only = &table["cells"]["AUC, safety term on"];
+    assert!(
+        swarm_only["drone-swarm"]["per_user"][0]["best_error"].is_number(),
+        "{swarm_only}"
+    );
+    assert!(swarm_only.get("walker-walk").is_none(), "{swarm_only}");
+    for row in ["auc", "auc-safety"] {
         assert!(
             out.join(format!("plots/table-5-1-{row}-drone-swarm-prediction.svg"))
                 .is_file()

@@ -170,6 +170,14 @@ impl UserRun {
             curve: curve.iter().map(|e| (e.feedback, e.error)).collect(),
         }
     }
+
+    /// Its evaluations, as [`UserRun::of`] was given them.
+    pub fn evaluations(&self) -> Vec<Evaluation> {
+        self.curve
+            .iter()
+            .map(|&(feedback, error)| Evaluation { feedback, error })
+            .collect()
+    }
 }
 
 /// A cell of a table: one method on one domain, over its users.

@@ -92,7 +92,9 @@ pub fn fly_fixed(config: &AucConfig, setup: &Setup, fixed: Fixed) -> anyhow::Res
 }
 
 /// The first `episodes` episodes of `setup`'s run (their seeds, the run's) flown with a fixed
-/// reference: each one's figures.
+/// reference: each one's figures. Without the shield, whatever `config` says: the floor is what
+/// the controller's tracking alone reaches, and the defaults flown are the behaviour every method
+/// starts from (and the one a run behind the shield is compared with), as the baselines fly it.
 ///
 /// # Errors
 /// A node that cannot be made or fails.
@@ -102,6 +104,9 @@ pub fn fly_fixed_episodes(
     fixed: Fixed,
     episodes: u32,
 ) -> anyhow::Result<Vec<EpisodeResult>> {
+    let mut unshielded = config.clone();
+    unshielded.safety.shield.enabled = false;
+    let config = &unshielded;
     static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let name = format!("eval-{}-{k}", std::process::id());

@@ -56,12 +56,10 @@ pub enum MethodId {
     /// Table 5.2's ablation: AUC whose user is shown random segments of the initial behaviour
     /// instead of each episode flown.
     AucSegments,
-    /// AUC with the safety term on (thesis §5.1; the swarm only): what it costs in samples,
-    /// and the Fig. 5.2 view with it beside the one without.
+    /// AUC with the thesis's safety term (§5.1; the swarm only) in the shield's place — the shield
+    /// off, the term on: the two ways to be safe while learning side by side, and the Fig. 5.2
+    /// view with the term beside the one without.
     AucSafety,
-    /// AUC behind the shield (`[safety.shield]`, its defaults where the configuration gives
-    /// none; the swarm only): every applied PDP at least its default near a collision.
-    AucShield,
     /// Meta-Reward-Net.
     Mrn,
     /// SURF.
@@ -79,7 +77,6 @@ impl MethodId {
             Self::Auc => "AUC",
             Self::AucSegments => "AUC, segments of the initial behaviour",
             Self::AucSafety => "AUC, safety term on",
-            Self::AucShield => "AUC, shielded",
             Self::Mrn => "MRN",
             Self::Surf => "SURF",
             Self::Pebble => "PEBBLE",
@@ -93,7 +90,6 @@ impl MethodId {
             Self::Auc => "auc",
             Self::AucSegments => "auc-segments",
             Self::AucSafety => "auc-safety",
-            Self::AucShield => "auc-shield",
             Self::Mrn => "mrn",
             Self::Surf => "surf",
             Self::Pebble => "pebble",
@@ -101,21 +97,18 @@ impl MethodId {
         }
     }
 
-    /// Whether it has a cell on `domain` (the safety term and the shield are the swarm's).
+    /// Whether it has a cell on `domain` (the safety term is the swarm's).
     pub fn runs_on(self, domain: Domain) -> bool {
-        !matches!(self, Self::AucSafety | Self::AucShield) || domain.is_swarm()
+        self != Self::AucSafety || domain.is_swarm()
     }
 
-    /// The configuration its AUC runs fly: `config` with the safety term on, or behind the
-    /// shield (its defaults where `config` gives none), for those rows.
+    /// The configuration its AUC runs fly: `config`, for the safety term's row with the term on
+    /// and the shield off.
     pub fn auc_config(self, config: &AucConfig) -> AucConfig {
         let mut with = config.clone();
-        match self {
-            Self::AucSafety => with.safety.enabled = true,
-            Self::AucShield => {
-                with.safety.shield.get_or_insert_with(Default::default);
-            }
-            _ => {}
+        if self == Self::AucSafety {
+            with.safety.enabled = true;
+            with.safety.shield.enabled = false;
         }
         with
     }
@@ -123,7 +116,7 @@ impl MethodId {
     /// The PbRL method it runs, if it is a baseline.
     pub fn baseline(self) -> Option<Method> {
         match self {
-            Self::Auc | Self::AucSegments | Self::AucSafety | Self::AucShield => None,
+            Self::Auc | Self::AucSegments | Self::AucSafety => None,
             Self::Mrn => Some(Method::Mrn),
             Self::Surf => Some(Method::Surf),
             Self::Pebble => Some(Method::Pebble),
@@ -190,9 +183,7 @@ impl Identity {
     pub fn users_of(&self, method: MethodId, domain: Domain) -> usize {
         let b = self.budget.on(domain);
         self.users.unwrap_or(match method {
-            MethodId::Auc | MethodId::AucSegments | MethodId::AucSafety | MethodId::AucShield => {
-                b.auc_users
-            }
+            MethodId::Auc | MethodId::AucSegments | MethodId::AucSafety => b.auc_users,
             _ => b.baseline_users,
         })
     }
@@ -407,10 +398,10 @@ fn open(
     Ok(())
 }
 
-/// The sections of the configuration that only AUC's rows read (the learner's settings): a
-/// change there leaves the baselines' cells and the calibrations (which fly fixed references)
-/// as they are.
-pub const AUC_ONLY: &[&str] = &["learner"];
+/// The sections (or a section's tables, as `section.table`) of the configuration that only AUC's
+/// rows read — the learner's settings and the shield: a change there leaves the baselines' cells
+/// and the calibrations (which fly fixed references, unshielded) as they are.
+pub const AUC_ONLY: &[&str] = &["learner", "safety.shield"];
 
 /// Domain `domain`'s calibration in evaluation folder `out`.
 pub fn calibration_file(out: &Path, domain: Domain) -> PathBuf {
@@ -423,19 +414,32 @@ pub fn only_auc_reads(changed: &[String]) -> bool {
     changed.iter().all(|s| AUC_ONLY.contains(&s.as_str()))
 }
 
-/// The top-level sections (and keys) in which two configurations' TOML texts differ.
+/// The top-level sections (and keys) in which two configurations' TOML texts differ — within a
+/// section that holds a table of [`AUC_ONLY`], its keys and tables (`safety.shield`).
 ///
 /// # Errors
 /// A text that is not TOML.
 pub fn config_differences(ours: &str, theirs: &str) -> anyhow::Result<Vec<String>> {
-    let ours: toml::Table = ours.parse()?;
-    let theirs: toml::Table = theirs.parse()?;
+    Ok(differences(&ours.parse()?, &theirs.parse()?, ""))
+}
+
+/// The keys of two tables that differ, named `prefix` + key.
+fn differences(ours: &toml::Table, theirs: &toml::Table, prefix: &str) -> Vec<String> {
     let keys: std::collections::BTreeSet<&String> = ours.keys().chain(theirs.keys()).collect();
-    Ok(keys
-        .into_iter()
-        .filter(|k| ours.get(*k) != theirs.get(*k))
-        .cloned()
-        .collect())
+    let mut changed = Vec::new();
+    for key in keys.into_iter().filter(|k| ours.get(*k) != theirs.get(*k)) {
+        let path = format!("{prefix}{key}");
+        let within = format!("{path}.");
+        match (ours.get(key), theirs.get(key)) {
+            (Some(toml::Value::Table(a)), Some(toml::Value::Table(b)))
+                if AUC_ONLY.iter().any(|s| s.starts_with(&within)) =>
+            {
+                changed.extend(differences(a, b, &within));
+            }
+            _ => changed.push(path),
+        }
+    }
+    changed
 }
 
 /// How many finished cells of the rows that read [`AUC_ONLY`] `out` holds.
@@ -609,29 +613,40 @@ mod tests {
     }
 
     #[test]
-    fn the_shielded_and_safety_rows_fly_their_settings_on_the_swarm_only() {
+    fn auc_flies_behind_the_shield_and_the_safety_row_the_term_in_its_place_on_the_swarm_only() {
         let plain = AucConfig::default();
-        assert_eq!(plain.safety.shield, None);
-        let shielded = MethodId::AucShield.auc_config(&plain);
-        assert_eq!(shielded.safety.shield, Some(Default::default()));
-        assert!(!shielded.safety.enabled);
-        // A shield the configuration gives is the one flown.
-        let mut given = plain.clone();
-        let settings = auc_controller::shield::ShieldSettings {
-            hold: 3.0,
-            ..Default::default()
-        };
-        given.safety.shield = Some(settings);
-        assert_eq!(
-            MethodId::AucShield.auc_config(&given).safety.shield,
-            Some(settings)
-        );
-        assert!(MethodId::AucSafety.auc_config(&plain).safety.enabled);
+        assert!(plain.safety.shield.enabled && !plain.safety.enabled);
         assert_eq!(MethodId::Auc.auc_config(&plain), plain);
-        for method in [MethodId::AucShield, MethodId::AucSafety] {
-            assert!(method.runs_on(Domain::DRONE_SWARM));
-            assert!(!method.runs_on(Domain::WALKER_WALK));
-        }
+        let term = MethodId::AucSafety.auc_config(&plain);
+        assert!(term.safety.enabled && !term.safety.shield.enabled);
+        assert!(MethodId::AucSafety.runs_on(Domain::DRONE_SWARM));
+        assert!(!MethodId::AucSafety.runs_on(Domain::WALKER_WALK));
+        assert!(MethodId::Auc.runs_on(Domain::WALKER_WALK));
+    }
+
+    #[test]
+    fn a_shield_change_is_named_as_its_table_and_counts_as_one_only_auc_reads() {
+        let old = AucConfig::default();
+        let mut off = old.clone();
+        off.safety.shield.enabled = false;
+        let changed = config_differences(&old.to_toml().unwrap(), &off.to_toml().unwrap()).unwrap();
+        assert_eq!(changed, ["safety.shield"]);
+        assert!(only_auc_reads(&changed));
+        // A configuration written before the shield's table existed: the same, named.
+        let text = old.to_toml().unwrap();
+        let start = text.find("[safety.shield]").unwrap();
+        let end = text[start + 1..]
+            .find("\n[")
+            .map_or(text.len(), |i| start + 2 + i);
+        let without = format!("{}{}", &text[..start], &text[end..]);
+        let changed = config_differences(&without, &text).unwrap();
+        assert_eq!(changed, ["safety.shield"]);
+        // The rest of [safety] is every row's.
+        let mut term = old.clone();
+        term.safety.lambda *= 2.0;
+        let changed = config_differences(&text, &term.to_toml().unwrap()).unwrap();
+        assert_eq!(changed, ["safety.lambda"]);
+        assert!(!only_auc_reads(&changed));
     }
 
     fn identity() -> Identity {

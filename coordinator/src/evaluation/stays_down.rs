@@ -3,7 +3,10 @@
 //! stops at the reached rule's third evaluation, so its cells cannot say; this flies each of a
 //! finished evaluation's AUC users again — its configuration, calibration and budgets, the same
 //! run up to the reached point — and `after` more episodes past it, and measures the climb
-//! ([`auc_eval::protocol::climb_after_reached`]) against the simulated user's "keep" band.
+//! ([`auc_eval::protocol::climb_after_reached`]) against the simulated user's "keep" band —
+//! and, beside it, the user's target flown exactly over the same episodes (an oracle learner):
+//! where tracking alone leaves an episode far off, so does any reference, and the run's
+//! excess over the target flown says what the learner added.
 //!
 //! Writes, in `--out`: `users/<method>/<domain>/user-<seed>.json` as each run finishes (a run
 //! whose file exists is not flown again: an interrupted measurement resumes), then
@@ -18,7 +21,8 @@ use auc_eval::protocol::{Evaluation, UserRun, climb_after_reached, reached_at};
 use auc_sim::Domain;
 use serde::{Deserialize, Serialize};
 
-use super::{CellId, CellRecord, Identity, MethodId, auc, calibrate::Calibration};
+use super::calibrate::{self, Calibration, Fixed};
+use super::{CellId, CellRecord, Identity, MethodId, auc};
 use crate::config::AucConfig;
 
 /// What `auc eval stays-down` is asked.
@@ -30,7 +34,7 @@ pub struct Request {
     pub out: PathBuf,
     /// Episodes flown after the reached rule's third evaluation.
     pub after: usize,
-    /// `auc`, `auc-safety` or `auc-shield`.
+    /// `auc` or `auc-safety`.
     pub method: MethodId,
     /// The columns (default: every domain `from` calibrated).
     pub domains: Vec<Domain>,
@@ -55,6 +59,14 @@ pub struct UserClimb {
     pub same_as_table: Option<bool>,
     /// Colliding pair-steps over the whole run (the swarm).
     pub collisions: Option<u64>,
+    /// The user's target flown exactly over the run's episodes (their seeds): each one's error
+    /// (empty where not flown).
+    #[serde(default)]
+    pub target_flown: Vec<f64>,
+    /// The largest amount by which an evaluation after the reached one lies above the target
+    /// flown over the same episode.
+    #[serde(default)]
+    pub excess: Option<f64>,
 }
 
 /// A domain's runs.
@@ -68,6 +80,13 @@ pub struct DomainClimb {
     pub reached: usize,
     /// Users whose climb after reaching stayed within the band.
     pub stayed_down: usize,
+    /// Users whose every evaluation after reaching lay within the band of the target flown
+    /// over the same episode.
+    pub within_band_of_target: usize,
+    /// Evaluations after the reached ones above `τ_d`, over the users.
+    pub above_tolerance_after: usize,
+    /// The target flown over the same episodes: those above `τ_d`.
+    pub target_above_tolerance_after: usize,
     /// The mean climb over the users that reached it.
     pub mean_climb: Option<f64>,
     /// The largest.
@@ -99,7 +118,7 @@ pub struct Summary {
 pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()> {
     if request.method.baseline().is_some() || request.method == MethodId::AucSegments {
         bail!(
-            "stays-down flies AUC's runs: --method auc, auc-safety or auc-shield, not {}",
+            "stays-down flies AUC's runs: --method auc or auc-safety, not {}",
             request.method.slug()
         );
     }
@@ -145,7 +164,31 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
                 .join("users")
                 .join(cell.path())
                 .with_extension("json");
-            if let Ok(done) = read_json::<UserClimb>(&file) {
+            let setup = || crate::pipeline::Setup::of(&config, domain, user, &request.policies);
+            let target = |episodes: usize| -> anyhow::Result<Vec<f64>> {
+                let flown = calibrate::fly_fixed_episodes(
+                    &config,
+                    &setup()?,
+                    Fixed::Target,
+                    u32::try_from(episodes)?,
+                )?;
+                Ok(flown.iter().map(|e| e.pdp_error).collect())
+            };
+            if let Ok(mut done) = read_json::<UserClimb>(&file) {
+                if done.target_flown.is_empty() {
+                    // A run flown before the target was flown beside it.
+                    let target_flown = target(done.run.curve.len())?;
+                    done = UserClimb {
+                        excess: excess(
+                            &done.run.evaluations(),
+                            &target_flown,
+                            calibration.tolerance,
+                        ),
+                        target_flown,
+                        ..done
+                    };
+                    write_json(&file, &done)?;
+                }
                 per_user.push(done);
                 continue;
             }
@@ -164,6 +207,7 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
                 calibration.tolerance,
                 table.as_ref().map(|t| &t.run),
                 domain.is_swarm().then_some(flown.collisions),
+                target(flown.curve.len())?,
             );
             std::fs::create_dir_all(file.parent().unwrap_or(&request.out))?;
             write_json(&file, &climb)?;
@@ -199,6 +243,7 @@ pub fn climb_of(
     tolerance: f64,
     table: Option<&UserRun>,
     collisions: Option<u64>,
+    target_flown: Vec<f64>,
 ) -> UserClimb {
     let run = UserRun::of(user, curve, tolerance);
     let at = reached_at(curve, tolerance);
@@ -210,18 +255,47 @@ pub fn climb_of(
         evaluations_after: after.len(),
         same_as_table: table.map(|t| run.curve.starts_with(&t.curve)),
         collisions,
+        excess: excess(curve, &target_flown, tolerance),
+        target_flown,
         run,
     }
+}
+
+/// The largest amount by which an evaluation of `curve` after its reached one lies above
+/// `target_flown`'s error over the same episode; `None` where it did not reach or nothing
+/// after it was flown both ways.
+pub fn excess(curve: &[Evaluation], target_flown: &[f64], tolerance: f64) -> Option<f64> {
+    let at = reached_at(curve, tolerance)?;
+    curve
+        .iter()
+        .zip(target_flown)
+        .skip(at + 1)
+        .map(|(e, t)| e.error - t)
+        .reduce(f64::max)
 }
 
 /// A domain's summary over its users' climbs, `band` the user's "keep" band.
 pub fn domain_climb(tolerance: f64, band: f64, per_user: Vec<UserClimb>) -> DomainClimb {
     let climbs: Vec<f64> = per_user.iter().filter_map(|u| u.climb).collect();
+    // The evaluations after each user's reached one, and the target flown over the same episodes.
+    let after = |u: &UserClimb| {
+        let skip = reached_at(&u.run.evaluations(), tolerance).map_or(usize::MAX, |i| i + 1);
+        let run: Vec<f64> = u.run.curve.iter().skip(skip).map(|e| e.1).collect();
+        let target: Vec<f64> = u.target_flown.iter().skip(skip).copied().collect();
+        (run, target)
+    };
+    let above = |errors: &[f64]| errors.iter().filter(|&&e| e > tolerance).count();
     DomainClimb {
         tolerance,
         users: per_user.len(),
         reached: per_user.iter().filter(|u| u.run.feedback.is_some()).count(),
         stayed_down: climbs.iter().filter(|&&c| c <= band).count(),
+        within_band_of_target: per_user
+            .iter()
+            .filter(|u| u.excess.is_some_and(|x| x <= band))
+            .count(),
+        above_tolerance_after: per_user.iter().map(|u| above(&after(u).0)).sum(),
+        target_above_tolerance_after: per_user.iter().map(|u| above(&after(u).1)).sum(),
         mean_climb: (!climbs.is_empty()).then(|| climbs.iter().sum::<f64>() / climbs.len() as f64),
         max_climb: climbs.iter().copied().reduce(f64::max),
         per_user,
@@ -233,20 +307,25 @@ pub fn markdown(summary: &Summary) -> String {
     let mut text = format!(
         "{} flown {} episodes past the reached rule's third evaluation (from `{}`); a climb is \
          the largest later error less the error where it reached τ_d, in units of each PDP's \
-         range; it stays down within the user's band ({}).\n\n\
-         | domain | τ_d | users | reached | stayed down | mean climb | largest climb | climb per user |\n\
-         |---|---|---|---|---|---|---|---|\n",
+         range; it stays down within the user's band ({}). Beside it, the user's target flown \
+         exactly over the same episodes (an oracle learner): the users whose every later \
+         evaluation lies within the band of it, and the later evaluations above τ_d of both.\n\n\
+         | domain | τ_d | users | reached | stayed down | within the band of the target flown | later evaluations above τ_d: run / target flown | mean climb | largest climb | climb per user |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
         summary.method, summary.after, summary.from, summary.band
     );
     let number = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{x:.3}"));
     for (domain, d) in &summary.domains {
         let per_user: Vec<String> = d.per_user.iter().map(|u| number(u.climb)).collect();
         text.push_str(&format!(
-            "| {domain} | {:.3} | {} | {} | {} | {} | {} | {} |\n",
+            "| {domain} | {:.3} | {} | {} | {} | {} | {} / {} | {} | {} | {} |\n",
             d.tolerance,
             d.users,
             d.reached,
             d.stayed_down,
+            d.within_band_of_target,
+            d.above_tolerance_after,
+            d.target_above_tolerance_after,
             number(d.mean_climb),
             number(d.max_climb),
             per_user.join(", ")
@@ -283,10 +362,13 @@ mod tests {
             0.1,
             Some(&table),
             Some(0),
+            vec![0.05, 0.06, 0.05, 0.06, 0.09],
         );
         assert_eq!(calm.same_as_table, Some(true));
         assert_eq!(calm.evaluations_after, 3);
         assert!((calm.climb.unwrap() - 0.02).abs() < 1e-12);
+        // After the reached evaluation (the first of three), 0.09 − 0.05, 0.07 − 0.06, 0.1 − 0.09.
+        assert!((calm.excess.unwrap() - 0.04).abs() < 1e-12);
         let climbing = climb_of(
             (
                 2,
@@ -295,12 +377,28 @@ mod tests {
             0.1,
             None,
             None,
+            // The target flown stumbles on the last episode too: the climb is tracking's.
+            vec![0.05, 0.06, 0.07, 0.06, 0.13],
         );
+        assert!((climbing.excess.unwrap() - 0.02).abs() < 1e-12);
         // A run that never reached: no climb, not counted as staying down.
-        let never = climb_of((3, &evaluations(&[(0, 0.3), (10, 0.2)])), 0.1, None, None);
-        assert_eq!(never.climb, None);
+        let never = climb_of(
+            (3, &evaluations(&[(0, 0.3), (10, 0.2)])),
+            0.1,
+            None,
+            None,
+            vec![0.05, 0.05],
+        );
+        assert_eq!((never.climb, never.excess), (None, None));
         let d = domain_climb(0.1, 0.03, vec![calm, climbing, never]);
         assert_eq!((d.users, d.reached, d.stayed_down), (3, 2, 1));
+        // Within the band of the target flown: the climbing user only (the calm one's first
+        // later evaluation lies 0.04 above it); after reaching, one evaluation above τ each way.
+        assert_eq!(d.within_band_of_target, 1);
+        assert_eq!(
+            (d.above_tolerance_after, d.target_above_tolerance_after),
+            (1, 1)
+        );
         assert!((d.max_climb.unwrap() - 0.06).abs() < 1e-12);
         assert!((d.mean_climb.unwrap() - 0.04).abs() < 1e-12);
         // A different run up to the table's stop is reported as such.
@@ -312,7 +410,10 @@ mod tests {
             0.1,
             Some(&table),
             None,
+            Vec::new(),
         );
         assert_eq!(other.same_as_table, Some(false));
+        // Nothing flown beside it: no excess.
+        assert_eq!(other.excess, None);
     }
 }

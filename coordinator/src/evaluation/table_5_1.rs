@@ -9,10 +9,9 @@ use super::MethodId;
 use super::budget::Budget;
 
 /// The table's rows.
-pub const METHODS: [MethodId; 7] = [
+pub const METHODS: [MethodId; 6] = [
     MethodId::Auc,
     MethodId::AucSafety,
-    MethodId::AucShield,
     MethodId::Mrn,
     MethodId::Surf,
     MethodId::Pebble,
@@ -60,7 +59,8 @@ pub fn caption(budget: Budget) -> String {
          intervention at one moment, however many PDPs it names), the PbRL baselines the \
          queries asked of B-Pref's oracle teacher judging the return biased toward the user, \
          the SAC reference environment steps of SAC on that biased return itself (no teacher); \
-         on the swarm, AUC with the safety term on (thesis §5.1) as well. \
+         on the swarm, AUC flies behind its shield, and AUC with the thesis's safety term (§5.1) in the \
+         shield's place is a row of its own. \
          Simulated users, seeded: the thesis's human-study data is not available. Budget: \
          `{}`{}.",
         budget.name(),

@@ -55,7 +55,7 @@ pub fn run(
 ) -> anyhow::Result<()> {
     if method.baseline().is_some() {
         bail!(
-            "while-learning compares AUC's swarm runs (auc, auc-safety, auc-shield, auc-segments), not {}",
+            "while-learning compares AUC's swarm runs (auc, auc-safety, auc-segments), not {}",
             method.slug()
         );
     }

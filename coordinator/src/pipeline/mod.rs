@@ -259,21 +259,23 @@ pub fn controller_node<S: Service>(
     })
 }
 
-/// `tracking` behind the shield where `[safety.shield]` is given (the swarm only): near a
-/// collision, every applied PDP at least its default.
+/// Whether `setup`'s run flies behind the shield: `[safety.shield] enabled` (the default) on the
+/// swarm — the other domains have no clearances for it to keep.
+pub fn shield_on(config: &AucConfig, setup: &Setup) -> bool {
+    config.safety.shield.enabled && setup.domain.is_swarm()
+}
+
+/// `tracking` behind the shield where [`shield_on`]: near a collision, every applied PDP at
+/// least its default.
 fn shielded(
     config: &AucConfig,
     setup: &Setup,
     tracking: Box<dyn Tracking>,
 ) -> anyhow::Result<Box<dyn Tracking>> {
-    let Some(settings) = config.safety.shield else {
+    if !shield_on(config, setup) {
         return Ok(tracking);
-    };
-    anyhow::ensure!(
-        setup.domain.is_swarm(),
-        "[safety.shield]: the shield is the drone swarm's, not {}'s",
-        setup.domain
-    );
+    }
+    let settings = config.safety.shield;
     let floor = setup.spec.pdps.iter().map(|p| p.default).collect();
     Ok(Box::new(auc_controller::shield::Shielded::new(
         tracking, floor, settings,
@@ -357,9 +359,9 @@ pub fn learner_node<S: Service>(
     )?;
     let safety = &config.safety;
     // Behind the shield, what was applied is what the user judged.
-    let node = match safety.shield {
-        Some(_) => node.relative_to_applied(),
-        None => node,
+    let node = match shield_on(config, setup) {
+        true => node.relative_to_applied(),
+        false => node,
     };
     if !safety.enabled {
         return Ok(node);
