@@ -5,8 +5,7 @@
 //! run up to the reached point — and `after` more episodes past it, and measures the climb
 //! ([`auc_eval::protocol::climb_after_reached`]) against the simulated user's "keep" band —
 //! and, beside it, the user's target flown exactly over the same episodes (an oracle learner):
-//! where tracking alone leaves an episode far off, so does any reference, and the run's
-//! excess over the target flown says what the learner added.
+//! how often tracking alone leaves a later episode outside `τ_d`, against how often the run does.
 //!
 //! Writes, in `--out`: `users/<method>/<domain>/user-<seed>.json` as each run finishes (a run
 //! whose file exists is not flown again: an interrupted measurement resumes), then
@@ -63,10 +62,6 @@ pub struct UserClimb {
     /// (empty where not flown).
     #[serde(default)]
     pub target_flown: Vec<f64>,
-    /// The largest amount by which an evaluation after the reached one lies above the target
-    /// flown over the same episode.
-    #[serde(default)]
-    pub excess: Option<f64>,
 }
 
 /// A domain's runs.
@@ -80,9 +75,6 @@ pub struct DomainClimb {
     pub reached: usize,
     /// Users whose climb after reaching stayed within the band.
     pub stayed_down: usize,
-    /// Users whose every evaluation after reaching lay within the band of the target flown
-    /// over the same episode.
-    pub within_band_of_target: usize,
     /// Evaluations after the reached ones above `τ_d`, over the users.
     pub above_tolerance_after: usize,
     /// The target flown over the same episodes: those above `τ_d`.
@@ -177,16 +169,7 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
             if let Ok(mut done) = read_json::<UserClimb>(&file) {
                 if done.target_flown.is_empty() {
                     // A run flown before the target was flown beside it.
-                    let target_flown = target(done.run.curve.len())?;
-                    done = UserClimb {
-                        excess: excess(
-                            &done.run.evaluations(),
-                            &target_flown,
-                            calibration.tolerance,
-                        ),
-                        target_flown,
-                        ..done
-                    };
+                    done.target_flown = target(done.run.curve.len())?;
                     write_json(&file, &done)?;
                 }
                 per_user.push(done);
@@ -255,23 +238,9 @@ pub fn climb_of(
         evaluations_after: after.len(),
         same_as_table: table.map(|t| run.curve.starts_with(&t.curve)),
         collisions,
-        excess: excess(curve, &target_flown, tolerance),
         target_flown,
         run,
     }
-}
-
-/// The largest amount by which an evaluation of `curve` after its reached one lies above
-/// `target_flown`'s error over the same episode; `None` where it did not reach or nothing
-/// after it was flown both ways.
-pub fn excess(curve: &[Evaluation], target_flown: &[f64], tolerance: f64) -> Option<f64> {
-    let at = reached_at(curve, tolerance)?;
-    curve
-        .iter()
-        .zip(target_flown)
-        .skip(at + 1)
-        .map(|(e, t)| e.error - t)
-        .reduce(f64::max)
 }
 
 /// A domain's summary over its users' climbs, `band` the user's "keep" band.
@@ -290,10 +259,6 @@ pub fn domain_climb(tolerance: f64, band: f64, per_user: Vec<UserClimb>) -> Doma
         users: per_user.len(),
         reached: per_user.iter().filter(|u| u.run.feedback.is_some()).count(),
         stayed_down: climbs.iter().filter(|&&c| c <= band).count(),
-        within_band_of_target: per_user
-            .iter()
-            .filter(|u| u.excess.is_some_and(|x| x <= band))
-            .count(),
         above_tolerance_after: per_user.iter().map(|u| above(&after(u).0)).sum(),
         target_above_tolerance_after: per_user.iter().map(|u| above(&after(u).1)).sum(),
         mean_climb: (!climbs.is_empty()).then(|| climbs.iter().sum::<f64>() / climbs.len() as f64),
@@ -308,22 +273,21 @@ pub fn markdown(summary: &Summary) -> String {
         "{} flown {} episodes past the reached rule's third evaluation (from `{}`); a climb is \
          the largest later error less the error where it reached τ_d, in units of each PDP's \
          range; it stays down within the user's band ({}). Beside it, the user's target flown \
-         exactly over the same episodes (an oracle learner): the users whose every later \
-         evaluation lies within the band of it, and the later evaluations above τ_d of both.\n\n\
-         | domain | τ_d | users | reached | stayed down | within the band of the target flown | later evaluations above τ_d: run / target flown | mean climb | largest climb | climb per user |\n\
-         |---|---|---|---|---|---|---|---|---|---|\n",
+         exactly over the same episodes (an oracle learner): how many of the later evaluations \
+         lie above τ_d, the run's and the target's.\n\n\
+         | domain | τ_d | users | reached | stayed down | later evaluations above τ_d: run / target flown | mean climb | largest climb | climb per user |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
         summary.method, summary.after, summary.from, summary.band
     );
     let number = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{x:.3}"));
     for (domain, d) in &summary.domains {
         let per_user: Vec<String> = d.per_user.iter().map(|u| number(u.climb)).collect();
         text.push_str(&format!(
-            "| {domain} | {:.3} | {} | {} | {} | {} | {} / {} | {} | {} | {} |\n",
+            "| {domain} | {:.3} | {} | {} | {} | {} / {} | {} | {} | {} |\n",
             d.tolerance,
             d.users,
             d.reached,
             d.stayed_down,
-            d.within_band_of_target,
             d.above_tolerance_after,
             d.target_above_tolerance_after,
             number(d.mean_climb),
@@ -367,8 +331,6 @@ mod tests {
         assert_eq!(calm.same_as_table, Some(true));
         assert_eq!(calm.evaluations_after, 3);
         assert!((calm.climb.unwrap() - 0.02).abs() < 1e-12);
-        // After the reached evaluation (the first of three), 0.09 − 0.05, 0.07 − 0.06, 0.1 − 0.09.
-        assert!((calm.excess.unwrap() - 0.04).abs() < 1e-12);
         let climbing = climb_of(
             (
                 2,
@@ -377,10 +339,9 @@ mod tests {
             0.1,
             None,
             None,
-            // The target flown stumbles on the last episode too: the climb is tracking's.
+            // The target flown stumbles on the last episode too.
             vec![0.05, 0.06, 0.07, 0.06, 0.13],
         );
-        assert!((climbing.excess.unwrap() - 0.02).abs() < 1e-12);
         // A run that never reached: no climb, not counted as staying down.
         let never = climb_of(
             (3, &evaluations(&[(0, 0.3), (10, 0.2)])),
@@ -389,12 +350,11 @@ mod tests {
             None,
             vec![0.05, 0.05],
         );
-        assert_eq!((never.climb, never.excess), (None, None));
+        assert_eq!(never.climb, None);
         let d = domain_climb(0.1, 0.03, vec![calm, climbing, never]);
         assert_eq!((d.users, d.reached, d.stayed_down), (3, 2, 1));
-        // Within the band of the target flown: the climbing user only (the calm one's first
-        // later evaluation lies 0.04 above it); after reaching, one evaluation above τ each way.
-        assert_eq!(d.within_band_of_target, 1);
+        // After reaching (the first of three), one evaluation above τ each way: the climbing
+        // run's last, and the target flown over that episode.
         assert_eq!(
             (d.above_tolerance_after, d.target_above_tolerance_after),
             (1, 1)
@@ -413,7 +373,5 @@ mod tests {
             Vec::new(),
         );
         assert_eq!(other.same_as_table, Some(false));
-        // Nothing flown beside it: no excess.
-        assert_eq!(other.excess, None);
     }
 }
