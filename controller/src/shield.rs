@@ -121,8 +121,9 @@ impl Tracking for Shielded {
         state: &SimState,
         segment: &ReferenceSegment,
     ) -> Result<(Vec<f64>, Vec<f64>), ControllerError> {
-        let close = state.min_agent_distance < self.settings.agents
-            || state.min_obstacle_distance < self.settings.obstacles;
+        let close = self.settings.enabled
+            && (state.min_agent_distance < self.settings.agents
+                || state.min_obstacle_distance < self.settings.obstacles);
         if close {
             self.until = Some(state.time + self.settings.hold);
         }
@@ -201,6 +202,22 @@ mod tests {
             shield.act(&state(3.1, 0.5), &segment).unwrap().1,
             vec![0.2, 0.8]
         );
+        // Turned off, it never acts, however close the swarm comes.
+        let specs = vec![
+            PdpSpec::bounded("a", (0.0, 1.0), 0.5, "m"),
+            PdpSpec::bounded("b", (0.0, 1.0), 0.5, "m"),
+        ];
+        let off = ShieldSettings {
+            enabled: false,
+            ..settings
+        };
+        let mut off =
+            Shielded::new(Box::new(ReferenceFollower::new(specs)), vec![0.5, 0.5], off).unwrap();
+        assert_eq!(
+            off.act(&state(0.0, 0.0), &segment).unwrap().1,
+            vec![0.2, 0.8]
+        );
+        assert_eq!(off.acted(), 0);
         // A floor of the wrong length is an error named as such.
         let inner = Box::new(ReferenceFollower::new(vec![PdpSpec::bounded(
             "a",

@@ -590,6 +590,12 @@ fn a_truthful_user_brings_auc_within_tolerance_on_the_swarm_and_the_walker_in_a_
         assert_eq!(user["same_as_table"], true, "{user}");
         assert_eq!(user["evaluations_after"], 4, "{user}");
         assert!(user["climb"].as_f64().is_some_and(|c| c >= 0.0), "{user}");
+        // The target flown beside it, an error per episode of the run.
+        assert_eq!(
+            user["target_flown"].as_array().map(Vec::len),
+            user["run"]["curve"].as_array().map(Vec::len),
+            "{user}"
+        );
     }
     assert!(
         std::fs::read_to_string(sd.join("stays-down.md"))

@@ -16,7 +16,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
 use auc_baselines::checkpoint::{read_json, write_json};
-use auc_eval::protocol::{Evaluation, UserRun, climb_after_reached, reached_at};
+use auc_eval::protocol::{CONSECUTIVE, Evaluation, UserRun, climb_after_reached, reached_at};
 use auc_sim::Domain;
 use serde::{Deserialize, Serialize};
 
@@ -75,7 +75,8 @@ pub struct DomainClimb {
     pub reached: usize,
     /// Users whose climb after reaching stayed within the band.
     pub stayed_down: usize,
-    /// Evaluations after the reached ones above `τ_d`, over the users.
+    /// Evaluations past the reached rule's third above `τ_d`, over the users (the run's own
+    /// second and third lie within it by the rule, so they are not counted either way).
     pub above_tolerance_after: usize,
     /// The target flown over the same episodes: those above `τ_d`.
     pub target_above_tolerance_after: usize,
@@ -246,9 +247,11 @@ pub fn climb_of(
 /// A domain's summary over its users' climbs, `band` the user's "keep" band.
 pub fn domain_climb(tolerance: f64, band: f64, per_user: Vec<UserClimb>) -> DomainClimb {
     let climbs: Vec<f64> = per_user.iter().filter_map(|u| u.climb).collect();
-    // The evaluations after each user's reached one, and the target flown over the same episodes.
+    // The evaluations past each user's reached rule's third, and the target flown over the same
+    // episodes.
     let after = |u: &UserClimb| {
-        let skip = reached_at(&u.run.evaluations(), tolerance).map_or(usize::MAX, |i| i + 1);
+        let skip =
+            reached_at(&u.run.evaluations(), tolerance).map_or(usize::MAX, |i| i + CONSECUTIVE);
         let run: Vec<f64> = u.run.curve.iter().skip(skip).map(|e| e.1).collect();
         let target: Vec<f64> = u.target_flown.iter().skip(skip).copied().collect();
         (run, target)
@@ -273,9 +276,9 @@ pub fn markdown(summary: &Summary) -> String {
         "{} flown {} episodes past the reached rule's third evaluation (from `{}`); a climb is \
          the largest later error less the error where it reached τ_d, in units of each PDP's \
          range; it stays down within the user's band ({}). Beside it, the user's target flown \
-         exactly over the same episodes (an oracle learner): how many of the later evaluations \
-         lie above τ_d, the run's and the target's.\n\n\
-         | domain | τ_d | users | reached | stayed down | later evaluations above τ_d: run / target flown | mean climb | largest climb | climb per user |\n\
+         exactly over the same episodes (an oracle learner): how many evaluations past the \
+         third lie above τ_d, the run's and the target's.\n\n\
+         | domain | τ_d | users | reached | stayed down | evaluations past the third above τ_d: run / target flown | mean climb | largest climb | climb per user |\n\
          |---|---|---|---|---|---|---|---|---|\n",
         summary.method, summary.after, summary.from, summary.band
     );
@@ -353,8 +356,8 @@ mod tests {
         assert_eq!(never.climb, None);
         let d = domain_climb(0.1, 0.03, vec![calm, climbing, never]);
         assert_eq!((d.users, d.reached, d.stayed_down), (3, 2, 1));
-        // After reaching (the first of three), one evaluation above τ each way: the climbing
-        // run's last, and the target flown over that episode.
+        // Past the reached rule's third evaluation, one above τ each way: the climbing run's
+        // last, and the target flown over that episode.
         assert_eq!(
             (d.above_tolerance_after, d.target_above_tolerance_after),
             (1, 1)
