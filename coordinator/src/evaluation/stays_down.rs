@@ -247,23 +247,35 @@ pub fn climb_of(
 /// A domain's summary over its users' climbs, `band` the user's "keep" band.
 pub fn domain_climb(tolerance: f64, band: f64, per_user: Vec<UserClimb>) -> DomainClimb {
     let climbs: Vec<f64> = per_user.iter().filter_map(|u| u.climb).collect();
-    // The evaluations past each user's reached rule's third, and the target flown over the same
-    // episodes.
-    let after = |u: &UserClimb| {
-        let skip =
-            reached_at(&u.run.evaluations(), tolerance).map_or(usize::MAX, |i| i + CONSECUTIVE);
-        let run: Vec<f64> = u.run.curve.iter().skip(skip).map(|e| e.1).collect();
-        let target: Vec<f64> = u.target_flown.iter().skip(skip).copied().collect();
-        (run, target)
-    };
-    let above = |errors: &[f64]| errors.iter().filter(|&&e| e > tolerance).count();
+    // The evaluations past each user's reached rule's third above τ_d: the run's, and the target
+    // flown over the same episodes.
+    let (mut above_run, mut above_target) = (0, 0);
+    for u in &per_user {
+        let Some(at) = reached_at(&u.run.evaluations(), tolerance) else {
+            continue;
+        };
+        let past = at + CONSECUTIVE;
+        above_run += u
+            .run
+            .curve
+            .iter()
+            .skip(past)
+            .filter(|e| e.1 > tolerance)
+            .count();
+        above_target += u
+            .target_flown
+            .iter()
+            .skip(past)
+            .filter(|&&e| e > tolerance)
+            .count();
+    }
     DomainClimb {
         tolerance,
         users: per_user.len(),
         reached: per_user.iter().filter(|u| u.run.feedback.is_some()).count(),
         stayed_down: climbs.iter().filter(|&&c| c <= band).count(),
-        above_tolerance_after: per_user.iter().map(|u| above(&after(u).0)).sum(),
-        target_above_tolerance_after: per_user.iter().map(|u| above(&after(u).1)).sum(),
+        above_tolerance_after: above_run,
+        target_above_tolerance_after: above_target,
         mean_climb: (!climbs.is_empty()).then(|| climbs.iter().sum::<f64>() / climbs.len() as f64),
         max_climb: climbs.iter().copied().reduce(f64::max),
         per_user,
