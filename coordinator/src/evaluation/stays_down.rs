@@ -75,6 +75,10 @@ pub struct DomainClimb {
     pub reached: usize,
     /// Users whose climb after reaching stayed within the band.
     pub stayed_down: usize,
+    /// Of the users that reached, those whose target flown over the same episodes stays within
+    /// the band by the same measure (its largest error after the run's reached point less its
+    /// error there): what a learner that knew the target could do on this tracking.
+    pub target_stayed_down: usize,
     /// Evaluations past the reached rule's third above `τ_d`, over the users (the run's own
     /// second and third lie within it by the rule, so they are not counted either way).
     pub above_tolerance_after: usize,
@@ -249,11 +253,15 @@ pub fn domain_climb(tolerance: f64, band: f64, per_user: Vec<UserClimb>) -> Doma
     let climbs: Vec<f64> = per_user.iter().filter_map(|u| u.climb).collect();
     // The evaluations past each user's reached rule's third above τ_d: the run's, and the target
     // flown over the same episodes.
-    let (mut above_run, mut above_target) = (0, 0);
+    let (mut above_run, mut above_target, mut target_down) = (0, 0, 0);
     for u in &per_user {
         let Some(at) = reached_at(&u.run.evaluations(), tolerance) else {
             continue;
         };
+        if let Some((&there, later)) = u.target_flown.get(at..).and_then(<[f64]>::split_first) {
+            let top = later.iter().copied().fold(there, f64::max);
+            target_down += usize::from(top - there <= band);
+        }
         let past = at + CONSECUTIVE;
         above_run += u
             .run
@@ -274,6 +282,7 @@ pub fn domain_climb(tolerance: f64, band: f64, per_user: Vec<UserClimb>) -> Doma
         users: per_user.len(),
         reached: per_user.iter().filter(|u| u.run.feedback.is_some()).count(),
         stayed_down: climbs.iter().filter(|&&c| c <= band).count(),
+        target_stayed_down: target_down,
         above_tolerance_after: above_run,
         target_above_tolerance_after: above_target,
         mean_climb: (!climbs.is_empty()).then(|| climbs.iter().sum::<f64>() / climbs.len() as f64),
@@ -288,9 +297,10 @@ pub fn markdown(summary: &Summary) -> String {
         "{} flown {} episodes past the reached rule's third evaluation (from `{}`); a climb is \
          the largest later error less the error where it reached τ_d, in units of each PDP's \
          range; it stays down within the user's band ({}). Beside it, the user's target flown \
-         exactly over the same episodes (an oracle learner): how many evaluations past the \
-         third lie above τ_d, the run's and the target's.\n\n\
-         | domain | τ_d | users | reached | stayed down | evaluations past the third above τ_d: run / target flown | mean climb | largest climb | climb per user |\n\
+         exactly over the same episodes (an oracle learner): whether it stays down by the same \
+         measure from the run's reached point, and how many evaluations past the third lie \
+         above τ_d, the run's and the target's.\n\n\
+         | domain | τ_d | users | reached | stayed down: run / target flown | evaluations past the third above τ_d: run / target flown | mean climb | largest climb | climb per user |\n\
          |---|---|---|---|---|---|---|---|---|\n",
         summary.method, summary.after, summary.from, summary.band
     );
@@ -298,11 +308,12 @@ pub fn markdown(summary: &Summary) -> String {
     for (domain, d) in &summary.domains {
         let per_user: Vec<String> = d.per_user.iter().map(|u| number(u.climb)).collect();
         text.push_str(&format!(
-            "| {domain} | {:.3} | {} | {} | {} | {} / {} | {} | {} | {} |\n",
+            "| {domain} | {:.3} | {} | {} | {} / {} | {} / {} | {} | {} | {} |\n",
             d.tolerance,
             d.users,
             d.reached,
             d.stayed_down,
+            d.target_stayed_down,
             d.above_tolerance_after,
             d.target_above_tolerance_after,
             number(d.mean_climb),
@@ -341,7 +352,7 @@ mod tests {
             0.1,
             Some(&table),
             Some(0),
-            vec![0.05, 0.06, 0.05, 0.06, 0.09],
+            vec![0.05, 0.06, 0.05, 0.06, 0.08],
         );
         assert_eq!(calm.same_as_table, Some(true));
         assert_eq!(calm.evaluations_after, 3);
@@ -368,6 +379,9 @@ mod tests {
         assert_eq!(never.climb, None);
         let d = domain_climb(0.1, 0.03, vec![calm, climbing, never]);
         assert_eq!((d.users, d.reached, d.stayed_down), (3, 2, 1));
+        // The target flown from the reached point: the calm user's climbs 0.02, the climbing
+        // one's 0.07 (its stumble on the last episode).
+        assert_eq!(d.target_stayed_down, 1);
         // Past the reached rule's third evaluation, one above τ each way: the climbing run's
         // last, and the target flown over that episode.
         assert_eq!(
