@@ -135,6 +135,11 @@ impl<S: Service> ControllerNode<S> {
         })
     }
 
+    /// Control steps its tracking's shield has acted on so far ([`Tracking::shielded_steps`]).
+    pub fn shielded_steps(&self) -> u64 {
+        self.tracking.shielded_steps()
+    }
+
     /// Takes the topics' wake-ups out, for [`auc_ipc::node::run_process`] to sleep on while it
     /// steps the node.
     pub fn take_wakeups(&mut self) -> Vec<Wakeup<S>> {

@@ -146,6 +146,10 @@ impl Tracking for Shielded {
             .collect();
         Ok((shielded.clone(), shielded))
     }
+
+    fn shielded_steps(&self) -> u64 {
+        self.acted
+    }
 }
 
 #[cfg(test)]

@@ -43,6 +43,11 @@ pub trait Tracking {
         state: &SimState,
         segment: &ReferenceSegment,
     ) -> Result<(Vec<f64>, Vec<f64>), ControllerError>;
+
+    /// Control steps a shield in this tracking has acted on so far (0 where there is none).
+    fn shielded_steps(&self) -> u64 {
+        0
+    }
 }
 
 /// `v` clamped into `spec`'s range, rounded for an integer PDP.

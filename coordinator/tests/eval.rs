@@ -596,7 +596,23 @@ fn a_truthful_user_brings_auc_within_tolerance_on_the_swarm_and_the_walker_in_a_
             user["run"]["curve"].as_array().map(Vec::len),
             "{user}"
         );
+        // Behind the shield (the default): how often it acted, of the run's control steps.
+        let (acted, steps) = (
+            user["shield"]["acted"].as_u64(),
+            user["shield"]["steps"].as_u64(),
+        );
+        assert!(steps.is_some_and(|s| s > 0) && acted <= steps, "{user}");
     }
+    let counted = |key: &str| {
+        swarm["per_user"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|u| u["shield"][key].as_u64().unwrap())
+            .sum::<u64>()
+    };
+    assert_eq!(swarm["shield"]["acted"].as_u64(), Some(counted("acted")));
+    assert_eq!(swarm["shield"]["steps"].as_u64(), Some(counted("steps")));
     assert!(
         std::fs::read_to_string(sd.join("stays-down.md"))
             .unwrap()

@@ -62,6 +62,20 @@ pub struct UserClimb {
     /// (empty where not flown).
     #[serde(default)]
     pub target_flown: Vec<f64>,
+    /// Behind the shield (the swarm): the control steps it acted on over the run, and the
+    /// run's control steps (none where the run flew without one, or was flown before they
+    /// were counted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shield: Option<ShieldCount>,
+}
+
+/// How often the shield acted over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ShieldCount {
+    /// Control steps it acted on.
+    pub acted: u64,
+    /// Control steps flown.
+    pub steps: u64,
 }
 
 /// A domain's runs.
@@ -88,6 +102,9 @@ pub struct DomainClimb {
     pub mean_climb: Option<f64>,
     /// The largest.
     pub max_climb: Option<f64>,
+    /// Over the users flown behind the shield: the steps it acted on and the steps flown.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shield: Option<ShieldCount>,
     /// Each user's.
     pub per_user: Vec<UserClimb>,
 }
@@ -197,6 +214,13 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
                 domain.is_swarm().then_some(flown.collisions),
                 target(flown.curve.len())?,
             );
+            let climb = UserClimb {
+                shield: crate::pipeline::shield_on(&config, &setup()?).then_some(ShieldCount {
+                    acted: flown.shielded_steps,
+                    steps: flown.steps,
+                }),
+                ..climb
+            };
             std::fs::create_dir_all(file.parent().unwrap_or(&request.out))?;
             write_json(&file, &climb)?;
             std::fs::remove_dir_all(&work).ok();
@@ -244,6 +268,7 @@ pub fn climb_of(
         same_as_table: table.map(|t| run.curve.starts_with(&t.curve)),
         collisions,
         target_flown,
+        shield: None,
         run,
     }
 }
@@ -287,6 +312,17 @@ pub fn domain_climb(tolerance: f64, band: f64, per_user: Vec<UserClimb>) -> Doma
         target_above_tolerance_after: above_target,
         mean_climb: (!climbs.is_empty()).then(|| climbs.iter().sum::<f64>() / climbs.len() as f64),
         max_climb: climbs.iter().copied().reduce(f64::max),
+        // Only where every user's runs were counted.
+        shield: per_user
+            .iter()
+            .map(|u| u.shield)
+            .collect::<Option<Vec<_>>>()
+            .and_then(|counts| {
+                counts.into_iter().reduce(|a, b| ShieldCount {
+                    acted: a.acted + b.acted,
+                    steps: a.steps + b.steps,
+                })
+            }),
         per_user,
     }
 }
@@ -321,7 +357,29 @@ pub fn markdown(summary: &Summary) -> String {
             per_user.join(", ")
         ));
     }
+    for (domain, d) in &summary.domains {
+        let Some(all) = d.shield else { continue };
+        let per_user: Vec<String> = d
+            .per_user
+            .iter()
+            .filter_map(|u| u.shield)
+            .map(|c| format!("{:.1} %", percent(c)))
+            .collect();
+        text.push_str(&format!(
+            "\n{domain}, behind the shield: it acted on {} of the runs' {} control steps \
+             ({:.1} %; per user {}).\n",
+            all.acted,
+            all.steps,
+            percent(all),
+            per_user.join(", ")
+        ));
+    }
     text
+}
+
+/// The share of steps the shield acted on, in percent.
+fn percent(count: ShieldCount) -> f64 {
+    100.0 * count.acted as f64 / count.steps.max(1) as f64
 }
 
 #[cfg(test)]
@@ -377,7 +435,39 @@ mod tests {
             vec![0.05, 0.05],
         );
         assert_eq!(never.climb, None);
+        // Without a count on every user, no domain count.
+        let partial = domain_climb(0.1, 0.03, vec![calm.clone(), climbing.clone()]);
+        assert_eq!(partial.shield, None);
+        let counted = |u: &UserClimb, acted, steps| UserClimb {
+            shield: Some(ShieldCount { acted, steps }),
+            ..u.clone()
+        };
+        let (calm, climbing, never) = (
+            counted(&calm, 5, 100),
+            counted(&climbing, 15, 100),
+            counted(&never, 0, 50),
+        );
         let d = domain_climb(0.1, 0.03, vec![calm, climbing, never]);
+        assert_eq!(
+            d.shield,
+            Some(ShieldCount {
+                acted: 20,
+                steps: 250
+            })
+        );
+        let text = markdown(&Summary {
+            from: "f".into(),
+            method: "AUC".into(),
+            after: 1,
+            band: 0.03,
+            domains: BTreeMap::from([("drone-swarm".into(), d.clone())]),
+        });
+        assert!(
+            text.contains(
+                "acted on 20 of the runs' 250 control steps (8.0 %; per user 5.0 %, 15.0 %, 0.0 %)"
+            ),
+            "{text}"
+        );
         assert_eq!((d.users, d.reached, d.stayed_down), (3, 2, 1));
         // The target flown from the reached point: the calm user's climbs 0.02, the climbing
         // one's 0.07 (its stumble on the last episode).
