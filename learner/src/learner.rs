@@ -71,11 +71,11 @@ impl Learner {
             pending: None,
             heldout: Vec::new(),
         };
-        // Each record's steps from the learner as it stood before it (as when it came in).
-        let records = learner.log.records().to_vec();
-        for (n, (record, sample)) in records.iter().zip(samples).enumerate() {
-            let steps = learner.steps_for(&record.item)?;
+        for record in learner.log.records().to_vec() {
+            let steps = learner.steps_for(&record.item);
             learner.steps.push(steps);
+        }
+        for (n, sample) in samples.into_iter().enumerate() {
             learner.absorb(n, sample)?;
         }
         Ok(learner)
@@ -115,7 +115,7 @@ impl Learner {
         run_at_t: Option<&[f64]>,
         from: Option<crate::feedback::Origin>,
     ) -> Result<&LogRecord, LearnerError> {
-        let steps = self.steps_for(&item)?;
+        let steps = self.steps_for(&item);
         let mut sample = item.resolve_stepped(&self.space, run_at_t, &|i| {
             steps.get(&i).copied().unwrap_or(self.space.axes[i].step)
         })?;
@@ -129,19 +129,16 @@ impl Learner {
     /// The step of each direction in `item`, from the user's last word on that PDP at the
     /// same moment (within the supersede window): half of its step if it said the opposite
     /// (the user's wish lies between: a bisection), the same step after "keep", twice it (at
-    /// most the PDP's step) if it said the same again, the PDP's step where there is none —
-    /// or, with [`GplvmConfig::adaptive_step`], the step the model's uncertainty at the item's
-    /// moment gives in place of the PDP's ([`Self::largest_steps`]). It depends on the items
-    /// and the model before the item alone, so a log read back gives the same steps.
-    fn steps_for(&mut self, item: &FeedbackItem) -> Result<BTreeMap<usize, f64>, LearnerError> {
-        let largest = self.largest_steps(item)?;
+    /// most the PDP's step) if it said the same again, the PDP's step where there is none.
+    /// It depends on the items alone, so a log read back gives the same steps.
+    fn steps_for(&self, item: &FeedbackItem) -> BTreeMap<usize, f64> {
         let window = self.config.supersede_window;
         let mut out = BTreeMap::new();
         for (&index, preference) in &item.observed {
             let Preference::Direction(direction) = *preference else {
                 continue;
             };
-            let Some(&largest) = largest.get(index) else {
+            let Some(axis) = self.space.axes.get(index) else {
                 continue;
             };
             let last =
@@ -158,48 +155,20 @@ impl Learner {
                         }
                     });
             let step = match last {
-                None => largest,
+                None => axis.step,
                 Some((Direction::Keep, step)) => step,
                 Some((previous, step)) if direction == Direction::Keep || previous == direction => {
                     if direction == Direction::Keep {
                         step
                     } else {
-                        (2.0 * step).min(largest)
+                        (2.0 * step).min(axis.step)
                     }
                 }
                 Some((_, step)) => step / 2.0,
             };
             out.insert(index, step);
         }
-        Ok(out)
-    }
-
-    /// Per PDP, the largest step a direction about `item`'s moment takes: the PDP's step, or
-    /// with [`GplvmConfig::adaptive_step`] and a model, `z` predicted (calibrated) standard
-    /// deviations there, at least `floor` of the range and at most the PDP's step (the update
-    /// under way finished first, so that a log read back gives the same).
-    fn largest_steps(&mut self, item: &FeedbackItem) -> Result<Vec<f64>, LearnerError> {
-        let fixed: Vec<f64> = self.space.axes.iter().map(|a| a.step).collect();
-        let Some(adaptive) = self.config.adaptive_step.clone() else {
-            return Ok(fixed);
-        };
-        if self.model.is_none() {
-            return Ok(fixed);
-        }
-        self.finish_update()?;
-        let p = self.predict(&[self.moment_of(item.t)])?;
-        Ok(self
-            .space
-            .axes
-            .iter()
-            .zip(&p.var[0])
-            .map(|(axis, var)| {
-                let sd = var.max(0.0).sqrt();
-                (adaptive.z * sd)
-                    .max(adaptive.floor * (axis.high - axis.low))
-                    .min(axis.step)
-            })
-            .collect())
+        out
     }
 
     /// Takes in the log's sample `n` (all before it are in): a fresh model and a full fit when

@@ -41,7 +41,7 @@ pub use error::{FeedbackError, LearnerError};
 pub use feedback::{Direction, FeedbackItem, FeedbackLog, LogRecord, Origin, Preference, Sample};
 pub use learner::{INTERIM_ITERATIONS, Learner};
 pub use model::{
-    AdaptiveStep, AnswerLikelihood, BandCalibration, ElboTerms, Gplvm, GplvmConfig, GplvmParams,
-    Prediction, SafetyAnchor, SafetyTerm,
+    AnswerLikelihood, BandCalibration, ElboTerms, Gplvm, GplvmConfig, GplvmParams, Prediction,
+    SafetyAnchor, SafetyTerm,
 };
 pub use space::PdpSpace;

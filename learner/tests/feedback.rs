@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use auc_learner::{
-    AdaptiveStep, Direction, FeedbackError, FeedbackItem, FeedbackLog, GplvmConfig, Learner,
-    LearnerError, PdpSpace, PdpSpec, Preference,
+    Direction, FeedbackError, FeedbackItem, FeedbackLog, GplvmConfig, Learner, LearnerError,
+    PdpSpace, PdpSpec, Preference,
 };
 
 fn space() -> PdpSpace {
@@ -290,98 +290,4 @@ fn the_model_is_refitted_from_scratch_each_time_the_log_doubles_and_warm_started
             "after {n} items: {iterations:?}"
         );
     }
-}
-
-/// With `[learner.adaptive_step]` a direction's step is the PDP's where there is no model, and
-/// where the model is sure of the PDP (a dozen answers agreeing) it is `z` predicted standard
-/// deviations, at least `floor` of the range — smaller than the PDP's step, which the same
-/// items give without it; a log read back rebuilds the same model.
-#[test]
-fn an_adaptive_step_is_smaller_where_the_model_is_sure_and_rebuilds_from_the_log() {
-    let adaptive = GplvmConfig {
-        adaptive_step: Some(AdaptiveStep {
-            z: 1.0,
-            floor: 0.03,
-        }),
-        ..quick()
-    };
-    let run = [1.2, 0.7, 1.0, 4.0];
-    let step_of = |config: &GplvmConfig, name: &str| {
-        let dir = scratch(name);
-        let path = dir.join("feedback.jsonl");
-        let mut live = Learner::open(&path, space(), config.clone()).unwrap();
-        let first = live
-            .receive(
-                item(2.0, &[(0, Preference::Direction(Direction::Increase))]),
-                Some(&run),
-            )
-            .unwrap()
-            .sample
-            .clone();
-        for k in 0..12 {
-            let t = 4.0 + 2.0 * k as f64;
-            live.receive(item(t, &[(0, Preference::Value(1.5))]), None)
-                .unwrap();
-        }
-        let late = live
-            .receive(
-                item(15.0, &[(0, Preference::Direction(Direction::Decrease))]),
-                Some(&run),
-            )
-            .unwrap()
-            .sample
-            .clone();
-        let mut rebuilt = Learner::open(&path, space(), config.clone()).unwrap();
-        let times = [0.0, 7.5, 15.0, 29.0];
-        assert_eq!(
-            rebuilt.predict(&times).unwrap(),
-            live.predict(&times).unwrap(),
-            "{name}: rebuilt from the log"
-        );
-        // The opposite word at the same moment halves the last step, live and rebuilt alike.
-        let reversal = item(15.2, &[(0, Preference::Direction(Direction::Increase))]);
-        let live_next = live
-            .receive(reversal.clone(), Some(&run))
-            .unwrap()
-            .sample
-            .clone();
-        let rebuilt_next = rebuilt
-            .receive(reversal, Some(&run))
-            .unwrap()
-            .sample
-            .clone();
-        assert_eq!(live_next, rebuilt_next, "{name}");
-        let late = late.about[&0] - late.targets[&0];
-        let halved = live_next.targets[&0] - live_next.about[&0];
-        assert!(
-            (halved - late / 2.0).abs() < 1e-12,
-            "{name}: {halved} after {late}"
-        );
-        (first.targets[&0] - first.about[&0], late)
-    };
-    let (first, late) = step_of(&adaptive, "adaptive");
-    assert!(
-        (first - 0.3).abs() < 1e-12,
-        "no model yet: the PDP's step, not {first}"
-    );
-    let floor = 0.03 * (4.0 - 0.2);
-    assert!(
-        late < 0.3 - 1e-9 && late >= floor - 1e-12,
-        "a sure model: between the floor {floor} and the PDP's step, not {late}"
-    );
-    let (first, late) = step_of(&quick(), "fixed");
-    assert!((first - 0.3).abs() < 1e-12 && (late - 0.3).abs() < 1e-12);
-    let bad = GplvmConfig {
-        adaptive_step: Some(AdaptiveStep {
-            z: 0.0,
-            floor: 0.03,
-        }),
-        ..quick()
-    };
-    assert!(
-        bad.validate()
-            .unwrap_err()
-            .to_string()
-            .contains("adaptive_step.z")
-    );
 }

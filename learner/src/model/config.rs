@@ -77,10 +77,6 @@ pub struct GplvmConfig {
     /// kept). Without it, directions taken relative to the reference flown average with the
     /// older targets at the same moment, and the reference moves by ever smaller amounts.
     pub supersede_window: f64,
-    /// A direction's step from the model's own uncertainty at its moment
-    /// (`[learner.adaptive_step]`; none: the PDP's step, halved or doubled by the user's
-    /// last word at the same moment).
-    pub adaptive_step: Option<AdaptiveStep>,
     /// A direction learned as what it says (`[learner.answer_likelihood]`; none: as a Gaussian
     /// pseudo-target a step from the value applied).
     pub answer_likelihood: Option<AnswerLikelihood>,
@@ -146,30 +142,6 @@ pub struct AnswerLikelihood {
     /// The width `σ`, in steps of the PDP: how far from the applied value the target must lie
     /// before the user says so reliably.
     pub scale: f64,
-}
-
-/// A direction's step where the model is sure of itself: `z` times the predicted (calibrated)
-/// standard deviation at the answer's moment, at least `floor` of the PDP's range and at most
-/// its step; before a model exists, the PDP's step. The user's last word at the same moment
-/// halves it (a reversal) or doubles it (a repeat) up to that bound, as without it. So the
-/// reference moves by a PDP's step where the posterior is unsure and by about the user's band
-/// once the answers agree: late answers about tracking's noise move it less.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct AdaptiveStep {
-    /// Standard deviations per step.
-    pub z: f64,
-    /// The smallest step, in fractions of the PDP's range.
-    pub floor: f64,
-}
-
-impl Default for AdaptiveStep {
-    fn default() -> Self {
-        Self {
-            z: 1.0,
-            floor: 0.03,
-        }
-    }
 }
 
 /// How the predicted band is calibrated on the answers ([`crate::calibration`]): each answer
@@ -246,7 +218,6 @@ impl Default for GplvmConfig {
             lengthscale_per_pdp: true,
             lengthscale_spread: 0.3,
             supersede_window: 0.5,
-            adaptive_step: None,
             answer_likelihood: None,
             answer_delay: None,
             band_calibration: Some(BandCalibration::default()),
@@ -350,10 +321,6 @@ impl GplvmConfig {
         setting::non_negative("supersede_window", self.supersede_window)?;
         if let Some(delay) = self.answer_delay {
             setting::non_negative("answer_delay", delay)?;
-        }
-        if let Some(adaptive) = &self.adaptive_step {
-            setting::positive("adaptive_step.z", adaptive.z)?;
-            setting::within("adaptive_step.floor", adaptive.floor, 0.0, 1.0)?;
         }
         if let Some(band) = &self.band_calibration {
             setting::within("band_calibration.mistake", band.mistake, 0.0, 0.49)?;

@@ -41,7 +41,7 @@ mod elbo;
 mod init;
 mod predict;
 
-pub use config::{AdaptiveStep, AnswerLikelihood, BandCalibration, GplvmConfig, Initialisation};
+pub use config::{AnswerLikelihood, BandCalibration, GplvmConfig, Initialisation};
 
 use candle_core::{D, DType, Device, Tensor, Var};
 use rand_chacha::ChaCha8Rng;
