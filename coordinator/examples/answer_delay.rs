@@ -3,7 +3,10 @@
 //!
 //! For each user, one episode flown with the user's target itself as the reference (the
 //! evaluation's oracle); the velocity as the user perceives it is compared with the target
-//! shifted by 0, 0.125, .. 2 s, and the shift that fits best is that user's delay.
+//! shifted by 0, 0.125, .. 2 s, and the shift that fits best is that user's delay. Beside it,
+//! the share of the judged moments at which the perceived PDPs lie outside the user's "keep"
+//! band of the target (`[user] tolerance` of each range): how often a truthful user asks for a
+//! change while the reference is its target itself — answers about tracking alone.
 //!
 //! ```sh
 //! cargo run --release -p auc-coordinator --example answer_delay -- walker-walk 1000 4
@@ -119,9 +122,24 @@ fn main() -> anyhow::Result<()> {
             .map(|shift| (shift, error(shift)))
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .context("no shift")?;
+        let band = config.user.tolerance;
+        let outside = judged
+            .iter()
+            .filter(|(t, p)| {
+                let target = setup.target.at(*t);
+                setup
+                    .spec
+                    .pdps
+                    .iter()
+                    .zip(p.iter().zip(&target))
+                    .any(|(spec, (p, g))| (p - g).abs() > band * (spec.high - spec.low))
+            })
+            .count();
         println!(
-            "{domain} user {seed}: perceived against the target {:.4}; {best:.3} s later {at:.4}",
-            error(0.0)
+            "{domain} user {seed}: perceived against the target {:.4}; {best:.3} s later {at:.4}; \
+             outside the keep band at {:.0} % of the judged moments",
+            error(0.0),
+            100.0 * outside as f64 / judged.len().max(1) as f64
         );
         delays.push(best);
     }
