@@ -127,13 +127,20 @@ pub fn reached_at(curve: &[Evaluation], tolerance: f64) -> Option<usize> {
 /// user's "keep" band.
 pub fn climb_after_reached(curve: &[Evaluation], tolerance: f64) -> Option<f64> {
     let start = reached_at(curve, tolerance)?;
-    let at = curve[start].error;
-    curve[start + 1..]
+    let errors: Vec<f64> = curve.iter().map(|e| e.error).collect();
+    climb_from(&errors, start)
+}
+
+/// The climb of `errors` after index `start` ([`climb_after_reached`]'s rule from a reached
+/// point found elsewhere, e.g. another series flown over the same episodes): the largest later
+/// error less the error at `start`, 0 where none lies above it; `None` where `start` is past
+/// the end or nothing follows it.
+pub fn climb_from(errors: &[f64], start: usize) -> Option<f64> {
+    let (&at, later) = errors.get(start..)?.split_first()?;
+    later
         .iter()
-        .map(|e| e.error)
-        .fold(None, |top: Option<f64>, e| {
-            Some(top.map_or(e, |t| t.max(e)))
-        })
+        .copied()
+        .reduce(f64::max)
         .map(|top| (top - at).max(0.0))
 }
 
@@ -337,6 +344,11 @@ mod tests {
         assert_eq!(reached_at(&c, tau), None);
         assert_eq!(climb_after_reached(&c, tau), None);
         assert_eq!(climb_after_reached(&curve(&[(0, 0.01)]), tau), None);
+        // From a reached point found elsewhere: the same rule, nothing after it or past the end
+        // none.
+        assert!((climb_from(&[0.3, 0.08, 0.09, 0.13], 1).unwrap() - 0.05).abs() < 1e-12);
+        assert_eq!(climb_from(&[0.3, 0.08], 1), None);
+        assert_eq!(climb_from(&[0.3], 4), None);
     }
 
     #[test]

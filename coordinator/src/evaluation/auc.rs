@@ -30,9 +30,10 @@ pub struct AucRun {
     pub steps: u64,
     /// Colliding pair-steps over the run (the swarm).
     pub collisions: u64,
-    /// Control steps the shield acted on over the run, as flown in this process (0 without
-    /// one; a cell resumed from its checkpoint counts from there).
-    pub shielded_steps: u64,
+    /// Behind the shield ([`pipeline::shield_on`]): the control steps it acted on over the run,
+    /// as flown in this process (a cell resumed from its checkpoint counts from there); `None`
+    /// without one.
+    pub shielded_steps: Option<u64>,
     /// The last reference the learner published, beside the user's target at its knots.
     pub prediction: Prediction,
 }
@@ -130,7 +131,7 @@ pub fn run(
     run_round_robin(&mut nodes)?;
     let refused = Refused::of(&nodes);
     drop(nodes);
-    let shielded_steps = controller.shielded_steps();
+    let shielded_steps = pipeline::shield_on(config, &setup).then(|| controller.shielded_steps());
     let (results, reference) = driver.finish(learner.tally(), &refused)?;
     let column = |key: &str| -> anyhow::Result<Vec<Vec<f64>>> {
         Ok(serde_json::from_value(reference[key].clone())?)

@@ -16,7 +16,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
 use auc_baselines::checkpoint::{read_json, write_json};
-use auc_eval::protocol::{CONSECUTIVE, Evaluation, UserRun, climb_after_reached, reached_at};
+use auc_eval::protocol::{
+    CONSECUTIVE, Evaluation, UserRun, climb_after_reached, climb_from, reached_at,
+};
 use auc_sim::Domain;
 use serde::{Deserialize, Serialize};
 
@@ -215,8 +217,8 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
                 target(flown.curve.len())?,
             );
             let climb = UserClimb {
-                shield: crate::pipeline::shield_on(&config, &setup()?).then_some(ShieldCount {
-                    acted: flown.shielded_steps,
+                shield: flown.shielded_steps.map(|acted| ShieldCount {
+                    acted,
                     steps: flown.steps,
                 }),
                 ..climb
@@ -283,9 +285,8 @@ pub fn domain_climb(tolerance: f64, band: f64, per_user: Vec<UserClimb>) -> Doma
         let Some(at) = reached_at(&u.run.evaluations(), tolerance) else {
             continue;
         };
-        if let Some((&there, later)) = u.target_flown.get(at..).and_then(<[f64]>::split_first) {
-            let top = later.iter().copied().fold(there, f64::max);
-            target_down += usize::from(top - there <= band);
+        if let Some(climb) = climb_from(&u.target_flown, at) {
+            target_down += usize::from(climb <= band);
         }
         let past = at + CONSECUTIVE;
         above_run += u
