@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """The peers of `auc bench learner`, on the same synthetic partial feedback.
 
-    python3 -m pip install "gpytorch==1.15.*"
+    python3 -m pip install "gpytorch==1.15.*" "torch==2.15.*"   # torch 2.16 dropped torch.jit.script, which gpytorch 1.15 needs
     cargo xtask auc bench learner --out target/bench-learner
     python3 scripts/bench_gplvm.py target/bench-learner
 
-Reads `data-<N>-<seed>.json` and `results.json` written by `auc bench learner` and runs, on
+Reads `results.json` and the data files written by `auc bench learner` (`data-<N>-<seed>.json` for
+the smooth task, `data-<task>-<N>-<seed>.json` for the others; errors in units of each PDP's
+scale, as ours) and runs, for every task and size, on
 the same samples:
 
 1. GPyTorch's multitask GP in Hadamard form (ICM: an RBF kernel on time times a rank-2
@@ -40,15 +42,28 @@ torch.set_num_threads(1)
 torch.set_default_dtype(torch.float64)
 
 
+def data_name(generator, n, seed):
+    """The file `auc bench learner` wrote (the smooth task's files keep their old names)."""
+    if generator in (None, "smooth"):
+        return f"data-{n}-{seed}.json"
+    return f"data-{generator}-{n}-{seed}.json"
+
+
 def load(folder):
     with open(os.path.join(folder, "results.json")) as f:
         ours = json.load(f)
     data = {}
     for row in ours["rows"]:
+        generator = row.get("generator", "smooth")
         for seed in row["seeds"]:
-            with open(os.path.join(folder, f"data-{row['samples']}-{seed}.json")) as f:
-                data[(row["samples"], seed)] = json.load(f)
+            with open(os.path.join(folder, data_name(generator, row["samples"], seed))) as f:
+                data[(generator, row["samples"], seed)] = json.load(f)
     return data, ours
+
+
+def scale_of(data):
+    """Each PDP's scale on the task: errors are in these units, as ours are."""
+    return data.get("scale", [1.0] * 4)
 
 
 def targets(data):
@@ -84,9 +99,13 @@ class BGPLVM(BayesianGPLVM):
 
 
 def standardise(y):
-    mean = torch.nanmean(y, dim=0)
+    """Per PDP: centre the mean of its given targets (0 where none is), scale their standard
+    deviation (1 where fewer than two are given or they do not spread: a PDP named rarely)."""
+    count = (~torch.isnan(y)).sum(dim=0)
+    mean = torch.where(count > 0, torch.nanmean(y, dim=0), torch.zeros(y.shape[1]))
     centred = y - mean
     std = torch.sqrt(torch.nanmean(centred ** 2, dim=0))
+    std = torch.where((count >= 2) & (std > 1e-9), std, torch.ones(y.shape[1]))
     return centred / std, mean, std
 
 
@@ -133,7 +152,8 @@ def bench_bgplvm(data, ours):
         pred = f * std + mean
     hidden = data["hidden"]
     truth = data["truth_samples"]
-    se = sum((pred[i, k].item() - truth[i][k]) ** 2 for i, k in hidden)
+    scale = scale_of(data)
+    se = sum(((pred[i, k].item() - truth[i][k]) / scale[k]) ** 2 for i, k in hidden)
     return ms, math.sqrt(se / len(hidden))
 
 
@@ -188,14 +208,15 @@ def bench_icm(data):
 
     sample_times = [s["t"] for s in data["samples"]]
     at_samples, sd_samples = predict(sample_times)
-    se = sum((at_samples[i, k].item() - data["truth_samples"][i][k]) ** 2 for i, k in data["hidden"])
+    scale = scale_of(data)
+    se = sum(((at_samples[i, k].item() - data["truth_samples"][i][k]) / scale[k]) ** 2 for i, k in data["hidden"])
     hidden = math.sqrt(se / len(data["hidden"]))
     inside = sum(abs(at_samples[i, k].item() - data["truth_samples"][i][k]) <= 1.96 * sd_samples[i, k].item()
                  for i, k in data["hidden"])
     hidden_coverage = inside / len(data["hidden"])
     grid, sd_grid = predict(data["grid"])
     cells = [(j, k) for j in range(len(data["grid"])) for k in range(4)]
-    se = sum((grid[j, k].item() - data["truth_grid"][j][k]) ** 2 for j, k in cells)
+    se = sum(((grid[j, k].item() - data["truth_grid"][j][k]) / scale[k]) ** 2 for j, k in cells)
     trajectory = math.sqrt(se / len(cells))
     inside = sum(abs(grid[j, k].item() - data["truth_grid"][j][k]) <= 1.96 * sd_grid[j, k].item() for j, k in cells)
     return hidden, trajectory, inside / len(cells), hidden_coverage
@@ -213,10 +234,11 @@ def main():
     it = ours["iterations"]
     for row in ours["rows"]:
         n, seeds = row["samples"], row["seeds"]
-        figures = [bench_icm(data[(n, seed)]) for seed in seeds]
+        generator = row.get("generator", "smooth")
+        figures = [bench_icm(data[(generator, n, seed)]) for seed in seeds]
         methods = {m["method"]: m for m in row["methods"]}
         icm = methods["ICM, one noise"]
-        print(f"N = {n}, seeds {seeds[0]}–{seeds[-1]}")
+        print(f"{generator} task, N = {n}, seeds {seeds[0]}–{seeds[-1]} (errors in units of each PDP's scale)")
         print(f"{'':34} {'trajectory RMSE':>16} {'hidden RMSE':>12} {'traj. coverage':>15} {'hidden coverage':>16}")
         for name, m in methods.items():
             print(f"{'AUC ' + name:34} {mean(m['trajectory_rmse']):>16.4f} {mean(m['hidden_rmse']):>12.4f} "
@@ -226,8 +248,13 @@ def main():
         ratios = [ours_t / theirs[1] for ours_t, theirs in zip(icm["trajectory_rmse"], figures)]
         print("GPyTorch ICM trajectory RMSE per seed: " + " ".join(f"{f[1]:.4f}" for f in figures))
         print(f"our ICM with one noise (GPyTorch's model) / GPyTorch's ICM, trajectory RMSE per seed: min {min(ratios):.3f}, mean {mean(ratios):.3f}, max {max(ratios):.3f}")
+        gplvm = methods["GPLVM"]["trajectory_rmse"]
+        theirs = [f[1] for f in figures]
+        below = sum(a < b for a, b in zip(gplvm, theirs))
+        print(f"AUC GPLVM (the defaults) / GPyTorch's ICM, mean trajectory RMSE: {mean(gplvm) / mean(theirs):.3f}x, "
+              f"below it on {below} of {len(seeds)} seeds")
         if "--skip-bgplvm" not in sys.argv:
-            ms, bgplvm_hidden = bench_bgplvm(data[(n, seeds[0])], ours)
+            ms, bgplvm_hidden = bench_bgplvm(data[(generator, n, seeds[0])], ours)
             print(f"GPyTorch Bayesian GPLVM, seed {seeds[0]} (B = {sizes[0]}, J = 1, M = {sizes[2]}, Q = {sizes[3]}, {it} iterations): "
                   f"{ms:.3f} ms per SVI iteration (ours {row['ms_per_iteration'][0]:.3f}: {ms / row['ms_per_iteration'][0]:.1f}x), "
                   f"hidden RMSE {bgplvm_hidden:.4f} (ours, this seed: {methods['GPLVM']['hidden_rmse'][0]:.4f})")
