@@ -42,9 +42,15 @@ torch.set_num_threads(1)
 torch.set_default_dtype(torch.float64)
 
 
+def task_of(row):
+    """The synthetic task of a row of `results.json` (rows written before there were several
+    name none: the smooth task)."""
+    return row.get("generator", "smooth")
+
+
 def data_name(generator, n, seed):
     """The file `auc bench learner` wrote (the smooth task's files keep their old names)."""
-    if generator in (None, "smooth"):
+    if generator == "smooth":
         return f"data-{n}-{seed}.json"
     return f"data-{generator}-{n}-{seed}.json"
 
@@ -54,7 +60,7 @@ def load(folder):
         ours = json.load(f)
     data = {}
     for row in ours["rows"]:
-        generator = row.get("generator", "smooth")
+        generator = task_of(row)
         for seed in row["seeds"]:
             with open(os.path.join(folder, data_name(generator, row["samples"], seed))) as f:
                 data[(generator, row["samples"], seed)] = json.load(f)
@@ -170,6 +176,9 @@ class Hadamard(gpytorch.models.ExactGP):
 
 
 def bench_icm(data):
+    # GPyTorch draws random numbers while it trains (e.g. the IndexKernel's initial factors):
+    # seeded per data set, a run of the script repeats its figures.
+    torch.manual_seed(data["seed"])
     duration = data["duration"]
     y = targets(data)
     y_std, mean, std = standardise(y)
@@ -234,7 +243,7 @@ def main():
     it = ours["iterations"]
     for row in ours["rows"]:
         n, seeds = row["samples"], row["seeds"]
-        generator = row.get("generator", "smooth")
+        generator = task_of(row)
         figures = [bench_icm(data[(generator, n, seed)]) for seed in seeds]
         methods = {m["method"]: m for m in row["methods"]}
         icm = methods["ICM, one noise"]
