@@ -370,7 +370,63 @@ fn every_cell_of_the_quick_table_has_a_number_or_over_budget_on_all_four_domains
                 .is_file()
         );
     }
+    // A calibration holds for the policies it was made with: the folder refuses another walker
+    // policy by name before anything runs, and so does `auc eval stays-down`.
+    let other = root.join("policies");
+    copy_dir(&repo().join("policies"), &other);
+    let walker = other.join("walker-walk/policy.json");
+    let mut text = std::fs::read_to_string(&walker).unwrap();
+    text.push(' ');
+    std::fs::write(&walker, text).unwrap();
+    let mut args = eval_args(&config, &out, &[]);
+    let at = args.iter().position(|a| a == "--policies").unwrap();
+    args[at + 1] = other.display().to_string();
+    args[at + 3] = other.join("initial").display().to_string();
+    let says = "calibrated with another behaviour/policy.json of walker-walk";
+    let refused = auc(&args);
+    assert!(!refused.status.success());
+    assert!(
+        common::stderr(&refused).contains(says),
+        "{}",
+        common::stderr(&refused)
+    );
+    let sd = root.join("sd").display().to_string();
+    let from = out.display().to_string();
+    let policies = other.display().to_string();
+    let output = common::auc(&[
+        "eval",
+        "stays-down",
+        "--from",
+        &from,
+        "--out",
+        &sd,
+        "--domains",
+        "walker-walk",
+        "--policies",
+        &policies,
+    ]);
+    assert!(!output.status.success());
+    assert!(
+        common::stderr(&output).contains(says),
+        "{}",
+        common::stderr(&output)
+    );
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// `from`'s files, folders included, copied into `to`.
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let path = entry.unwrap().path();
+        let target = to.join(path.file_name().unwrap());
+        match path.is_dir() {
+            true => copy_dir(&path, &target),
+            false => {
+                std::fs::copy(&path, &target).unwrap();
+            }
+        }
+    }
 }
 
 #[test]

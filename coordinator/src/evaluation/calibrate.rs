@@ -16,6 +16,7 @@
 //!   targets followed: on the swarm the baselines' plant flying the target's PDPs, on a DMC
 //!   task the oracle episode of the floor (the behaviour policy tracking the target).
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::Context as _;
@@ -56,6 +57,11 @@ pub struct Calibration {
     /// The baselines' initial behaviour's mean per-step task reward, and the biased teacher's
     /// weight from it; `None` where no baseline runs on the domain.
     pub weight: Option<Weight>,
+    /// The SHA-256 (hex) of each file the domain's cells read beside the configuration
+    /// ([`input_digests`]): a calibration is only valid for the policies it was made with.
+    /// `None` in a file written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inputs: Option<BTreeMap<String, String>>,
 }
 
 /// The biased teacher's weight on a domain.
@@ -204,7 +210,74 @@ pub fn calibrate(
         initial,
         users: kept,
         weight,
+        inputs: Some(input_digests(
+            domain,
+            policies,
+            (baselines && domain.dmc().is_some()).then_some(initial_policies),
+        )?),
     })
+}
+
+/// The SHA-256 (hex) of each file the cells of `domain` read beside the configuration, by a
+/// name that does not depend on where it lies: the domain's behaviour policy in `policies`
+/// (the swarm's: its safety model), `behaviour/policy.json` and `behaviour/policy.safetensors`,
+/// and given `initial` (where baselines run on a DMC task) their initial agent,
+/// `initial/agent.json` and `initial/agent.safetensors`. A file that is not there is left out.
+///
+/// # Errors
+/// A file that is there but cannot be read.
+pub fn input_digests(
+    domain: Domain,
+    policies: &Path,
+    initial: Option<&Path>,
+) -> anyhow::Result<BTreeMap<String, String>> {
+    use sha2::Digest as _;
+    let behaviour = policies.join(domain.name());
+    let mut files = vec![
+        ("behaviour/policy.json", behaviour.join("policy.json")),
+        (
+            "behaviour/policy.safetensors",
+            behaviour.join("policy.safetensors"),
+        ),
+    ];
+    if let Some(initial) = initial {
+        let agent = initial_dir(initial, domain).join("agent");
+        files.push(("initial/agent.json", agent.join("agent.json")));
+        files.push(("initial/agent.safetensors", agent.join("agent.safetensors")));
+    }
+    let mut digests = BTreeMap::new();
+    for (name, path) in files {
+        if !path.exists() {
+            continue;
+        }
+        let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        let hex: String = sha2::Sha256::digest(&bytes)
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        digests.insert(name.to_string(), hex);
+    }
+    Ok(digests)
+}
+
+/// The first input whose digest differs between a stored calibration's `recorded` and the
+/// files there now (`now`): its name and both digests (`"absent"` where a side has none).
+pub fn changed_input(
+    recorded: &BTreeMap<String, String>,
+    now: &BTreeMap<String, String>,
+) -> Option<(String, String, String)> {
+    let absent = || "absent".to_string();
+    recorded
+        .keys()
+        .chain(now.keys())
+        .find(|k| recorded.get(*k) != now.get(*k))
+        .map(|k| {
+            (
+                k.clone(),
+                recorded.get(k).cloned().unwrap_or_else(absent),
+                now.get(k).cloned().unwrap_or_else(absent),
+            )
+        })
 }
 
 /// Where a DMC task's initial policy is: `<initial>/<domain>`.

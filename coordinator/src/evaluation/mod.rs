@@ -488,6 +488,41 @@ fn lock(out: &Path) -> anyhow::Result<std::fs::File> {
     }
 }
 
+/// The calibration of `domain` stored in `dir`, refused where it was made with another
+/// behaviour policy than the one in `policies` now, or (given `initial`, for runs that train
+/// baselines) other baselines' initial agent; a file written before digests were recorded
+/// passes unchecked.
+///
+/// # Errors
+/// The file cannot be read, or a policy it was made with differs from the one there now.
+pub fn read_calibration(
+    dir: &Path,
+    domain: Domain,
+    policies: &Path,
+    initial: Option<&Path>,
+) -> anyhow::Result<Calibration> {
+    let file = calibration_file(dir, domain);
+    let stored: Calibration = read_json(&file)?;
+    if let Some(recorded) = &stored.inputs {
+        let initial = initial.filter(|_| recorded.keys().any(|k| k.starts_with("initial/")));
+        let now = calibrate::input_digests(domain, policies, initial)?;
+        let recorded: BTreeMap<String, String> = recorded
+            .iter()
+            .filter(|(k, _)| initial.is_some() || !k.starts_with("initial/"))
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        if let Some((name, was, is)) = calibrate::changed_input(&recorded, &now) {
+            bail!(
+                "{}: calibrated with another {name} of {domain} (sha256 {was}; the one there \
+                 now: {is}): its runs would mix the two — give another --out, or remove \
+                 {domain}'s calibration and cells to run them again",
+                file.display()
+            );
+        }
+    }
+    Ok(stored)
+}
+
 /// The calibration of `domain` in `out` (computed and written first if it is not there).
 fn calibration(
     config: &AucConfig,
@@ -497,7 +532,7 @@ fn calibration(
 ) -> anyhow::Result<Calibration> {
     let file = calibration_file(out, domain);
     if file.exists() {
-        return Ok(read_json(&file)?);
+        return read_calibration(out, domain, &inputs.policies, Some(&inputs.initial));
     }
     let baselines = identity
         .table

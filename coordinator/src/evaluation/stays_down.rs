@@ -22,7 +22,7 @@ use auc_eval::protocol::{
 use auc_sim::Domain;
 use serde::{Deserialize, Serialize};
 
-use super::calibrate::{self, Calibration, Fixed};
+use super::calibrate::{self, Fixed};
 use super::{CellId, CellRecord, Identity, MethodId, auc};
 use crate::config::AucConfig;
 
@@ -165,7 +165,7 @@ pub fn run(request: &Request, log: &mut dyn std::io::Write) -> anyhow::Result<()
         if !request.method.runs_on(domain) {
             continue;
         }
-        let calibration: Calibration = read_json(&super::calibration_file(from, domain))?;
+        let calibration = super::read_calibration(from, domain, &request.policies, None)?;
         let budgets = identity.budget.on(domain);
         let users = identity.users_of(request.method, domain);
         let mut per_user = Vec::new();

@@ -11,7 +11,7 @@ use auc_baselines::checkpoint::{read_json, write_json};
 use auc_sim::Domain;
 use serde::{Deserialize, Serialize};
 
-use super::calibrate::{Calibration, Fixed, fly_fixed_episodes};
+use super::calibrate::{Fixed, fly_fixed_episodes};
 use super::{CellId, CellRecord, Identity, MethodId};
 use crate::config::AucConfig;
 use crate::pipeline::Setup;
@@ -63,7 +63,7 @@ pub fn run(
         .with_context(|| format!("{} is not an evaluation's folder", from.display()))?;
     let config = AucConfig::load(Some(&from.join("config.toml")))?;
     let domain = Domain::DRONE_SWARM;
-    let calibration: Calibration = read_json(&super::calibration_file(from, domain))?;
+    let calibration = super::read_calibration(from, domain, policies, None)?;
     let mut per_user = Vec::new();
     for &user in calibration
         .users
