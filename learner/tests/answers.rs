@@ -1,6 +1,7 @@
 //! The answer likelihood: a direction is learned as what it says — the user's target lay above
 //! ("increase") or below ("decrease") the value applied then — with a mistake rate; without it
-//! the applied values are unused. The log keeps them.
+//! an answer is its pseudo-target, with a fixed noise (given values keep the learned one), and
+//! the value applied is not used. The log keeps them.
 
 #![allow(clippy::unwrap_used)]
 
@@ -212,4 +213,63 @@ fn an_answer_is_learned_at_its_moment_less_the_delay_and_the_log_keeps_that_mome
         .to_string();
     assert!(refused.contains("about_t"), "{refused}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// PDP 0's answers about the value applied, 1.0, as a walker user's first episode gave them:
+/// "decrease" early in the episode, "keep" in the middle and at the end, "increase" late (the
+/// pseudo-targets 0.8, 1.0 and 1.2: the axis's step is 0.2).
+fn a_first_episodes_answers() -> Vec<Sample> {
+    [(0.5, 0.8), (3.0, 1.0), (4.5, 1.0), (6.0, 1.2), (9.0, 1.0)]
+        .iter()
+        .map(|&(t, target)| {
+            let mut s = Sample::new(t, BTreeMap::from([(0, target)]));
+            s.about.insert(0, 1.0);
+            s
+        })
+        .collect()
+}
+
+fn fitted_with(samples: &[Sample], answer_noise_fixed: bool) -> Gplvm {
+    let config = GplvmConfig {
+        latent_dims: 1,
+        initial_iterations: 600,
+        answer_noise_fixed,
+        ..GplvmConfig::default()
+    };
+    let mut sut = Gplvm::new(&space(), samples, config).unwrap();
+    sut.fit(sut.config().initial_iterations).unwrap();
+    sut
+}
+
+/// PDP 0's predicted mean where the user said "increase" less where it said "decrease".
+fn late_less_early(model: &Gplvm) -> f64 {
+    let p = model.predict(&[0.5, 6.0]).unwrap();
+    p.mean[1][0] - p.mean[0][0]
+}
+
+#[test]
+fn a_few_answers_move_the_reference_with_their_noise_fixed_and_given_values_keep_the_learned_one() {
+    // With the answers' noise fixed the model follows them (the pseudo-targets lie 0.4
+    // apart); with it learned from them it explains them all by one value and a noise, and the
+    // reference does not move.
+    let answers = a_first_episodes_answers();
+    let fixed = late_less_early(&fitted_with(&answers, true));
+    let learned = late_less_early(&fitted_with(&answers, false));
+    assert!(
+        fixed > 0.15 && fixed > learned + 0.1,
+        "increase less decrease: {fixed:.4} with the answers' noise fixed, {learned:.4} learned"
+    );
+
+    // Given values (no value applied): the same model either way, bit for bit.
+    let values: Vec<Sample> = answers
+        .iter()
+        .map(|s| Sample::new(s.t, s.targets.clone()))
+        .collect();
+    let (a, b) = (fitted_with(&values, true), fitted_with(&values, false));
+    let times = [1.0, 4.0, 7.0];
+    assert_eq!(
+        a.predict(&times).unwrap().mean,
+        b.predict(&times).unwrap().mean
+    );
+    assert_eq!(a.noise_variances().unwrap(), b.noise_variances().unwrap());
 }

@@ -29,8 +29,18 @@ pub struct GplvmConfig {
     pub time_lengthscale: f64,
     /// Variance `σ_w²` of the white part of the time prior.
     pub latent_white_noise: f64,
-    /// Initial likelihood noise variance (standardised units).
+    /// Initial likelihood noise variance (standardised units); with `answer_noise_fixed`, the
+    /// noise of every answer's pseudo-target, never learned.
     pub noise: f64,
+    /// Whether an answer's pseudo-target (a direction's value applied ± its step, a "keep"'s
+    /// value applied) has the fixed noise `noise`, the learned noise left to given values. A
+    /// pseudo-target is where the model is told to go, not a measurement: a noise learned from
+    /// a few of them explains them all by one constant (a walker user's first 8–15 answers —
+    /// "decrease" early, "increase" later — left the reference at one value for two episodes).
+    /// On: walker-walk's tuning users (seeds from 2000, 20 users) 35.8 → 24.3 samples to reach
+    /// `τ_d`, better on 14, worse on none; quadruped-walk's (10) 40.7 → 27.7, better on 9
+    /// (docs/notes/convergence.md).
+    pub answer_noise_fixed: bool,
     /// Jitter on kernel diagonals.
     pub jitter: f64,
     /// Gauss–Hermite points per latent dimension for predictions.
@@ -207,6 +217,7 @@ impl Default for GplvmConfig {
             time_lengthscale: 0.1,
             latent_white_noise: 1e-4,
             noise: 0.01,
+            answer_noise_fixed: true,
             jitter: 1e-6,
             quadrature_points: 5,
             final_learning_rate_fraction: 0.1,

@@ -304,6 +304,9 @@ impl Gplvm {
         let mut direction_host = Vec::with_capacity(dims * j * b);
         let mut about_host = Vec::with_capacity(dims * j * b);
         let mut keep_host = Vec::with_capacity(dims * j * b);
+        // Gaussian entries that are answers' pseudo-targets, with the fixed noise.
+        let fixed = self.config.answer_noise_fixed;
+        let mut answer_host = Vec::with_capacity(dims * j * b);
         for d in 0..dims {
             for _ in 0..j {
                 for &i in batch {
@@ -321,7 +324,10 @@ impl Gplvm {
                     } else {
                         0.0
                     });
-                    mask_host.push(if gaussian { 1.0 } else { 0.0 });
+                    let answer =
+                        fixed && (self.data.direction[k] != 0.0 || self.data.keep[k] > 0.0);
+                    mask_host.push(if gaussian && !answer { 1.0 } else { 0.0 });
+                    answer_host.push(if gaussian && answer { 1.0 } else { 0.0 });
                     keep_host.push(if keep { 1.0 } else { 0.0 });
                     direction_host.push(direction);
                     about_host.push(if direction == 0.0 {
@@ -337,6 +343,14 @@ impl Gplvm {
         let squared = ((&y_b - &f.mean)?.sqr()? + &f.var)?;
         let log_lik = gaussian_log_density(&squared, &self.log_noise.unsqueeze(1)?)?;
         let log_lik = (log_lik * mask_b)?.sum_all()?;
+        let log_lik = if answer_host.iter().any(|&a| a > 0.0) {
+            let answer = Tensor::from_vec(answer_host, (dims, j * b), &self.device)?;
+            let log_variance = Tensor::full(self.config.noise.ln(), (dims, 1), &self.device)?;
+            let answered = gaussian_log_density(&squared, &log_variance)?;
+            (log_lik + (answered * answer)?.sum_all()?)?
+        } else {
+            log_lik
+        };
         let log_lik = match answers {
             Some(answers) => {
                 let mut log_lik = log_lik;
