@@ -36,11 +36,21 @@ fn samples(applied: f64, about_unnamed: bool) -> Vec<Sample> {
 }
 
 fn fitted(samples: &[Sample], answers: Option<AnswerLikelihood>) -> Gplvm {
+    fitted_as(
+        samples,
+        GplvmConfig {
+            answer_likelihood: answers,
+            ..GplvmConfig::default()
+        },
+    )
+}
+
+/// A small model (one latent dimension, 600 iterations) of `config` fitted to `samples`.
+fn fitted_as(samples: &[Sample], config: GplvmConfig) -> Gplvm {
     let config = GplvmConfig {
         latent_dims: 1,
         initial_iterations: 600,
-        answer_likelihood: answers,
-        ..GplvmConfig::default()
+        ..config
     };
     let mut sut = Gplvm::new(&space(), samples, config).unwrap();
     sut.fit(sut.config().initial_iterations).unwrap();
@@ -230,15 +240,13 @@ fn a_first_episodes_answers() -> Vec<Sample> {
 }
 
 fn fitted_with(samples: &[Sample], answer_noise_fixed: bool) -> Gplvm {
-    let config = GplvmConfig {
-        latent_dims: 1,
-        initial_iterations: 600,
-        answer_noise_fixed,
-        ..GplvmConfig::default()
-    };
-    let mut sut = Gplvm::new(&space(), samples, config).unwrap();
-    sut.fit(sut.config().initial_iterations).unwrap();
-    sut
+    fitted_as(
+        samples,
+        GplvmConfig {
+            answer_noise_fixed,
+            ..GplvmConfig::default()
+        },
+    )
 }
 
 /// PDP 0's predicted mean where the user said "increase" less where it said "decrease".
