@@ -502,12 +502,10 @@ fn killed_mid_run_ends_as_undisturbed(role: &str, (domain, episodes): (&str, &st
 
 #[test]
 fn a_learner_killed_mid_run_is_restarted_and_the_run_ends_as_an_undisturbed_one() {
-    // On the walker: behind the swarm's shield the learner takes a direction relative to the
-    // PDPs the plant applied, and a learner restarted mid-episode has seen that episode's
-    // states only from its restart on (earlier moments fall back to the reference), so there
-    // a restart mid-episode changes the run wherever the shield acted before it — a known gap
-    // (the note), not what this test checks.
-    killed_mid_run_ends_as_undisturbed("learner", ("walker-walk", "2"));
+    // On the swarm: behind its shield the learner takes a direction relative to the PDPs the
+    // plant applied, and the states sent while no learner ran are read back from the
+    // simulator's journal.
+    killed_mid_run_ends_as_undisturbed("learner", ("drone-swarm", "3"));
 }
 
 #[test]

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
+use crate::PdpSpec;
 use crate::message::{MessageError, SimState};
 
 /// Why a journal cannot be used.
@@ -81,6 +82,52 @@ fn error(path: &Path, e: &dyn std::fmt::Display) -> JournalError {
         path: path.display().to_string(),
         reason: e.to_string(),
     }
+}
+
+/// One line of the simulator's journal.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub enum SimEntry {
+    /// An episode started: episode, seed, the control's sequence number.
+    Start(u32, u64, u64),
+    /// A command applied: the step it answered, the action, the PDPs applied.
+    Step(u32, Vec<f64>, Vec<f64>),
+}
+
+/// An episode's states as the PDPs applied: the episode, and each state's time and applied
+/// PDPs, in order.
+pub type AppliedStates = (u32, Vec<(f64, Vec<f64>)>);
+
+/// The PDPs the plant applied over the last episode of the simulator's journal at `path`: the
+/// episode, and each state's time and applied PDPs in order — the first state's the defaults
+/// of `specs`, the state after step `k` at `(k + 1) × control_timestep` (the simulator's own
+/// arithmetic, so the same times to the bit). The simulator writes a step before it publishes
+/// the state it leads to, so every state it has published is here. `None` where no episode has
+/// started.
+///
+/// # Errors
+/// A journal that exists but cannot be read.
+pub fn applied_in_last_episode(
+    path: &Path,
+    specs: &[PdpSpec],
+    control_timestep: f64,
+) -> Result<Option<AppliedStates>, JournalError> {
+    let entries: Vec<SimEntry> = read(path)?;
+    let Some(start) = entries
+        .iter()
+        .rposition(|e| matches!(e, SimEntry::Start(..)))
+    else {
+        return Ok(None);
+    };
+    let SimEntry::Start(episode, ..) = entries[start] else {
+        return Ok(None);
+    };
+    let mut states = vec![(0.0, crate::pdp::defaults(specs))];
+    for entry in &entries[start + 1..] {
+        if let SimEntry::Step(step, _, pdps) = entry {
+            states.push((f64::from(step + 1) * control_timestep, pdps.clone()));
+        }
+    }
+    Ok(Some((episode, states)))
 }
 
 /// A simulator state as the controller's and the user's journals keep it. The user's says

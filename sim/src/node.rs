@@ -7,7 +7,7 @@
 //! acted on (a refused command gets the same state again, so the controller can answer anew).
 
 use auc_ipc::PdpSpec;
-use auc_ipc::journal::{self, Journal, JournalError};
+use auc_ipc::journal::{self, Journal, JournalError, SimEntry as Entry};
 use auc_ipc::link::{COMMAND, CONTROL, Inbox, Link, Outbox, POSES, SIM_STATE, Service, Wakeup};
 use auc_ipc::message::{
     Command, Control, ControlKind, Expect, MAX_GEOMS, MAX_OBSERVATION, MAX_PDPS, MessageError,
@@ -67,15 +67,6 @@ pub struct SimNode<S: Service> {
     /// Where every start and applied command is written, so that a restarted simulator can
     /// replay its episode to the step where the one that died stopped.
     journal: Option<Journal>,
-}
-
-/// One line of the simulator's journal.
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-enum Entry {
-    /// An episode started: episode, seed, the control's sequence number.
-    Start(u32, u64, u64),
-    /// A command applied: the step it answered, the action, the PDPs applied.
-    Step(u32, Vec<f64>, Vec<f64>),
 }
 
 impl<S: Service> std::fmt::Debug for SimNode<S> {

@@ -121,7 +121,7 @@ pub fn node(config: &AucConfig, role: NodeRole, args: &NodeArgs) -> anyhow::Resu
         NodeRole::Sim => {
             let mut node = pipeline::sim_node(config, &setup, &link)?
                 .with_pace(args.pace)?
-                .with_journal(&nodes.join("sim.journal"))?;
+                .with_journal(&pipeline::sim_journal(&args.out))?;
             let wakeups = node.take_wakeups();
             run_counting(&mut node, role, (&wakeups, &hello, &args.out))
         }

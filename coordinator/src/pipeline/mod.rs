@@ -325,6 +325,12 @@ pub fn latent_dims(config: &GplvmConfig, dims: usize) -> usize {
     config.latent_dims.min(dims.saturating_sub(1)).max(1)
 }
 
+/// The simulator's journal in run directory `dir` (every start and applied command, written
+/// before the state it leads to is published).
+pub fn sim_journal(dir: &Path) -> PathBuf {
+    dir.join("nodes").join("sim.journal")
+}
+
 /// The learner node, its log `feedback.jsonl` in `dir` (read back if it exists), publishing a
 /// reference after every item when `interactive`; it publishes its first reference as it
 /// starts — or, when `resumable` and `dir/nodes/learner.state.json` exists (its process is a
@@ -359,8 +365,12 @@ pub fn learner_node<S: Service>(
     )?;
     let safety = &config.safety;
     // Behind the shield, what was applied is what the user judged.
+    // A restarted learner reads the episode's applied PDPs back from the simulator's journal.
+    let sim_journal = sim_journal(dir);
     let node = match shield_on(config, setup) {
-        true => node.relative_to_applied(),
+        true => node.relative_to_applied(
+            resumable.then_some((sim_journal.as_path(), setup.spec.control_timestep)),
+        )?,
         false => node,
     };
     if !safety.enabled {

@@ -66,9 +66,8 @@ pub struct NodeState {
 /// A published reference as the node keeps it: knot times and means.
 type Knots = (Vec<f64>, Vec<Vec<f64>>);
 
-/// An episode's states as [`LearnerNode::relative_to_applied`] keeps them: the episode, and
-/// each state's time and applied PDPs, in order.
-type AppliedLog = (u32, Vec<(f64, Vec<f64>)>);
+/// An episode's states as [`LearnerNode::relative_to_applied`] keeps them.
+type AppliedLog = auc_ipc::journal::AppliedStates;
 
 /// The safety term's weights, and the anchors the controller sent: `p_safe` at its states,
 /// by episode and step.
@@ -118,6 +117,8 @@ pub struct LearnerNode<S: Service> {
     /// Where directions are taken relative to the PDPs applied (a shielded swarm): the
     /// current episode's states, time and applied PDPs, in order.
     applied: Option<AppliedLog>,
+    /// Whether this node took up a dead one's state file.
+    restored: bool,
 }
 
 impl<S: Service> std::fmt::Debug for LearnerNode<S> {
@@ -193,9 +194,11 @@ impl<S: Service> LearnerNode<S> {
             acks_sent: 0,
             recovering: std::collections::BTreeMap::new(),
             applied: None,
+            restored: false,
             state_file,
         };
-        if !node.restore()? {
+        node.restored = node.restore()?;
+        if !node.restored {
             node.publish()?;
         }
         // From here on a state file exists: a process that dies before its first message has
@@ -295,11 +298,33 @@ impl<S: Service> LearnerNode<S> {
     /// Takes every direction relative to the PDPs the plant applied at the moment it is about
     /// (the simulator's states), not to the reference: where a shield in the controller
     /// applied other PDPs than the reference, the user's "more" is about those. A moment of
-    /// an episode whose states the node has not seen (a restart mid-episode) falls back to the
-    /// reference.
-    pub fn relative_to_applied(mut self) -> Self {
-        self.applied = Some((0, Vec::new()));
-        self
+    /// an episode whose states the node has not seen falls back to the reference.
+    ///
+    /// A node that took up a dead one's state ([`Self::resumable`]) has missed the states sent
+    /// while no process was there: given the simulator's journal (its file and control
+    /// timestep), it reads the current episode's applied PDPs back from it
+    /// ([`auc_ipc::journal::applied_in_last_episode`]); the states it receives from then on,
+    /// the journal's last ones again among them, are kept once.
+    ///
+    /// # Errors
+    /// A journal that cannot be read.
+    pub fn relative_to_applied(
+        mut self,
+        sim_journal: Option<(&std::path::Path, f64)>,
+    ) -> Result<Self, NodeError> {
+        let recalled = match sim_journal {
+            Some((path, control_timestep)) if self.restored => {
+                auc_ipc::journal::applied_in_last_episode(
+                    path,
+                    &self.domain.specs,
+                    control_timestep,
+                )
+                .map_err(NodeError::of(NODE))?
+            }
+            _ => None,
+        };
+        self.applied = Some(recalled.unwrap_or((0, Vec::new())));
+        Ok(self)
     }
 
     /// The PDPs applied at time `t` of episode `episode`: those of the latest state at or

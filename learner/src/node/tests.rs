@@ -212,7 +212,7 @@ fn relative_to_applied_a_direction_is_about_the_pdps_the_plant_applied_at_its_mo
     let f = Fixture::new("applied");
     let feedback = f.link.outbox(&FEEDBACK).unwrap();
     let states = f.link.outbox(&SIM_STATE).unwrap();
-    let mut node = f.node().relative_to_applied();
+    let mut node = f.node().relative_to_applied(None).unwrap();
     let state = |(episode, step): (u32, u32), applied: [f64; 2]| {
         SimState::new(
             RUN,
@@ -241,4 +241,62 @@ fn relative_to_applied_a_direction_is_about_the_pdps_the_plant_applied_at_its_mo
     let reference = node.run_at(2.0).unwrap()[0];
     assert_eq!(about(&node, 2), reference);
     assert!(reference != 0.2 && reference != 0.9, "{reference}");
+}
+
+#[test]
+fn a_restarted_node_reads_the_episodes_applied_pdps_back_from_the_simulators_journal() {
+    use auc_ipc::journal::{Journal, SimEntry};
+    let f = Fixture::new("recalled");
+    let feedback = f.link.outbox(&FEEDBACK).unwrap();
+    let states = f.link.outbox(&SIM_STATE).unwrap();
+    let journal = f.dir.join("sim.journal");
+    let with_journal = |node: LearnerNode<local::Service>| {
+        node.relative_to_applied(Some((journal.as_path(), 1.0)))
+            .unwrap()
+    };
+    // The node that dies: the states it saw go with it.
+    let first = with_journal(f.node());
+    drop(first);
+    // While no learner ran, the simulator went on into episode 1, its shield applying 0.2
+    // from t = 1 and 0.9 from t = 3.
+    let mut sim = Journal::open(&journal).unwrap();
+    let step = |k: u32, a: f64| SimEntry::Step(k, vec![0.0, 0.0], vec![a, 1.0]);
+    for entry in [
+        SimEntry::Start(0, 3, 0),
+        step(0, 0.7),
+        SimEntry::Start(1, 4, 1),
+        step(0, 0.2),
+        step(1, 0.2),
+        step(2, 0.9),
+    ] {
+        sim.append(&entry).unwrap();
+    }
+    let mut node = with_journal(f.node());
+    let state = |step: u32, a: f64| {
+        SimState::new(
+            RUN,
+            (1, step, f64::from(step)),
+            &[0.0, 0.0],
+            (&[0.5, 1.0], &[a, 1.0]),
+        )
+        .unwrap()
+    };
+    // The journal's last state again, live (kept once), then a new one.
+    states.send(state(3, 0.9)).unwrap();
+    states.send(state(4, 0.3)).unwrap();
+    for (sequence, t) in [(0, 0.5), (1, 1.5), (2, 3.5), (3, 4.5)] {
+        let mut about = item(sequence, t);
+        about.episode = 1;
+        feedback.send(about).unwrap();
+    }
+    node.step().unwrap();
+    let about: Vec<f64> = node
+        .learner()
+        .log()
+        .records()
+        .iter()
+        .map(|r| r.sample.about[&0])
+        .collect();
+    // The first state's PDPs are the defaults (0.5).
+    assert_eq!(about, [0.5, 0.2, 0.9, 0.3]);
 }
