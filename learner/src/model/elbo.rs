@@ -343,8 +343,14 @@ impl Gplvm {
         let squared = ((&y_b - &f.mean)?.sqr()? + &f.var)?;
         let log_lik = gaussian_log_density(&squared, &self.log_noise.unsqueeze(1)?)?;
         let log_lik = (log_lik * mask_b)?.sum_all()?;
-        let fixed_variance = Tensor::full(self.config.noise.ln(), (dims, 1), &self.device)?;
-        let log_lik = match masked_log_density(&squared, &fixed_variance, answer_host)? {
+        let fixed_variance = || {
+            Ok(Tensor::full(
+                self.config.noise.ln(),
+                (dims, 1),
+                &self.device,
+            )?)
+        };
+        let log_lik = match masked_log_density(&squared, fixed_variance, answer_host)? {
             Some(answered) => (log_lik + answered)?,
             None => log_lik,
         };
@@ -354,11 +360,13 @@ impl Gplvm {
                 // A "keep" says the target is near the value applied: a Gaussian of the
                 // likelihood's width, not of the noise learned from given values (which a run
                 // of keeps at one value would shrink to nothing).
-                let log_variance: Vec<f64> = (0..dims)
-                    .map(|d| 2.0 * self.answer_width(answers, d).ln())
-                    .collect();
-                let log_variance = Tensor::from_vec(log_variance, (dims, 1), &self.device)?;
-                if let Some(kept) = masked_log_density(&squared, &log_variance, keep_host)? {
+                let log_variance = || {
+                    let widths: Vec<f64> = (0..dims)
+                        .map(|d| 2.0 * self.answer_width(answers, d).ln())
+                        .collect();
+                    Ok(Tensor::from_vec(widths, (dims, 1), &self.device)?)
+                };
+                if let Some(kept) = masked_log_density(&squared, log_variance, keep_host)? {
                     log_lik = (log_lik + kept)?;
                 }
                 if direction_host.iter().any(|&d| d != 0.0) {
@@ -464,13 +472,12 @@ impl Gplvm {
     }
 }
 
-/// `log N(y; f, σ²)` in expectation over `f`, per entry, from `squared` = `E[(y − f)²]` `[D, ·]`
-/// and the log variances `[D, 1]`.
-/// [`gaussian_log_density`] summed over the entries where `mask` (row-major, `squared`'s
-/// shape) is 1; `None` where it is 0 everywhere.
+/// [`gaussian_log_density`] under the log variances `log_variance()` (made only where needed)
+/// summed over the entries where `mask` (row-major, `squared`'s shape) is 1; `None` where it is
+/// 0 everywhere.
 fn masked_log_density(
     squared: &Tensor,
-    log_variance: &Tensor,
+    log_variance: impl FnOnce() -> Result<Tensor, LearnerError>,
     mask: Vec<f64>,
 ) -> Result<Option<Tensor>, LearnerError> {
     if !mask.iter().any(|&m| m > 0.0) {
@@ -478,10 +485,12 @@ fn masked_log_density(
     }
     let mask = Tensor::from_vec(mask, squared.shape(), squared.device())?;
     Ok(Some(
-        (gaussian_log_density(squared, log_variance)? * mask)?.sum_all()?,
+        (gaussian_log_density(squared, &log_variance()?)? * mask)?.sum_all()?,
     ))
 }
 
+/// `log N(y; f, σ²)` in expectation over `f`, per entry, from `squared` = `E[(y − f)²]` `[D, ·]`
+/// and the log variances `[D, 1]`.
 fn gaussian_log_density(squared: &Tensor, log_variance: &Tensor) -> Result<Tensor, LearnerError> {
     Ok((squared.broadcast_div(&log_variance.exp()?)? * -0.5)?
         .broadcast_sub(&(log_variance * 0.5)?)?
