@@ -112,22 +112,38 @@ pub fn applied_in_last_episode(
     control_timestep: f64,
 ) -> Result<Option<AppliedStates>, JournalError> {
     let entries: Vec<SimEntry> = read(path)?;
-    let Some(start) = entries
-        .iter()
-        .rposition(|e| matches!(e, SimEntry::Start(..)))
-    else {
-        return Ok(None);
-    };
-    let SimEntry::Start(episode, ..) = entries[start] else {
+    let Some(((episode, ..), steps)) = SimEntry::last_episode(&entries) else {
         return Ok(None);
     };
     let mut states = vec![(0.0, crate::pdp::defaults(specs))];
-    for entry in &entries[start + 1..] {
-        if let SimEntry::Step(step, _, pdps) = entry {
-            states.push((f64::from(step + 1) * control_timestep, pdps.clone()));
-        }
+    for (step, _, pdps) in steps {
+        states.push((f64::from(step + 1) * control_timestep, pdps.to_vec()));
     }
     Ok(Some((episode, states)))
+}
+
+/// An episode's start in the simulator's journal: episode, seed, the control's sequence number.
+pub type EpisodeStart = (u32, u64, u64);
+
+/// A step in the simulator's journal: the step it answered, the action, the PDPs applied.
+pub type StepApplied<'a> = (u32, &'a [f64], &'a [f64]);
+
+impl SimEntry {
+    /// The last episode of a simulator's journal `entries`: its start and the steps applied
+    /// since, in order; `None` where no episode has started.
+    pub fn last_episode(
+        entries: &[Self],
+    ) -> Option<(EpisodeStart, impl Iterator<Item = StepApplied<'_>>)> {
+        let start = entries.iter().rposition(|e| matches!(e, Self::Start(..)))?;
+        let Self::Start(episode, seed, sequence) = entries[start] else {
+            return None;
+        };
+        let steps = entries[start + 1..].iter().filter_map(|e| match e {
+            Self::Step(step, action, pdps) => Some((*step, action.as_slice(), pdps.as_slice())),
+            Self::Start(..) => None,
+        });
+        Some(((episode, seed, sequence), steps))
+    }
 }
 
 /// A simulator state as the controller's and the user's journals keep it. The user's says

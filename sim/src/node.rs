@@ -152,10 +152,7 @@ impl<S: Service> SimNode<S> {
     /// Replays the last episode of `entries`, then publishes its states again (the others take
     /// a state they have seen already as the same one).
     fn replay(&mut self, entries: &[Entry]) -> Result<(), NodeError> {
-        let Some(start) = entries.iter().rposition(|e| matches!(e, Entry::Start(..))) else {
-            return Ok(());
-        };
-        let Entry::Start(episode, seed, sequence) = entries[start] else {
+        let Some(((episode, seed, sequence), steps)) = Entry::last_episode(entries) else {
             return Ok(());
         };
         self.control_sequence = sequence + 1;
@@ -168,10 +165,7 @@ impl<S: Service> SimNode<S> {
             self.state((episode, 0), &observation, &applied, None)
                 .map_err(NodeError::of(NODE))?,
         ];
-        for entry in &entries[start + 1..] {
-            let Entry::Step(step, action, pdps) = entry else {
-                continue;
-            };
+        for (step, action, pdps) in steps {
             let outcome = self
                 .env
                 .step(action)

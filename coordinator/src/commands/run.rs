@@ -85,11 +85,6 @@ impl NodeRole {
     }
 }
 
-/// The learner's state file (its tally with it).
-fn learner_state_file(dir: &Path) -> PathBuf {
-    dir.join("nodes").join("learner.state.json")
-}
-
 /// The file a node other than the learner keeps its refusal count in (its restarts count on).
 fn refusals_file(dir: &Path, role: NodeRole) -> PathBuf {
     dir.join("nodes").join(format!("{}.refused", role.name()))
@@ -476,7 +471,7 @@ fn finish(
             ),
         }
     }
-    let state = auc_learner::node::read_state(&learner_state_file(dir))
+    let state = auc_learner::node::read_state(&pipeline::learner_state_file(dir))
         .map_err(|e| anyhow::anyhow!("the learner's tally: {e}"))?;
     let _ = std::fs::remove_dir_all(dir.join("nodes"));
     let (results, reference) = driver.finish(&state.tally, &nodes)?;

@@ -325,6 +325,11 @@ pub fn latent_dims(config: &GplvmConfig, dims: usize) -> usize {
     config.latent_dims.min(dims.saturating_sub(1)).max(1)
 }
 
+/// The learner's state file in run directory `dir` (its tally with it).
+pub fn learner_state_file(dir: &Path) -> PathBuf {
+    dir.join("nodes").join("learner.state.json")
+}
+
 /// The simulator's journal in run directory `dir` (every start and applied command, written
 /// before the state it leads to is published).
 pub fn sim_journal(dir: &Path) -> PathBuf {
@@ -360,7 +365,7 @@ pub fn learner_node<S: Service>(
         RUN_ID,
         setup.domain(),
         (KNOTS, interactive),
-        resumable.then(|| dir.join("nodes").join("learner.state.json")),
+        resumable.then(|| learner_state_file(dir)),
         link,
     )?;
     let safety = &config.safety;
