@@ -86,6 +86,11 @@ fn a_client_attached_mid_run_moves_the_next_reference_the_way_it_said() {
     assert!(after > before, "T_CA=+ moved it {before} → {after}");
     let (before, after) = moved(&text, "T_OR");
     assert!(after < before, "T_OR=- moved it {before} → {after}");
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("reference v") && l.ends_with("ms after the feedback was sent")),
+        "{text}"
+    );
     let resumed = scratch.auc(&["client", "--run", &id, "--resume"]);
     assert!(resumed.status.success(), "{}", stderr(&resumed));
     finish_ok(run);

@@ -59,13 +59,17 @@ pub struct LearnerRow {
     /// Starts each GPLVM kept for its prediction (within `ensemble_within` nats of the best
     /// ELBO), mean over seeds.
     pub members: [f64; GPLVMS],
-    /// Wall time from a new feedback item to the updated prediction on the grid (ms), median of
+    /// Wall time from a new feedback item to the updated reference — the prediction at the
+    /// learner node's [`auc_learner::node::KNOTS`] knots, what the node sends (ms), median of
     /// five items, first seed, each GPLVM.
     pub update_ms: [f64; GPLVMS],
-    /// The same to the first prediction the learner node sends in interactive mode (the first
+    /// The same to the first reference the learner node sends in interactive mode (the first
     /// [`auc_learner::node::INTERACTIVE_PART`] iterations of the update; the rest follow).
     pub first_ms: [f64; GPLVMS],
-    /// The GPLVM as configured, from a first item to its first prediction (ms; first seed): its
+    /// Wall time of the updated model's prediction on the 601-point grid (ms), median of the
+    /// five items: what a plot of the whole trajectory costs on top of the update.
+    pub grid_prediction_ms: [f64; GPLVMS],
+    /// The GPLVM as configured, from a first item to its first reference (ms; first seed): its
     /// full fit, and the interim model an interactive learner answers with while that fit runs
     /// ([`auc_learner::INTERIM_ITERATIONS`] iterations of one start).
     pub first_item_ms: [f64; 2],
@@ -200,6 +204,7 @@ pub fn learner(
             ms_per_iteration: timing.ms_per_iteration,
             update_ms: timing.update_ms,
             first_ms: timing.first_ms,
+            grid_prediction_ms: timing.grid_prediction_ms,
             first_item_ms: timing.first_item_ms,
             members: timing.members,
         };
@@ -210,9 +215,11 @@ pub fn learner(
         out,
         "coverage: the fraction of the ground truth inside the 95 % band (trajectory: every PDP on \
          the 601-point grid; hidden: the entries users did not name); new item: {} warm-start \
-         iterations and the 601-point prediction, median of five items (target {UPDATE_TARGET_MS:.0} ms); \
-         interactive first prediction: the first {} of them, the rest run before the next item",
+         iterations and the prediction at the reference's {} knots, median of five items (target \
+         {UPDATE_TARGET_MS:.0} ms); interactive first reference: the first {} of them, the rest run \
+         before the next item; the 601-point grid: its prediction alone",
         base.update_iterations,
+        auc_learner::node::KNOTS,
         auc_learner::node::INTERACTIVE_PART
     )?;
     if let Some(dir) = dir {
@@ -246,6 +253,7 @@ struct GplvmTiming {
     ms_per_iteration: [f64; GPLVMS],
     update_ms: [f64; GPLVMS],
     first_ms: [f64; GPLVMS],
+    grid_prediction_ms: [f64; GPLVMS],
     first_item_ms: [f64; 2],
 }
 
@@ -305,6 +313,7 @@ fn bench_seed(
                 timing.update_ms[k],
                 timing.first_ms[k],
                 timing.ms_per_iteration[k],
+                timing.grid_prediction_ms[k],
             ) = new_item_ms(&space, &data.samples, &model)?;
             if k == 0 {
                 timing.first_item_ms = first_item_ms(&space, &data.samples[..1], &settings)?;
@@ -372,18 +381,29 @@ fn bench_seed(
     Ok(())
 }
 
+/// The knot times of the reference a learner node sends over the synthetic task's episode.
+fn reference_times() -> Vec<f64> {
+    use auc_learner::node::KNOTS;
+    (0..KNOTS)
+        .map(|k| auc_learner::synthetic::DURATION * k as f64 / (KNOTS - 1) as f64)
+        .collect()
+}
+
 /// The median time over five new items, from taking one in (after `samples`, the models'
-/// parameters as fitted) to the updated prediction on the 601-point grid (ms), the same to the
-/// interactive mode's first prediction (its first [`auc_learner::node::INTERACTIVE_PART`]
-/// iterations), and the median wall time per warm-start SVI iteration (ms).
+/// parameters as fitted) to the updated reference (the prediction at its knots, ms), the same
+/// to the interactive mode's first reference (its first
+/// [`auc_learner::node::INTERACTIVE_PART`] iterations), the median wall time per warm-start
+/// SVI iteration (ms), and the median of the updated model's prediction on the 601-point grid
+/// (ms).
 fn new_item_ms(
     space: &auc_learner::PdpSpace,
     samples: &[auc_learner::Sample],
     fitted: &auc_learner::Ensemble,
-) -> anyhow::Result<(f64, f64, f64)> {
+) -> anyhow::Result<(f64, f64, f64, f64)> {
     use auc_learner::synthetic::{DURATION, truth};
     use std::time::Instant;
     let grid = auc_learner::synthetic::grid();
+    let knots = reference_times();
     let iterations = fitted.best().config().update_iterations;
     let first = auc_learner::node::INTERACTIVE_PART.min(iterations);
     let copy = || -> anyhow::Result<auc_learner::Ensemble> {
@@ -395,7 +415,8 @@ fn new_item_ms(
         }
         Ok(auc_learner::Ensemble::from_members(members)?)
     };
-    let (mut latencies, mut firsts, mut per_iteration) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut latencies, mut firsts, mut per_iteration, mut on_grid) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for k in 0..5 {
         let t = DURATION * (k as f64 + 0.5) / 5.0;
         let item = auc_learner::Sample::new(t, [(1, truth(t)[1])].into_iter().collect());
@@ -405,38 +426,46 @@ fn new_item_ms(
         let added = Instant::now();
         model.fit(iterations)?;
         let trained = Instant::now();
-        let _ = model.predict(&grid)?;
+        let _ = model.predict(&knots)?;
         latencies.push(started.elapsed().as_secs_f64() * 1e3);
         per_iteration.push((trained - added).as_secs_f64() * 1e3 / iterations.max(1) as f64);
+        let predicting = Instant::now();
+        let _ = model.predict(&grid)?;
+        on_grid.push(predicting.elapsed().as_secs_f64() * 1e3);
         let mut model = copy()?;
         let started = Instant::now();
         model.add_samples(&[item])?;
         model.fit_part(iterations, 0..first)?;
-        let _ = model.predict(&grid)?;
+        let _ = model.predict(&knots)?;
         firsts.push(started.elapsed().as_secs_f64() * 1e3);
     }
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    Ok((median(latencies), median(firsts), median(per_iteration)))
+    Ok((
+        median(latencies),
+        median(firsts),
+        median(per_iteration),
+        median(on_grid),
+    ))
 }
 
-/// From a first item to the prediction on the 601-point grid (ms): the full fit of `config`,
-/// and the interactive learner's interim model (one start, [`auc_learner::INTERIM_ITERATIONS`]
-/// iterations).
+/// From a first item to the reference (the prediction at its knots, ms): the full fit of
+/// `config`, and the interactive learner's interim model (one start,
+/// [`auc_learner::INTERIM_ITERATIONS`] iterations).
 fn first_item_ms(
     space: &auc_learner::PdpSpace,
     first: &[auc_learner::Sample],
     config: &GplvmConfig,
 ) -> anyhow::Result<[f64; 2]> {
-    let grid = auc_learner::synthetic::grid();
+    let knots = reference_times();
     let interim = config.interim();
     let mut out = [0.0; 2];
     for (ms, config) in out.iter_mut().zip([config, &interim]) {
         let started = std::time::Instant::now();
         let model = auc_learner::Ensemble::fit_new(space, first, config, None)?;
-        let _ = model.predict(&grid)?;
+        let _ = model.predict(&knots)?;
         *ms = started.elapsed().as_secs_f64() * 1e3;
     }
     Ok(out)
@@ -483,14 +512,15 @@ fn write_learner_row(row: &LearnerRow, out: &mut dyn std::io::Write) -> anyhow::
             .count();
         writeln!(
             out,
-            "  {name}: below ICM's trajectory RMSE on {wins} of {} seeds, {:.2} starts kept, {:.3} ms per SVI iteration, new item -> prediction {:.1} ms ({:.2} × the target), interactive first prediction {:.1} ms ({:.2} ×)",
+            "  {name}: below ICM's trajectory RMSE on {wins} of {} seeds, {:.2} starts kept, {:.3} ms per SVI iteration, new item -> reference {:.1} ms ({:.2} × the target), interactive first reference {:.1} ms ({:.2} ×), the 601-point grid {:.1} ms",
             row.seeds.len(),
             row.members[k],
             row.ms_per_iteration[k],
             row.update_ms[k],
             row.update_ms[k] / UPDATE_TARGET_MS,
             row.first_ms[k],
-            row.first_ms[k] / UPDATE_TARGET_MS
+            row.first_ms[k] / UPDATE_TARGET_MS,
+            row.grid_prediction_ms[k]
         )?;
     }
     let [full, interim] = row.first_item_ms;

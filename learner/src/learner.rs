@@ -47,8 +47,12 @@ struct Pending {
 }
 
 /// The interim model's fit for a first item, while the refit runs ([`Learner::respond_after`]):
-/// one start, this many iterations.
-pub const INTERIM_ITERATIONS: usize = 150;
+/// one start, this many iterations. With one item the predicted means are the item's values
+/// (or pseudo-targets) however long the fit; more iterations only narrow the band away from
+/// the item (on the synthetic task's first items, an sd of 0.16–0.18 of a PDP's scale 10 s
+/// away after 100, 0.13–0.14 after 150), which the refit soon replaces. 100 take two thirds of
+/// 150's time: within 250 ms on a slow machine without AVX-512, where 150 took 262–274 ms.
+pub const INTERIM_ITERATIONS: usize = 100;
 
 impl Learner {
     /// Opens the log at `path` (creating it if absent) and rebuilds the model from it.

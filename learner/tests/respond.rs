@@ -15,7 +15,7 @@ use auc_learner::{Direction, FeedbackItem, GplvmConfig, Learner, Preference};
 use common::space;
 
 /// Two starts (so the members train on threads), short fits: 200 iterations a refit (more than
-/// the interim model's 150), 30 an update.
+/// the interim model's 100), 30 an update.
 fn config() -> GplvmConfig {
     GplvmConfig {
         latent_dims: 1,

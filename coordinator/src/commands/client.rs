@@ -175,7 +175,7 @@ fn wait_for<S: Service, T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopyS
 }
 
 /// Sends one feedback message (`--send`), prints the acknowledgement and, with `follow`, the
-/// next reference's value of each PDP named at the item's time.
+/// next reference's value of each PDP named at the item's time and how long after sending it came.
 ///
 /// # Errors
 /// No such run, a message that does not parse or that the learner refuses, or no answer.
@@ -205,6 +205,7 @@ pub fn send(
     while let Some(r) = references.receive()? {
         before = r;
     }
+    let sent = Instant::now();
     feedback.send(message)?;
     // The learner numbers its answers: a jump means this client's queue lost some (a flood of
     // other answers), which a missing answer is then put down to.
@@ -255,6 +256,7 @@ pub fn send(
         let next = wait_for((&references, run), "the reference that takes it in", |r| {
             r.version >= ack.reference_version
         })?;
+        let waited = sent.elapsed();
         for ((i, _), name) in said.pdps.iter().zip(&names) {
             let was = before.mean_at(time, *i);
             writeln!(
@@ -264,6 +266,14 @@ pub fn send(
                 next.version
             )?;
         }
+        // What a person waits for: from sending to the new reference's arrival (to within
+        // the client's polling interval).
+        writeln!(
+            out,
+            "reference v{} arrived {:.0} ms after the feedback was sent",
+            next.version,
+            waited.as_secs_f64() * 1e3
+        )?;
     }
     Ok(())
 }

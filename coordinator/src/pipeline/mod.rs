@@ -37,8 +37,7 @@ use crate::config::AucConfig;
 pub const RUN_ID: u64 = 1;
 /// The simulated user's source id.
 const USER_SOURCE: u64 = 1;
-/// Knots of a reference.
-pub const KNOTS: usize = 61;
+pub use auc_learner::node::KNOTS;
 
 pub use auc_eval::{EpisodeResult, Refusals, RunResults};
 

@@ -39,6 +39,10 @@ const NODE: &str = "learner";
 /// ([`Learner::respond_after`]).
 pub const INTERACTIVE_PART: usize = 20;
 
+/// Knots of the reference the pipeline's learner sends: evenly spaced over the episode, its
+/// first and last moments included.
+pub const KNOTS: usize = 61;
+
 /// What the node keeps across a restart of its process (the model, and the items it took in,
 /// are rebuilt from the log). Written when the node starts and after every message, before the
 /// message is answered.
