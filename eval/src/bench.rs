@@ -381,12 +381,9 @@ fn bench_seed(
     Ok(())
 }
 
-/// The knot times of the reference a learner node sends over the synthetic task's episode.
-fn reference_times() -> Vec<f64> {
-    use auc_learner::node::KNOTS;
-    (0..KNOTS)
-        .map(|k| auc_learner::synthetic::DURATION * k as f64 / (KNOTS - 1) as f64)
-        .collect()
+/// The knot times of the reference a learner node sends, over the synthetic task's episode.
+fn reference_knots() -> Vec<f64> {
+    auc_learner::node::knot_times(auc_learner::synthetic::DURATION, auc_learner::node::KNOTS)
 }
 
 /// The median time over five new items, from taking one in (after `samples`, the models'
@@ -403,7 +400,7 @@ fn new_item_ms(
     use auc_learner::synthetic::{DURATION, truth};
     use std::time::Instant;
     let grid = auc_learner::synthetic::grid();
-    let knots = reference_times();
+    let knots = reference_knots();
     let iterations = fitted.best().config().update_iterations;
     let first = auc_learner::node::INTERACTIVE_PART.min(iterations);
     let copy = || -> anyhow::Result<auc_learner::Ensemble> {
@@ -459,7 +456,7 @@ fn first_item_ms(
     first: &[auc_learner::Sample],
     config: &GplvmConfig,
 ) -> anyhow::Result<[f64; 2]> {
-    let knots = reference_times();
+    let knots = reference_knots();
     let interim = config.interim();
     let mut out = [0.0; 2];
     for (ms, config) in out.iter_mut().zip([config, &interim]) {

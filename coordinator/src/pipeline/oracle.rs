@@ -62,9 +62,7 @@ impl<S: Service> OracleNode<S> {
             ));
         }
         let knots = knots.clamp(2, MAX_KNOTS);
-        let times: Vec<f64> = (0..knots)
-            .map(|k| domain.duration * k as f64 / (knots - 1) as f64)
-            .collect();
+        let times = auc_learner::node::knot_times(domain.duration, knots);
         let mut mean = [[0.0; MAX_PDPS]; MAX_KNOTS];
         for (k, &t) in times.iter().enumerate() {
             for (i, (v, spec)) in at(t).into_iter().zip(&domain.specs).enumerate() {

@@ -40,8 +40,16 @@ const NODE: &str = "learner";
 pub const INTERACTIVE_PART: usize = 20;
 
 /// Knots of the reference the pipeline's learner sends: evenly spaced over the episode, its
-/// first and last moments included.
+/// first and last moments included ([`knot_times`]).
 pub const KNOTS: usize = 61;
+
+/// The times of a reference's `knots` knots (at least 2) over an episode of `duration` seconds:
+/// evenly spaced, its first and last moments included.
+pub fn knot_times(duration: f64, knots: usize) -> Vec<f64> {
+    (0..knots)
+        .map(|k| duration * k as f64 / (knots - 1) as f64)
+        .collect()
+}
 
 /// What the node keeps across a restart of its process (the model, and the items it took in,
 /// are rebuilt from the log). Written when the node starts and after every message, before the
@@ -230,10 +238,7 @@ impl<S: Service> LearnerNode<S> {
 
     /// The reference's knot times.
     pub fn knot_times(&self) -> Vec<f64> {
-        let d = self.domain.duration;
-        (0..self.knots)
-            .map(|k| d * k as f64 / (self.knots - 1) as f64)
-            .collect()
+        knot_times(self.domain.duration, self.knots)
     }
 
     fn expect(&self) -> Expect<'_> {
